@@ -1,0 +1,263 @@
+//! The whole control input of eq (9): u_i = g(q_i) + u^d_i + u^o_i, with
+//! u^o_i = σ_i (u^a_i + b_i) (14) for the gyroscopic law or the APF force (78).
+//!
+//! [`control`] is pure: a function of an [`Observation`], the parameters and
+//! the robot's own [`ControllerState`] (what the law remembers between ticks
+//! and its seeded RNG), passed in explicitly. No IPC, no clock, no globals;
+//! once the state's buffers have grown, no allocation.
+
+use crate::active::{is_active, ActiveMemory, ObstacleKey};
+use crate::apf::apf_term;
+use crate::braking::{braking_term, gamma};
+use crate::connectivity::{connectivity_force, connectivity_potential};
+use crate::dynamics::Dynamics;
+use crate::geometry::clearance;
+use crate::gyroscopic::{gyroscopic_force, GyroCase, GyroInput};
+use crate::params::{Avoidance, BrakingEnergy, LawParams};
+use crate::rendezvous::{pair_potential, rendezvous_force};
+use glam::DVec3;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use shared_types::{Obstacle, RobotSample, RobotStatus, SwarmGlobals};
+
+/// Smallest ‖n_ij‖ used in a division, m: a contact keeps finite forces.
+pub const MIN_CLEARANCE: f64 = 1e-9;
+/// ‖u_d‖ below which δ (79) is not defined.
+pub const DELTA_MIN_UD: f64 = 1e-9;
+
+/// What robot i knows at a tick.
+#[derive(Debug, Clone, Copy)]
+pub struct Observation<'a> {
+    /// This robot's id (index in the swarm).
+    pub id: u32,
+    /// x_i, m.
+    pub position: DVec3,
+    /// x'_i, m/s.
+    pub velocity: DVec3,
+    /// This robot's Fiedler component.
+    pub fiedler: f64,
+    /// λ₂ and U^d of the whole swarm (published by the sim).
+    pub globals: SwarmGlobals,
+    /// Number of robots N in the swarm.
+    pub swarm_size: usize,
+    /// The robots of its neighbourhood (it may contain robot i itself,
+    /// which is skipped).
+    pub robots: &'a [RobotSample],
+    /// The world's static obstacle table.
+    pub obstacles: &'a [Obstacle],
+    /// Indices into `obstacles` of the ones near robot i.
+    pub nearby: &'a [u32],
+}
+
+/// What the law decided, with every term, for tracing and checks.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Command {
+    /// Desired control u^d_i (rendezvous + connectivity + damping), N.
+    pub ud: DVec3,
+    /// Gyroscopic force σ_i u^a_i, N.
+    pub ua: DVec3,
+    /// Braking force σ_i b_i, N.
+    pub b: DVec3,
+    /// Whole avoidance action u^o_i (ua + b, or the APF force), N.
+    pub uo: DVec3,
+    /// Gravity compensation g(q_i), N.
+    pub gravity: DVec3,
+    /// The input to apply, u_i = g + u^d + u^o, N.
+    pub u: DVec3,
+    /// σ_i of eq (7).
+    pub sigma: bool,
+    /// δ = ‖u^d + u^o‖/‖u^d‖ of eq (79), `None` where ‖u^d‖ ≤ 1e-9.
+    pub delta: Option<f64>,
+    /// |A_i| (gyroscopic) or |S_i| (APF).
+    pub active: u32,
+    /// Which branch of (29)–(33) produced u^g, when σ_i = 1.
+    pub gyro_case: Option<GyroCase>,
+}
+
+/// What one robot's controller carries from tick to tick.
+#[derive(Debug, Clone)]
+pub struct ControllerState {
+    /// Activation records of A_i, eqs (44)–(45).
+    pub memory: ActiveMemory,
+    rng: ChaCha8Rng,
+}
+
+impl ControllerState {
+    /// State of robot `id` in a run seeded with `seed`. Each robot has its
+    /// own RNG stream, so results do not depend on which process serves it.
+    pub fn new(seed: u64, id: u32) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        rng.set_stream(u64::from(id) + 1);
+        ControllerState {
+            memory: ActiveMemory::with_capacity(64),
+            rng,
+        }
+    }
+
+    fn random_unit(&mut self) -> DVec3 {
+        loop {
+            let v = DVec3::new(
+                self.rng.random::<f64>() * 2.0 - 1.0,
+                self.rng.random::<f64>() * 2.0 - 1.0,
+                self.rng.random::<f64>() * 2.0 - 1.0,
+            );
+            let l2 = v.length_squared();
+            if l2 > 1e-6 && l2 <= 1.0 {
+                return v / l2.sqrt();
+            }
+        }
+    }
+}
+
+fn others<'a>(obs: &'a Observation<'a>) -> impl Iterator<Item = &'a RobotSample> + 'a {
+    obs.robots.iter().filter(move |r| r.id != obs.id)
+}
+
+fn is_connected_peer(r: &RobotSample) -> bool {
+    r.status == RobotStatus::Active.code()
+}
+
+/// The desired control u^d_i (10)–(13), (75)–(77), and robot i's own share
+/// U^d_i of eq (12), J.
+pub fn desired(obs: &Observation, p: &LawParams) -> (DVec3, f64) {
+    let x = obs.position;
+    let rs2 = p.comm_radius * p.comm_radius;
+    let in_range = |r: &&RobotSample| is_connected_peer(r) && DVec3::from_array(r.position).distance_squared(x) <= rs2;
+    let ur = rendezvous_force(
+        p.k_r,
+        x,
+        others(obs).filter(in_range).map(|r| DVec3::from_array(r.position)),
+    );
+    let mut own = 0.0;
+    for r in others(obs).filter(in_range) {
+        own += 0.5 * pair_potential(p.k_r, DVec3::from_array(r.position).distance_squared(x));
+    }
+    let mut uc = DVec3::ZERO;
+    if p.connectivity {
+        uc = connectivity_force(
+            x,
+            obs.fiedler,
+            obs.globals.lambda2,
+            others(obs)
+                .filter(is_connected_peer_ref)
+                .map(|r| (DVec3::from_array(r.position), r.fiedler)),
+            p,
+        );
+        own += connectivity_potential(obs.globals.lambda2, p) / obs.swarm_size.max(1) as f64;
+    }
+    (ur + uc - p.k_d * obs.velocity, own)
+}
+
+fn is_connected_peer_ref(r: &&RobotSample) -> bool {
+    is_connected_peer(r)
+}
+
+/// u_i for robot i, eq (9).
+pub fn control<D: Dynamics>(
+    obs: &Observation,
+    p: &LawParams,
+    avoidance: Avoidance,
+    model: &D,
+    state: &mut ControllerState,
+) -> Command {
+    let x = obs.position;
+    let v = obs.velocity;
+    let gravity = model.gravity(x);
+    let (ud, own_share) = desired(obs, p);
+    let mut ua = DVec3::ZERO;
+    let mut b = DVec3::ZERO;
+    let mut uo = DVec3::ZERO;
+    let mut sigma = false;
+    let mut active = 0u32;
+    let mut gyro_case = None;
+    let r = p.sensing_radius;
+    let rr = p.robot_radius;
+    match avoidance {
+        Avoidance::None => {}
+        Avoidance::Apf => {
+            let r0 = p.r0();
+            let mut each = |c: crate::geometry::Clearance| {
+                if c.dist <= r {
+                    uo += apf_term(p.k_p, r0, c.dist.max(MIN_CLEARANCE), c.dir);
+                    active += 1;
+                }
+            };
+            for &k in obs.nearby {
+                if let Some(o) = obs.obstacles.get(k as usize) {
+                    if let Some(c) = clearance(x, DVec3::from_array(o.center), o.radius, rr) {
+                        each(c);
+                    }
+                }
+            }
+            for other in others(obs) {
+                if let Some(c) = clearance(x, DVec3::from_array(other.position), rr, rr) {
+                    each(c);
+                }
+            }
+        }
+        Avoidance::Gyroscopic => {
+            let u_bar_now = match p.braking_energy {
+                BrakingEnergy::Total => obs.globals.potential,
+                BrakingEnergy::OwnShare => own_share,
+            };
+            let k_bar = p.k_bar();
+            let mut n_i = DVec3::ZERO;
+            let mem = &mut state.memory;
+            mem.begin();
+            let mut each = |key: ObstacleKey, c: crate::geometry::Clearance| {
+                if is_active(v, &c, r) {
+                    let dist = c.dist.max(MIN_CLEARANCE);
+                    let a = mem.touch(key, dist, u_bar_now);
+                    let g = gamma(k_bar, a.u_bar, a.n0);
+                    b += braking_term(g, v, c.dir);
+                    n_i += g * c.dir;
+                    active += 1;
+                }
+            };
+            for &k in obs.nearby {
+                if let Some(o) = obs.obstacles.get(k as usize) {
+                    if let Some(c) = clearance(x, DVec3::from_array(o.center), o.radius, rr) {
+                        each(ObstacleKey::Static(k), c);
+                    }
+                }
+            }
+            for other in others(obs) {
+                if let Some(c) = clearance(x, DVec3::from_array(other.position), rr, rr) {
+                    each(ObstacleKey::Robot(other.id), c);
+                }
+            }
+            mem.finish();
+            sigma = active > 0;
+            if sigma {
+                let input = GyroInput {
+                    ut: ud,
+                    velocity: v,
+                    n_i,
+                    k_g: p.k_g,
+                    parallel_tol: p.parallel_tol,
+                    perturbation: p.perturbation,
+                };
+                let (g, case) = gyroscopic_force(&input, || state.random_unit());
+                ua = g;
+                gyro_case = Some(case);
+                uo = ua + b;
+            } else {
+                b = DVec3::ZERO;
+            }
+        }
+    }
+    let ud_norm = ud.length();
+    let delta = (ud_norm > DELTA_MIN_UD).then(|| (ud + uo).length() / ud_norm);
+    Command {
+        ud,
+        ua,
+        b,
+        uo,
+        gravity,
+        u: gravity + ud + uo,
+        sigma,
+        delta,
+        active,
+        gyro_case,
+    }
+}

@@ -1,0 +1,131 @@
+//! Parameters of the control laws, with their units.
+
+use serde::{Deserialize, Serialize};
+
+/// Which collision-avoidance action is added to the desired control.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Avoidance {
+    /// Gyroscopic force plus braking force, eqs (14)–(33).
+    Gyroscopic,
+    /// The artificial potential field baseline, eq (78).
+    Apf,
+    /// No avoidance: u = g + u_d.
+    None,
+}
+
+impl Avoidance {
+    /// The name used on the command line and in output files.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Avoidance::Gyroscopic => "gyroscopic",
+            Avoidance::Apf => "apf",
+            Avoidance::None => "none",
+        }
+    }
+
+    /// Parses a command-line name.
+    pub fn from_name(s: &str) -> Option<Self> {
+        match s {
+            "gyroscopic" => Some(Avoidance::Gyroscopic),
+            "apf" => Some(Avoidance::Apf),
+            "none" => Some(Avoidance::None),
+            _ => None,
+        }
+    }
+}
+
+/// Which energy Ū_i enters γ_ij of eq (48).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum BrakingEnergy {
+    /// As printed, eq (45): Ū_i = U^d(t₀), the whole swarm's desired potential.
+    Total,
+    /// Robot i's own share U^d_i(t₀) of eq (12). Theorem 2 only needs
+    /// E_i(t₀) ≤ K̄ + Ū_i, which this also satisfies; it brakes less hard.
+    OwnShare,
+}
+
+/// Gains and geometry of the control law. All fields in SI units.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct LawParams {
+    /// Robot mass m, kg (M = m·I for every model we ship).
+    pub mass: f64,
+    /// Rendezvous gain K_r of eq (77), N/m. Default 0.005.
+    pub k_r: f64,
+    /// Damping gain K_d of the desired control (−K_d x'), N·s/m. Default 0.4.
+    pub k_d: f64,
+    /// Whether the connectivity-maintenance term (75)–(76) is in u_d.
+    pub connectivity: bool,
+    /// Connectivity gain K_c (U_c = K_c coth(λ₂ − ε)), J. Default 0.01.
+    pub k_c: f64,
+    /// Communication radius R_s of eq (75), m; also the rendezvous
+    /// neighbourhood N_i of eq (77). Default 6.
+    pub comm_radius: f64,
+    /// Edge-weight threshold Δ of eq (75) at distance R_s. Default 0.01.
+    pub delta: f64,
+    /// Lower bound ε of λ₂ in eq (76). Default 0.01.
+    pub epsilon: f64,
+    /// Sensing radius R of eq (5) and of the APF set S_i, m. Default 0.5.
+    pub sensing_radius: f64,
+    /// Gyroscopic gain K_g of eq (25), N. Default 0.1.
+    pub k_g: f64,
+    /// Velocity bound v_max used for K̄ = ½ m v_max² of eq (47), m/s. Default 1.
+    pub v_max: f64,
+    /// Choice of Ū_i in eq (48).
+    pub braking_energy: BrakingEnergy,
+    /// APF gain K_p of eq (78), N/m². Default 0.1.
+    pub k_p: f64,
+    /// Robot bounding-sphere radius, m. Obstacles are grown by it, so n_ij
+    /// is the clearance between the robot's surface and the obstacle.
+    pub robot_radius: f64,
+    /// Relative size of the random perturbation ρ_i − u^t_i of eq (32)
+    /// (dimensionless, times ‖u^t_i‖). Default 1e-3.
+    pub perturbation: f64,
+    /// ‖ψ_i‖ at or below `parallel_tol · ‖u^t_i‖` counts as zero in eq (32)
+    /// (dimensionless). Default 1e-12.
+    pub parallel_tol: f64,
+    /// Floor of λ₂ − ε in eq (76) when discrete time pushes λ₂ below ε. Default 1e-3.
+    pub lambda_floor: f64,
+}
+
+impl Default for LawParams {
+    fn default() -> Self {
+        LawParams {
+            mass: 1.0,
+            k_r: 0.005,
+            k_d: 0.4,
+            connectivity: true,
+            k_c: 0.01,
+            comm_radius: 6.0,
+            delta: 0.01,
+            epsilon: 0.01,
+            sensing_radius: 0.5,
+            k_g: 0.1,
+            v_max: 1.0,
+            braking_energy: BrakingEnergy::Total,
+            k_p: 0.1,
+            robot_radius: 0.05,
+            perturbation: 1e-3,
+            parallel_tol: 1e-12,
+            lambda_floor: 1e-3,
+        }
+    }
+}
+
+impl LawParams {
+    /// ν² of eq (75), from exp(−R_s²/(2ν²)) = Δ, m².
+    pub fn nu2(&self) -> f64 {
+        self.comm_radius * self.comm_radius / (2.0 * (1.0 / self.delta).ln())
+    }
+
+    /// K̄ = ½ m v_max² of eq (47), J.
+    pub fn k_bar(&self) -> f64 {
+        0.5 * self.mass * self.v_max * self.v_max
+    }
+
+    /// R₀ = 0.1 R of eq (78), m.
+    pub fn r0(&self) -> f64 {
+        0.1 * self.sensing_radius
+    }
+}

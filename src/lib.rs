@@ -1,0 +1,1 @@
+//! Workspace root of gyroswarm: see README.md. The crates are `shared-types`, `robot-process` and `sim-process`.
