@@ -48,8 +48,11 @@ pub enum BrakingEnergy {
 
 /// Gains and geometry of the control law. All fields in SI units.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct LawParams {
-    /// Robot mass m, kg (M = m·I for every model we ship).
+    /// Robot mass m, kg (M = m·I for every model we ship). Not read from a
+    /// scenario's `[law]` table: it comes from `[dynamics]`.
+    #[serde(skip)]
     pub mass: f64,
     /// Rendezvous gain K_r of eq (77), N/m. Default 0.005.
     pub k_r: f64,

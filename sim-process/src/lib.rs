@@ -1,1 +1,20 @@
-//! sim
+//! gyroswarm's physics process: dynamics integration, the world, scenario
+//! files, metrics, the in-process run loop, Monte-Carlo studies and plots.
+//!
+//! The dynamics models themselves live in `robot_process::dynamics`
+//! (re-exported here), because the controller needs the same model for
+//! gravity compensation.
+
+pub mod cli;
+pub mod engine;
+pub mod metrics;
+pub mod montecarlo;
+pub mod physics;
+pub mod plots;
+pub mod scenario;
+pub mod series;
+pub mod summary;
+pub mod trace;
+pub mod world;
+
+pub use robot_process::dynamics;

@@ -1,0 +1,206 @@
+//! What a run measures: distortion δ (79), distances, collisions,
+//! convergence and settling (SPEC §1), total energy U^d + K.
+
+use crate::physics::State;
+use glam::DVec3;
+use robot_process::Command;
+use serde::Serialize;
+
+/// Running mean and standard deviation.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct Moments {
+    /// Number of samples.
+    pub count: u64,
+    /// Sum.
+    pub sum: f64,
+    /// Sum of squares.
+    pub sum_sq: f64,
+}
+
+impl Moments {
+    /// Adds a sample.
+    pub fn add(&mut self, v: f64) {
+        self.count += 1;
+        self.sum += v;
+        self.sum_sq += v * v;
+    }
+
+    /// Mean (`None` without samples).
+    pub fn mean(&self) -> Option<f64> {
+        (self.count > 0).then(|| self.sum / self.count as f64)
+    }
+
+    /// Population standard deviation (`None` without samples).
+    pub fn std(&self) -> Option<f64> {
+        self.mean().map(|m| (self.sum_sq / self.count as f64 - m * m).max(0.0).sqrt())
+    }
+}
+
+/// A contact between robot `robot` and obstacle `other` (static index, or
+/// `u32::MAX - id` for a robot).
+type Contact = (u32, u32);
+
+/// Accumulates a run's metrics tick by tick; allocation-free once the
+/// contact buffers have grown.
+#[derive(Debug, Clone)]
+pub struct Metrics {
+    /// Least robot–obstacle clearance seen, m.
+    pub min_robot_obstacle: f64,
+    /// Least robot–robot clearance seen, m.
+    pub min_robot_robot: f64,
+    /// Robot–obstacle contacts begun.
+    pub collisions_robot_obstacle: u64,
+    /// Robot–robot contacts begun.
+    pub collisions_robot_robot: u64,
+    /// δ over the samples so far.
+    pub delta: Moments,
+    conv_since: Option<(f64, Moments)>,
+    /// (time, δ up to then) at which rendezvous was reached.
+    pub converged_at: Option<(f64, Moments)>,
+    settle_since: Option<f64>,
+    /// Time at which the swarm settled.
+    pub settled_at: Option<f64>,
+    /// First total energy, J.
+    pub energy_first: Option<f64>,
+    /// Last total energy, J.
+    pub energy_last: f64,
+    /// Sum of the tick-to-tick rises of total energy, J.
+    pub energy_rise_total: f64,
+    /// Largest tick-to-tick rise, J.
+    pub energy_rise_max: f64,
+    /// Least λ₂ seen.
+    pub lambda2_min: f64,
+    contacts: Vec<Contact>,
+    contacts_next: Vec<Contact>,
+}
+
+impl Default for Metrics {
+    fn default() -> Self {
+        Metrics {
+            min_robot_obstacle: f64::INFINITY,
+            min_robot_robot: f64::INFINITY,
+            collisions_robot_obstacle: 0,
+            collisions_robot_robot: 0,
+            delta: Moments::default(),
+            conv_since: None,
+            converged_at: None,
+            settle_since: None,
+            settled_at: None,
+            energy_first: None,
+            energy_last: 0.0,
+            energy_rise_total: 0.0,
+            energy_rise_max: 0.0,
+            lambda2_min: f64::INFINITY,
+            contacts: Vec::with_capacity(16),
+            contacts_next: Vec::with_capacity(16),
+        }
+    }
+}
+
+/// The clearances of one state.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Distances {
+    /// Least robot–obstacle clearance, m.
+    pub robot_obstacle: f64,
+    /// Least robot–robot clearance, m.
+    pub robot_robot: f64,
+    /// New contacts begun (robot–obstacle, robot–robot).
+    pub new_collisions: (u64, u64),
+}
+
+impl Metrics {
+    /// Distances and collisions of a state.
+    pub fn observe_state(&mut self, states: &[State], obstacles: &[shared_types::Obstacle], r_robot: f64) -> Distances {
+        let mut ro = f64::INFINITY;
+        let mut rr = f64::INFINITY;
+        self.contacts_next.clear();
+        for (i, s) in states.iter().enumerate() {
+            for (k, o) in obstacles.iter().enumerate() {
+                let c = DVec3::from_array(o.center).distance(s.x) - o.radius - r_robot;
+                ro = ro.min(c);
+                if c < 0.0 {
+                    self.contacts_next.push((i as u32, k as u32));
+                }
+            }
+            for (j, t) in states.iter().enumerate().skip(i + 1) {
+                let c = s.x.distance(t.x) - 2.0 * r_robot;
+                rr = rr.min(c);
+                if c < 0.0 {
+                    self.contacts_next.push((i as u32, u32::MAX - j as u32));
+                }
+            }
+        }
+        self.contacts_next.sort_unstable();
+        let mut new = (0, 0);
+        for c in &self.contacts_next {
+            if self.contacts.binary_search(c).is_err() {
+                if c.1 > u32::MAX / 2 {
+                    new.1 += 1;
+                } else {
+                    new.0 += 1;
+                }
+            }
+        }
+        std::mem::swap(&mut self.contacts, &mut self.contacts_next);
+        self.collisions_robot_obstacle += new.0;
+        self.collisions_robot_robot += new.1;
+        self.min_robot_obstacle = self.min_robot_obstacle.min(ro);
+        self.min_robot_robot = self.min_robot_robot.min(rr);
+        Distances {
+            robot_obstacle: ro,
+            robot_robot: rr,
+            new_collisions: new,
+        }
+    }
+
+    /// Convergence and settling of the state at time `t`, then δ of the
+    /// commands computed from it (so the δ average stops where the
+    /// convergence window begins).
+    pub fn observe_tick(&mut self, t: f64, states: &[State], cmds: &[Command], c: &crate::scenario::Convergence) {
+        let n = states.len().max(1) as f64;
+        let centroid = states.iter().fold(DVec3::ZERO, |a, s| a + s.x) / n;
+        let within = states.iter().all(|s| s.x.distance(centroid) <= c.converge_radius);
+        let slow = states.iter().all(|s| s.v.length() < c.converge_speed);
+        if within {
+            let since = *self.conv_since.get_or_insert((t, self.delta));
+            if self.converged_at.is_none() && t - since.0 >= c.converge_hold {
+                self.converged_at = Some(since);
+            }
+        } else {
+            self.conv_since = None;
+        }
+        if within && slow {
+            let since = *self.settle_since.get_or_insert(t);
+            if self.settled_at.is_none() && t - since >= c.converge_hold {
+                self.settled_at = Some(since);
+            }
+        } else {
+            self.settle_since = None;
+        }
+        for cmd in cmds {
+            if let Some(d) = cmd.delta {
+                self.delta.add(d);
+            }
+        }
+    }
+
+    /// Total energy at a tick.
+    pub fn observe_energy(&mut self, e: f64) {
+        match self.energy_first {
+            None => self.energy_first = Some(e),
+            Some(_) => {
+                let rise = e - self.energy_last;
+                if rise > 0.0 {
+                    self.energy_rise_total += rise;
+                    self.energy_rise_max = self.energy_rise_max.max(rise);
+                }
+            }
+        }
+        self.energy_last = e;
+    }
+
+    /// δ of the run: until convergence, or over the whole run.
+    pub fn distortion(&self) -> Moments {
+        self.converged_at.map(|(_, m)| m).unwrap_or(self.delta)
+    }
+}

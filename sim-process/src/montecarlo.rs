@@ -1,0 +1,208 @@
+//! Monte-Carlo studies (Table 1) and sweeps over a scenario key.
+
+use crate::engine::{NoSink, Simulation};
+use crate::scenario::Scenario;
+use crate::summary::RunSummary;
+use crate::world::WorldError;
+use rayon::prelude::*;
+use robot_process::Avoidance;
+use serde::Serialize;
+
+/// The paper's Table 1: (strategy, δ mean, δ std).
+pub const PAPER_TABLE1: [(&str, f64, f64); 2] = [("gyroscopic", 1.0851, 0.1020), ("apf", 1.3650, 0.4184)];
+
+/// One strategy's row of the study.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct StrategyStats {
+    /// Runs done.
+    pub runs: usize,
+    /// Mean over runs of each run's δ (runs without a δ are left out).
+    pub distortion_mean: Option<f64>,
+    /// Sample standard deviation over runs of each run's δ.
+    pub distortion_std: Option<f64>,
+    /// Runs that reached rendezvous.
+    pub converged_runs: usize,
+    /// Runs that also settled.
+    pub settled_runs: usize,
+    /// Runs with at least one collision.
+    pub collision_runs: usize,
+    /// Least clearance (robot–obstacle or robot–robot) over all runs, m.
+    pub min_distance_m: Option<f64>,
+    /// Least robot–obstacle clearance over all runs, m.
+    pub min_robot_obstacle_m: Option<f64>,
+    /// Least robot–robot clearance over all runs, m.
+    pub min_robot_robot_m: Option<f64>,
+    /// Median convergence time of the converged runs, s.
+    pub median_convergence_time_s: Option<f64>,
+}
+
+/// `montecarlo.json`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Study {
+    /// Scenario name.
+    pub scenario: String,
+    /// Runs per strategy.
+    pub runs: usize,
+    /// Seed of run 0 (run r uses seed + r).
+    pub seed: u64,
+    /// Strategy name → its row.
+    pub strategies: std::collections::BTreeMap<String, StrategyStats>,
+    /// Every run's summary.
+    pub per_run: Vec<RunSummary>,
+}
+
+fn median(mut v: Vec<f64>) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    Some(if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) })
+}
+
+fn min_of(v: impl Iterator<Item = Option<f64>>) -> Option<f64> {
+    v.flatten().reduce(f64::min)
+}
+
+/// Aggregates one strategy's runs.
+pub fn stats(runs: &[&RunSummary]) -> StrategyStats {
+    let d: Vec<f64> = runs.iter().filter_map(|r| r.distortion.mean).collect();
+    let mean = (!d.is_empty()).then(|| d.iter().sum::<f64>() / d.len() as f64);
+    let std = mean.map(|m| {
+        if d.len() < 2 {
+            0.0
+        } else {
+            (d.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (d.len() - 1) as f64).sqrt()
+        }
+    });
+    StrategyStats {
+        runs: runs.len(),
+        distortion_mean: mean,
+        distortion_std: std,
+        converged_runs: runs.iter().filter(|r| r.converged).count(),
+        settled_runs: runs.iter().filter(|r| r.settled).count(),
+        collision_runs: runs.iter().filter(|r| r.collisions > 0).count(),
+        min_distance_m: min_of(runs.iter().map(|r| r.min_distance_m())),
+        min_robot_obstacle_m: min_of(runs.iter().map(|r| r.min_robot_obstacle_distance_m)),
+        min_robot_robot_m: min_of(runs.iter().map(|r| r.min_robot_robot_distance_m)),
+        median_convergence_time_s: median(runs.iter().filter_map(|r| r.convergence_time_s).collect()),
+    }
+}
+
+/// Runs `runs` seeded runs of each strategy (seeds `scn.seed + r`, the same
+/// worlds for every strategy) on all cores; `progress` is called after
+/// each run.
+pub fn study(
+    scn: &Scenario,
+    strategies: &[Avoidance],
+    runs: usize,
+    progress: &(dyn Fn() + Sync),
+) -> Result<Study, WorldError> {
+    let jobs: Vec<(Avoidance, u64)> = strategies
+        .iter()
+        .flat_map(|&a| (0..runs as u64).map(move |r| (a, r)))
+        .collect();
+    let results: Result<Vec<RunSummary>, WorldError> = jobs
+        .par_iter()
+        .map(|&(a, r)| {
+            let mut s = scn.clone();
+            s.avoidance = a;
+            let seed = scn.seed.wrapping_add(r);
+            let sim = Simulation::new(&s, seed)?;
+            let summary = sim.run(&mut NoSink);
+            progress();
+            Ok(summary)
+        })
+        .collect();
+    let per_run = results?;
+    let mut strategies_out = std::collections::BTreeMap::new();
+    for &a in strategies {
+        let rows: Vec<&RunSummary> = per_run.iter().filter(|r| r.avoidance == a.name()).collect();
+        strategies_out.insert(a.name().to_string(), stats(&rows));
+    }
+    Ok(Study {
+        scenario: scn.name.clone(),
+        runs,
+        seed: scn.seed,
+        strategies: strategies_out,
+        per_run,
+    })
+}
+
+fn fmt(v: Option<f64>, digits: usize) -> String {
+    v.map(|x| format!("{x:.digits$}")).unwrap_or_else(|| "–".to_string())
+}
+
+/// `table.md`: Table 1 with both laws beside the paper's rows.
+pub fn table_md(study: &Study) -> String {
+    let mut s = format!(
+        "# Table 1 — distortion over {} runs (scenario `{}`, seeds {}..{})\n\n",
+        study.runs,
+        study.scenario,
+        study.seed,
+        study.seed + study.runs as u64 - 1
+    );
+    s.push_str(
+        "| strategy | δ mean | δ std | paper δ mean | paper δ std | converged | settled | collision runs | min robot–obstacle (m) | min robot–robot (m) | median convergence (s) |\n",
+    );
+    s.push_str("|---|---|---|---|---|---|---|---|---|---|---|\n");
+    for (name, st) in &study.strategies {
+        let paper = PAPER_TABLE1.iter().find(|p| p.0 == name);
+        s.push_str(&format!(
+            "| {name} | {} | {} | {} | {} | {}/{} | {}/{} | {} | {} | {} | {} |\n",
+            fmt(st.distortion_mean, 4),
+            fmt(st.distortion_std, 4),
+            paper.map(|p| format!("{:.4}", p.1)).unwrap_or_else(|| "–".into()),
+            paper.map(|p| format!("{:.4}", p.2)).unwrap_or_else(|| "–".into()),
+            st.converged_runs,
+            st.runs,
+            st.settled_runs,
+            st.runs,
+            st.collision_runs,
+            fmt(st.min_robot_obstacle_m, 4),
+            fmt(st.min_robot_robot_m, 4),
+            fmt(st.median_convergence_time_s, 1),
+        ));
+    }
+    s.push_str(
+        "\nδ: each run's mean of ‖u_d + u_o‖/‖u_d‖ over robots and ticks until rendezvous (or the end), \
+         then mean and sample standard deviation over runs. Distances are surface to surface.\n",
+    );
+    s
+}
+
+/// One value of a sweep.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SweepEntry {
+    /// The swept key.
+    pub key: String,
+    /// Its value.
+    pub value: f64,
+    /// Strategy name → its row.
+    pub strategies: std::collections::BTreeMap<String, StrategyStats>,
+}
+
+/// `sweep.md`.
+pub fn sweep_md(entries: &[SweepEntry], runs: usize) -> String {
+    let mut s = format!("# Sweep ({runs} runs per strategy and value, the same worlds for every strategy)\n\n");
+    s.push_str("| key | value | strategy | δ mean | δ std | converged | settled | collision runs | min distance (m) |\n");
+    s.push_str("|---|---|---|---|---|---|---|---|---|\n");
+    for e in entries {
+        for (name, st) in &e.strategies {
+            s.push_str(&format!(
+                "| {} | {} | {name} | {} | {} | {}/{} | {}/{} | {} | {} |\n",
+                e.key,
+                e.value,
+                fmt(st.distortion_mean, 3),
+                fmt(st.distortion_std, 3),
+                st.converged_runs,
+                st.runs,
+                st.settled_runs,
+                st.runs,
+                st.collision_runs,
+                fmt(st.min_distance_m, 3),
+            ));
+        }
+    }
+    s
+}

@@ -1,0 +1,299 @@
+//! SVG plots like the paper's Figures 1–5, plus energy and sweep plots.
+
+use crate::series::Series;
+use glam::DVec3;
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use shared_types::Obstacle;
+use std::path::Path;
+
+/// A plot could not be written.
+#[derive(Debug, thiserror::Error)]
+#[error("{path}: cannot draw plot: {message}")]
+pub struct PlotError {
+    /// The file.
+    pub path: String,
+    /// What plotters said.
+    pub message: String,
+}
+
+fn err(path: &Path) -> impl Fn(String) -> PlotError + '_ {
+    move |message| PlotError {
+        path: path.display().to_string(),
+        message,
+    }
+}
+
+const COLORS: [RGBColor; 8] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(255, 127, 14),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(23, 190, 207),
+];
+
+/// One law's run to draw.
+pub struct RunPlot<'a> {
+    /// Legend label (the law).
+    pub label: &'a str,
+    /// Its series.
+    pub series: &'a Series,
+}
+
+fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for v in values.filter(|v| v.is_finite()) {
+        lo = lo.min(v);
+        hi = hi.max(v);
+    }
+    if !lo.is_finite() {
+        return (0.0, 1.0);
+    }
+    if hi - lo < 1e-12 {
+        return (lo - 0.5, hi + 0.5);
+    }
+    let pad = 0.05 * (hi - lo);
+    (lo - pad, hi + pad)
+}
+
+/// Keeps at most ~`max` points of a series for drawing.
+fn thin<'a>(t: &'a [f64], y: impl Fn(usize) -> f64 + 'a, max: usize) -> impl Iterator<Item = (f64, f64)> + 'a {
+    let stride = (t.len() / max.max(1)).max(1);
+    (0..t.len())
+        .step_by(stride)
+        .map(move |i| (t[i], y(i)))
+        .filter(|p| p.1.is_finite())
+}
+
+/// Figure 1: trajectories in the three projections, one row per law, start
+/// (cross) and end (filled circle) marked, obstacles in green.
+pub fn trajectories(path: &Path, obstacles: &[Obstacle], runs: &[RunPlot]) -> Result<(), PlotError> {
+    let e = err(path);
+    let root = SVGBackend::new(path, (1200, 400 * runs.len().max(1) as u32)).into_drawing_area();
+    root.fill(&WHITE).map_err(|x| e(x.to_string()))?;
+    let rows = root.split_evenly((runs.len().max(1), 3));
+    let all = runs
+        .iter()
+        .flat_map(|r| r.series.paths.iter().flatten().copied())
+        .chain(obstacles.iter().map(|o| DVec3::from_array(o.center)));
+    let (lo, hi) = all.fold((DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY)), |(l, h), p| {
+        (l.min(p), h.max(p))
+    });
+    let axes = [(0usize, 1usize, "x", "y"), (0, 2, "x", "z"), (1, 2, "y", "z")];
+    for (ri, run) in runs.iter().enumerate() {
+        for (ci, &(a, b, an, bn)) in axes.iter().enumerate() {
+            let area = &rows[ri * 3 + ci];
+            let mut chart = ChartBuilder::on(area)
+                .caption(format!("{}: {an}-{bn}", run.label), ("sans-serif", 18))
+                .margin(8)
+                .x_label_area_size(30)
+                .y_label_area_size(40)
+                .build_cartesian_2d(lo[a] - 0.5..hi[a] + 0.5, lo[b] - 0.5..hi[b] + 0.5)
+                .map_err(|x| e(x.to_string()))?;
+            chart
+                .configure_mesh()
+                .x_desc(format!("{an} (m)"))
+                .y_desc(format!("{bn} (m)"))
+                .draw()
+                .map_err(|x| e(x.to_string()))?;
+            chart
+                .draw_series(
+                    obstacles
+                        .iter()
+                        .map(|o| Circle::new((o.center[a], o.center[b]), 2, GREEN.mix(0.6).filled())),
+                )
+                .map_err(|x| e(x.to_string()))?;
+            for (i, p) in run.series.paths.iter().enumerate() {
+                let c = COLORS[i % COLORS.len()];
+                chart
+                    .draw_series(LineSeries::new(p.iter().map(|q| (q[a], q[b])), c.stroke_width(2)))
+                    .map_err(|x| e(x.to_string()))?;
+                if let (Some(s), Some(f)) = (p.first(), p.last()) {
+                    chart
+                        .draw_series([Cross::new((s[a], s[b]), 6, c.stroke_width(2))])
+                        .map_err(|x| e(x.to_string()))?;
+                    chart
+                        .draw_series([Circle::new((f[a], f[b]), 5, c.filled())])
+                        .map_err(|x| e(x.to_string()))?;
+                }
+            }
+        }
+    }
+    root.present().map_err(|x| e(x.to_string()))
+}
+
+/// A time plot of one quantity for each law (Figures 2 and 5, energy).
+pub fn over_time(
+    path: &Path,
+    title: &str,
+    y_desc: &str,
+    runs: &[RunPlot],
+    pick: fn(&Series, usize) -> f64,
+) -> Result<(), PlotError> {
+    let e = err(path);
+    let root = SVGBackend::new(path, (900, 500)).into_drawing_area();
+    root.fill(&WHITE).map_err(|x| e(x.to_string()))?;
+    let t_max = runs
+        .iter()
+        .filter_map(|r| r.series.t.last().copied())
+        .fold(1e-9, f64::max);
+    let (y0, y1) = range(runs.iter().flat_map(|r| (0..r.series.t.len()).map(|i| pick(r.series, i))));
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 20))
+        .margin(12)
+        .x_label_area_size(35)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0.0..t_max, y0..y1)
+        .map_err(|x| e(x.to_string()))?;
+    chart
+        .configure_mesh()
+        .x_desc("t (s)")
+        .y_desc(y_desc)
+        .draw()
+        .map_err(|x| e(x.to_string()))?;
+    for (i, r) in runs.iter().enumerate() {
+        let c = COLORS[i % COLORS.len()];
+        let s = r.series;
+        chart
+            .draw_series(LineSeries::new(thin(&s.t, |k| pick(s, k), 3000), c.stroke_width(2)))
+            .map_err(|x| e(x.to_string()))?
+            .label(r.label)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|x| e(x.to_string()))?;
+    root.present().map_err(|x| e(x.to_string()))
+}
+
+/// Figures 3–4: per-axis maximum over robots of the avoidance action's
+/// amplitude, one panel per law, on a shared scale.
+pub fn control_amplitude(path: &Path, runs: &[RunPlot]) -> Result<(), PlotError> {
+    let e = err(path);
+    let root = SVGBackend::new(path, (900, 350 * runs.len().max(1) as u32)).into_drawing_area();
+    root.fill(&WHITE).map_err(|x| e(x.to_string()))?;
+    let panels = root.split_evenly((runs.len().max(1), 1));
+    let t_max = runs
+        .iter()
+        .filter_map(|r| r.series.t.last().copied())
+        .fold(1e-9, f64::max);
+    let (_, y1) = range(runs.iter().flat_map(|r| r.series.uo_max.iter().flatten().copied()));
+    for (panel, r) in panels.iter().zip(runs) {
+        draw_axes_panel(panel, r, t_max, y1).map_err(&e)?;
+    }
+    root.present().map_err(|x| e(x.to_string()))
+}
+
+fn draw_axes_panel(panel: &DrawingArea<SVGBackend, Shift>, r: &RunPlot, t_max: f64, y1: f64) -> Result<(), String> {
+    let mut chart = ChartBuilder::on(panel)
+        .caption(format!("{}: max over robots of |u_o| per axis", r.label), ("sans-serif", 18))
+        .margin(10)
+        .x_label_area_size(35)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0.0..t_max, 0.0..y1.max(1e-9))
+        .map_err(|x| x.to_string())?;
+    chart
+        .configure_mesh()
+        .x_desc("t (s)")
+        .y_desc("N")
+        .draw()
+        .map_err(|x| x.to_string())?;
+    let s = r.series;
+    for (axis, name) in ["x", "y", "z"].iter().enumerate() {
+        let c = COLORS[axis];
+        chart
+            .draw_series(LineSeries::new(thin(&s.t, |k| s.uo_max[k][axis], 3000), c.stroke_width(1)))
+            .map_err(|x| x.to_string())?
+            .label(*name)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|x| x.to_string())?;
+    Ok(())
+}
+
+/// One curve of an x–y plot.
+pub struct Curve<'a> {
+    /// Legend label.
+    pub label: &'a str,
+    /// Points.
+    pub points: Vec<(f64, f64)>,
+}
+
+/// Panels of x–y curves sharing an x axis (the sweep plot).
+pub fn xy_panels(path: &Path, title: &str, x_desc: &str, panels: &[(&str, Vec<Curve>)]) -> Result<(), PlotError> {
+    let e = err(path);
+    let root = SVGBackend::new(path, (900, 300 * panels.len().max(1) as u32)).into_drawing_area();
+    root.fill(&WHITE).map_err(|x| e(x.to_string()))?;
+    let root = root
+        .titled(title, ("sans-serif", 20))
+        .map_err(|x| e(x.to_string()))?;
+    let areas = root.split_evenly((panels.len().max(1), 1));
+    for (area, (y_desc, curves)) in areas.iter().zip(panels) {
+        let (x0, x1) = range(curves.iter().flat_map(|c| c.points.iter().map(|p| p.0)));
+        let (y0, y1) = range(curves.iter().flat_map(|c| c.points.iter().map(|p| p.1)));
+        let mut chart = ChartBuilder::on(area)
+            .margin(10)
+            .x_label_area_size(35)
+            .y_label_area_size(60)
+            .build_cartesian_2d(x0..x1, y0..y1)
+            .map_err(|x| e(x.to_string()))?;
+        chart
+            .configure_mesh()
+            .x_desc(x_desc)
+            .y_desc(*y_desc)
+            .draw()
+            .map_err(|x| e(x.to_string()))?;
+        for (i, c) in curves.iter().enumerate() {
+            let col = COLORS[i % COLORS.len()];
+            chart
+                .draw_series(LineSeries::new(c.points.iter().copied(), col.stroke_width(2)))
+                .map_err(|x| e(x.to_string()))?
+                .label(c.label)
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2)));
+            chart
+                .draw_series(c.points.iter().map(|&p| Circle::new(p, 4, col.filled())))
+                .map_err(|x| e(x.to_string()))?;
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .draw()
+            .map_err(|x| e(x.to_string()))?;
+    }
+    root.present().map_err(|x| e(x.to_string()))
+}
+
+/// Writes the figures of one or more runs of the same world into `dir`:
+/// `trajectories.svg`, `distortion.svg`, `control_amplitude.svg`,
+/// `min_distance.svg`, `energy.svg`.
+pub fn figures(dir: &Path, obstacles: &[Obstacle], runs: &[RunPlot]) -> Result<(), PlotError> {
+    trajectories(&dir.join("trajectories.svg"), obstacles, runs)?;
+    over_time(
+        &dir.join("distortion.svg"),
+        "Distortion index δ = |u_d + u_o| / |u_d| (mean over robots)",
+        "δ",
+        runs,
+        |s, i| s.delta[i],
+    )?;
+    control_amplitude(&dir.join("control_amplitude.svg"), runs)?;
+    over_time(
+        &dir.join("min_distance.svg"),
+        "Minimum robot–obstacle distance (surface to surface)",
+        "m",
+        runs,
+        |s, i| s.min_robot_obstacle[i],
+    )?;
+    over_time(&dir.join("energy.svg"), "Total energy U_d + K", "J", runs, |s, i| s.energy[i])
+}

@@ -1,0 +1,161 @@
+//! `summary.json` of one run (SPEC §4).
+
+use crate::metrics::Metrics;
+use crate::scenario::Scenario;
+use serde::Serialize;
+
+/// Mean and standard deviation of δ.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Distortion {
+    /// Mean δ over robots and ticks until convergence (or the end); null
+    /// when ‖u_d‖ was never above 1e-9.
+    pub mean: Option<f64>,
+    /// Its standard deviation over those samples.
+    pub std: Option<f64>,
+    /// Number of (robot, tick) samples.
+    pub samples: u64,
+}
+
+/// Total energy U^d + K over the run.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Energy {
+    /// At tick 0, J.
+    pub initial_j: f64,
+    /// At the last tick, J.
+    pub final_j: f64,
+    /// Sum of the tick-to-tick rises (the held law's discretization), J.
+    pub rise_total_j: f64,
+    /// Largest tick-to-tick rise, J.
+    pub rise_max_j: f64,
+}
+
+/// Fault counters (SPEC §4); all zero until fault injection exists.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct Faults {
+    /// State samples dropped.
+    pub state_dropped: u64,
+    /// State samples delayed.
+    pub state_delayed: u64,
+    /// Commands dropped.
+    pub commands_dropped: u64,
+    /// Commands rejected by validation.
+    pub commands_rejected: u64,
+    /// Robots whose process died.
+    pub robots_lost: u64,
+    /// Robot processes restarted.
+    pub robots_restarted: u64,
+}
+
+/// One run's results, SI units.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RunSummary {
+    /// Scenario name.
+    pub scenario: String,
+    /// Seed.
+    pub seed: u64,
+    /// Avoidance law.
+    pub avoidance: String,
+    /// Where the law ran.
+    pub controllers: String,
+    /// Dynamics model.
+    pub dynamics: String,
+    /// N.
+    pub robots: usize,
+    /// Static obstacles (random points, placed points and spheres).
+    pub obstacles: usize,
+    /// Ticks run.
+    pub ticks: u64,
+    /// Simulated time, s.
+    pub sim_time_s: f64,
+    /// Rendezvous reached (SPEC §1).
+    pub converged: bool,
+    /// Start of the convergence window, s.
+    pub convergence_time_s: Option<f64>,
+    /// Converged and every speed below `converge_speed` for the hold time.
+    pub settled: bool,
+    /// Start of the settling window, s.
+    pub settle_time_s: Option<f64>,
+    /// Largest speed at the end, m/s.
+    pub final_max_speed_m_s: f64,
+    /// Contacts begun (robot–obstacle + robot–robot).
+    pub collisions: u64,
+    /// Robot–obstacle contacts begun.
+    pub collisions_robot_obstacle: u64,
+    /// Robot–robot contacts begun.
+    pub collisions_robot_robot: u64,
+    /// Least surface-to-surface robot–obstacle distance, m.
+    pub min_robot_obstacle_distance_m: Option<f64>,
+    /// Least surface-to-surface robot–robot distance, m.
+    pub min_robot_robot_distance_m: Option<f64>,
+    /// δ of eq (79).
+    pub distortion: Distortion,
+    /// U^d + K.
+    pub energy: Energy,
+    /// Least λ₂ seen.
+    pub lambda2_min: Option<f64>,
+    /// The run stopped at its first collision (`--fail-on-collision`).
+    pub stopped_on_collision: bool,
+    /// Fault counters.
+    pub faults: Faults,
+}
+
+fn finite(v: f64) -> Option<f64> {
+    v.is_finite().then_some(v)
+}
+
+impl RunSummary {
+    /// Builds the summary from a run's metrics.
+    pub fn from_metrics(
+        scn: &Scenario,
+        seed: u64,
+        ticks: u64,
+        m: &Metrics,
+        final_max_speed: f64,
+        stopped_on_collision: bool,
+    ) -> Self {
+        let d = m.distortion();
+        RunSummary {
+            scenario: scn.name.clone(),
+            seed,
+            avoidance: scn.avoidance.name().to_string(),
+            controllers: scn.controllers.name().to_string(),
+            dynamics: scn.dynamics.name().to_string(),
+            robots: scn.robots,
+            obstacles: scn.obstacles + scn.points.len() + scn.spheres.len(),
+            ticks,
+            sim_time_s: ticks as f64 * scn.dt,
+            converged: m.converged_at.is_some(),
+            convergence_time_s: m.converged_at.map(|c| c.0),
+            settled: m.settled_at.is_some(),
+            settle_time_s: m.settled_at,
+            final_max_speed_m_s: final_max_speed,
+            collisions: m.collisions_robot_obstacle + m.collisions_robot_robot,
+            collisions_robot_obstacle: m.collisions_robot_obstacle,
+            collisions_robot_robot: m.collisions_robot_robot,
+            min_robot_obstacle_distance_m: finite(m.min_robot_obstacle),
+            min_robot_robot_distance_m: finite(m.min_robot_robot),
+            distortion: Distortion {
+                mean: d.mean(),
+                std: d.std(),
+                samples: d.count,
+            },
+            energy: Energy {
+                initial_j: m.energy_first.unwrap_or(0.0),
+                final_j: m.energy_last,
+                rise_total_j: m.energy_rise_total,
+                rise_max_j: m.energy_rise_max,
+            },
+            lambda2_min: finite(m.lambda2_min),
+            stopped_on_collision,
+            faults: Faults::default(),
+        }
+    }
+
+    /// Least clearance of either kind, m.
+    pub fn min_distance_m(&self) -> Option<f64> {
+        match (self.min_robot_obstacle_distance_m, self.min_robot_robot_distance_m) {
+            (Some(a), Some(b)) => Some(a.min(b)),
+            (a, b) => a.or(b),
+        }
+    }
+}
