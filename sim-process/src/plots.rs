@@ -126,12 +126,14 @@ pub fn trajectories(path: &Path, obstacles: &[Obstacle], runs: &[RunPlot]) -> Re
 }
 
 /// A time plot of one quantity for each law (Figures 2 and 5, energy).
+/// With `log_y` the axis is logarithmic (values are clamped to ≥ 1e-3).
 pub fn over_time(
     path: &Path,
     title: &str,
     y_desc: &str,
     runs: &[RunPlot],
     pick: fn(&Series, usize) -> f64,
+    log_y: bool,
 ) -> Result<(), PlotError> {
     let e = err(path);
     let root = SVGBackend::new(path, (900, 500)).into_drawing_area();
@@ -141,6 +143,42 @@ pub fn over_time(
         .filter_map(|r| r.series.t.last().copied())
         .fold(1e-9, f64::max);
     let (y0, y1) = range(runs.iter().flat_map(|r| (0..r.series.t.len()).map(|i| pick(r.series, i))));
+    if log_y {
+        let lo = y0.max(1e-3) * 0.8;
+        let hi = (y1 * 1.25).max(lo * 10.0);
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 20))
+            .margin(12)
+            .x_label_area_size(35)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.0..t_max, (lo..hi).log_scale())
+            .map_err(|x| e(x.to_string()))?;
+        chart
+            .configure_mesh()
+            .x_desc("t (s)")
+            .y_desc(y_desc)
+            .draw()
+            .map_err(|x| e(x.to_string()))?;
+        for (i, r) in runs.iter().enumerate() {
+            let c = COLORS[i % COLORS.len()];
+            let s = r.series;
+            chart
+                .draw_series(LineSeries::new(
+                    thin(&s.t, |k| pick(s, k).max(lo), 3000),
+                    c.stroke_width(1),
+                ))
+                .map_err(|x| e(x.to_string()))?
+                .label(r.label)
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .draw()
+            .map_err(|x| e(x.to_string()))?;
+        return root.present().map_err(|x| e(x.to_string()));
+    }
     let mut chart = ChartBuilder::on(&root)
         .caption(title, ("sans-serif", 20))
         .margin(12)
@@ -173,7 +211,7 @@ pub fn over_time(
 }
 
 /// Figures 3–4: per-axis maximum over robots of the avoidance action's
-/// amplitude, one panel per law, on a shared scale.
+/// amplitude, one panel per law, each on its own scale.
 pub fn control_amplitude(path: &Path, runs: &[RunPlot]) -> Result<(), PlotError> {
     let e = err(path);
     let root = SVGBackend::new(path, (900, 350 * runs.len().max(1) as u32)).into_drawing_area();
@@ -183,8 +221,8 @@ pub fn control_amplitude(path: &Path, runs: &[RunPlot]) -> Result<(), PlotError>
         .iter()
         .filter_map(|r| r.series.t.last().copied())
         .fold(1e-9, f64::max);
-    let (_, y1) = range(runs.iter().flat_map(|r| r.series.uo_max.iter().flatten().copied()));
     for (panel, r) in panels.iter().zip(runs) {
+        let (_, y1) = range(r.series.uo_max.iter().flatten().copied());
         draw_axes_panel(panel, r, t_max, y1).map_err(&e)?;
     }
     root.present().map_err(|x| e(x.to_string()))
@@ -283,9 +321,10 @@ pub fn figures(dir: &Path, obstacles: &[Obstacle], runs: &[RunPlot]) -> Result<(
     over_time(
         &dir.join("distortion.svg"),
         "Distortion index δ = |u_d + u_o| / |u_d| (mean over robots)",
-        "δ",
+        "δ (log scale)",
         runs,
         |s, i| s.delta[i],
+        true,
     )?;
     control_amplitude(&dir.join("control_amplitude.svg"), runs)?;
     over_time(
@@ -294,6 +333,7 @@ pub fn figures(dir: &Path, obstacles: &[Obstacle], runs: &[RunPlot]) -> Result<(
         "m",
         runs,
         |s, i| s.min_robot_obstacle[i],
+        false,
     )?;
-    over_time(&dir.join("energy.svg"), "Total energy U_d + K", "J", runs, |s, i| s.energy[i])
+    over_time(&dir.join("energy.svg"), "Total energy U_d + K", "J", runs, |s, i| s.energy[i], false)
 }
