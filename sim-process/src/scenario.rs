@@ -122,7 +122,7 @@ pub struct Scenario {
 #[derive(Debug, thiserror::Error)]
 pub enum ScenarioError {
     /// The file could not be read.
-    #[error("{path}: cannot read: {source}")]
+    #[error("{path}: cannot read")]
     Read {
         /// The file.
         path: PathBuf,
@@ -310,6 +310,25 @@ fn line_of(text: &str, offset: usize) -> usize {
         .unwrap_or(0)
 }
 
+/// The dotted key written on 1-based `line` of `text` (its table header
+/// included), when that line is a `key = value` line.
+fn key_at(text: &str, line: usize) -> Option<String> {
+    let lines: Vec<&str> = text.lines().collect();
+    let here = lines.get(line.checked_sub(1)?)?;
+    let (key, _) = here.split_once('=')?;
+    let key = key.trim();
+    let table = lines[..line - 1]
+        .iter()
+        .rev()
+        .map(|l| l.trim())
+        .find(|l| l.starts_with('['))
+        .map(|l| l.trim_matches(|c| c == '[' || c == ']').trim().to_string());
+    Some(match table {
+        Some(t) if !t.is_empty() => format!("{t}.{key}"),
+        _ => key.to_string(),
+    })
+}
+
 /// Reads and parses a scenario file, applies `sets` (dotted or unique bare
 /// keys with numeric values, as `--sweep` uses them), and validates it.
 pub fn load(path: &Path, sets: &[(String, f64)]) -> Result<Scenario, ScenarioError> {
@@ -322,10 +341,18 @@ pub fn load(path: &Path, sets: &[(String, f64)]) -> Result<Scenario, ScenarioErr
 
 /// [`load`] on text already read.
 pub fn parse(path: &Path, text: &str, sets: &[(String, f64)]) -> Result<Scenario, ScenarioError> {
-    let parse_err = |e: toml::de::Error| ScenarioError::Parse {
-        path: path.to_path_buf(),
-        line: e.span().map(|s| line_of(text, s.start)).unwrap_or(0),
-        message: e.message().replace('\n', " ").trim().to_string(),
+    let parse_err = |e: toml::de::Error| {
+        let line = e.span().map(|s| line_of(text, s.start)).unwrap_or(0);
+        let message = e.message().replace('\n', " ").trim().to_string();
+        let message = match key_at(text, line) {
+            Some(k) if !message.contains(&k) => format!("key `{k}`: {message}"),
+            _ => message,
+        };
+        ScenarioError::Parse {
+            path: path.to_path_buf(),
+            line,
+            message,
+        }
     };
     let mut scn: Scenario = toml::from_str(text).map_err(parse_err)?;
     if !sets.is_empty() {

@@ -1,0 +1,73 @@
+//! Proves that bad input exits 2 with one line naming the file, the key and
+//! the reason, and never panics.
+
+mod common;
+use common::{scenario_path, sim_process};
+use std::time::Duration;
+
+const T: Duration = Duration::from_secs(60);
+
+fn bad_file(dir: &tempfile::TempDir, from: &str, to: &str) -> String {
+    let text = std::fs::read_to_string(scenario_path("paper.toml")).unwrap();
+    assert!(text.contains(from));
+    let path = dir.path().join("bad.toml");
+    std::fs::write(&path, text.replacen(from, to, 1)).unwrap();
+    path.display().to_string()
+}
+
+fn assert_bad_input(args: &[&str], must_contain: &[&str]) {
+    let out = sim_process(args, T);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "stderr: {err}");
+    assert!(!err.contains("panicked"), "{err}");
+    let line = err.trim_end();
+    assert_eq!(line.lines().count(), 1, "one line, got: {err}");
+    for m in must_contain {
+        assert!(line.contains(m), "`{m}` missing from: {line}");
+    }
+}
+
+#[test]
+fn unknown_key_names_the_key_and_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let f = bad_file(&dir, "sensing_radius =", "sensing_radios =");
+    assert_bad_input(&["check", &f], &["bad.toml", "sensing_radios"]);
+}
+
+#[test]
+fn out_of_range_value_names_the_key() {
+    let dir = tempfile::tempdir().unwrap();
+    let f = bad_file(&dir, "k_g = 0.1", "k_g = -0.1");
+    assert_bad_input(&["run", &f, "--out", dir.path().to_str().unwrap()], &["bad.toml", "law.k_g", "> 0"]);
+}
+
+#[test]
+fn wrong_type_names_the_key() {
+    let dir = tempfile::tempdir().unwrap();
+    let f = bad_file(&dir, "robots = 4", "robots = \"four\"");
+    assert_bad_input(&["check", &f], &["bad.toml", "robots"]);
+}
+
+#[test]
+fn missing_file_and_bad_options() {
+    assert_bad_input(&["check", "/nonexistent/x.toml"], &["/nonexistent/x.toml", "cannot read"]);
+    let paper = scenario_path("paper.toml");
+    let p = paper.to_str().unwrap();
+    assert_bad_input(&["run", p, "--avoidance", "vortex"], &["--avoidance", "vortex"]);
+    assert_bad_input(&["montecarlo", p, "--runs", "2", "--sweep", "nope=1,2"], &["nope", "no such key"]);
+    assert_bad_input(&["montecarlo", p, "--runs", "2", "--sweep", "obstacles"], &["--sweep"]);
+    assert_bad_input(&["run", p, "--robots", "0"], &["robots"]);
+    let out = sim_process(&["run", p, "--no-such-flag"], T);
+    assert_eq!(out.status.code(), Some(2));
+}
+
+#[test]
+fn check_prints_the_resolved_scenario() {
+    let paper = scenario_path("paper.toml");
+    let out = sim_process(&["check", paper.to_str().unwrap(), "--robots", "7", "--ticks", "10"], T);
+    assert_eq!(out.status.code(), Some(0));
+    let text = String::from_utf8_lossy(&out.stdout);
+    let back: sim_process::scenario::Scenario = toml::from_str(&text).expect("check prints valid TOML");
+    assert_eq!(back.robots, 7);
+    assert_eq!(back.ticks, Some(10));
+}
