@@ -1,0 +1,70 @@
+//! Proves that `montecarlo` writes Table 1 with both laws beside the
+//! paper's rows, the sweep files and the figures, and that no gyroscopic
+//! run collides.
+
+mod common;
+use common::{scenario_path, sim_process};
+use std::time::Duration;
+
+#[test]
+fn montecarlo_and_sweep_write_their_files() {
+    let d = tempfile::tempdir().unwrap();
+    let paper = scenario_path("paper.toml");
+    let out = sim_process(
+        &[
+            "montecarlo",
+            paper.to_str().unwrap(),
+            "--runs",
+            "4",
+            "--duration",
+            "30",
+            "--sweep",
+            "sensing_radius=0.3,0.6",
+            "--sweep",
+            "obstacles=50",
+            "--out",
+            d.path().to_str().unwrap(),
+        ],
+        Duration::from_secs(300),
+    );
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    let mc: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.path().join("montecarlo.json")).unwrap()).unwrap();
+    assert_eq!(mc["runs"], 4);
+    for law in ["gyroscopic", "apf"] {
+        let s = &mc["strategies"][law];
+        for key in ["distortion_mean", "distortion_std", "converged_runs", "settled_runs", "collision_runs", "min_distance_m"] {
+            assert!(!s[key].is_null(), "{law}.{key} in {s}");
+        }
+    }
+    assert_eq!(mc["strategies"]["gyroscopic"]["collision_runs"], 0);
+    assert_eq!(mc["per_run"].as_array().unwrap().len(), 8);
+    let table = std::fs::read_to_string(d.path().join("table.md")).unwrap();
+    for needle in ["gyroscopic", "apf", "1.0851", "0.1020", "1.3650", "0.4184"] {
+        assert!(table.contains(needle), "{needle} missing from table.md:\n{table}");
+    }
+    let sweep: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.path().join("sweep.json")).unwrap()).unwrap();
+    let entries = sweep.as_array().unwrap();
+    assert_eq!(entries.len(), 3);
+    assert_eq!(entries[0]["key"], "sensing_radius");
+    assert_eq!(entries[1]["value"], 0.6);
+    assert_eq!(entries[2]["key"], "obstacles");
+    for e in entries {
+        assert_eq!(e["strategies"]["gyroscopic"]["collision_runs"], 0, "{e}");
+    }
+    let md = std::fs::read_to_string(d.path().join("sweep.md")).unwrap();
+    assert_eq!(md.lines().filter(|l| l.starts_with("| sensing_radius") || l.starts_with("| obstacles")).count(), 6);
+    for f in [
+        "sweep-sensing_radius.svg",
+        "sweep-obstacles.svg",
+        "figures/trajectories.svg",
+        "figures/distortion.svg",
+        "figures/control_amplitude.svg",
+        "figures/min_distance.svg",
+        "figures/energy.svg",
+    ] {
+        let meta = std::fs::metadata(d.path().join(f)).unwrap_or_else(|e| panic!("{f}: {e}"));
+        assert!(meta.len() > 1000, "{f} is too small");
+    }
+}
