@@ -1,1 +1,146 @@
-fn main() {}
+//! The control law per robot with 1, 10 and 150 obstacles in range, both
+//! laws; and the per-obstacle kernel (clearance, eq 5, braking 20–21) in
+//! glam's DVec3 against nalgebra's Vector3, to back the choice of glam.
+
+use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
+use glam::DVec3;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use robot_process::{control, Avoidance, ControllerState, DynamicsModel, LawParams, Observation};
+use shared_types::{Obstacle, RobotSample, SwarmGlobals};
+use std::hint::black_box;
+
+fn world(k: usize, p: &LawParams) -> (Vec<Obstacle>, Vec<RobotSample>) {
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    let mut obstacles = Vec::with_capacity(k);
+    while obstacles.len() < k {
+        let c = DVec3::new(
+            rng.random::<f64>() - 0.5,
+            rng.random::<f64>() - 0.5,
+            rng.random::<f64>() - 0.5,
+        ) * 1.2;
+        let d = c.length() - p.robot_radius;
+        if d > 0.02 && d < p.sensing_radius {
+            obstacles.push(Obstacle {
+                center: c.to_array(),
+                radius: 0.0,
+            });
+        }
+    }
+    let robots = (0..4u32)
+        .map(|i| RobotSample {
+            position: [i as f64 * 1.5, 0.3 * i as f64, -0.2],
+            velocity: [0.1, -0.05, 0.02],
+            fiedler: 0.5 - 0.3 * i as f64,
+            id: i,
+            status: 0,
+        })
+        .collect();
+    (obstacles, robots)
+}
+
+fn bench_law(c: &mut Criterion) {
+    let p = LawParams::default();
+    let model = DynamicsModel::Kristiansen {
+        mass: 1.0,
+        orbit_radius: 6.778e6,
+    };
+    let mut g = c.benchmark_group("law_per_robot");
+    for k in [1usize, 10, 150] {
+        let (obstacles, robots) = world(k, &p);
+        let nearby: Vec<u32> = (0..k as u32).collect();
+        for avoidance in [Avoidance::Gyroscopic, Avoidance::Apf] {
+            let mut state = ControllerState::new(1, 0);
+            g.bench_with_input(BenchmarkId::new(avoidance.name(), k), &k, |b, _| {
+                b.iter(|| {
+                    let obs = Observation {
+                        id: 0,
+                        position: DVec3::ZERO,
+                        velocity: DVec3::new(0.3, 0.2, -0.1),
+                        fiedler: 0.5,
+                        globals: SwarmGlobals {
+                            lambda2: 0.8,
+                            potential: 1.5,
+                        },
+                        swarm_size: 4,
+                        robots: black_box(&robots),
+                        obstacles: black_box(&obstacles),
+                        nearby: &nearby,
+                    };
+                    black_box(control(&obs, &p, avoidance, &model, &mut state))
+                })
+            });
+        }
+    }
+    g.finish();
+}
+
+fn kernel_glam(x: DVec3, v: DVec3, obs: &[[f64; 3]], r: f64, rr: f64, gamma: f64) -> DVec3 {
+    let mut b = DVec3::ZERO;
+    for o in obs {
+        let off = DVec3::from_array(*o) - x;
+        let d = off.length();
+        let dir = off / d;
+        if d - rr <= r && v.dot(dir) >= 0.0 {
+            let vn = v.dot(dir);
+            b -= gamma * (vn + (-vn).exp()) * dir;
+        }
+    }
+    b
+}
+
+fn kernel_nalgebra(
+    x: nalgebra::Vector3<f64>,
+    v: nalgebra::Vector3<f64>,
+    obs: &[[f64; 3]],
+    r: f64,
+    rr: f64,
+    gamma: f64,
+) -> nalgebra::Vector3<f64> {
+    let mut b = nalgebra::Vector3::zeros();
+    for o in obs {
+        let off = nalgebra::Vector3::from(*o) - x;
+        let d = off.norm();
+        let dir = off / d;
+        if d - rr <= r && v.dot(&dir) >= 0.0 {
+            let vn = v.dot(&dir);
+            b -= gamma * (vn + (-vn).exp()) * dir;
+        }
+    }
+    b
+}
+
+fn bench_vector_libs(c: &mut Criterion) {
+    let p = LawParams::default();
+    let (obstacles, _) = world(150, &p);
+    let pts: Vec<[f64; 3]> = obstacles.iter().map(|o| o.center).collect();
+    let mut g = c.benchmark_group("vector_kernel_150");
+    g.bench_function("glam_dvec3", |b| {
+        b.iter(|| {
+            black_box(kernel_glam(
+                DVec3::ZERO,
+                DVec3::new(0.3, 0.2, -0.1),
+                black_box(&pts),
+                0.5,
+                0.05,
+                2.0,
+            ))
+        })
+    });
+    g.bench_function("nalgebra_vector3", |b| {
+        b.iter(|| {
+            black_box(kernel_nalgebra(
+                nalgebra::Vector3::zeros(),
+                nalgebra::Vector3::new(0.3, 0.2, -0.1),
+                black_box(&pts),
+                0.5,
+                0.05,
+                2.0,
+            ))
+        })
+    });
+    g.finish();
+}
+
+criterion_group!(benches, bench_law, bench_vector_libs);
+criterion_main!(benches);

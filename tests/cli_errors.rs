@@ -38,7 +38,10 @@ fn unknown_key_names_the_key_and_file() {
 fn out_of_range_value_names_the_key() {
     let dir = tempfile::tempdir().unwrap();
     let f = bad_file(&dir, "k_g = 0.1", "k_g = -0.1");
-    assert_bad_input(&["run", &f, "--out", dir.path().to_str().unwrap()], &["bad.toml", "law.k_g", "> 0"]);
+    assert_bad_input(
+        &["run", &f, "--out", dir.path().to_str().unwrap()],
+        &["bad.toml", "law.k_g", "> 0"],
+    );
 }
 
 #[test]
@@ -50,11 +53,17 @@ fn wrong_type_names_the_key() {
 
 #[test]
 fn missing_file_and_bad_options() {
-    assert_bad_input(&["check", "/nonexistent/x.toml"], &["/nonexistent/x.toml", "cannot read"]);
+    assert_bad_input(
+        &["check", "/nonexistent/x.toml"],
+        &["/nonexistent/x.toml", "cannot read"],
+    );
     let paper = scenario_path("paper.toml");
     let p = paper.to_str().unwrap();
     assert_bad_input(&["run", p, "--avoidance", "vortex"], &["--avoidance", "vortex"]);
-    assert_bad_input(&["montecarlo", p, "--runs", "2", "--sweep", "nope=1,2"], &["nope", "no such key"]);
+    assert_bad_input(
+        &["montecarlo", p, "--runs", "2", "--sweep", "nope=1,2"],
+        &["nope", "no such key"],
+    );
     assert_bad_input(&["montecarlo", p, "--runs", "2", "--sweep", "obstacles"], &["--sweep"]);
     assert_bad_input(&["run", p, "--robots", "0"], &["robots"]);
     let out = sim_process(&["run", p, "--no-such-flag"], T);

@@ -40,7 +40,10 @@ fn energy_does_not_grow_and_held_law_rise_shrinks_with_dt() {
         assert!(r.energy.final_j < r.energy.initial_j);
         assert_eq!(r.collisions, 0);
     }
-    assert!(coarse.energy.rise_total_j > 0.0, "the coarse run exercises the held law");
+    assert!(
+        coarse.energy.rise_total_j > 0.0,
+        "the coarse run exercises the held law"
+    );
     assert!(
         fine.energy.rise_total_j < 0.5 * coarse.energy.rise_total_j,
         "rise {} (dt 0.002) vs {} (dt 0.02)",

@@ -33,7 +33,14 @@ fn montecarlo_and_sweep_write_their_files() {
     assert_eq!(mc["runs"], 4);
     for law in ["gyroscopic", "apf"] {
         let s = &mc["strategies"][law];
-        for key in ["distortion_mean", "distortion_std", "converged_runs", "settled_runs", "collision_runs", "min_distance_m"] {
+        for key in [
+            "distortion_mean",
+            "distortion_std",
+            "converged_runs",
+            "settled_runs",
+            "collision_runs",
+            "min_distance_m",
+        ] {
             assert!(!s[key].is_null(), "{law}.{key} in {s}");
         }
     }
@@ -54,7 +61,12 @@ fn montecarlo_and_sweep_write_their_files() {
         assert_eq!(e["strategies"]["gyroscopic"]["collision_runs"], 0, "{e}");
     }
     let md = std::fs::read_to_string(d.path().join("sweep.md")).unwrap();
-    assert_eq!(md.lines().filter(|l| l.starts_with("| sensing_radius") || l.starts_with("| obstacles")).count(), 6);
+    assert_eq!(
+        md.lines()
+            .filter(|l| l.starts_with("| sensing_radius") || l.starts_with("| obstacles"))
+            .count(),
+        6
+    );
     for f in [
         "sweep-sensing_radius.svg",
         "sweep-obstacles.svg",

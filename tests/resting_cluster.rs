@@ -57,11 +57,22 @@ fn robots_at_rest_within_r_are_pushed_apart() {
     let clearance0 = 0.3 - 2.0 * p.robot_radius;
     // At rest β = −γ: braking has magnitude γ = 2(K̄ + Ū)/‖n⁰‖ ≥ 2K̄/‖n⁰‖.
     let gamma_floor = 2.0 * p.k_bar() / clearance0;
-    assert!(w.first_tick_braking.unwrap() >= gamma_floor, "{:?} vs {gamma_floor}", w.first_tick_braking);
+    assert!(
+        w.first_tick_braking.unwrap() >= gamma_floor,
+        "{:?} vs {gamma_floor}",
+        w.first_tick_braking
+    );
     // One held tick of that force already moves each robot by γ dt / m.
     let kick = gamma_floor * s.dt / p.mass;
-    assert!(w.max_speed >= 0.9 * kick, "the resting pair was set moving: {} vs {kick}", w.max_speed);
+    assert!(
+        w.max_speed >= 0.9 * kick,
+        "the resting pair was set moving: {} vs {kick}",
+        w.max_speed
+    );
     assert!(r.min_robot_robot_distance_m.unwrap() > 0.0);
     assert_eq!(r.collisions, 0);
-    eprintln!("max speed {} final max speed {} settled {}", w.max_speed, r.final_max_speed_m_s, r.settled);
+    eprintln!(
+        "max speed {} final max speed {} settled {}",
+        w.max_speed, r.final_max_speed_m_s, r.settled
+    );
 }

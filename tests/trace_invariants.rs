@@ -104,7 +104,10 @@ fn every_trace_row_satisfies_the_paper_identities() {
         }
         assert_eq!(rows, 4 * 4000, "one row per robot per tick");
         if avoidance == "gyroscopic" {
-            assert!(active > 0 && regular > 0, "the run exercised the law ({active}, {regular})");
+            assert!(
+                active > 0 && regular > 0,
+                "the run exercised the law ({active}, {regular})"
+            );
         }
     }
 }

@@ -28,6 +28,8 @@ pub struct Activation {
     pub n0: f64,
     /// Ū_i of eq (45), J.
     pub u_bar: f64,
+    /// γ_ij of eq (48), fixed with n⁰_ij and Ū_i, N.
+    pub gamma: f64,
 }
 
 /// The set A_i of eq (6) with each member's activation record.
@@ -39,6 +41,11 @@ pub struct Activation {
 pub struct ActiveMemory {
     prev: Vec<Activation>,
     next: Vec<Activation>,
+    /// Where the last lookup in `prev` ended: keys usually come in
+    /// ascending order, so lookups walk `prev` once per tick.
+    cursor: usize,
+    /// Whether `next` was filled in ascending key order.
+    sorted: bool,
 }
 
 impl ActiveMemory {
@@ -47,6 +54,8 @@ impl ActiveMemory {
         ActiveMemory {
             prev: Vec::with_capacity(capacity),
             next: Vec::with_capacity(capacity),
+            cursor: 0,
+            sorted: true,
         }
     }
 
@@ -54,20 +63,37 @@ impl ActiveMemory {
     /// [`ActiveMemory::finish`].
     pub fn begin(&mut self) {
         self.next.clear();
+        self.cursor = 0;
+        self.sorted = true;
     }
 
     /// Obstacle `key` is active now with ‖n_ij‖ = `n_norm`; returns its
-    /// record, created with (`n_norm`, `u_bar_now`) if it was not active on
-    /// the previous tick.
-    pub fn touch(&mut self, key: ObstacleKey, n_norm: f64, u_bar_now: f64) -> Activation {
-        let a = match self.prev.binary_search_by(|a| a.key.cmp(&key)) {
-            Ok(i) => self.prev[i],
-            Err(_) => Activation {
-                key,
-                n0: n_norm,
-                u_bar: u_bar_now,
-            },
+    /// record, created with (`n_norm`, `u_bar_now`, γ from eq (48) with
+    /// `k_bar`) if it was not active on the previous tick.
+    pub fn touch(&mut self, key: ObstacleKey, n_norm: f64, u_bar_now: f64, k_bar: f64) -> Activation {
+        let found = match self.prev.get(self.cursor) {
+            Some(a) if a.key <= key => {
+                // walk forward from the cursor (ascending keys)
+                let rest = &self.prev[self.cursor..];
+                let i = rest.iter().position(|a| a.key >= key).unwrap_or(rest.len());
+                self.cursor += i;
+                self.prev.get(self.cursor).filter(|a| a.key == key).copied()
+            }
+            _ => self
+                .prev
+                .binary_search_by(|a| a.key.cmp(&key))
+                .ok()
+                .map(|i| self.prev[i]),
         };
+        let a = found.unwrap_or(Activation {
+            key,
+            n0: n_norm,
+            u_bar: u_bar_now,
+            gamma: crate::braking::gamma(k_bar, u_bar_now, n_norm),
+        });
+        if self.next.last().is_some_and(|l| l.key > key) {
+            self.sorted = false;
+        }
         self.next.push(a);
         a
     }
@@ -75,7 +101,9 @@ impl ActiveMemory {
     /// Ends a tick: the obstacles touched since [`ActiveMemory::begin`] are
     /// now the active set.
     pub fn finish(&mut self) {
-        self.next.sort_unstable_by(|a, b| a.key.cmp(&b.key));
+        if !self.sorted {
+            self.next.sort_unstable_by_key(|a| a.key);
+        }
         core::mem::swap(&mut self.prev, &mut self.next);
     }
 
@@ -98,20 +126,48 @@ mod tests {
     fn activation_is_remembered_while_active_and_forgotten_after() {
         let mut m = ActiveMemory::with_capacity(4);
         m.begin();
-        let a = m.touch(ObstacleKey::Static(3), 0.4, 10.0);
+        let a = m.touch(ObstacleKey::Static(3), 0.4, 10.0, 1.0);
         m.finish();
-        assert_eq!((a.n0, a.u_bar), (0.4, 10.0));
+        assert_eq!((a.n0, a.u_bar, a.gamma), (0.4, 10.0, 2.0 * 11.0 / 0.4));
         m.begin();
-        let a = m.touch(ObstacleKey::Static(3), 0.3, 8.0);
+        let a = m.touch(ObstacleKey::Static(3), 0.3, 8.0, 1.0);
         m.finish();
         assert_eq!((a.n0, a.u_bar), (0.4, 10.0), "t0 values kept");
         m.begin();
         m.finish();
         assert!(m.active().is_empty());
         m.begin();
-        let a = m.touch(ObstacleKey::Static(3), 0.2, 5.0);
+        let a = m.touch(ObstacleKey::Static(3), 0.2, 5.0, 1.0);
         m.finish();
         assert_eq!((a.n0, a.u_bar), (0.2, 5.0), "a new activation");
+    }
+
+    #[test]
+    fn lookups_work_in_any_key_order() {
+        let mut m = ActiveMemory::with_capacity(8);
+        let keys = [
+            ObstacleKey::Static(1),
+            ObstacleKey::Static(5),
+            ObstacleKey::Static(9),
+            ObstacleKey::Robot(2),
+        ];
+        m.begin();
+        for (i, k) in keys.iter().enumerate() {
+            m.touch(*k, 1.0 + i as f64, 0.0, 0.0);
+        }
+        m.finish();
+        // a later tick visits them out of order, plus a new one
+        m.begin();
+        for (i, k) in [3usize, 0, 2, 1].into_iter().map(|i| (i, keys[i])) {
+            assert_eq!(m.touch(k, 99.0, 0.0, 0.0).n0, 1.0 + i as f64, "{k:?}");
+        }
+        assert_eq!(m.touch(ObstacleKey::Static(4), 7.0, 0.0, 0.0).n0, 7.0);
+        m.finish();
+        let got: Vec<ObstacleKey> = m.active().iter().map(|a| a.key).collect();
+        let mut want = got.clone();
+        want.sort();
+        assert_eq!(got, want, "kept sorted");
+        assert_eq!(got.len(), 5);
     }
 
     #[test]

@@ -31,11 +31,11 @@ impl Clearance {
 pub fn clearance(x: DVec3, center: DVec3, radius: f64, r_robot: f64) -> Option<Clearance> {
     let offset = center - x;
     let r = offset.length();
-    if !(r > 1e-12) {
+    if r.is_nan() || r <= 1e-12 {
         return None;
     }
     Some(Clearance {
-        dir: offset / r,
+        dir: offset * (1.0 / r),
         dist: r - radius - r_robot,
     })
 }

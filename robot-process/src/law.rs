@@ -8,7 +8,7 @@
 
 use crate::active::{is_active, ActiveMemory, ObstacleKey};
 use crate::apf::apf_term;
-use crate::braking::{braking_term, gamma};
+use crate::braking::braking_term;
 use crate::connectivity::{connectivity_force, connectivity_potential};
 use crate::dynamics::Dynamics;
 use crate::geometry::clearance;
@@ -207,10 +207,9 @@ pub fn control<D: Dynamics>(
             let mut each = |key: ObstacleKey, c: crate::geometry::Clearance| {
                 if is_active(v, &c, r) {
                     let dist = c.dist.max(MIN_CLEARANCE);
-                    let a = mem.touch(key, dist, u_bar_now);
-                    let g = gamma(k_bar, a.u_bar, a.n0);
-                    b += braking_term(g, v, c.dir);
-                    n_i += g * c.dir;
+                    let a = mem.touch(key, dist, u_bar_now, k_bar);
+                    b += braking_term(a.gamma, v, c.dir);
+                    n_i += a.gamma * c.dir;
                     active += 1;
                 }
             };

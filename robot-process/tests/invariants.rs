@@ -102,18 +102,27 @@ fn active_obstacle_at_rest_brakes_with_gamma_and_steers_by_n_i() {
     // Edge behaviour at rest (SPEC §1): x' = 0 makes every obstacle within R
     // active, braking pushes with magnitude γ and u^g uses φ = n_i.
     let p = LawParams::default();
-    let model = DynamicsModel::DoubleIntegrator { mass: 1.0, damping: 0.0 };
+    let model = DynamicsModel::DoubleIntegrator {
+        mass: 1.0,
+        damping: 0.0,
+    };
     let robots = [
         sample(0, DVec3::ZERO, DVec3::ZERO, 0.5),
         sample(1, DVec3::new(3.0, 1.0, 0.0), DVec3::ZERO, -0.5),
     ];
-    let obstacles = [Obstacle { center: [0.3, 0.0, 0.0], radius: 0.0 }];
+    let obstacles = [Obstacle {
+        center: [0.3, 0.0, 0.0],
+        radius: 0.0,
+    }];
     let obs = Observation {
         id: 0,
         position: DVec3::ZERO,
         velocity: DVec3::ZERO,
         fiedler: 0.5,
-        globals: SwarmGlobals { lambda2: 1.0, potential: 2.0 },
+        globals: SwarmGlobals {
+            lambda2: 1.0,
+            potential: 2.0,
+        },
         swarm_size: 2,
         robots: &robots,
         obstacles: &obstacles,

@@ -1,7 +1,7 @@
 //! The command line of SPEC §3. Exit codes: 0 success, 2 bad input (one
 //! line naming the file, key and reason), 1 a run that failed.
 
-use crate::engine::{Sink, Simulation, TickView};
+use crate::engine::{Simulation, Sink, TickView};
 use crate::montecarlo::{study, sweep_md, table_md, SweepEntry};
 use crate::plots::{figures, xy_panels, Curve, RunPlot};
 use crate::scenario::{load, Controllers, Scenario};
@@ -171,8 +171,11 @@ fn resolve(c: &CommonArgs, extra: &[(String, f64)]) -> Result<Scenario, Failure>
 }
 
 fn parse_avoidance(s: &str) -> Result<Avoidance, Failure> {
-    Avoidance::from_name(s.trim())
-        .ok_or_else(|| bad(anyhow!("--avoidance: unknown law `{s}` (expected gyroscopic, apf or none)")))
+    Avoidance::from_name(s.trim()).ok_or_else(|| {
+        bad(anyhow!(
+            "--avoidance: unknown law `{s}` (expected gyroscopic, apf or none)"
+        ))
+    })
 }
 
 fn out_dir(out: Option<PathBuf>) -> Result<PathBuf, Failure> {
@@ -233,7 +236,7 @@ pub fn run_recorded(
     while sim.step(&mut Both(&mut series, trace)) {
         k += 1;
         if let Some(pb) = progress {
-            if k % every == 0 {
+            if k.is_multiple_of(every) {
                 pb.set_position(k);
             }
         }
@@ -257,7 +260,11 @@ fn run(r: RunArgs) -> Result<ExitCode, Failure> {
                 "--controllers ipc: the multi-process runtime is not built yet; use --controllers inproc"
             )))
         }
-        other => return Err(bad(anyhow!("--controllers: unknown value `{other}` (expected inproc or ipc)"))),
+        other => {
+            return Err(bad(anyhow!(
+                "--controllers: unknown value `{other}` (expected inproc or ipc)"
+            )))
+        }
     };
     let dir = out_dir(r.out)?;
     let pb = bar(scn.total_ticks(), "run");
@@ -266,7 +273,8 @@ fn run(r: RunArgs) -> Result<ExitCode, Failure> {
         let file = std::fs::File::create(&path).with_context(|| format!("cannot create {}", path.display()))?;
         let mut tw = TraceWriter::new(std::io::BufWriter::new(file))?;
         let out = run_recorded(&scn, scn.seed, &mut tw, r.fail_on_collision, Some(&pb)).map_err(bad)?;
-        tw.finish().with_context(|| format!("cannot write {}", path.display()))?;
+        tw.finish()
+            .with_context(|| format!("cannot write {}", path.display()))?;
         out
     } else {
         run_recorded(&scn, scn.seed, &mut NoTrace, r.fail_on_collision, Some(&pb)).map_err(bad)?
@@ -334,11 +342,7 @@ fn montecarlo(m: McArgs) -> Result<ExitCode, Failure> {
     if m.runs == 0 {
         return Err(bad(anyhow!("--runs: must be at least 1")));
     }
-    let strategies: Vec<Avoidance> = m
-        .avoidance
-        .split(',')
-        .map(parse_avoidance)
-        .collect::<Result<_, _>>()?;
+    let strategies: Vec<Avoidance> = m.avoidance.split(',').map(parse_avoidance).collect::<Result<_, _>>()?;
     let sweeps: Vec<(String, Vec<f64>)> = m.sweep.iter().map(|s| parse_sweep(s)).collect::<Result<_, _>>()?;
     let scn = resolve(&m.common, &[])?;
     for (k, vs) in &sweeps {

@@ -194,7 +194,8 @@ impl Simulation {
         let distances = self
             .metrics
             .observe_state(&self.states, &self.obstacles, self.params.robot_radius);
-        self.metrics.observe_tick(t, &self.states, &self.commands, &self.scn.convergence);
+        self.metrics
+            .observe_tick(t, &self.states, &self.commands, &self.scn.convergence);
         self.metrics.observe_energy(energy);
         self.metrics.lambda2_min = self.metrics.lambda2_min.min(globals.lambda2);
         sink.tick(&TickView {

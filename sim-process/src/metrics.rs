@@ -32,7 +32,8 @@ impl Moments {
 
     /// Population standard deviation (`None` without samples).
     pub fn std(&self) -> Option<f64> {
-        self.mean().map(|m| (self.sum_sq / self.count as f64 - m * m).max(0.0).sqrt())
+        self.mean()
+            .map(|m| (self.sum_sq / self.count as f64 - m * m).max(0.0).sqrt())
     }
 }
 

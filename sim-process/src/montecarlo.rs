@@ -57,7 +57,11 @@ fn median(mut v: Vec<f64>) -> Option<f64> {
     }
     v.sort_by(f64::total_cmp);
     let n = v.len();
-    Some(if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) })
+    Some(if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    })
 }
 
 fn min_of(v: impl Iterator<Item = Option<f64>>) -> Option<f64> {
@@ -185,7 +189,9 @@ pub struct SweepEntry {
 /// `sweep.md`.
 pub fn sweep_md(entries: &[SweepEntry], runs: usize) -> String {
     let mut s = format!("# Sweep ({runs} runs per strategy and value, the same worlds for every strategy)\n\n");
-    s.push_str("| key | value | strategy | δ mean | δ std | converged | settled | collision runs | min distance (m) |\n");
+    s.push_str(
+        "| key | value | strategy | δ mean | δ std | converged | settled | collision runs | min distance (m) |\n",
+    );
     s.push_str("|---|---|---|---|---|---|---|---|---|\n");
     for e in entries {
         for (name, st) in &e.strategies {

@@ -79,9 +79,10 @@ pub fn trajectories(path: &Path, obstacles: &[Obstacle], runs: &[RunPlot]) -> Re
         .iter()
         .flat_map(|r| r.series.paths.iter().flatten().copied())
         .chain(obstacles.iter().map(|o| DVec3::from_array(o.center)));
-    let (lo, hi) = all.fold((DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY)), |(l, h), p| {
-        (l.min(p), h.max(p))
-    });
+    let (lo, hi) = all.fold(
+        (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY)),
+        |(l, h), p| (l.min(p), h.max(p)),
+    );
     let axes = [(0usize, 1usize, "x", "y"), (0, 2, "x", "z"), (1, 2, "y", "z")];
     for (ri, run) in runs.iter().enumerate() {
         for (ci, &(a, b, an, bn)) in axes.iter().enumerate() {
@@ -142,7 +143,10 @@ pub fn over_time(
         .iter()
         .filter_map(|r| r.series.t.last().copied())
         .fold(1e-9, f64::max);
-    let (y0, y1) = range(runs.iter().flat_map(|r| (0..r.series.t.len()).map(|i| pick(r.series, i))));
+    let (y0, y1) = range(
+        runs.iter()
+            .flat_map(|r| (0..r.series.t.len()).map(|i| pick(r.series, i))),
+    );
     if log_y {
         let lo = y0.max(1e-3) * 0.8;
         let hi = (y1 * 1.25).max(lo * 10.0);
@@ -230,7 +234,10 @@ pub fn control_amplitude(path: &Path, runs: &[RunPlot]) -> Result<(), PlotError>
 
 fn draw_axes_panel(panel: &DrawingArea<SVGBackend, Shift>, r: &RunPlot, t_max: f64, y1: f64) -> Result<(), String> {
     let mut chart = ChartBuilder::on(panel)
-        .caption(format!("{}: max over robots of |u_o| per axis", r.label), ("sans-serif", 18))
+        .caption(
+            format!("{}: max over robots of |u_o| per axis", r.label),
+            ("sans-serif", 18),
+        )
         .margin(10)
         .x_label_area_size(35)
         .y_label_area_size(60)
@@ -246,7 +253,10 @@ fn draw_axes_panel(panel: &DrawingArea<SVGBackend, Shift>, r: &RunPlot, t_max: f
     for (axis, name) in ["x", "y", "z"].iter().enumerate() {
         let c = COLORS[axis];
         chart
-            .draw_series(LineSeries::new(thin(&s.t, |k| s.uo_max[k][axis], 3000), c.stroke_width(1)))
+            .draw_series(LineSeries::new(
+                thin(&s.t, |k| s.uo_max[k][axis], 3000),
+                c.stroke_width(1),
+            ))
             .map_err(|x| x.to_string())?
             .label(*name)
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
@@ -273,9 +283,7 @@ pub fn xy_panels(path: &Path, title: &str, x_desc: &str, panels: &[(&str, Vec<Cu
     let e = err(path);
     let root = SVGBackend::new(path, (900, 300 * panels.len().max(1) as u32)).into_drawing_area();
     root.fill(&WHITE).map_err(|x| e(x.to_string()))?;
-    let root = root
-        .titled(title, ("sans-serif", 20))
-        .map_err(|x| e(x.to_string()))?;
+    let root = root.titled(title, ("sans-serif", 20)).map_err(|x| e(x.to_string()))?;
     let areas = root.split_evenly((panels.len().max(1), 1));
     for (area, (y_desc, curves)) in areas.iter().zip(panels) {
         let (x0, x1) = range(curves.iter().flat_map(|c| c.points.iter().map(|p| p.0)));
@@ -335,5 +343,12 @@ pub fn figures(dir: &Path, obstacles: &[Obstacle], runs: &[RunPlot]) -> Result<(
         |s, i| s.min_robot_obstacle[i],
         false,
     )?;
-    over_time(&dir.join("energy.svg"), "Total energy U_d + K", "J", runs, |s, i| s.energy[i], false)
+    over_time(
+        &dir.join("energy.svg"),
+        "Total energy U_d + K",
+        "J",
+        runs,
+        |s, i| s.energy[i],
+        false,
+    )
 }

@@ -429,8 +429,7 @@ mod tests {
     use super::*;
 
     fn paper() -> String {
-        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/paper.toml"))
-            .unwrap_or_default()
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/paper.toml")).unwrap_or_default()
     }
 
     #[test]

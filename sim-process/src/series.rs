@@ -55,7 +55,7 @@ impl Sink for Series {
         if self.paths.is_empty() {
             self.paths = vec![Vec::new(); v.states.len()];
         }
-        if v.tick % self.stride == 0 {
+        if v.tick.is_multiple_of(self.stride) {
             for (p, s) in self.paths.iter_mut().zip(v.states) {
                 p.push(s.x);
             }

@@ -4,7 +4,8 @@ use crate::engine::{Sink, TickView};
 use std::io::Write;
 
 /// The header line.
-pub const HEADER: &str = "t,robot,x,y,z,vx,vy,vz,ud_x,ud_y,ud_z,ua_x,ua_y,ua_z,b_x,b_y,b_z,uo_x,uo_y,uo_z,u_x,u_y,u_z,sigma,delta";
+pub const HEADER: &str =
+    "t,robot,x,y,z,vx,vy,vz,ud_x,ud_y,ud_z,ua_x,ua_y,ua_z,b_x,b_y,b_z,uo_x,uo_y,uo_z,u_x,u_y,u_z,sigma,delta";
 
 /// Writes the trace; the first I/O error is kept and reported by [`TraceWriter::finish`].
 pub struct TraceWriter<W: Write> {

@@ -104,7 +104,9 @@ pub fn build(scn: &Scenario, seed: u64) -> Result<World, WorldError> {
                 let clear = obstacles
                     .iter()
                     .all(|o| obstacle_clearance(x, o, rr) >= scn.init_clearance);
-                let apart = xs.iter().all(|y| y.distance(x) >= scn.init_min_separation.max(2.0 * rr));
+                let apart = xs
+                    .iter()
+                    .all(|y| y.distance(x) >= scn.init_min_separation.max(2.0 * rr));
                 if clear && apart {
                     xs.push(x);
                     placed = true;

@@ -15,7 +15,11 @@ pub fn bin(name: &str) -> PathBuf {
     let dir = DIR.get_or_init(|| {
         let exe = std::env::current_exe().expect("current_exe");
         // target/<profile>/deps/<test>
-        let profile_dir = exe.parent().and_then(Path::parent).expect("target/<profile>").to_path_buf();
+        let profile_dir = exe
+            .parent()
+            .and_then(Path::parent)
+            .expect("target/<profile>")
+            .to_path_buf();
         let profile = match profile_dir.file_name().and_then(|s| s.to_str()) {
             Some("debug") => "dev".to_string(),
             Some(p) => p.to_string(),
@@ -23,7 +27,17 @@ pub fn bin(name: &str) -> PathBuf {
         };
         let target_dir = profile_dir.parent().expect("target dir");
         let status = Command::new(env!("CARGO"))
-            .args(["build", "--quiet", "--profile", &profile, "-p", "sim-process", "-p", "robot-process", "--bins"])
+            .args([
+                "build",
+                "--quiet",
+                "--profile",
+                &profile,
+                "-p",
+                "sim-process",
+                "-p",
+                "robot-process",
+                "--bins",
+            ])
             .env("CARGO_TARGET_DIR", target_dir)
             .current_dir(env!("CARGO_MANIFEST_DIR"))
             .status()
