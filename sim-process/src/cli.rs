@@ -230,7 +230,7 @@ pub fn run_recorded(
     let mut sim = Simulation::new(scn, seed)?;
     sim.set_fail_on_collision(fail_on_collision);
     let ticks = scn.total_ticks();
-    let mut series = Series::new((ticks / 2000).max(1));
+    let mut series = Series::new((ticks / 500).max(1));
     let every = (ticks / 100).max(1);
     let mut k = 0u64;
     while sim.step(&mut Both(&mut series, trace)) {
@@ -432,7 +432,9 @@ fn sweep_plot(path: &Path, key: &str, entries: &[SweepEntry], strategies: &[Avoi
         key,
         &[
             ("δ mean", curves(|s| s.distortion_mean)),
+            ("δ median", curves(|s| s.distortion_median)),
             ("converged runs", curves(|s| Some(s.converged_runs as f64))),
+            ("collision runs", curves(|s| Some(s.collision_runs as f64))),
             ("min distance (m)", curves(|s| s.min_distance_m)),
         ],
     )?;

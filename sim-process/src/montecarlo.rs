@@ -20,6 +20,8 @@ pub struct StrategyStats {
     pub distortion_mean: Option<f64>,
     /// Sample standard deviation over runs of each run's δ.
     pub distortion_std: Option<f64>,
+    /// Median over runs of each run's δ (robust to the odd near-collision).
+    pub distortion_median: Option<f64>,
     /// Runs that reached rendezvous.
     pub converged_runs: usize,
     /// Runs that also settled.
@@ -83,6 +85,7 @@ pub fn stats(runs: &[&RunSummary]) -> StrategyStats {
         runs: runs.len(),
         distortion_mean: mean,
         distortion_std: std,
+        distortion_median: median(d.clone()),
         converged_runs: runs.iter().filter(|r| r.converged).count(),
         settled_runs: runs.iter().filter(|r| r.settled).count(),
         collision_runs: runs.iter().filter(|r| r.collisions > 0).count(),
@@ -147,15 +150,16 @@ pub fn table_md(study: &Study) -> String {
         study.seed + study.runs as u64 - 1
     );
     s.push_str(
-        "| strategy | δ mean | δ std | paper δ mean | paper δ std | converged | settled | collision runs | min robot–obstacle (m) | min robot–robot (m) | median convergence (s) |\n",
+        "| strategy | δ mean | δ std | δ median | paper δ mean | paper δ std | converged | settled | collision runs | min robot–obstacle (m) | min robot–robot (m) | median convergence (s) |\n",
     );
-    s.push_str("|---|---|---|---|---|---|---|---|---|---|---|\n");
+    s.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|\n");
     for (name, st) in &study.strategies {
         let paper = PAPER_TABLE1.iter().find(|p| p.0 == name);
         s.push_str(&format!(
-            "| {name} | {} | {} | {} | {} | {}/{} | {}/{} | {} | {} | {} | {} |\n",
+            "| {name} | {} | {} | {} | {} | {} | {}/{} | {}/{} | {} | {} | {} | {} |\n",
             fmt(st.distortion_mean, 4),
             fmt(st.distortion_std, 4),
+            fmt(st.distortion_median, 4),
             paper.map(|p| format!("{:.4}", p.1)).unwrap_or_else(|| "–".into()),
             paper.map(|p| format!("{:.4}", p.2)).unwrap_or_else(|| "–".into()),
             st.converged_runs,
@@ -196,11 +200,12 @@ pub fn sweep_md(entries: &[SweepEntry], runs: usize) -> String {
     for e in entries {
         for (name, st) in &e.strategies {
             s.push_str(&format!(
-                "| {} | {} | {name} | {} | {} | {}/{} | {}/{} | {} | {} |\n",
+                "| {} | {} | {name} | {} | {} | {} | {}/{} | {}/{} | {} | {} |\n",
                 e.key,
                 e.value,
                 fmt(st.distortion_mean, 3),
                 fmt(st.distortion_std, 3),
+                fmt(st.distortion_median, 3),
                 st.converged_runs,
                 st.runs,
                 st.settled_runs,
