@@ -4,40 +4,13 @@
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use glam::DVec3;
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
 use robot_process::{control, Avoidance, ControllerState, DynamicsModel, LawParams, Observation};
-use shared_types::{Obstacle, RobotSample, SwarmGlobals};
+use shared_types::SwarmGlobals;
 use std::hint::black_box;
 
-fn world(k: usize, p: &LawParams) -> (Vec<Obstacle>, Vec<RobotSample>) {
-    let mut rng = ChaCha8Rng::seed_from_u64(9);
-    let mut obstacles = Vec::with_capacity(k);
-    while obstacles.len() < k {
-        let c = DVec3::new(
-            rng.random::<f64>() - 0.5,
-            rng.random::<f64>() - 0.5,
-            rng.random::<f64>() - 0.5,
-        ) * 1.2;
-        let d = c.length() - p.robot_radius;
-        if d > 0.02 && d < p.sensing_radius {
-            obstacles.push(Obstacle {
-                center: c.to_array(),
-                radius: 0.0,
-            });
-        }
-    }
-    let robots = (0..4u32)
-        .map(|i| RobotSample {
-            position: [i as f64 * 1.5, 0.3 * i as f64, -0.2],
-            velocity: [0.1, -0.05, 0.02],
-            fiedler: 0.5 - 0.3 * i as f64,
-            id: i,
-            status: 0,
-        })
-        .collect();
-    (obstacles, robots)
-}
+#[path = "support/world.rs"]
+mod world;
+use world::world;
 
 fn bench_law(c: &mut Criterion) {
     let p = LawParams::default();

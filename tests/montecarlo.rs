@@ -61,6 +61,14 @@ fn montecarlo_and_sweep_write_their_files() {
         assert_eq!(e["strategies"]["gyroscopic"]["collision_runs"], 0, "{e}");
     }
     let md = std::fs::read_to_string(d.path().join("sweep.md")).unwrap();
+    for t in [&md, &table] {
+        let widths: Vec<usize> = t
+            .lines()
+            .filter(|l| l.starts_with('|'))
+            .map(|l| l.matches('|').count())
+            .collect();
+        assert!(widths.windows(2).all(|w| w[0] == w[1]), "ragged table:\n{t}");
+    }
     assert_eq!(
         md.lines()
             .filter(|l| l.starts_with("| sensing_radius") || l.starts_with("| obstacles"))

@@ -5,13 +5,28 @@ use crate::geometry::Clearance;
 use glam::DVec3;
 
 /// Identifies an obstacle across ticks: a static obstacle by its index in
-/// the world, another robot by its id.
+/// the world, another robot by its id. Static obstacles sort before robots.
+/// (One `u64`, so that the per-tick lookups compare in one instruction.)
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
-pub enum ObstacleKey {
-    /// Index into the world's static obstacle table.
-    Static(u32),
-    /// Another robot.
-    Robot(u32),
+pub struct ObstacleKey(u64);
+
+const ROBOT_BIT: u64 = 1 << 32;
+
+impl ObstacleKey {
+    /// Static obstacle `index` of the world's table.
+    pub const fn fixed(index: u32) -> Self {
+        ObstacleKey(index as u64)
+    }
+
+    /// Robot `id`.
+    pub const fn robot(id: u32) -> Self {
+        ObstacleKey(ROBOT_BIT | id as u64)
+    }
+
+    /// Whether this is another robot.
+    pub const fn is_robot(self) -> bool {
+        self.0 & ROBOT_BIT != 0
+    }
 }
 
 /// σ_ij of eq (5): within the sensing radius R and x'ᵀ n_ij ≥ 0.
@@ -72,12 +87,22 @@ impl ActiveMemory {
     /// `k_bar`) if it was not active on the previous tick.
     pub fn touch(&mut self, key: ObstacleKey, n_norm: f64, u_bar_now: f64, k_bar: f64) -> Activation {
         let found = match self.prev.get(self.cursor) {
-            Some(a) if a.key <= key => {
-                // walk forward from the cursor (ascending keys)
+            Some(a) if a.key == key => {
+                self.cursor += 1;
+                Some(*a)
+            }
+            Some(a) if a.key < key => {
+                // walk forward from the cursor (keys usually ascend)
                 let rest = &self.prev[self.cursor..];
                 let i = rest.iter().position(|a| a.key >= key).unwrap_or(rest.len());
                 self.cursor += i;
-                self.prev.get(self.cursor).filter(|a| a.key == key).copied()
+                match self.prev.get(self.cursor) {
+                    Some(a) if a.key == key => {
+                        self.cursor += 1;
+                        Some(*a)
+                    }
+                    _ => None,
+                }
             }
             _ => self
                 .prev
@@ -126,18 +151,18 @@ mod tests {
     fn activation_is_remembered_while_active_and_forgotten_after() {
         let mut m = ActiveMemory::with_capacity(4);
         m.begin();
-        let a = m.touch(ObstacleKey::Static(3), 0.4, 10.0, 1.0);
+        let a = m.touch(ObstacleKey::fixed(3), 0.4, 10.0, 1.0);
         m.finish();
         assert_eq!((a.n0, a.u_bar, a.gamma), (0.4, 10.0, 2.0 * 11.0 / 0.4));
         m.begin();
-        let a = m.touch(ObstacleKey::Static(3), 0.3, 8.0, 1.0);
+        let a = m.touch(ObstacleKey::fixed(3), 0.3, 8.0, 1.0);
         m.finish();
         assert_eq!((a.n0, a.u_bar), (0.4, 10.0), "t0 values kept");
         m.begin();
         m.finish();
         assert!(m.active().is_empty());
         m.begin();
-        let a = m.touch(ObstacleKey::Static(3), 0.2, 5.0, 1.0);
+        let a = m.touch(ObstacleKey::fixed(3), 0.2, 5.0, 1.0);
         m.finish();
         assert_eq!((a.n0, a.u_bar), (0.2, 5.0), "a new activation");
     }
@@ -146,10 +171,10 @@ mod tests {
     fn lookups_work_in_any_key_order() {
         let mut m = ActiveMemory::with_capacity(8);
         let keys = [
-            ObstacleKey::Static(1),
-            ObstacleKey::Static(5),
-            ObstacleKey::Static(9),
-            ObstacleKey::Robot(2),
+            ObstacleKey::fixed(1),
+            ObstacleKey::fixed(5),
+            ObstacleKey::fixed(9),
+            ObstacleKey::robot(2),
         ];
         m.begin();
         for (i, k) in keys.iter().enumerate() {
@@ -161,7 +186,7 @@ mod tests {
         for (i, k) in [3usize, 0, 2, 1].into_iter().map(|i| (i, keys[i])) {
             assert_eq!(m.touch(k, 99.0, 0.0, 0.0).n0, 1.0 + i as f64, "{k:?}");
         }
-        assert_eq!(m.touch(ObstacleKey::Static(4), 7.0, 0.0, 0.0).n0, 7.0);
+        assert_eq!(m.touch(ObstacleKey::fixed(4), 7.0, 0.0, 0.0).n0, 7.0);
         m.finish();
         let got: Vec<ObstacleKey> = m.active().iter().map(|a| a.key).collect();
         let mut want = got.clone();

@@ -213,16 +213,29 @@ pub fn control<D: Dynamics>(
                     active += 1;
                 }
             };
+            // Cheap rejection before the square root: eq (5) needs
+            // x'ᵀ(c − x) ≥ 0 and ‖c − x‖ ≤ R + radius + r_robot.
+            let may_be_active = |center: DVec3, radius: f64| {
+                let off = center - x;
+                let reach = r + radius + rr;
+                v.dot(off) >= 0.0 && off.length_squared() <= reach * reach
+            };
             for &k in obs.nearby {
                 if let Some(o) = obs.obstacles.get(k as usize) {
-                    if let Some(c) = clearance(x, DVec3::from_array(o.center), o.radius, rr) {
-                        each(ObstacleKey::Static(k), c);
+                    let center = DVec3::from_array(o.center);
+                    if may_be_active(center, o.radius) {
+                        if let Some(c) = clearance(x, center, o.radius, rr) {
+                            each(ObstacleKey::fixed(k), c);
+                        }
                     }
                 }
             }
             for other in others(obs) {
-                if let Some(c) = clearance(x, DVec3::from_array(other.position), rr, rr) {
-                    each(ObstacleKey::Robot(other.id), c);
+                let center = DVec3::from_array(other.position);
+                if may_be_active(center, rr) {
+                    if let Some(c) = clearance(x, center, rr, rr) {
+                        each(ObstacleKey::robot(other.id), c);
+                    }
                 }
             }
             mem.finish();

@@ -194,9 +194,9 @@ pub struct SweepEntry {
 pub fn sweep_md(entries: &[SweepEntry], runs: usize) -> String {
     let mut s = format!("# Sweep ({runs} runs per strategy and value, the same worlds for every strategy)\n\n");
     s.push_str(
-        "| key | value | strategy | δ mean | δ std | converged | settled | collision runs | min distance (m) |\n",
+        "| key | value | strategy | δ mean | δ std | δ median | converged | settled | collision runs | min distance (m) |\n",
     );
-    s.push_str("|---|---|---|---|---|---|---|---|---|\n");
+    s.push_str("|---|---|---|---|---|---|---|---|---|---|\n");
     for e in entries {
         for (name, st) in &e.strategies {
             s.push_str(&format!(

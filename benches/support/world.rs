@@ -1,0 +1,39 @@
+//! The benchmark world: `k` point obstacles all within the sensing radius
+//! of a robot at the origin, and four robots. Shared by `benches/law.rs`
+//! and `examples/law_calls.rs`.
+
+use glam::DVec3;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use robot_process::LawParams;
+use shared_types::{Obstacle, RobotSample};
+
+/// `k` obstacles in range and four robots.
+pub fn world(k: usize, p: &LawParams) -> (Vec<Obstacle>, Vec<RobotSample>) {
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    let mut obstacles = Vec::with_capacity(k);
+    while obstacles.len() < k {
+        let c = DVec3::new(
+            rng.random::<f64>() - 0.5,
+            rng.random::<f64>() - 0.5,
+            rng.random::<f64>() - 0.5,
+        ) * 1.2;
+        let d = c.length() - p.robot_radius;
+        if d > 0.02 && d < p.sensing_radius {
+            obstacles.push(Obstacle {
+                center: c.to_array(),
+                radius: 0.0,
+            });
+        }
+    }
+    let robots = (0..4u32)
+        .map(|i| RobotSample {
+            position: [i as f64 * 1.5, 0.3 * i as f64, -0.2],
+            velocity: [0.1, -0.05, 0.02],
+            fiedler: 0.5 - 0.3 * i as f64,
+            id: i,
+            status: 0,
+        })
+        .collect();
+    (obstacles, robots)
+}

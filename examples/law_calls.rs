@@ -1,0 +1,49 @@
+//! Calls the law N times on the benchmark world, for instruction counts
+//! that do not depend on a noisy machine:
+//! `valgrind --tool=callgrind target/release/examples/law_calls 150 gyroscopic 10000`
+//! minus the same with 0 calls, divided by 10000.
+
+#[path = "../benches/support/world.rs"]
+mod world;
+
+use glam::DVec3;
+use robot_process::{control, Avoidance, ControllerState, DynamicsModel, LawParams, Observation};
+use shared_types::SwarmGlobals;
+use std::hint::black_box;
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    let k: usize = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(150);
+    let avoidance = args
+        .get(2)
+        .and_then(|s| Avoidance::from_name(s))
+        .unwrap_or(Avoidance::Gyroscopic);
+    let calls: u64 = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(10_000);
+    let p = LawParams::default();
+    let model = DynamicsModel::Kristiansen {
+        mass: 1.0,
+        orbit_radius: 6.778e6,
+    };
+    let (obstacles, robots) = world::world(k, &p);
+    let nearby: Vec<u32> = (0..k as u32).collect();
+    let mut state = ControllerState::new(1, 0);
+    let mut acc = DVec3::ZERO;
+    for _ in 0..calls {
+        let obs = Observation {
+            id: 0,
+            position: DVec3::ZERO,
+            velocity: DVec3::new(0.3, 0.2, -0.1),
+            fiedler: 0.5,
+            globals: SwarmGlobals {
+                lambda2: 0.8,
+                potential: 1.5,
+            },
+            swarm_size: 4,
+            robots: black_box(&robots),
+            obstacles: black_box(&obstacles),
+            nearby: &nearby,
+        };
+        acc += control(&obs, &p, avoidance, &model, &mut state).u;
+    }
+    println!("{acc}");
+}
