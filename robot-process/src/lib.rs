@@ -22,10 +22,13 @@ pub mod braking;
 pub mod connectivity;
 pub mod dynamics;
 pub mod geometry;
+pub mod grid;
 pub mod gyroscopic;
 pub mod law;
 pub mod params;
 pub mod rendezvous;
+pub mod runtime;
+pub mod transport;
 
 pub use dynamics::{Dynamics, DynamicsModel};
 pub use law::{control, Command, ControllerState, Observation};

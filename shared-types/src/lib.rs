@@ -6,12 +6,14 @@
 //!
 //! Units are SI throughout: metres, seconds, kilograms, newtons.
 
+use iceoryx2::prelude::ZeroCopySend;
 use serde::{Deserialize, Serialize};
 
 /// A static obstacle of the world: a sphere of `radius` around `center`.
 /// A point obstacle has `radius == 0`.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ZeroCopySend)]
+#[type_name("gyroswarm::Obstacle")]
 pub struct Obstacle {
     /// Centre, m.
     pub center: [f64; 3],
@@ -24,7 +26,8 @@ const _: () = assert!(core::mem::align_of::<Obstacle>() == 8);
 
 /// What the sim knows of one robot at a tick, as another robot sees it.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ZeroCopySend)]
+#[type_name("gyroswarm::RobotSample")]
 pub struct RobotSample {
     /// Position x_i, m.
     pub position: [f64; 3],
@@ -63,7 +66,8 @@ impl RobotStatus {
 /// publishes with it (the paper's λ₂ is global; a decentralized estimator is
 /// a later step).
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ZeroCopySend)]
+#[type_name("gyroswarm::SwarmGlobals")]
 pub struct SwarmGlobals {
     /// Algebraic connectivity λ₂ of the weighted communication graph.
     pub lambda2: f64,
@@ -72,6 +76,80 @@ pub struct SwarmGlobals {
 }
 
 const _: () = assert!(core::mem::size_of::<SwarmGlobals>() == 16);
+
+/// Header of a state sample (iceoryx2 user header); the payload is a slice
+/// of one [`RobotSample`] per robot, in robot-id order, sized at run time.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("gyroswarm::StateHeader")]
+pub struct StateHeader {
+    /// Sequence number, +1 per sample sent (a reader spots gaps and repeats).
+    pub seq: u64,
+    /// Control tick k this state is the start of.
+    pub tick: u64,
+    /// Simulated time t_k, s.
+    pub sim_time: f64,
+    /// CLOCK_MONOTONIC when the sample was written, ns.
+    pub write_ns: u64,
+    /// λ₂ and U^d of the whole swarm.
+    pub globals: SwarmGlobals,
+    /// Number of robots N (the payload's length).
+    pub robots: u32,
+    /// [`STATE_STOP`] and friends.
+    pub flags: u32,
+}
+
+const _: () = assert!(core::mem::size_of::<StateHeader>() == 56);
+const _: () = assert!(core::mem::align_of::<StateHeader>() == 8);
+
+/// [`StateHeader::flags`]: the run is over; robot processes exit.
+pub const STATE_STOP: u32 = 1;
+
+/// One robot's answer to a state sample: the applied input and every term
+/// of the law (so the sim can trace and check it), with timing.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("gyroswarm::CommandSample")]
+pub struct CommandSample {
+    /// The state sample's sequence number this answers.
+    pub seq: u64,
+    /// The robot commanded.
+    pub robot: u32,
+    /// [`CMD_HELLO`], [`CMD_SIGMA`], [`CMD_HAS_DELTA`].
+    pub flags: u32,
+    /// u_i, N.
+    pub u: [f64; 3],
+    /// u^d_i, N.
+    pub ud: [f64; 3],
+    /// σ u^a_i, N.
+    pub ua: [f64; 3],
+    /// σ b_i, N.
+    pub b: [f64; 3],
+    /// u^o_i, N.
+    pub uo: [f64; 3],
+    /// g(q_i), N.
+    pub gravity: [f64; 3],
+    /// δ of eq (79) when [`CMD_HAS_DELTA`] is set.
+    pub delta: f64,
+    /// Time the law took, ns.
+    pub compute_ns: u64,
+    /// CLOCK_MONOTONIC from the state's write to its receipt, ns.
+    pub delivery_ns: u64,
+    /// |A_i| or |S_i|.
+    pub active: u32,
+    /// Which branch of eqs (29)–(33) produced u^g (0 none, 1..=5 as `GyroCase`).
+    pub gyro_case: u32,
+}
+
+const _: () = assert!(core::mem::size_of::<CommandSample>() == 192);
+const _: () = assert!(core::mem::align_of::<CommandSample>() == 8);
+
+/// [`CommandSample::flags`]: a robot process announcing itself (no command).
+pub const CMD_HELLO: u32 = 1;
+/// [`CommandSample::flags`]: σ_i = 1.
+pub const CMD_SIGMA: u32 = 2;
+/// [`CommandSample::flags`]: `delta` is defined.
+pub const CMD_HAS_DELTA: u32 = 4;
 
 #[cfg(test)]
 mod tests {

@@ -8,7 +8,9 @@ use crate::summary::RunSummary;
 use crate::world::{build, World, WorldError};
 use glam::DVec3;
 use robot_process::connectivity::{connectivity_potential, fiedler};
+use robot_process::grid::ObstacleGrid;
 use robot_process::rendezvous::pair_potential;
+use robot_process::runtime::grid_reach;
 use robot_process::{control, Avoidance, Command, ControllerState, Dynamics, LawParams, Observation};
 use shared_types::{Obstacle, RobotSample, RobotStatus, SwarmGlobals};
 
@@ -45,23 +47,102 @@ impl Sink for NoSink {
     fn tick(&mut self, _view: &TickView) {}
 }
 
+/// A tick's control could not be obtained (the runtime failed).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{0}")]
+pub struct RunError(pub String);
+
+/// What a command source sees of a tick.
+#[derive(Debug, Clone, Copy)]
+pub struct ControlInput<'a> {
+    /// Tick k.
+    pub tick: u64,
+    /// t_k, s.
+    pub t: f64,
+    /// λ₂ and U^d.
+    pub globals: SwarmGlobals,
+    /// Every robot as the law sees it.
+    pub samples: &'a [RobotSample],
+    /// The states (for miss policies).
+    pub states: &'a [State],
+    /// The static obstacles.
+    pub obstacles: &'a [Obstacle],
+}
+
+/// Where a tick's commands come from: the law in this process, or robot
+/// processes over shared memory.
+pub trait CommandSource {
+    /// Fills `out` (one per robot) for this tick.
+    fn commands(&mut self, input: &ControlInput, out: &mut [Command]) -> Result<(), RunError>;
+}
+
+/// The law in the sim's own process.
+pub struct InProc {
+    params: LawParams,
+    avoidance: Avoidance,
+    model: robot_process::DynamicsModel,
+    controllers: Vec<ControllerState>,
+    grid: ObstacleGrid,
+    nearby: Vec<u32>,
+}
+
+impl InProc {
+    /// Controllers for `robots` robots of a run seeded with `seed`.
+    pub fn new(scn: &Scenario, seed: u64, obstacles: &[Obstacle]) -> Self {
+        let params = scn.law_params();
+        InProc {
+            params,
+            avoidance: scn.avoidance,
+            model: scn.dynamics,
+            controllers: (0..scn.robots as u32).map(|i| ControllerState::new(seed, i)).collect(),
+            grid: ObstacleGrid::new(obstacles, grid_reach(obstacles, &params)),
+            nearby: Vec::with_capacity(obstacles.len().min(4096)),
+        }
+    }
+}
+
+impl CommandSource for InProc {
+    fn commands(&mut self, input: &ControlInput, out: &mut [Command]) -> Result<(), RunError> {
+        let n = input.samples.len();
+        for (i, (ctrl, cmd)) in self.controllers.iter_mut().zip(out.iter_mut()).enumerate().take(n) {
+            let s = &input.samples[i];
+            let x = DVec3::from_array(s.position);
+            self.grid.query(x, &mut self.nearby);
+            let obs = Observation {
+                id: i as u32,
+                position: x,
+                velocity: DVec3::from_array(s.velocity),
+                fiedler: s.fiedler,
+                globals: input.globals,
+                swarm_size: n,
+                robots: input.samples,
+                obstacles: input.obstacles,
+                nearby: &self.nearby,
+            };
+            *cmd = control(&obs, &self.params, self.avoidance, &self.model, ctrl);
+        }
+        Ok(())
+    }
+}
+
 /// One run's simulation.
 pub struct Simulation {
     scn: Scenario,
     seed: u64,
     params: LawParams,
     obstacles: Vec<Obstacle>,
-    nearby: Vec<u32>,
     states: Vec<State>,
     positions: Vec<DVec3>,
     fiedler: Vec<f64>,
     samples: Vec<RobotSample>,
-    controllers: Vec<ControllerState>,
+    source: Box<dyn CommandSource + Send>,
+    error: Option<RunError>,
     commands: Vec<Command>,
     tick: u64,
     metrics: Metrics,
     stopped_on_collision: bool,
     fail_on_collision: bool,
+    interrupted: bool,
 }
 
 impl Simulation {
@@ -74,7 +155,7 @@ impl Simulation {
     /// A simulation of a given world.
     pub fn with_world(scn: &Scenario, seed: u64, obstacles: Vec<Obstacle>, initial: Vec<State>) -> Self {
         let n = initial.len();
-        let nearby = (0..obstacles.len() as u32).collect();
+        let source = Box::new(InProc::new(scn, seed, &obstacles));
         let zero = Command {
             ud: DVec3::ZERO,
             ua: DVec3::ZERO,
@@ -92,18 +173,39 @@ impl Simulation {
             seed,
             params: scn.law_params(),
             obstacles,
-            nearby,
             positions: initial.iter().map(|s| s.x).collect(),
             states: initial,
             fiedler: vec![0.0; n],
             samples: Vec::with_capacity(n),
-            controllers: (0..n as u32).map(|i| ControllerState::new(seed, i)).collect(),
+            source,
+            error: None,
             commands: vec![zero; n],
             tick: 0,
             metrics: Metrics::default(),
             stopped_on_collision: false,
             fail_on_collision: false,
+            interrupted: false,
         }
+    }
+
+    /// Takes the commands from `source` instead of the in-process law.
+    pub fn set_source(&mut self, source: Box<dyn CommandSource + Send>) {
+        self.source = source;
+    }
+
+    /// Why the run stopped early, if the command source failed.
+    pub fn error(&self) -> Option<&RunError> {
+        self.error.as_ref()
+    }
+
+    /// Stops the run after the current tick (Ctrl-C).
+    pub fn stop(&mut self) {
+        self.interrupted = true;
+    }
+
+    /// Whether the run was stopped by [`Simulation::stop`].
+    pub fn interrupted(&self) -> bool {
+        self.interrupted
     }
 
     /// Stop at the first collision (`--fail-on-collision`).
@@ -174,21 +276,17 @@ impl Simulation {
                 status: RobotStatus::Active.code(),
             });
         }
-        let n = self.states.len();
-        for i in 0..n {
-            let s = self.states[i];
-            let obs = Observation {
-                id: i as u32,
-                position: s.x,
-                velocity: s.v,
-                fiedler: self.fiedler[i],
-                globals,
-                swarm_size: n,
-                robots: &self.samples,
-                obstacles: &self.obstacles,
-                nearby: &self.nearby,
-            };
-            self.commands[i] = control(&obs, &self.params, self.scn.avoidance, &model, &mut self.controllers[i]);
+        let input = ControlInput {
+            tick: self.tick,
+            t: self.time(),
+            globals,
+            samples: &self.samples,
+            states: &self.states,
+            obstacles: &self.obstacles,
+        };
+        if let Err(e) = self.source.commands(&input, &mut self.commands) {
+            self.error = Some(e);
+            return false;
         }
         let t = self.time();
         let distances = self
@@ -223,7 +321,7 @@ impl Simulation {
 
     /// Whether the run has done its ticks (or stopped at a collision).
     pub fn is_finished(&self) -> bool {
-        self.stopped_on_collision || self.tick >= self.scn.total_ticks()
+        self.stopped_on_collision || self.interrupted || self.error.is_some() || self.tick >= self.scn.total_ticks()
     }
 
     /// Runs to the end and summarizes.

@@ -1,0 +1,291 @@
+//! The robot-controller process: reads the state from shared memory, runs
+//! the law for the robots it serves, returns their commands. The law itself
+//! stays pure ([`crate::law::control`]); this is the I/O around it.
+
+use crate::grid::ObstacleGrid;
+use crate::gyroscopic::GyroCase;
+use crate::law::{control, Command, ControllerState, Observation};
+use crate::params::{Avoidance, LawParams};
+use crate::transport::{self, err, Limits, Services, TransportError};
+use crate::DynamicsModel;
+use glam::DVec3;
+use iceoryx2::prelude::PortFactory;
+use serde::{Deserialize, Serialize};
+use shared_types::{CommandSample, Obstacle, CMD_HAS_DELTA, CMD_HELLO, CMD_SIGMA, STATE_STOP};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+/// What the launcher tells a robot process (as JSON on its command line).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotConfig {
+    /// The run's iceoryx2 file prefix.
+    pub prefix: String,
+    /// First robot id served.
+    pub first: u32,
+    /// Number of robots served.
+    pub count: u32,
+    /// Robot processes in the run.
+    pub processes: usize,
+    /// Robots N in the run.
+    pub robots: usize,
+    /// The run's seed (each robot's RNG stream is (seed, id)).
+    pub seed: u64,
+    /// The law.
+    pub avoidance: Avoidance,
+    /// The plant model (gravity compensation).
+    pub dynamics: DynamicsModel,
+    /// The law's parameters (`mass` travels separately: it is not a scenario key).
+    pub law: LawParams,
+    /// m, kg.
+    pub mass: f64,
+}
+
+/// Why a robot process stopped.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum End {
+    /// The sim ended the run.
+    Stopped,
+    /// SIGINT or SIGTERM.
+    Interrupted,
+    /// The sim is gone (its process died, or no publisher for a second).
+    SimGone,
+}
+
+/// A robot process could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum RuntimeError {
+    /// iceoryx2 failed.
+    #[error(transparent)]
+    Transport(#[from] TransportError),
+    /// The obstacles never arrived.
+    #[error("no obstacle table from the sim within {0:?}")]
+    NoObstacles(Duration),
+    /// The state has fewer robots than this process serves.
+    #[error("state sample has {got} robots, this process serves ids {first}..{last}")]
+    ShortState {
+        /// Robots in the sample.
+        got: usize,
+        /// First id served.
+        first: u32,
+        /// One past the last id served.
+        last: u32,
+    },
+}
+
+/// The [`CommandSample`] of a [`Command`].
+pub fn to_sample(id: u32, seq: u64, c: &Command, compute_ns: u64, delivery_ns: u64) -> CommandSample {
+    let mut flags = 0;
+    if c.sigma {
+        flags |= CMD_SIGMA;
+    }
+    if c.delta.is_some() {
+        flags |= CMD_HAS_DELTA;
+    }
+    CommandSample {
+        seq,
+        robot: id,
+        flags,
+        u: c.u.to_array(),
+        ud: c.ud.to_array(),
+        ua: c.ua.to_array(),
+        b: c.b.to_array(),
+        uo: c.uo.to_array(),
+        gravity: c.gravity.to_array(),
+        delta: c.delta.unwrap_or(f64::NAN),
+        compute_ns,
+        delivery_ns,
+        active: c.active,
+        gyro_case: match c.gyro_case {
+            None => 0,
+            Some(GyroCase::NoDesire) => 1,
+            Some(GyroCase::Velocity) => 2,
+            Some(GyroCase::AtRest) => 3,
+            Some(GyroCase::Perturbed) => 4,
+            Some(GyroCase::Unconstrained) => 5,
+        },
+    }
+}
+
+/// The [`Command`] of a [`CommandSample`] (exact: every f64 is copied).
+pub fn from_sample(s: &CommandSample) -> Command {
+    Command {
+        ud: DVec3::from_array(s.ud),
+        ua: DVec3::from_array(s.ua),
+        b: DVec3::from_array(s.b),
+        uo: DVec3::from_array(s.uo),
+        gravity: DVec3::from_array(s.gravity),
+        u: DVec3::from_array(s.u),
+        sigma: s.flags & CMD_SIGMA != 0,
+        delta: (s.flags & CMD_HAS_DELTA != 0).then_some(s.delta),
+        active: s.active,
+        gyro_case: match s.gyro_case {
+            1 => Some(GyroCase::NoDesire),
+            2 => Some(GyroCase::Velocity),
+            3 => Some(GyroCase::AtRest),
+            4 => Some(GyroCase::Perturbed),
+            5 => Some(GyroCase::Unconstrained),
+            _ => None,
+        },
+    }
+}
+
+/// How far an obstacle's surface can be and still matter: R + its radius +
+/// the robot's radius.
+pub fn grid_reach(obstacles: &[Obstacle], p: &LawParams) -> f64 {
+    let max_r = obstacles.iter().map(|o| o.radius).fold(0.0, f64::max);
+    p.sensing_radius + max_r + p.robot_radius
+}
+
+/// Serves robots `first .. first + count` until the sim stops the run, the
+/// sim disappears, or `stop` is set.
+pub fn run(cfg: &RobotConfig, stop: &AtomicBool) -> Result<End, RuntimeError> {
+    let params = LawParams {
+        mass: cfg.mass,
+        ..cfg.law
+    };
+    let config = transport::config(&cfg.prefix)?;
+    let node = transport::node(&config, &format!("robot-{}", cfg.first))?;
+    let limits = Limits {
+        processes: cfg.processes,
+        robots: cfg.robots,
+    };
+    let services = Services::open_or_create(&node, limits, false)?;
+    let state_sub = services
+        .state
+        .subscriber_builder()
+        .create()
+        .map_err(err("state subscriber"))?;
+    let obstacle_sub = services
+        .obstacles
+        .subscriber_builder()
+        .create()
+        .map_err(err("obstacle subscriber"))?;
+    let cmd_pub = services.command_publisher(cfg.count as usize)?;
+    let state_listener = Services::listener(&services.state_ready)?;
+    let cmd_notifier = Services::notifier(&services.commands_ready)?;
+    let parent = std::os::unix::process::parent_id();
+
+    let hello = |pubr: &transport::CommandPublisher| -> Result<(), TransportError> {
+        let s = pubr.loan_slice_uninit(cfg.count as usize).map_err(err("loan hello"))?;
+        let s = s.write_from_fn(|j| CommandSample {
+            seq: 0,
+            robot: cfg.first + j as u32,
+            flags: CMD_HELLO,
+            u: [0.0; 3],
+            ud: [0.0; 3],
+            ua: [0.0; 3],
+            b: [0.0; 3],
+            uo: [0.0; 3],
+            gravity: [0.0; 3],
+            delta: f64::NAN,
+            compute_ns: 0,
+            delivery_ns: 0,
+            active: 0,
+            gyro_case: 0,
+        });
+        s.send().map_err(err("send hello"))?;
+        cmd_notifier.notify().map_err(err("notify hello"))?;
+        Ok(())
+    };
+
+    // The obstacle table comes from the service's history.
+    let wait = Duration::from_secs(20);
+    let started = Instant::now();
+    let mut last_hello = Instant::now() - Duration::from_secs(1);
+    let obstacles: Vec<Obstacle> = loop {
+        if stop.load(Ordering::Relaxed) {
+            return Ok(End::Interrupted);
+        }
+        if let Some(s) = obstacle_sub.receive().map_err(err("receive obstacles"))? {
+            break s.payload().to_vec();
+        }
+        if last_hello.elapsed() >= Duration::from_millis(100) {
+            hello(&cmd_pub)?;
+            last_hello = Instant::now();
+        }
+        if started.elapsed() > wait {
+            return Err(RuntimeError::NoObstacles(wait));
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    };
+    hello(&cmd_pub)?;
+    let grid = ObstacleGrid::new(&obstacles, grid_reach(&obstacles, &params));
+    let mut controllers: Vec<ControllerState> = (0..cfg.count)
+        .map(|j| ControllerState::new(cfg.seed, cfg.first + j))
+        .collect();
+    let mut nearby: Vec<u32> = Vec::with_capacity(obstacles.len().min(4096));
+    let mut out: Vec<CommandSample> = Vec::with_capacity(cfg.count as usize);
+    let mut last_seq: Option<u64> = None;
+    let mut last_rx = Instant::now();
+    let model = cfg.dynamics;
+
+    loop {
+        if stop.load(Ordering::Relaxed) {
+            return Ok(End::Interrupted);
+        }
+        // A signal interrupts the wait; the loop then sees `stop`.
+        let _ = state_listener.timed_wait(|_| {}, Duration::from_millis(50));
+        let mut latest = None;
+        while let Some(s) = state_sub.receive().map_err(err("receive state"))? {
+            latest = Some(s);
+        }
+        let Some(sample) = latest else {
+            if last_rx.elapsed() > Duration::from_secs(1) {
+                let orphaned = std::os::unix::process::parent_id() != parent;
+                let no_sim = services.state.dynamic_config().number_of_publishers() == 0;
+                if orphaned || no_sim {
+                    return Ok(End::SimGone);
+                }
+            }
+            continue;
+        };
+        let rx_ns = transport::monotonic_ns();
+        last_rx = Instant::now();
+        let h = *sample.user_header();
+        if h.flags & STATE_STOP != 0 {
+            return Ok(End::Stopped);
+        }
+        if last_seq.is_some_and(|l| h.seq <= l) {
+            continue; // duplicate or out of order
+        }
+        last_seq = Some(h.seq);
+        let robots = sample.payload();
+        let last = cfg.first + cfg.count;
+        if robots.len() < last as usize {
+            return Err(RuntimeError::ShortState {
+                got: robots.len(),
+                first: cfg.first,
+                last,
+            });
+        }
+        let delivery_ns = rx_ns.saturating_sub(h.write_ns);
+        out.clear();
+        for (j, ctrl) in controllers.iter_mut().enumerate() {
+            let id = cfg.first + j as u32;
+            let me = &robots[id as usize];
+            let x = DVec3::from_array(me.position);
+            grid.query(x, &mut nearby);
+            let obs = Observation {
+                id,
+                position: x,
+                velocity: DVec3::from_array(me.velocity),
+                fiedler: me.fiedler,
+                globals: h.globals,
+                swarm_size: robots.len(),
+                robots,
+                obstacles: &obstacles,
+                nearby: &nearby,
+            };
+            let t0 = transport::monotonic_ns();
+            let c = control(&obs, &params, cfg.avoidance, &model, ctrl);
+            let compute_ns = transport::monotonic_ns().saturating_sub(t0);
+            out.push(to_sample(id, h.seq, &c, compute_ns, delivery_ns));
+        }
+        drop(sample);
+        let s = cmd_pub.loan_slice_uninit(out.len()).map_err(err("loan command"))?;
+        let s = s.write_from_fn(|j| out[j]);
+        s.send().map_err(err("send command"))?;
+        cmd_notifier.notify().map_err(err("notify command"))?;
+    }
+}

@@ -1,0 +1,243 @@
+//! The iceoryx2 services between `sim-process` and `robot-process`, shared
+//! by both sides so that names and limits cannot drift apart.
+//!
+//! | service | pattern | payload | who writes |
+//! |---|---|---|---|
+//! | `gyroswarm/state` | publish–subscribe | [`StateHeader`] + `[RobotSample]` | the sim, every tick |
+//! | `gyroswarm/obstacles` | publish–subscribe, history 1 | `[Obstacle]` | the sim, once (late joiners get it) |
+//! | `gyroswarm/commands` | publish–subscribe | `[CommandSample]` | each robot process, every tick |
+//! | `gyroswarm/state-ready` | event | – | the sim wakes the robot processes |
+//! | `gyroswarm/commands-ready` | event | – | a robot process wakes the sim |
+//!
+//! Every run uses its own iceoryx2 file prefix (`Config::global.prefix`), so
+//! two runs, or parallel tests, never meet.
+
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use shared_types::{CommandSample, Obstacle, RobotSample, StateHeader};
+
+/// The iceoryx2 service variant we use: inter-process.
+pub type Ipc = ipc::Service;
+/// The state publisher's type.
+pub type StatePublisher = Publisher<Ipc, [RobotSample], StateHeader>;
+/// The state subscriber's type.
+pub type StateSubscriber = Subscriber<Ipc, [RobotSample], StateHeader>;
+/// The obstacle publisher's type.
+pub type ObstaclePublisher = Publisher<Ipc, [Obstacle], ()>;
+/// The obstacle subscriber's type.
+pub type ObstacleSubscriber = Subscriber<Ipc, [Obstacle], ()>;
+/// The command publisher's type.
+pub type CommandPublisher = Publisher<Ipc, [CommandSample], ()>;
+/// The command subscriber's type.
+pub type CommandSubscriber = Subscriber<Ipc, [CommandSample], ()>;
+
+/// Something in the transport failed; the message says what and where.
+#[derive(Debug, thiserror::Error)]
+#[error("iceoryx2: {what}: {detail}")]
+pub struct TransportError {
+    /// What we were doing.
+    pub what: String,
+    /// iceoryx2's error.
+    pub detail: String,
+}
+
+/// Wraps an iceoryx2 error with what we were doing.
+pub fn err<E: core::fmt::Debug>(what: &str) -> impl FnOnce(E) -> TransportError + '_ {
+    move |e| TransportError {
+        what: what.to_string(),
+        detail: format!("{e:?}"),
+    }
+}
+
+/// Limits of the services, derived from the swarm (iceoryx2's defaults —
+/// 8 subscribers, 2 publishers, 20 nodes — are too small for a swarm).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Limits {
+    /// Robot processes.
+    pub processes: usize,
+    /// Robots N.
+    pub robots: usize,
+}
+
+impl Limits {
+    fn nodes(&self) -> usize {
+        self.processes + 4
+    }
+}
+
+/// iceoryx2 configuration with the run's own file prefix. Built from the
+/// defaults, so no config file is looked up (and none is reported missing).
+pub fn config(prefix: &str) -> Result<Config, TransportError> {
+    let mut c = Config::default();
+    c.global.prefix = FileName::new(prefix.as_bytes()).map_err(err("file prefix"))?;
+    Ok(c)
+}
+
+/// Quiet iceoryx2's own logging: our errors say what failed.
+pub fn quiet_logs() {
+    set_log_level(LogLevel::Error);
+}
+
+/// A node of this run (no signal handler of iceoryx2's own: we use ctrlc).
+pub fn node(config: &Config, name: &str) -> Result<Node<Ipc>, TransportError> {
+    let name = NodeName::new(name).map_err(err("node name"))?;
+    NodeBuilder::new()
+        .config(config)
+        .name(&name)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<Ipc>()
+        .map_err(err("create node"))
+}
+
+fn service_name(s: &str) -> Result<ServiceName, TransportError> {
+    ServiceName::new(s).map_err(err("service name"))
+}
+
+/// All ports of one side, opened or created with the same limits.
+pub struct Services {
+    /// `gyroswarm/state`.
+    pub state: iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, [RobotSample], StateHeader>,
+    /// `gyroswarm/obstacles`.
+    pub obstacles: iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, [Obstacle], ()>,
+    /// `gyroswarm/commands`.
+    pub commands: iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, [CommandSample], ()>,
+    /// `gyroswarm/state-ready`.
+    pub state_ready: iceoryx2::service::port_factory::event::PortFactory<Ipc>,
+    /// `gyroswarm/commands-ready`.
+    pub commands_ready: iceoryx2::service::port_factory::event::PortFactory<Ipc>,
+}
+
+impl Services {
+    /// Creates (the sim) or opens (a robot process) the services.
+    pub fn open_or_create(node: &Node<Ipc>, limits: Limits, create: bool) -> Result<Self, TransportError> {
+        let procs = limits.processes.max(1);
+        let nodes = limits.nodes();
+        macro_rules! finish {
+            ($b:expr, $what:expr) => {
+                if create {
+                    $b.create().map_err(err($what))?
+                } else {
+                    $b.open().map_err(err($what))?
+                }
+            };
+        }
+        let state = finish!(
+            node.service_builder(&service_name("gyroswarm/state")?)
+                .publish_subscribe::<[RobotSample]>()
+                .user_header::<StateHeader>()
+                .max_publishers(2)
+                .max_subscribers(procs + 2)
+                .max_nodes(nodes)
+                .history_size(0)
+                .subscriber_max_buffer_size(4)
+                .subscriber_max_borrowed_samples(2)
+                .enable_safe_overflow(true),
+            "state service"
+        );
+        let obstacles = finish!(
+            node.service_builder(&service_name("gyroswarm/obstacles")?)
+                .publish_subscribe::<[Obstacle]>()
+                .max_publishers(2)
+                .max_subscribers(procs + 2)
+                .max_nodes(nodes)
+                .history_size(1)
+                .subscriber_max_buffer_size(1)
+                .enable_safe_overflow(true),
+            "obstacle service"
+        );
+        let commands = finish!(
+            node.service_builder(&service_name("gyroswarm/commands")?)
+                .publish_subscribe::<[CommandSample]>()
+                .max_publishers(procs + 2)
+                .max_subscribers(2)
+                .max_nodes(nodes)
+                .history_size(0)
+                .subscriber_max_buffer_size(4 * procs + 8)
+                .enable_safe_overflow(true),
+            "command service"
+        );
+        let state_ready = finish!(
+            node.service_builder(&service_name("gyroswarm/state-ready")?)
+                .event()
+                .max_notifiers(2)
+                .max_listeners(procs + 2)
+                .max_nodes(nodes),
+            "state-ready event"
+        );
+        let commands_ready = finish!(
+            node.service_builder(&service_name("gyroswarm/commands-ready")?)
+                .event()
+                .max_notifiers(procs + 2)
+                .max_listeners(2)
+                .max_nodes(nodes),
+            "commands-ready event"
+        );
+        Ok(Services {
+            state,
+            obstacles,
+            commands,
+            state_ready,
+            commands_ready,
+        })
+    }
+
+    /// The sim's state publisher, for `robots` robots.
+    pub fn state_publisher(&self, robots: usize) -> Result<StatePublisher, TransportError> {
+        self.state
+            .publisher_builder()
+            .initial_max_slice_len(robots.max(1))
+            .max_loaned_samples(2)
+            .create()
+            .map_err(err("state publisher"))
+    }
+
+    /// A robot process's command publisher, for `robots` robots.
+    pub fn command_publisher(&self, robots: usize) -> Result<CommandPublisher, TransportError> {
+        self.commands
+            .publisher_builder()
+            .initial_max_slice_len(robots.max(1))
+            .max_loaned_samples(2)
+            .create()
+            .map_err(err("command publisher"))
+    }
+
+    /// A notifier on an event service.
+    pub fn notifier(
+        f: &iceoryx2::service::port_factory::event::PortFactory<Ipc>,
+    ) -> Result<Notifier<Ipc>, TransportError> {
+        f.notifier_builder().create().map_err(err("notifier"))
+    }
+
+    /// A listener on an event service.
+    pub fn listener(
+        f: &iceoryx2::service::port_factory::event::PortFactory<Ipc>,
+    ) -> Result<Listener<Ipc>, TransportError> {
+        f.listener_builder().create().map_err(err("listener"))
+    }
+}
+
+/// CLOCK_MONOTONIC now, ns (shared by every process on the machine).
+pub fn monotonic_ns() -> u64 {
+    let t = rustix::time::clock_gettime(rustix::time::ClockId::Monotonic);
+    (t.tv_sec as u64)
+        .wrapping_mul(1_000_000_000)
+        .wrapping_add(t.tv_nsec as u64)
+}
+
+/// Removes what dead nodes of this run's prefix left behind (a SIGKILLed
+/// process cannot clean up after itself). Returns how many were removed.
+pub fn remove_dead_nodes(config: &Config) -> usize {
+    let mut removed = 0;
+    let _ = Node::<Ipc>::list(config, |state| {
+        if let NodeState::<Ipc>::Dead(view) = state {
+            if view.try_remove_stale_resources().is_ok() {
+                removed += 1;
+            }
+        }
+        CallbackProgression::Continue
+    });
+    removed
+}
