@@ -66,7 +66,7 @@ impl RobotStatus {
 /// publishes with it (the paper's λ₂ is global; a decentralized estimator is
 /// a later step).
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, ZeroCopySend)]
 #[type_name("gyroswarm::SwarmGlobals")]
 pub struct SwarmGlobals {
     /// Algebraic connectivity λ₂ of the weighted communication graph.
@@ -80,7 +80,7 @@ const _: () = assert!(core::mem::size_of::<SwarmGlobals>() == 16);
 /// Header of a state sample (iceoryx2 user header); the payload is a slice
 /// of one [`RobotSample`] per robot, in robot-id order, sized at run time.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[type_name("gyroswarm::StateHeader")]
 pub struct StateHeader {
     /// Sequence number, +1 per sample sent (a reader spots gaps and repeats).

@@ -2,6 +2,8 @@
 //! line naming the file, key and reason), 1 a run that failed.
 
 use crate::engine::{Simulation, Sink, TickView};
+use crate::ipc::{default_robot_exe, Clock, IpcOptions, IpcSource, MissPolicy};
+use std::sync::atomic::{AtomicBool, Ordering};
 use crate::montecarlo::{study, sweep_md, table_md, SweepEntry};
 use crate::plots::{figures, xy_panels, Curve, RunPlot};
 use crate::scenario::{load, Controllers, Scenario};
@@ -61,9 +63,24 @@ struct RunArgs {
     /// Collision-avoidance law: gyroscopic | apf | none.
     #[arg(long)]
     avoidance: Option<String>,
-    /// Where the law runs: inproc | ipc (ipc is not built yet).
-    #[arg(long, default_value = "inproc")]
-    controllers: String,
+    /// Where the law runs: ipc | inproc (default: the scenario's `controllers`).
+    #[arg(long)]
+    controllers: Option<String>,
+    /// realtime | lockstep (ipc).
+    #[arg(long)]
+    clock: Option<String>,
+    /// Control ticks per wall-clock second (realtime clock).
+    #[arg(long)]
+    rate_hz: Option<f64>,
+    /// Time after the state is published by which a command must arrive, µs.
+    #[arg(long)]
+    deadline_us: Option<u64>,
+    /// hold | zero | brake: what a robot whose command missed the deadline gets.
+    #[arg(long)]
+    miss_policy: Option<String>,
+    /// Robots served by one robot-process.
+    #[arg(long)]
+    robots_per_process: Option<usize>,
     /// Output folder (default runs/<timestamp>).
     #[arg(long)]
     out: Option<PathBuf>,
@@ -219,22 +236,59 @@ impl Sink for NoTrace {
     fn tick(&mut self, _v: &TickView) {}
 }
 
-/// Runs `scn` with `seed`, recording the plot series; `trace` gets every tick.
-pub fn run_recorded(
+/// Set by Ctrl-C (SIGINT/SIGTERM): the run stops after the current tick.
+static INTERRUPTED: AtomicBool = AtomicBool::new(false);
+
+fn install_ctrlc() -> Result<(), Failure> {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    let mut result = Ok(());
+    ONCE.call_once(|| {
+        result = ctrlc::set_handler(|| INTERRUPTED.store(true, Ordering::SeqCst))
+            .map_err(|e| Failure::Failed(anyhow!("cannot install the Ctrl-C handler: {e}")));
+    });
+    result
+}
+
+/// The IPC options of a scenario.
+pub fn ipc_options(scn: &Scenario) -> IpcOptions {
+    let r = scn.runtime;
+    IpcOptions {
+        clock: r.clock,
+        rate_hz: r.rate_hz,
+        deadline: std::time::Duration::from_micros(r.deadline_us),
+        miss_policy: r.miss_policy,
+        robots_per_process: r.robots_per_process,
+        startup_timeout: std::time::Duration::from_secs(10 + scn.robots as u64 / 50),
+        lockstep_timeout: std::time::Duration::from_secs(10),
+        robot_exe: default_robot_exe(),
+    }
+}
+
+/// Runs `scn` with `seed`, recording the plot series; `trace` gets every
+/// tick. With `controllers = ipc` the law runs in robot processes.
+fn run_recorded(
     scn: &Scenario,
     seed: u64,
     trace: &mut dyn Sink,
     fail_on_collision: bool,
     progress: Option<&ProgressBar>,
-) -> Result<(RunSummary, Series, Vec<shared_types::Obstacle>), crate::world::WorldError> {
-    let mut sim = Simulation::new(scn, seed)?;
+) -> Result<(RunSummary, Series, Vec<shared_types::Obstacle>), Failure> {
+    let mut sim = Simulation::new(scn, seed).map_err(bad)?;
     sim.set_fail_on_collision(fail_on_collision);
+    if scn.controllers == Controllers::Ipc {
+        let src = IpcSource::launch(scn, seed, sim.obstacles(), ipc_options(scn))
+            .map_err(|e| Failure::Failed(anyhow!("multi-process runtime: {e}")))?;
+        sim.set_source(Box::new(src));
+    }
     let ticks = scn.total_ticks();
     let mut series = Series::new((ticks / 500).max(1));
     let every = (ticks / 100).max(1);
     let mut k = 0u64;
     while sim.step(&mut Both(&mut series, trace)) {
         k += 1;
+        if INTERRUPTED.load(Ordering::Relaxed) {
+            sim.stop();
+        }
         if let Some(pb) = progress {
             if k.is_multiple_of(every) {
                 pb.set_position(k);
@@ -248,36 +302,57 @@ pub fn run_recorded(
     Ok((sim.finish(), series, obstacles))
 }
 
+fn parse_choice<T>(what: &str, v: &str, options: &[(&str, T)]) -> Result<T, Failure>
+where
+    T: Copy,
+{
+    options.iter().find(|o| o.0 == v).map(|o| o.1).ok_or_else(|| {
+        let names: Vec<&str> = options.iter().map(|o| o.0).collect();
+        bad(anyhow!("--{what}: unknown value `{v}` (expected {})", names.join(", ")))
+    })
+}
+
 fn run(r: RunArgs) -> Result<ExitCode, Failure> {
     let mut scn = resolve(&r.common, &[])?;
     if let Some(a) = &r.avoidance {
         scn.avoidance = parse_avoidance(a)?;
     }
-    scn.controllers = match r.controllers.as_str() {
-        "inproc" => Controllers::Inproc,
-        "ipc" => {
-            return Err(bad(anyhow!(
-                "--controllers ipc: the multi-process runtime is not built yet; use --controllers inproc"
-            )))
-        }
-        other => {
-            return Err(bad(anyhow!(
-                "--controllers: unknown value `{other}` (expected inproc or ipc)"
-            )))
-        }
-    };
+    if let Some(c) = &r.controllers {
+        scn.controllers = parse_choice("controllers", c, &[("inproc", Controllers::Inproc), ("ipc", Controllers::Ipc)])?;
+    }
+    if let Some(c) = &r.clock {
+        scn.runtime.clock = parse_choice("clock", c, &[("realtime", Clock::Realtime), ("lockstep", Clock::Lockstep)])?;
+    }
+    if let Some(m) = &r.miss_policy {
+        scn.runtime.miss_policy = parse_choice(
+            "miss-policy",
+            m,
+            &[("hold", MissPolicy::Hold), ("zero", MissPolicy::Zero), ("brake", MissPolicy::Brake)],
+        )?;
+    }
+    if let Some(v) = r.rate_hz {
+        scn.runtime.rate_hz = v;
+    }
+    if let Some(v) = r.deadline_us {
+        scn.runtime.deadline_us = v;
+    }
+    if let Some(v) = r.robots_per_process {
+        scn.runtime.robots_per_process = v;
+    }
+    scn.validate()
+        .map_err(|e| bad(anyhow!("{}: command line: {e}", r.common.scenario.display())))?;
+    install_ctrlc()?;
     let dir = out_dir(r.out)?;
     let pb = bar(scn.total_ticks(), "run");
     let (summary, series, obstacles) = if r.trace {
         let path = dir.join("trace.csv");
         let file = std::fs::File::create(&path).with_context(|| format!("cannot create {}", path.display()))?;
         let mut tw = TraceWriter::new(std::io::BufWriter::new(file))?;
-        let out = run_recorded(&scn, scn.seed, &mut tw, r.fail_on_collision, Some(&pb)).map_err(bad)?;
-        tw.finish()
-            .with_context(|| format!("cannot write {}", path.display()))?;
+        let out = run_recorded(&scn, scn.seed, &mut tw, r.fail_on_collision, Some(&pb))?;
+        tw.finish().with_context(|| format!("cannot write {}", path.display()))?;
         out
     } else {
-        run_recorded(&scn, scn.seed, &mut NoTrace, r.fail_on_collision, Some(&pb)).map_err(bad)?
+        run_recorded(&scn, scn.seed, &mut NoTrace, r.fail_on_collision, Some(&pb))?
     };
     pb.finish_and_clear();
     write_json(&dir.join("summary.json"), &summary)?;
@@ -289,7 +364,19 @@ fn run(r: RunArgs) -> Result<ExitCode, Failure> {
             series: &series,
         }],
     )?;
+    if let Some(ipc) = &summary.ipc {
+        ipc.write_hlogs(&dir)
+            .with_context(|| format!("cannot write .hlog files in {}", dir.display()))?;
+        crate::plots::latency_percentiles(&dir.join("latency.svg"), ipc)?;
+    }
     print_summary(&summary, &dir);
+    if let Some(e) = &summary.error {
+        return Err(Failure::Failed(anyhow!("run stopped at tick {}: {e}", summary.ticks)));
+    }
+    if summary.interrupted {
+        eprintln!("sim-process: interrupted at tick {}; partial results written", summary.ticks);
+        return Ok(ExitCode::from(130));
+    }
     if summary.stopped_on_collision {
         return Err(Failure::Failed(anyhow!(
             "collision at t = {:.3} s (--fail-on-collision)",
@@ -323,6 +410,10 @@ fn print_summary(s: &RunSummary, dir: &Path) {
         opt(s.min_robot_obstacle_distance_m),
         opt(s.min_robot_robot_distance_m)
     );
+    if let Some(ipc) = &s.ipc {
+        println!("  {} clock, {} robot processes", ipc.clock, ipc.processes);
+        print!("{}", ipc.table());
+    }
     println!("  wrote {}", dir.display());
 }
 
@@ -344,7 +435,8 @@ fn montecarlo(m: McArgs) -> Result<ExitCode, Failure> {
     }
     let strategies: Vec<Avoidance> = m.avoidance.split(',').map(parse_avoidance).collect::<Result<_, _>>()?;
     let sweeps: Vec<(String, Vec<f64>)> = m.sweep.iter().map(|s| parse_sweep(s)).collect::<Result<_, _>>()?;
-    let scn = resolve(&m.common, &[])?;
+    let mut scn = resolve(&m.common, &[])?;
+    scn.controllers = Controllers::Inproc;
     for (k, vs) in &sweeps {
         for v in vs {
             resolve(&m.common, &[(k.clone(), *v)])?;
@@ -363,7 +455,8 @@ fn montecarlo(m: McArgs) -> Result<ExitCode, Failure> {
     let mut entries = Vec::new();
     for (k, vs) in &sweeps {
         for v in vs {
-            let s = resolve(&m.common, &[(k.clone(), *v)])?;
+            let mut s = resolve(&m.common, &[(k.clone(), *v)])?;
+            s.controllers = Controllers::Inproc;
             let st = study(&s, &strategies, m.runs, &tick).map_err(bad)?;
             entries.push(SweepEntry {
                 key: k.clone(),
@@ -389,7 +482,7 @@ fn montecarlo(m: McArgs) -> Result<ExitCode, Failure> {
     for &a in &strategies {
         let mut s = scn.clone();
         s.avoidance = a;
-        let (_, series, obs) = run_recorded(&s, s.seed, &mut NoTrace, false, None).map_err(bad)?;
+        let (_, series, obs) = run_recorded(&s, s.seed, &mut NoTrace, false, None)?;
         obstacles = obs;
         recorded.push((a, series));
     }

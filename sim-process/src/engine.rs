@@ -74,6 +74,11 @@ pub struct ControlInput<'a> {
 pub trait CommandSource {
     /// Fills `out` (one per robot) for this tick.
     fn commands(&mut self, input: &ControlInput, out: &mut [Command]) -> Result<(), RunError>;
+
+    /// Ends the source (stops processes) and reports on it.
+    fn finish(&mut self) -> Option<crate::latency::IpcReport> {
+        None
+    }
 }
 
 /// The law in the sim's own process.
@@ -135,7 +140,7 @@ pub struct Simulation {
     positions: Vec<DVec3>,
     fiedler: Vec<f64>,
     samples: Vec<RobotSample>,
-    source: Box<dyn CommandSource + Send>,
+    source: Box<dyn CommandSource>,
     error: Option<RunError>,
     commands: Vec<Command>,
     tick: u64,
@@ -189,7 +194,7 @@ impl Simulation {
     }
 
     /// Takes the commands from `source` instead of the in-process law.
-    pub fn set_source(&mut self, source: Box<dyn CommandSource + Send>) {
+    pub fn set_source(&mut self, source: Box<dyn CommandSource>) {
         self.source = source;
     }
 
@@ -337,14 +342,25 @@ impl Simulation {
             .observe_state(&self.states, &self.obstacles, self.params.robot_radius);
         let _ = final_distances;
         let final_max_speed = self.states.iter().map(|s| s.v.length()).fold(0.0, f64::max);
-        RunSummary::from_metrics(
+        let report = self.source.finish();
+        let mut summary = RunSummary::from_metrics(
             &self.scn,
             self.seed,
             self.tick,
             &self.metrics,
             final_max_speed,
             self.stopped_on_collision,
-        )
+        );
+        summary.interrupted = self.interrupted;
+        summary.error = self.error.as_ref().map(|e| e.0.clone());
+        if let Some(r) = report {
+            summary.clock = Some(r.clock.clone());
+            summary.processes = Some(r.processes);
+            summary.deadline = Some(r.deadline);
+            summary.latency_us = Some(r.latency());
+            summary.ipc = Some(r);
+        }
+        summary
     }
 
     /// The avoidance law of this run.

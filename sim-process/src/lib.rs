@@ -7,6 +7,8 @@
 
 pub mod cli;
 pub mod engine;
+pub mod ipc;
+pub mod latency;
 pub mod metrics;
 pub mod montecarlo;
 pub mod physics;

@@ -39,7 +39,7 @@ pub struct StrategyStats {
 }
 
 /// `montecarlo.json`.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, Serialize)]
 pub struct Study {
     /// Scenario name.
     pub scenario: String,

@@ -352,3 +352,65 @@ pub fn figures(dir: &Path, obstacles: &[Obstacle], runs: &[RunPlot]) -> Result<(
         false,
     )
 }
+
+/// Latency percentile plot: x is the percentile on a logarithmic
+/// 1/(1 − p) axis (as HdrHistogram's plotter draws it), y the latency.
+pub fn latency_percentiles(path: &Path, report: &crate::latency::IpcReport) -> Result<(), PlotError> {
+    let e = err(path);
+    let root = SVGBackend::new(path, (900, 520)).into_drawing_area();
+    root.fill(&WHITE).map_err(|x| e(x.to_string()))?;
+    let mut curves: Vec<(&str, Vec<(f64, f64)>)> = Vec::new();
+    let mut y_max = 1.0f64;
+    for (name, h) in report.series() {
+        if h.is_empty() {
+            continue;
+        }
+        let mut pts = Vec::new();
+        for i in 0..=60 {
+            // p from 0 to 1 − 10^-6, evenly in log10(1/(1−p))
+            let x = 10f64.powf(i as f64 / 10.0);
+            let p = 1.0 - 1.0 / x;
+            let v = h.value_at_quantile(p) as f64 / 1000.0;
+            y_max = y_max.max(v);
+            pts.push((x, v.max(0.1)));
+        }
+        curves.push((name, pts));
+    }
+    let mut chart = ChartBuilder::on(&root)
+        .caption("Latency by percentile (µs)", ("sans-serif", 20))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d((1.0f64..1e6).log_scale(), (0.1f64..y_max * 1.5).log_scale())
+        .map_err(|x| e(x.to_string()))?;
+    chart
+        .configure_mesh()
+        .x_desc("percentile")
+        .y_desc("µs")
+        .x_label_formatter(&|x| {
+            let p = 100.0 * (1.0 - 1.0 / x);
+            if p < 99.0 {
+                format!("{p:.0}%")
+            } else {
+                format!("{p:.4}%").trim_end_matches('0').to_string()
+            }
+        })
+        .draw()
+        .map_err(|x| e(x.to_string()))?;
+    for (i, (name, pts)) in curves.iter().enumerate() {
+        let c = COLORS[i % COLORS.len()];
+        chart
+            .draw_series(LineSeries::new(pts.iter().copied(), c.stroke_width(2)))
+            .map_err(|x| e(x.to_string()))?
+            .label(*name)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .position(SeriesLabelPosition::UpperLeft)
+        .draw()
+        .map_err(|x| e(x.to_string()))?;
+    root.present().map_err(|x| e(x.to_string()))
+}

@@ -67,6 +67,24 @@ pub struct PointSpec {
     pub position: [f64; 3],
 }
 
+/// How a multi-process run is paced (SPEC §3); `--clock`, `--rate-hz`,
+/// `--deadline-us`, `--miss-policy` and `--robots-per-process` override it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Runtime {
+    /// `realtime` or `lockstep`.
+    pub clock: crate::ipc::Clock,
+    /// Control ticks per wall-clock second (realtime clock); 1/dt runs the
+    /// simulation in real time.
+    pub rate_hz: f64,
+    /// Time after the state is published by which a command must arrive, µs.
+    pub deadline_us: u64,
+    /// What the sim applies for a robot whose command missed the deadline.
+    pub miss_policy: crate::ipc::MissPolicy,
+    /// Robots served by one robot process.
+    pub robots_per_process: usize,
+}
+
 /// One scenario: the world, the swarm, the law and the run length.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -106,6 +124,8 @@ pub struct Scenario {
     pub law: LawParams,
     /// Rendezvous criteria.
     pub convergence: Convergence,
+    /// Multi-process pacing.
+    pub runtime: Runtime,
     /// Spherical obstacles placed by hand.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub spheres: Vec<SphereSpec>,
@@ -259,6 +279,17 @@ impl Scenario {
         positive("law.perturbation", l.perturbation)?;
         non_negative("law.parallel_tol", l.parallel_tol)?;
         positive("law.lambda_floor", l.lambda_floor)?;
+        let r = &self.runtime;
+        positive("runtime.rate_hz", r.rate_hz)?;
+        if r.rate_hz > 100_000.0 {
+            return Err(bad("runtime.rate_hz", format!("must be at most 100000 (got {})", r.rate_hz)));
+        }
+        if r.deadline_us == 0 {
+            return Err(bad("runtime.deadline_us", "must be at least 1"));
+        }
+        if r.robots_per_process == 0 {
+            return Err(bad("runtime.robots_per_process", "must be at least 1"));
+        }
         let c = &self.convergence;
         positive("convergence.converge_radius", c.converge_radius)?;
         non_negative("convergence.converge_hold", c.converge_hold)?;

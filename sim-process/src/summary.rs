@@ -47,7 +47,7 @@ pub struct Faults {
 }
 
 /// One run's results, SI units.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, Serialize)]
 pub struct RunSummary {
     /// Scenario name.
     pub scenario: String,
@@ -97,6 +97,26 @@ pub struct RunSummary {
     pub stopped_on_collision: bool,
     /// Fault counters.
     pub faults: Faults,
+    /// Stopped by Ctrl-C (SIGINT/SIGTERM) before its end.
+    pub interrupted: bool,
+    /// Why the run stopped early, if its runtime failed.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
+    /// `realtime` or `lockstep` (ipc runs).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub clock: Option<String>,
+    /// Robot processes (ipc runs).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub processes: Option<usize>,
+    /// Deadline figures (ipc runs).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub deadline: Option<crate::latency::DeadlineReport>,
+    /// Latency percentiles, µs (ipc runs).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub latency_us: Option<crate::latency::LatencyReport>,
+    /// The histograms themselves (for `.hlog` files and plots).
+    #[serde(skip)]
+    pub ipc: Option<crate::latency::IpcReport>,
 }
 
 fn finite(v: f64) -> Option<f64> {
@@ -148,6 +168,13 @@ impl RunSummary {
             lambda2_min: finite(m.lambda2_min),
             stopped_on_collision,
             faults: Faults::default(),
+            interrupted: false,
+            error: None,
+            clock: None,
+            processes: None,
+            deadline: None,
+            latency_us: None,
+            ipc: None,
         }
     }
 

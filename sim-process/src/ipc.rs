@@ -1,0 +1,565 @@
+//! The multi-process runtime: the sim writes the swarm state into iceoryx2
+//! shared memory each tick, wakes the robot processes, collects their
+//! commands until the deadline and applies the miss policy.
+//!
+//! Two clocks: `realtime` paces ticks on absolute wall-clock times (an
+//! overrun skips the missed periods, no catch-up burst, as ros2_control
+//! does) and enforces the deadline; `lockstep` waits for every command and
+//! is deterministic (its trace equals the in-process run's, bit for bit).
+
+use crate::engine::{CommandSource, ControlInput, RunError};
+use crate::latency::{DeadlineReport, Histograms, IpcReport};
+use crate::scenario::Scenario;
+use glam::DVec3;
+use iceoryx2::port::update_connections::UpdateConnections;
+use iceoryx2::prelude::*;
+use robot_process::runtime::{from_sample, RobotConfig};
+use robot_process::transport::{
+    self, err, CommandSubscriber, Ipc, Limits, ObstaclePublisher, Services, StatePublisher,
+};
+use robot_process::{Command, Dynamics};
+use serde::{Deserialize, Serialize};
+use shared_types::{Obstacle, StateHeader, CMD_HELLO, STATE_STOP};
+use std::path::PathBuf;
+use std::process::{Child, Stdio};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+
+/// How ticks are paced.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Clock {
+    /// Absolute wall-clock pacing with a deadline.
+    Realtime,
+    /// Wait for every command; deterministic.
+    Lockstep,
+}
+
+impl Clock {
+    /// The command-line name.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Clock::Realtime => "realtime",
+            Clock::Lockstep => "lockstep",
+        }
+    }
+}
+
+/// What the sim applies for a robot whose command missed the deadline.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum MissPolicy {
+    /// Keep applying the robot's last command (a zero-order hold across the
+    /// miss: what a motor driver does when its setpoint is not refreshed).
+    Hold,
+    /// Apply u = 0: thrusters off; gravity is not compensated.
+    Zero,
+    /// Apply u = g(q) − K_d x': gravity compensation and damping only, so the
+    /// robot slows down on its own.
+    Brake,
+}
+
+impl MissPolicy {
+    /// The command-line name.
+    pub const fn name(self) -> &'static str {
+        match self {
+            MissPolicy::Hold => "hold",
+            MissPolicy::Zero => "zero",
+            MissPolicy::Brake => "brake",
+        }
+    }
+}
+
+/// Options of a multi-process run.
+#[derive(Debug, Clone)]
+pub struct IpcOptions {
+    /// The clock.
+    pub clock: Clock,
+    /// Ticks per wall-clock second (realtime).
+    pub rate_hz: f64,
+    /// Deadline after the state is published.
+    pub deadline: Duration,
+    /// Miss policy.
+    pub miss_policy: MissPolicy,
+    /// Robots per robot process G.
+    pub robots_per_process: usize,
+    /// How long robot processes may take to connect.
+    pub startup_timeout: Duration,
+    /// A lockstep tick with no answer for this long fails the run.
+    pub lockstep_timeout: Duration,
+    /// The `robot-process` executable.
+    pub robot_exe: PathBuf,
+}
+
+/// The `robot-process` next to this executable.
+pub fn default_robot_exe() -> PathBuf {
+    std::env::current_exe()
+        .ok()
+        .and_then(|p| p.parent().map(|d| d.join("robot-process")))
+        .unwrap_or_else(|| PathBuf::from("robot-process"))
+}
+
+static RUN_COUNTER: AtomicU64 = AtomicU64::new(0);
+
+/// A file prefix no other run on this machine uses: `gyroswarm_<pid>_<n>_`.
+pub fn unique_prefix() -> String {
+    format!(
+        "gyroswarm_{}_{}_",
+        std::process::id(),
+        RUN_COUNTER.fetch_add(1, Ordering::Relaxed)
+    )
+}
+
+/// The sim's iceoryx2 ports (dropped before the run's files are removed).
+struct Ports {
+    state_pub: StatePublisher,
+    obstacle_pub: ObstaclePublisher,
+    cmd_sub: CommandSubscriber,
+    state_notifier: iceoryx2::port::notifier::Notifier<Ipc>,
+    cmd_listener: iceoryx2::port::listener::Listener<Ipc>,
+    _services: Services,
+    _node: Node<Ipc>,
+}
+
+fn gone() -> RunError {
+    RunError("the multi-process runtime is already shut down".into())
+}
+
+/// The multi-process command source: owns the ports and the children.
+pub struct IpcSource {
+    prefix: String,
+    config: Config,
+    opts: IpcOptions,
+    robots: usize,
+    children: Vec<(u32, u32, Child)>,
+    ports: Option<Ports>,
+    model: robot_process::DynamicsModel,
+    k_d: f64,
+    seq: u64,
+    received: Vec<bool>,
+    last: Vec<Command>,
+    hist: Histograms,
+    missed: u64,
+    late: u64,
+    skipped: u64,
+    ticks: u64,
+    period_ns: u64,
+    epoch: Option<Instant>,
+    next_slot: u64,
+    stopped: bool,
+}
+
+fn run_err(e: impl std::fmt::Display) -> RunError {
+    RunError(e.to_string())
+}
+
+impl IpcSource {
+    /// Creates the services, publishes the obstacles, starts ceil(N/G) robot
+    /// processes and waits until every robot has said hello.
+    pub fn launch(scn: &Scenario, seed: u64, obstacles: &[Obstacle], opts: IpcOptions) -> Result<Self, RunError> {
+        transport::quiet_logs();
+        let n = scn.robots;
+        let g = opts.robots_per_process.max(1);
+        let procs = n.div_ceil(g);
+        let prefix = unique_prefix();
+        let config = transport::config(&prefix).map_err(run_err)?;
+        transport::remove_stale_runs();
+        let node = transport::node(&config, "sim").map_err(run_err)?;
+        let limits = Limits {
+            processes: procs,
+            robots: n,
+        };
+        let services = Services::open_or_create(&node, limits, true).map_err(run_err)?;
+        let state_pub = services.state_publisher(n).map_err(run_err)?;
+        let obstacle_pub = services
+            .obstacles
+            .publisher_builder()
+            .initial_max_slice_len(obstacles.len().max(1))
+            .create()
+            .map_err(|e| run_err(err::<_>("obstacle publisher")(e)))?;
+        let cmd_sub = services
+            .commands
+            .subscriber_builder()
+            .create()
+            .map_err(|e| run_err(err::<_>("command subscriber")(e)))?;
+        let state_notifier = Services::notifier(&services.state_ready).map_err(run_err)?;
+        let cmd_listener = Services::listener(&services.commands_ready).map_err(run_err)?;
+        // The static obstacles, once; the service keeps them as history.
+        let s = obstacle_pub
+            .loan_slice_uninit(obstacles.len())
+            .map_err(|e| run_err(err::<_>("loan obstacles")(e)))?;
+        let s = s.write_from_slice(obstacles);
+        s.send().map_err(|e| run_err(err::<_>("send obstacles")(e)))?;
+
+        let mut me = IpcSource {
+            prefix: prefix.clone(),
+            config,
+            robots: n,
+            children: Vec::with_capacity(procs),
+            ports: Some(Ports {
+                state_pub,
+                obstacle_pub,
+                cmd_sub,
+                state_notifier,
+                cmd_listener,
+                _services: services,
+                _node: node,
+            }),
+            model: scn.dynamics,
+            k_d: scn.law.k_d,
+            seq: 0,
+            received: vec![false; n],
+            last: vec![zero_command(); n],
+            hist: Histograms::default(),
+            missed: 0,
+            late: 0,
+            skipped: 0,
+            ticks: 0,
+            period_ns: (1e9 / opts.rate_hz).round() as u64,
+            epoch: None,
+            next_slot: 0,
+            stopped: false,
+            opts,
+        };
+        let params = scn.law_params();
+        for p in 0..procs {
+            let first = (p * g) as u32;
+            let count = g.min(n - p * g) as u32;
+            let cfg = RobotConfig {
+                prefix: prefix.clone(),
+                first,
+                count,
+                processes: procs,
+                robots: n,
+                seed,
+                avoidance: scn.avoidance,
+                dynamics: scn.dynamics,
+                law: scn.law,
+                mass: params.mass,
+            };
+            let json = serde_json::to_string(&cfg).map_err(run_err)?;
+            let child = std::process::Command::new(&me.opts.robot_exe)
+                .arg("--config")
+                .arg(json)
+                .stdin(Stdio::null())
+                .spawn()
+                .map_err(|e| RunError(format!("cannot start {}: {e}", me.opts.robot_exe.display())))?;
+            me.children.push((first, count, child));
+        }
+        me.wait_for_hellos()?;
+        Ok(me)
+    }
+
+    /// The run's iceoryx2 file prefix.
+    pub fn prefix(&self) -> &str {
+        &self.prefix
+    }
+
+    /// Process ids of the robot processes.
+    pub fn child_pids(&self) -> Vec<u32> {
+        self.children.iter().map(|c| c.2.id()).collect()
+    }
+
+    fn check_children(&mut self) -> Result<(), RunError> {
+        for (first, count, child) in &mut self.children {
+            if let Ok(Some(status)) = child.try_wait() {
+                return Err(RunError(format!(
+                    "robot-process for robots {first}..{} exited: {status}",
+                    *first + *count
+                )));
+            }
+        }
+        Ok(())
+    }
+
+    fn wait_for_hellos(&mut self) -> Result<(), RunError> {
+        let started = Instant::now();
+        let mut seen = vec![false; self.robots];
+        let mut left = self.robots;
+        while left > 0 {
+            if started.elapsed() > self.opts.startup_timeout {
+                let missing: Vec<usize> = seen.iter().enumerate().filter(|s| !*s.1).map(|s| s.0).take(8).collect();
+                return Err(RunError(format!(
+                    "robot processes did not connect within {:?} (robots {missing:?}… missing)",
+                    self.opts.startup_timeout
+                )));
+            }
+            self.check_children()?;
+            let p = self.ports.as_ref().ok_or_else(gone)?;
+            // deliver the obstacle history to subscribers that joined
+            let _ = p.obstacle_pub.update_connections();
+            while let Some(s) = p.cmd_sub.receive().map_err(|e| run_err(err::<_>("receive hello")(e)))? {
+                for c in s.payload() {
+                    if c.flags & CMD_HELLO != 0 {
+                        if let Some(f) = seen.get_mut(c.robot as usize) {
+                            if !*f {
+                                *f = true;
+                                left -= 1;
+                            }
+                        }
+                    }
+                }
+            }
+            if left > 0 {
+                let _ = p.cmd_listener.timed_wait(|_| {}, Duration::from_millis(5));
+            }
+        }
+        if let Some(p) = &self.ports {
+            let _ = p.state_pub.update_connections();
+        }
+        Ok(())
+    }
+
+    /// Realtime: sleeps until this tick's slot; returns how late it starts, ns.
+    fn pace(&mut self) -> u64 {
+        let epoch = *self.epoch.get_or_insert_with(Instant::now);
+        let period = self.period_ns;
+        let mut target = epoch + Duration::from_nanos(self.next_slot * period);
+        let now = Instant::now();
+        if now > target + Duration::from_nanos(period) {
+            // overran: skip the missed periods, no catch-up burst
+            let behind = (now - target).as_nanos() as u64 / period;
+            self.skipped += behind;
+            self.next_slot += behind;
+            target = epoch + Duration::from_nanos(self.next_slot * period);
+        }
+        let now = Instant::now();
+        if target > now {
+            let wait = target - now;
+            if wait > Duration::from_micros(200) {
+                std::thread::sleep(wait - Duration::from_micros(100));
+            }
+            while Instant::now() < target {
+                std::hint::spin_loop();
+            }
+        }
+        self.next_slot += 1;
+        Instant::now().saturating_duration_since(target).as_nanos() as u64
+    }
+
+    fn apply_miss(&self, i: usize, x: DVec3, v: DVec3) -> Command {
+        match self.opts.miss_policy {
+            MissPolicy::Hold => self.last[i],
+            MissPolicy::Zero => zero_command(),
+            MissPolicy::Brake => {
+                let mut c = zero_command();
+                c.gravity = self.model.gravity(x);
+                c.u = c.gravity - self.k_d * v;
+                c
+            }
+        }
+    }
+
+    /// Ends the run: tells the robot processes to exit, waits for them
+    /// (SIGKILL after 2 s), and removes what dead nodes left behind.
+    pub fn shutdown(&mut self) {
+        if self.stopped {
+            return;
+        }
+        self.stopped = true;
+        let Some(p) = self.ports.as_ref() else {
+            return;
+        };
+        if let Ok(s) = p.state_pub.loan_slice_uninit(0) {
+            let mut s = s;
+            *s.user_header_mut() = StateHeader {
+                seq: self.seq + 1,
+                tick: self.ticks,
+                sim_time: 0.0,
+                write_ns: transport::monotonic_ns(),
+                globals: shared_types::SwarmGlobals {
+                    lambda2: 0.0,
+                    potential: 0.0,
+                },
+                robots: 0,
+                flags: STATE_STOP,
+            };
+            let s = s.write_from_fn(|_| unreachable_sample());
+            let _ = s.send();
+            let _ = p.state_notifier.notify();
+        }
+        let deadline = Instant::now() + Duration::from_secs(2);
+        for (_, _, child) in &mut self.children {
+            loop {
+                match child.try_wait() {
+                    Ok(Some(_)) => break,
+                    Ok(None) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(5)),
+                    _ => {
+                        let _ = child.kill();
+                        let _ = child.wait();
+                        break;
+                    }
+                }
+            }
+        }
+        transport::remove_dead_nodes(&self.config);
+        // our own ports and node, then whatever files of this run remain
+        self.ports = None;
+        transport::remove_run_files(&self.prefix);
+    }
+
+    /// The report for the summary.
+    pub fn report(&self) -> IpcReport {
+        let total = (self.ticks * self.robots as u64).max(1);
+        IpcReport {
+            clock: self.opts.clock.name().to_string(),
+            processes: self.children.len(),
+            deadline: DeadlineReport {
+                period_us: self.period_ns as f64 / 1000.0,
+                deadline_us: self.opts.deadline.as_nanos() as f64 / 1000.0,
+                missed: self.missed,
+                missed_ratio: self.missed as f64 / total as f64,
+                skipped_periods: self.skipped,
+                late_commands: self.late,
+            },
+            histograms: self.hist.clone(),
+        }
+    }
+}
+
+fn unreachable_sample() -> shared_types::RobotSample {
+    shared_types::RobotSample {
+        position: [0.0; 3],
+        velocity: [0.0; 3],
+        fiedler: 0.0,
+        id: u32::MAX,
+        status: 0,
+    }
+}
+
+/// A command of all zeros.
+pub fn zero_command() -> Command {
+    Command {
+        ud: DVec3::ZERO,
+        ua: DVec3::ZERO,
+        b: DVec3::ZERO,
+        uo: DVec3::ZERO,
+        gravity: DVec3::ZERO,
+        u: DVec3::ZERO,
+        sigma: false,
+        delta: None,
+        active: 0,
+        gyro_case: None,
+    }
+}
+
+impl CommandSource for IpcSource {
+    fn commands(&mut self, input: &ControlInput, out: &mut [Command]) -> Result<(), RunError> {
+        let realtime = self.opts.clock == Clock::Realtime;
+        if realtime {
+            let late = self.pace();
+            let _ = self.hist.tick_jitter.record_correct(late.max(1), self.period_ns);
+        }
+        self.seq += 1;
+        let seq = self.seq;
+        let n = self.robots;
+        let p = self.ports.as_ref().ok_or_else(gone)?;
+        let sample = p
+            .state_pub
+            .loan_slice_uninit(n)
+            .map_err(|e| run_err(err::<_>("loan state")(e)))?;
+        let mut sample = sample;
+        let write_ns = transport::monotonic_ns();
+        *sample.user_header_mut() = StateHeader {
+            seq,
+            tick: input.tick,
+            sim_time: input.t,
+            write_ns,
+            globals: input.globals,
+            robots: n as u32,
+            flags: 0,
+        };
+        let sample = sample.write_from_slice(input.samples);
+        sample.send().map_err(|e| run_err(err::<_>("send state")(e)))?;
+        let published = Instant::now();
+        p.state_notifier
+            .notify()
+            .map_err(|e| run_err(err::<_>("notify state")(e)))?;
+        self.received.fill(false);
+        let mut got = 0usize;
+        let mut last_in_ns = write_ns;
+        let deadline = published + self.opts.deadline;
+        let mut last_check = Instant::now();
+        loop {
+            while let Some(s) = p.cmd_sub.receive().map_err(|e| run_err(err::<_>("receive commands")(e)))? {
+                for c in s.payload() {
+                    if c.flags & CMD_HELLO != 0 {
+                        continue;
+                    }
+                    let i = c.robot as usize;
+                    if c.seq != seq || i >= n {
+                        self.late += 1;
+                        continue;
+                    }
+                    if !self.received[i] {
+                        self.received[i] = true;
+                        got += 1;
+                        out[i] = from_sample(c);
+                        let _ = self.hist.robot_compute.record(c.compute_ns.max(1));
+                        let _ = self.hist.state_delivery.record(c.delivery_ns.max(1));
+                    }
+                }
+                last_in_ns = transport::monotonic_ns();
+            }
+            if got == n {
+                break;
+            }
+            let now = Instant::now();
+            if realtime {
+                if now >= deadline {
+                    break;
+                }
+                let _ = p.cmd_listener.timed_wait(|_| {}, deadline - now);
+            } else {
+                if now - last_check > Duration::from_millis(100) {
+                    last_check = now;
+                    for (first, count, child) in &mut self.children {
+                        if let Ok(Some(status)) = child.try_wait() {
+                            return Err(RunError(format!(
+                                "robot-process for robots {first}..{} exited: {status}",
+                                *first + *count
+                            )));
+                        }
+                    }
+                    if now - published > self.opts.lockstep_timeout {
+                        return Err(RunError(format!(
+                            "lockstep: no command from {} robot(s) within {:?}",
+                            n - got,
+                            self.opts.lockstep_timeout
+                        )));
+                    }
+                }
+                let _ = p.cmd_listener.timed_wait(|_| {}, Duration::from_millis(20));
+            }
+        }
+        let rt = last_in_ns.saturating_sub(write_ns).max(1);
+        if realtime {
+            let _ = self.hist.round_trip.record_correct(rt, self.period_ns);
+        } else {
+            let _ = self.hist.round_trip.record(rt);
+        }
+        if got < n {
+            for i in 0..n {
+                if !self.received[i] {
+                    self.missed += 1;
+                    let s = &input.samples[i];
+                    out[i] = self.apply_miss(i, DVec3::from_array(s.position), DVec3::from_array(s.velocity));
+                }
+            }
+        }
+        self.last.copy_from_slice(out);
+        self.ticks += 1;
+        Ok(())
+    }
+
+    fn finish(&mut self) -> Option<IpcReport> {
+        self.shutdown();
+        Some(self.report())
+    }
+}
+
+impl Drop for IpcSource {
+    fn drop(&mut self) {
+        self.shutdown();
+    }
+}

@@ -1,0 +1,180 @@
+//! Latency histograms (HdrHistogram) of a multi-process run, and what goes
+//! into `summary.json`, the printed table, the `.hlog` files and the plot.
+
+use hdrhistogram::Histogram;
+use serde::Serialize;
+
+/// The series we record, in ns.
+pub const SERIES: [&str; 4] = ["round_trip", "state_delivery", "robot_compute", "tick_jitter"];
+
+/// One series' percentiles, µs.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Percentiles {
+    /// Values recorded (with coordinated-omission corrections).
+    pub count: u64,
+    /// Median, µs.
+    pub p50: f64,
+    /// 90th percentile, µs.
+    pub p90: f64,
+    /// 99th, µs.
+    pub p99: f64,
+    /// 99.9th, µs.
+    pub p999: f64,
+    /// 99.99th, µs.
+    pub p9999: f64,
+    /// Maximum, µs.
+    pub max: f64,
+}
+
+/// The four series.
+#[derive(Debug, Clone)]
+pub struct Histograms {
+    /// State written → last command in.
+    pub round_trip: Histogram<u64>,
+    /// State written → robot received.
+    pub state_delivery: Histogram<u64>,
+    /// The law's compute time in a robot process.
+    pub robot_compute: Histogram<u64>,
+    /// Tick start − scheduled start (realtime clock).
+    pub tick_jitter: Histogram<u64>,
+}
+
+#[allow(clippy::expect_used)]
+fn hist() -> Histogram<u64> {
+    // 1 ns .. 100 s at 3 significant digits: constant, valid bounds.
+    Histogram::new_with_bounds(1, 100_000_000_000, 3).expect("valid constant bounds")
+}
+
+impl Default for Histograms {
+    fn default() -> Self {
+        Histograms {
+            round_trip: hist(),
+            state_delivery: hist(),
+            robot_compute: hist(),
+            tick_jitter: hist(),
+        }
+    }
+}
+
+/// Percentiles of a histogram, µs.
+pub fn percentiles(h: &Histogram<u64>) -> Percentiles {
+    let q = |p: f64| h.value_at_quantile(p) as f64 / 1000.0;
+    Percentiles {
+        count: h.len(),
+        p50: q(0.5),
+        p90: q(0.9),
+        p99: q(0.99),
+        p999: q(0.999),
+        p9999: q(0.9999),
+        max: h.max() as f64 / 1000.0,
+    }
+}
+
+/// `latency_us` of `summary.json`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct LatencyReport {
+    /// State written → last command in.
+    pub round_trip: Percentiles,
+    /// The law in the robot process.
+    pub robot_compute: Percentiles,
+    /// State written → robot received.
+    pub state_delivery: Percentiles,
+    /// Tick start lateness (realtime clock only).
+    pub tick_jitter: Percentiles,
+}
+
+/// `deadline` of `summary.json`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct DeadlineReport {
+    /// Control period, µs.
+    pub period_us: f64,
+    /// Deadline after the state is published, µs.
+    pub deadline_us: f64,
+    /// Robot commands that missed it.
+    pub missed: u64,
+    /// missed / (ticks × robots).
+    pub missed_ratio: f64,
+    /// Periods skipped because a tick overran (realtime clock).
+    pub skipped_periods: u64,
+    /// Commands that arrived after their tick was over.
+    pub late_commands: u64,
+}
+
+/// What a multi-process run adds to its summary.
+#[derive(Debug, Clone)]
+pub struct IpcReport {
+    /// The clock.
+    pub clock: String,
+    /// Robot processes.
+    pub processes: usize,
+    /// Deadline figures.
+    pub deadline: DeadlineReport,
+    /// The histograms.
+    pub histograms: Histograms,
+}
+
+impl IpcReport {
+    /// The summary's `latency_us`.
+    pub fn latency(&self) -> LatencyReport {
+        let h = &self.histograms;
+        LatencyReport {
+            round_trip: percentiles(&h.round_trip),
+            robot_compute: percentiles(&h.robot_compute),
+            state_delivery: percentiles(&h.state_delivery),
+            tick_jitter: percentiles(&h.tick_jitter),
+        }
+    }
+
+    /// The series by name.
+    pub fn series(&self) -> [(&'static str, &Histogram<u64>); 4] {
+        let h = &self.histograms;
+        [
+            ("round_trip", &h.round_trip),
+            ("state_delivery", &h.state_delivery),
+            ("robot_compute", &h.robot_compute),
+            ("tick_jitter", &h.tick_jitter),
+        ]
+    }
+
+    /// The table printed at the end of a run.
+    pub fn table(&self) -> String {
+        let mut s = String::from("  latency (µs)        count      p50      p90      p99    p99.9   p99.99      max\n");
+        for (name, h) in self.series() {
+            let p = percentiles(h);
+            s.push_str(&format!(
+                "  {name:<16} {:>8} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>8.1}\n",
+                p.count, p.p50, p.p90, p.p99, p.p999, p.p9999, p.max
+            ));
+        }
+        let d = &self.deadline;
+        s.push_str(&format!(
+            "  deadline {:.0} µs, period {:.0} µs: {} missed ({:.2e}), {} periods skipped, {} late commands\n",
+            d.deadline_us, d.period_us, d.missed, d.missed_ratio, d.skipped_periods, d.late_commands
+        ));
+        s
+    }
+
+    /// Writes `NAME.hlog` (HdrHistogram interval log, V2) for each series.
+    pub fn write_hlogs(&self, dir: &std::path::Path) -> std::io::Result<()> {
+        use hdrhistogram::serialization::interval_log::{IntervalLogWriterBuilder, Tag};
+        use hdrhistogram::serialization::V2Serializer;
+        for (name, h) in self.series() {
+            let mut out = Vec::new();
+            let mut ser = V2Serializer::new();
+            let now = std::time::SystemTime::now();
+            {
+                let mut w = IntervalLogWriterBuilder::new()
+                    .with_base_time(now)
+                    .with_start_time(now)
+                    .with_max_value_divisor(1000.0)
+                    .add_comment(&format!("gyroswarm {name}, values in ns (max column in µs)"))
+                    .begin_log_with(&mut out, &mut ser)
+                    .map_err(std::io::Error::other)?;
+                w.write_histogram(h, std::time::Duration::ZERO, std::time::Duration::from_secs(1), Tag::new(name))
+                    .map_err(|e| std::io::Error::other(format!("{e:?}")))?;
+            }
+            std::fs::write(dir.join(format!("{name}.hlog")), out)?;
+        }
+        Ok(())
+    }
+}
