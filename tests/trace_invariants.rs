@@ -45,6 +45,8 @@ fn run_trace(dir: &std::path::Path, avoidance: &str) -> String {
         &[
             "run",
             paper.to_str().unwrap(),
+            "--controllers",
+            "inproc",
             "--avoidance",
             avoidance,
             "--duration",

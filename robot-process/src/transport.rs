@@ -279,7 +279,10 @@ pub fn remove_run_files(prefix: &str) {
 pub fn remove_stale_runs() {
     let mut prefixes: Vec<(String, u32)> = Vec::new();
     for f in run_files("gyroswarm_") {
-        let name = f.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        let name = f
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
         let mut parts = name.splitn(4, '_');
         let (Some(_), Some(pid), Some(n)) = (parts.next(), parts.next(), parts.next()) else {
             continue;

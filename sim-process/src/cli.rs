@@ -3,7 +3,6 @@
 
 use crate::engine::{Simulation, Sink, TickView};
 use crate::ipc::{default_robot_exe, Clock, IpcOptions, IpcSource, MissPolicy};
-use std::sync::atomic::{AtomicBool, Ordering};
 use crate::montecarlo::{study, sweep_md, table_md, SweepEntry};
 use crate::plots::{figures, xy_panels, Curve, RunPlot};
 use crate::scenario::{load, Controllers, Scenario};
@@ -16,6 +15,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use robot_process::Avoidance;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 /// gyroswarm physics process and launcher.
 #[derive(Debug, Parser)]
@@ -318,16 +318,28 @@ fn run(r: RunArgs) -> Result<ExitCode, Failure> {
         scn.avoidance = parse_avoidance(a)?;
     }
     if let Some(c) = &r.controllers {
-        scn.controllers = parse_choice("controllers", c, &[("inproc", Controllers::Inproc), ("ipc", Controllers::Ipc)])?;
+        scn.controllers = parse_choice(
+            "controllers",
+            c,
+            &[("inproc", Controllers::Inproc), ("ipc", Controllers::Ipc)],
+        )?;
     }
     if let Some(c) = &r.clock {
-        scn.runtime.clock = parse_choice("clock", c, &[("realtime", Clock::Realtime), ("lockstep", Clock::Lockstep)])?;
+        scn.runtime.clock = parse_choice(
+            "clock",
+            c,
+            &[("realtime", Clock::Realtime), ("lockstep", Clock::Lockstep)],
+        )?;
     }
     if let Some(m) = &r.miss_policy {
         scn.runtime.miss_policy = parse_choice(
             "miss-policy",
             m,
-            &[("hold", MissPolicy::Hold), ("zero", MissPolicy::Zero), ("brake", MissPolicy::Brake)],
+            &[
+                ("hold", MissPolicy::Hold),
+                ("zero", MissPolicy::Zero),
+                ("brake", MissPolicy::Brake),
+            ],
         )?;
     }
     if let Some(v) = r.rate_hz {
@@ -349,7 +361,8 @@ fn run(r: RunArgs) -> Result<ExitCode, Failure> {
         let file = std::fs::File::create(&path).with_context(|| format!("cannot create {}", path.display()))?;
         let mut tw = TraceWriter::new(std::io::BufWriter::new(file))?;
         let out = run_recorded(&scn, scn.seed, &mut tw, r.fail_on_collision, Some(&pb))?;
-        tw.finish().with_context(|| format!("cannot write {}", path.display()))?;
+        tw.finish()
+            .with_context(|| format!("cannot write {}", path.display()))?;
         out
     } else {
         run_recorded(&scn, scn.seed, &mut NoTrace, r.fail_on_collision, Some(&pb))?
@@ -374,7 +387,10 @@ fn run(r: RunArgs) -> Result<ExitCode, Failure> {
         return Err(Failure::Failed(anyhow!("run stopped at tick {}: {e}", summary.ticks)));
     }
     if summary.interrupted {
-        eprintln!("sim-process: interrupted at tick {}; partial results written", summary.ticks);
+        eprintln!(
+            "sim-process: interrupted at tick {}; partial results written",
+            summary.ticks
+        );
         return Ok(ExitCode::from(130));
     }
     if summary.stopped_on_collision {

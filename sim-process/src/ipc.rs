@@ -481,7 +481,11 @@ impl CommandSource for IpcSource {
         let deadline = published + self.opts.deadline;
         let mut last_check = Instant::now();
         loop {
-            while let Some(s) = p.cmd_sub.receive().map_err(|e| run_err(err::<_>("receive commands")(e)))? {
+            while let Some(s) = p
+                .cmd_sub
+                .receive()
+                .map_err(|e| run_err(err::<_>("receive commands")(e)))?
+            {
                 for c in s.payload() {
                     if c.flags & CMD_HELLO != 0 {
                         continue;
@@ -539,11 +543,11 @@ impl CommandSource for IpcSource {
             let _ = self.hist.round_trip.record(rt);
         }
         if got < n {
-            for i in 0..n {
+            for (i, o) in out.iter_mut().enumerate().take(n) {
                 if !self.received[i] {
                     self.missed += 1;
                     let s = &input.samples[i];
-                    out[i] = self.apply_miss(i, DVec3::from_array(s.position), DVec3::from_array(s.velocity));
+                    *o = self.apply_miss(i, DVec3::from_array(s.position), DVec3::from_array(s.velocity));
                 }
             }
         }

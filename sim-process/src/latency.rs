@@ -170,8 +170,13 @@ impl IpcReport {
                     .add_comment(&format!("gyroswarm {name}, values in ns (max column in µs)"))
                     .begin_log_with(&mut out, &mut ser)
                     .map_err(std::io::Error::other)?;
-                w.write_histogram(h, std::time::Duration::ZERO, std::time::Duration::from_secs(1), Tag::new(name))
-                    .map_err(|e| std::io::Error::other(format!("{e:?}")))?;
+                w.write_histogram(
+                    h,
+                    std::time::Duration::ZERO,
+                    std::time::Duration::from_secs(1),
+                    Tag::new(name),
+                )
+                .map_err(|e| std::io::Error::other(format!("{e:?}")))?;
             }
             std::fs::write(dir.join(format!("{name}.hlog")), out)?;
         }

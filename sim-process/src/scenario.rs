@@ -282,7 +282,10 @@ impl Scenario {
         let r = &self.runtime;
         positive("runtime.rate_hz", r.rate_hz)?;
         if r.rate_hz > 100_000.0 {
-            return Err(bad("runtime.rate_hz", format!("must be at most 100000 (got {})", r.rate_hz)));
+            return Err(bad(
+                "runtime.rate_hz",
+                format!("must be at most 100000 (got {})", r.rate_hz),
+            ));
         }
         if r.deadline_us == 0 {
             return Err(bad("runtime.deadline_us", "must be at least 1"));

@@ -1,0 +1,241 @@
+//! Proves the multi-process runtime end to end, with the real binaries and
+//! real iceoryx2 shared memory: lockstep runs reproduce the in-process trace
+//! bit for bit; a realtime run writes its latency figures; Ctrl-C and a
+//! killed sim leave no process and no iceoryx2 file; two runs at once do
+//! not interfere.
+
+mod common;
+use common::*;
+use std::time::Duration;
+
+const T: Duration = Duration::from_secs(120);
+
+fn paper_path() -> String {
+    scenario_path("paper.toml").display().to_string()
+}
+
+fn trace_run(dir: &std::path::Path, extra: &[&str]) -> Vec<u8> {
+    let p = paper_path();
+    let d = dir.display().to_string();
+    let mut args = vec!["run", &p, "--robots", "5", "--ticks", "1500", "--trace", "--out", &d];
+    args.extend_from_slice(extra);
+    let out = sim_process(&args, T);
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    std::fs::read(dir.join("trace.csv")).unwrap()
+}
+
+#[test]
+fn lockstep_multiprocess_trace_equals_inprocess_bit_for_bit() {
+    let d = tempfile::tempdir().unwrap();
+    let inproc = trace_run(&d.path().join("inproc"), &["--controllers", "inproc"]);
+    let one = trace_run(&d.path().join("g1"), &["--controllers", "ipc", "--clock", "lockstep"]);
+    let two = trace_run(
+        &d.path().join("g2"),
+        &[
+            "--controllers",
+            "ipc",
+            "--clock",
+            "lockstep",
+            "--robots-per-process",
+            "2",
+        ],
+    );
+    assert!(inproc.len() > 100_000);
+    assert!(one == inproc, "lockstep, one robot per process");
+    assert!(two == inproc, "lockstep, two robots per process");
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.path().join("g2/summary.json")).unwrap()).unwrap();
+    assert_eq!(s["processes"], 3);
+    assert_eq!(s["clock"], "lockstep");
+    assert_eq!(s["deadline"]["missed"], 0);
+}
+
+#[test]
+fn realtime_run_of_8_robots_writes_its_latency() {
+    let d = tempfile::tempdir().unwrap();
+    let p = paper_path();
+    let out_dir = d.path().display().to_string();
+    let out = sim_process(
+        &[
+            "run",
+            &p,
+            "--robots",
+            "8",
+            "--ticks",
+            "1000",
+            "--rate-hz",
+            "500",
+            "--deadline-us",
+            "1500",
+            "--out",
+            &out_dir,
+        ],
+        T,
+    );
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        stdout.contains("round_trip") && stdout.contains("p99.9"),
+        "table printed: {stdout}"
+    );
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.path().join("summary.json")).unwrap()).unwrap();
+    assert_eq!(s["controllers"], "ipc");
+    assert_eq!(s["processes"], 8);
+    assert_eq!(s["ticks"], 1000);
+    assert_eq!(s["deadline"]["period_us"], 2000.0);
+    for series in ["round_trip", "robot_compute", "state_delivery", "tick_jitter"] {
+        let l = &s["latency_us"][series];
+        for k in ["count", "p50", "p90", "p99", "p999", "p9999", "max"] {
+            assert!(l[k].is_number(), "{series}.{k} in {l}");
+        }
+        assert!(l["count"].as_u64().unwrap() >= 1000, "{series}");
+        assert!(l["p50"].as_f64().unwrap() <= l["max"].as_f64().unwrap());
+        let hlog = std::fs::read_to_string(d.path().join(format!("{series}.hlog"))).unwrap();
+        assert!(
+            hlog.contains("#[") && hlog.lines().any(|l| l.starts_with("Tag=")),
+            "{series}.hlog"
+        );
+    }
+    // every robot answered every tick it was not late for
+    assert_eq!(
+        s["latency_us"]["robot_compute"]["count"].as_u64().unwrap() + s["deadline"]["missed"].as_u64().unwrap(),
+        8000
+    );
+    assert!(std::fs::metadata(d.path().join("latency.svg")).unwrap().len() > 1000);
+}
+
+#[test]
+fn ctrl_c_leaves_no_process_and_no_file() {
+    let d = tempfile::tempdir().unwrap();
+    let p = paper_path();
+    let out_dir = d.path().join("run").display().to_string();
+    let mut sim = spawn_sim(
+        &[
+            "run",
+            &p,
+            "--robots",
+            "6",
+            "--ticks",
+            "200000",
+            "--rate-hz",
+            "500",
+            "--out",
+            &out_dir,
+        ],
+        d.path(),
+    );
+    let pid = sim.id();
+    assert!(
+        wait_until(Duration::from_secs(30), || children_of(pid).len() == 6),
+        "robot processes started"
+    );
+    let kids = children_of(pid);
+    std::thread::sleep(Duration::from_millis(500));
+    assert!(
+        !run_files_of(pid).is_empty(),
+        "the run has shared-memory files while it runs"
+    );
+    signal(pid, "INT");
+    let status = wait_with_timeout(&mut sim, Duration::from_secs(30));
+    assert_eq!(
+        status.code(),
+        Some(130),
+        "{}",
+        std::fs::read_to_string(d.path().join("stderr.txt")).unwrap()
+    );
+    assert!(
+        wait_until(Duration::from_secs(5), || kids.iter().all(|k| !alive(*k))),
+        "robot processes gone"
+    );
+    assert_eq!(
+        run_files_of(pid),
+        Vec::<std::path::PathBuf>::new(),
+        "no iceoryx2 file left"
+    );
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.path().join("run/summary.json")).unwrap()).unwrap();
+    assert_eq!(s["interrupted"], true);
+    assert!(s["ticks"].as_u64().unwrap() > 0);
+}
+
+#[test]
+fn robots_exit_when_the_sim_is_killed_and_the_next_run_cleans_up() {
+    let d = tempfile::tempdir().unwrap();
+    let p = paper_path();
+    let out_dir = d.path().join("run").display().to_string();
+    let mut sim = spawn_sim(
+        &[
+            "run",
+            &p,
+            "--robots",
+            "3",
+            "--ticks",
+            "200000",
+            "--rate-hz",
+            "500",
+            "--out",
+            &out_dir,
+        ],
+        d.path(),
+    );
+    let pid = sim.id();
+    assert!(wait_until(Duration::from_secs(30), || children_of(pid).len() == 3));
+    let kids = children_of(pid);
+    std::thread::sleep(Duration::from_millis(300));
+    signal(pid, "KILL");
+    let _ = wait_with_timeout(&mut sim, Duration::from_secs(10));
+    assert!(
+        wait_until(Duration::from_secs(10), || kids.iter().all(|k| !alive(*k))),
+        "robot processes notice the dead sim and exit"
+    );
+    assert!(!run_files_of(pid).is_empty(), "a SIGKILLed sim leaves files behind");
+    // the next run removes what the dead run left
+    let next = d.path().join("next").display().to_string();
+    let out = sim_process(
+        &[
+            "run", &p, "--robots", "2", "--ticks", "50", "--clock", "lockstep", "--out", &next,
+        ],
+        T,
+    );
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(
+        run_files_of(pid),
+        Vec::<std::path::PathBuf>::new(),
+        "stale files removed"
+    );
+}
+
+#[test]
+fn two_runs_at_once_do_not_interfere() {
+    let d = tempfile::tempdir().unwrap();
+    let reference = trace_run(&d.path().join("ref"), &["--controllers", "inproc"]);
+    let p = paper_path();
+    let mut sims = Vec::new();
+    for k in 0..2 {
+        let dir = d.path().join(format!("run{k}"));
+        let out = dir.display().to_string();
+        sims.push((
+            dir.clone(),
+            spawn_sim(
+                &[
+                    "run", &p, "--robots", "5", "--ticks", "1500", "--trace", "--clock", "lockstep", "--out", &out,
+                ],
+                &dir,
+            ),
+        ));
+    }
+    for (dir, mut child) in sims {
+        let status = wait_with_timeout(&mut child, T);
+        assert!(
+            status.success(),
+            "{}",
+            std::fs::read_to_string(dir.join("stderr.txt")).unwrap()
+        );
+        assert!(
+            std::fs::read(dir.join("trace.csv")).unwrap() == reference,
+            "{}",
+            dir.display()
+        );
+    }
+}
