@@ -9,65 +9,121 @@
 use glam::DVec3;
 use shared_types::Obstacle;
 
-/// Obstacles bucketed by cell.
+/// Points bucketed by cell (the static obstacles, or the robots of a tick),
+/// in a dense 3-D array over their bounding box (compressed rows), so a
+/// cell is found in O(1).
 #[derive(Debug, Clone, Default)]
 pub struct ObstacleGrid {
+    reach: f64,
     cell: f64,
-    /// (cell key, start, end) into `items`, sorted by key.
-    cells: Vec<(u64, u32, u32)>,
+    origin: DVec3,
+    dims: [i64; 3],
+    /// `start[c] .. start[c + 1]` indexes `items` for cell c.
+    start: Vec<u32>,
     items: Vec<u32>,
+    keys: Vec<u32>,
 }
 
-const BIAS: i64 = 1 << 20;
+/// The same grid over moving points, rebuilt every tick in place.
+pub type PointGrid = ObstacleGrid;
 
-fn key(c: [i64; 3]) -> u64 {
-    let f = |v: i64| ((v + BIAS).clamp(0, (1 << 21) - 1)) as u64;
-    (f(c[0]) << 42) | (f(c[1]) << 21) | f(c[2])
-}
+/// Most cells a grid allocates; a larger box gets larger cells (still a
+/// correct superset for every query).
+const MAX_CELLS: f64 = 2_000_000.0;
 
 impl ObstacleGrid {
-    /// A grid whose cells are `reach` wide: every obstacle whose surface is
-    /// within `reach` of a point lies in the 27 cells around it, provided
-    /// `reach` ≥ sensing radius + obstacle radius + robot radius.
+    /// A grid whose cells are at least `reach` wide: every obstacle whose
+    /// centre is within `reach` of a point lies in the 27 cells around it,
+    /// which holds with `reach` ≥ sensing radius + obstacle radius + robot
+    /// radius.
     pub fn new(obstacles: &[Obstacle], reach: f64) -> Self {
-        let cell = reach.max(1e-6);
-        let mut keyed: Vec<(u64, u32)> = obstacles
-            .iter()
-            .enumerate()
-            .map(|(i, o)| (key(Self::coords(cell, DVec3::from_array(o.center))), i as u32))
-            .collect();
-        keyed.sort_unstable();
-        let mut cells: Vec<(u64, u32, u32)> = Vec::new();
-        for (pos, &(k, _)) in keyed.iter().enumerate() {
-            match cells.last_mut() {
-                Some(last) if last.0 == k => last.2 = pos as u32 + 1,
-                _ => cells.push((k, pos as u32, pos as u32 + 1)),
-            }
-        }
+        let mut g = Self::with_cell(reach);
+        g.rebuild(obstacles.iter().map(|o| DVec3::from_array(o.center)));
+        g
+    }
+
+    /// An empty grid with cells at least `reach` wide.
+    pub fn with_cell(reach: f64) -> Self {
         ObstacleGrid {
-            cell,
-            cells,
-            items: keyed.into_iter().map(|(_, i)| i).collect(),
+            reach: reach.max(1e-6),
+            cell: reach.max(1e-6),
+            ..Default::default()
         }
     }
 
-    fn coords(cell: f64, x: DVec3) -> [i64; 3] {
-        let c = (x / cell).floor();
+    /// Re-buckets `points` (indexed in order); allocation-free once the
+    /// buffers have grown (a counting sort over the cells).
+    pub fn rebuild(&mut self, points: impl Iterator<Item = DVec3> + Clone) {
+        let (mut lo, mut hi) = (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY));
+        for x in points.clone() {
+            lo = lo.min(x);
+            hi = hi.max(x);
+        }
+        if !lo.is_finite() {
+            lo = DVec3::ZERO;
+            hi = DVec3::ZERO;
+        }
+        let extent = (hi - lo).max(DVec3::splat(1e-9));
+        let volume = extent.x * extent.y * extent.z;
+        self.cell = self.reach.max((volume / MAX_CELLS).cbrt());
+        self.origin = lo;
+        let d = (extent / self.cell).floor() + DVec3::ONE;
+        self.dims = [d.x as i64, d.y as i64, d.z as i64];
+        let ncells = (self.dims[0] * self.dims[1] * self.dims[2]) as usize;
+        self.start.clear();
+        self.start.resize(ncells + 1, 0);
+        self.keys.clear();
+        for x in points.clone() {
+            let c = self.coords(x);
+            let k = self.index(c).unwrap_or(0) as u32;
+            self.keys.push(k);
+            self.start[k as usize + 1] += 1;
+        }
+        for c in 0..ncells {
+            self.start[c + 1] += self.start[c];
+        }
+        self.items.clear();
+        self.items.resize(self.keys.len(), 0);
+        // place in index order: items within a cell stay ascending
+        for (i, &k) in self.keys.iter().enumerate() {
+            let slot = &mut self.start[k as usize];
+            self.items[*slot as usize] = i as u32;
+            *slot += 1;
+        }
+        // `start[c]` now holds the end of cell c: shift back
+        for c in (1..=ncells).rev() {
+            self.start[c] = self.start[c - 1];
+        }
+        self.start[0] = 0;
+    }
+
+    fn coords(&self, x: DVec3) -> [i64; 3] {
+        let c = ((x - self.origin) / self.cell).floor();
         [c.x as i64, c.y as i64, c.z as i64]
     }
 
+    fn index(&self, c: [i64; 3]) -> Option<usize> {
+        let [dx, dy, dz] = self.dims;
+        if c[0] < 0 || c[1] < 0 || c[2] < 0 || c[0] >= dx || c[1] >= dy || c[2] >= dz {
+            return None;
+        }
+        Some(((c[0] * dy + c[1]) * dz + c[2]) as usize)
+    }
+
     /// Writes into `out` (cleared first), in ascending order, the indices of
-    /// the obstacles in the 27 cells around `x`.
+    /// the points in the 27 cells around `x`.
     pub fn query(&self, x: DVec3, out: &mut Vec<u32>) {
         out.clear();
-        let c = Self::coords(self.cell, x);
+        if self.start.len() < 2 {
+            return;
+        }
+        let c = self.coords(x);
         for dx in -1..=1 {
             for dy in -1..=1 {
                 for dz in -1..=1 {
-                    let k = key([c[0] + dx, c[1] + dy, c[2] + dz]);
-                    if let Ok(i) = self.cells.binary_search_by(|e| e.0.cmp(&k)) {
-                        let (_, s, e) = self.cells[i];
-                        out.extend_from_slice(&self.items[s as usize..e as usize]);
+                    if let Some(k) = self.index([c[0] + dx, c[1] + dy, c[2] + dz]) {
+                        let (s, e) = (self.start[k] as usize, self.start[k + 1] as usize);
+                        out.extend_from_slice(&self.items[s..e]);
                     }
                 }
             }
@@ -112,5 +168,45 @@ mod tests {
             }
             assert!(out.len() < obstacles.len() / 10, "a neighbourhood, not everything");
         }
+    }
+}
+
+/// Each robot's neighbourhood among the swarm: the robots within
+/// max(R_s, R + 2 r_robot) — every robot the law can use, in id order, so
+/// the law gives the same bits as with the whole swarm.
+#[derive(Debug, Clone, Default)]
+pub struct Neighbourhood {
+    grid: PointGrid,
+    idx: Vec<u32>,
+    buf: Vec<shared_types::RobotSample>,
+}
+
+/// The neighbourhood radius for parameters `p`, m.
+pub fn neighbour_reach(p: &crate::LawParams) -> f64 {
+    p.comm_radius.max(p.sensing_radius + 2.0 * p.robot_radius)
+}
+
+impl Neighbourhood {
+    /// For parameters `p`.
+    pub fn new(p: &crate::LawParams) -> Self {
+        Neighbourhood {
+            grid: PointGrid::with_cell(neighbour_reach(p)),
+            idx: Vec::new(),
+            buf: Vec::new(),
+        }
+    }
+
+    /// Buckets this tick's robots (index = id).
+    pub fn rebuild(&mut self, robots: &[shared_types::RobotSample]) {
+        self.grid.rebuild(robots.iter().map(|r| DVec3::from_array(r.position)));
+    }
+
+    /// The robots near `x` (a superset of those within reach), in id order.
+    pub fn gather(&mut self, x: DVec3, robots: &[shared_types::RobotSample]) -> &[shared_types::RobotSample] {
+        self.grid.query(x, &mut self.idx);
+        self.buf.clear();
+        self.buf
+            .extend(self.idx.iter().filter_map(|&i| robots.get(i as usize).copied()));
+        &self.buf
     }
 }

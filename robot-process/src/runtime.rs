@@ -2,7 +2,7 @@
 //! the law for the robots it serves, returns their commands. The law itself
 //! stays pure ([`crate::law::control`]); this is the I/O around it.
 
-use crate::grid::ObstacleGrid;
+use crate::grid::{Neighbourhood, ObstacleGrid};
 use crate::gyroscopic::GyroCase;
 use crate::law::{control, Command, ControllerState, Observation};
 use crate::params::{Avoidance, LawParams};
@@ -211,6 +211,7 @@ pub fn run(cfg: &RobotConfig, stop: &AtomicBool) -> Result<End, RuntimeError> {
     };
     hello(&cmd_pub)?;
     let grid = ObstacleGrid::new(&obstacles, grid_reach(&obstacles, &params));
+    let mut hood = Neighbourhood::new(&params);
     let mut controllers: Vec<ControllerState> = (0..cfg.count)
         .map(|j| ControllerState::new(cfg.seed, cfg.first + j))
         .collect();
@@ -260,12 +261,14 @@ pub fn run(cfg: &RobotConfig, stop: &AtomicBool) -> Result<End, RuntimeError> {
             });
         }
         let delivery_ns = rx_ns.saturating_sub(h.write_ns);
+        hood.rebuild(robots);
         out.clear();
         for (j, ctrl) in controllers.iter_mut().enumerate() {
             let id = cfg.first + j as u32;
             let me = &robots[id as usize];
             let x = DVec3::from_array(me.position);
             grid.query(x, &mut nearby);
+            let near = hood.gather(x, robots);
             let obs = Observation {
                 id,
                 position: x,
@@ -273,7 +276,7 @@ pub fn run(cfg: &RobotConfig, stop: &AtomicBool) -> Result<End, RuntimeError> {
                 fiedler: me.fiedler,
                 globals: h.globals,
                 swarm_size: robots.len(),
-                robots,
+                robots: near,
                 obstacles: &obstacles,
                 nearby: &nearby,
             };

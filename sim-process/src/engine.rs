@@ -8,7 +8,7 @@ use crate::summary::RunSummary;
 use crate::world::{build, World, WorldError};
 use glam::DVec3;
 use robot_process::connectivity::{connectivity_potential, fiedler};
-use robot_process::grid::ObstacleGrid;
+use robot_process::grid::{Neighbourhood, ObstacleGrid};
 use robot_process::rendezvous::pair_potential;
 use robot_process::runtime::grid_reach;
 use robot_process::{control, Avoidance, Command, ControllerState, Dynamics, LawParams, Observation};
@@ -89,6 +89,7 @@ pub struct InProc {
     controllers: Vec<ControllerState>,
     grid: ObstacleGrid,
     nearby: Vec<u32>,
+    hood: Neighbourhood,
 }
 
 impl InProc {
@@ -102,6 +103,7 @@ impl InProc {
             controllers: (0..scn.robots as u32).map(|i| ControllerState::new(seed, i)).collect(),
             grid: ObstacleGrid::new(obstacles, grid_reach(obstacles, &params)),
             nearby: Vec::with_capacity(obstacles.len().min(4096)),
+            hood: Neighbourhood::new(&params),
         }
     }
 }
@@ -109,10 +111,12 @@ impl InProc {
 impl CommandSource for InProc {
     fn commands(&mut self, input: &ControlInput, out: &mut [Command]) -> Result<(), RunError> {
         let n = input.samples.len();
+        self.hood.rebuild(input.samples);
         for (i, (ctrl, cmd)) in self.controllers.iter_mut().zip(out.iter_mut()).enumerate().take(n) {
             let s = &input.samples[i];
             let x = DVec3::from_array(s.position);
             self.grid.query(x, &mut self.nearby);
+            let near = self.hood.gather(x, input.samples);
             let obs = Observation {
                 id: i as u32,
                 position: x,
@@ -120,7 +124,7 @@ impl CommandSource for InProc {
                 fiedler: s.fiedler,
                 globals: input.globals,
                 swarm_size: n,
-                robots: input.samples,
+                robots: near,
                 obstacles: input.obstacles,
                 nearby: &self.nearby,
             };
@@ -148,7 +152,12 @@ pub struct Simulation {
     stopped_on_collision: bool,
     fail_on_collision: bool,
     interrupted: bool,
+    pair_grid: robot_process::grid::PointGrid,
+    pair_idx: Vec<u32>,
 }
+
+/// Above this many robots U_r is summed through a grid instead of all pairs.
+pub const LARGE_SWARM: usize = 256;
 
 impl Simulation {
     /// Builds the world of `scn` for `seed`.
@@ -190,6 +199,8 @@ impl Simulation {
             stopped_on_collision: false,
             fail_on_collision: false,
             interrupted: false,
+            pair_grid: robot_process::grid::PointGrid::with_cell(scn.law.comm_radius),
+            pair_idx: Vec::new(),
         }
     }
 
@@ -245,14 +256,33 @@ impl Simulation {
             *x = s.x;
         }
         let n = self.positions.len();
-        let lambda2 = fiedler(&self.positions, p, &mut self.fiedler);
+        // λ₂ needs a dense eigen-decomposition, O(N³): only when the law uses it.
+        let lambda2 = if p.connectivity {
+            fiedler(&self.positions, p, &mut self.fiedler)
+        } else {
+            0.0
+        };
         let rs2 = p.comm_radius * p.comm_radius;
         let mut potential = 0.0;
-        for i in 0..n {
-            for j in (i + 1)..n {
-                let d2 = self.positions[i].distance_squared(self.positions[j]);
-                if d2 <= rs2 {
-                    potential += pair_potential(p.k_r, d2);
+        if n <= LARGE_SWARM {
+            for i in 0..n {
+                for j in (i + 1)..n {
+                    let d2 = self.positions[i].distance_squared(self.positions[j]);
+                    if d2 <= rs2 {
+                        potential += pair_potential(p.k_r, d2);
+                    }
+                }
+            }
+        } else {
+            // pairs within R_s through a grid of R_s cells: O(N · neighbours)
+            self.pair_grid.rebuild(self.positions.iter().copied());
+            for i in 0..n {
+                self.pair_grid.query(self.positions[i], &mut self.pair_idx);
+                for &j in self.pair_idx.iter().filter(|&&j| j as usize > i) {
+                    let d2 = self.positions[i].distance_squared(self.positions[j as usize]);
+                    if d2 <= rs2 {
+                        potential += pair_potential(p.k_r, d2);
+                    }
                 }
             }
         }

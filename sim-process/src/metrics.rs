@@ -73,7 +73,23 @@ pub struct Metrics {
     pub lambda2_min: f64,
     contacts: Vec<Contact>,
     contacts_next: Vec<Contact>,
+    big: Option<Box<BigSwarm>>,
 }
+
+/// Grids for swarms too large for an all-pairs scan each tick.
+#[derive(Debug, Clone)]
+struct BigSwarm {
+    obstacles: robot_process::grid::ObstacleGrid,
+    robots: robot_process::grid::PointGrid,
+    idx: Vec<u32>,
+}
+
+/// Above this many robot–obstacle (or robot–robot) pairs, distances are
+/// taken over each robot's neighbourhood (cells of [`NEIGHBOURHOOD_CELL`]):
+/// exact for contacts and for any minimum below the cell size.
+pub const ALL_PAIRS_LIMIT: usize = 1_000_000;
+/// Cell size of the large-swarm distance grids, m.
+pub const NEIGHBOURHOOD_CELL: f64 = 2.0;
 
 impl Default for Metrics {
     fn default() -> Self {
@@ -94,6 +110,7 @@ impl Default for Metrics {
             lambda2_min: f64::INFINITY,
             contacts: Vec::with_capacity(16),
             contacts_next: Vec::with_capacity(16),
+            big: None,
         }
     }
 }
@@ -115,19 +132,54 @@ impl Metrics {
         let mut ro = f64::INFINITY;
         let mut rr = f64::INFINITY;
         self.contacts_next.clear();
-        for (i, s) in states.iter().enumerate() {
-            for (k, o) in obstacles.iter().enumerate() {
-                let c = DVec3::from_array(o.center).distance(s.x) - o.radius - r_robot;
-                ro = ro.min(c);
-                if c < 0.0 {
-                    self.contacts_next.push((i as u32, k as u32));
+        let n = states.len();
+        if n * obstacles.len() <= ALL_PAIRS_LIMIT && n * n <= ALL_PAIRS_LIMIT {
+            for (i, s) in states.iter().enumerate() {
+                for (k, o) in obstacles.iter().enumerate() {
+                    let c = DVec3::from_array(o.center).distance(s.x) - o.radius - r_robot;
+                    ro = ro.min(c);
+                    if c < 0.0 {
+                        self.contacts_next.push((i as u32, k as u32));
+                    }
+                }
+                for (j, t) in states.iter().enumerate().skip(i + 1) {
+                    let c = s.x.distance(t.x) - 2.0 * r_robot;
+                    rr = rr.min(c);
+                    if c < 0.0 {
+                        self.contacts_next.push((i as u32, u32::MAX - j as u32));
+                    }
                 }
             }
-            for (j, t) in states.iter().enumerate().skip(i + 1) {
-                let c = s.x.distance(t.x) - 2.0 * r_robot;
-                rr = rr.min(c);
-                if c < 0.0 {
-                    self.contacts_next.push((i as u32, u32::MAX - j as u32));
+        } else {
+            let max_r = obstacles.iter().map(|o| o.radius).fold(0.0, f64::max);
+            let big = self.big.get_or_insert_with(|| {
+                Box::new(BigSwarm {
+                    obstacles: robot_process::grid::ObstacleGrid::new(
+                        obstacles,
+                        NEIGHBOURHOOD_CELL.max(max_r + r_robot),
+                    ),
+                    robots: robot_process::grid::PointGrid::with_cell(NEIGHBOURHOOD_CELL.max(2.0 * r_robot)),
+                    idx: Vec::new(),
+                })
+            });
+            big.robots.rebuild(states.iter().map(|s| s.x));
+            for (i, s) in states.iter().enumerate() {
+                big.obstacles.query(s.x, &mut big.idx);
+                for &k in &big.idx {
+                    let o = &obstacles[k as usize];
+                    let c = DVec3::from_array(o.center).distance(s.x) - o.radius - r_robot;
+                    ro = ro.min(c);
+                    if c < 0.0 {
+                        self.contacts_next.push((i as u32, k));
+                    }
+                }
+                big.robots.query(s.x, &mut big.idx);
+                for &j in big.idx.iter().filter(|&&j| j as usize > i) {
+                    let c = s.x.distance(states[j as usize].x) - 2.0 * r_robot;
+                    rr = rr.min(c);
+                    if c < 0.0 {
+                        self.contacts_next.push((i as u32, u32::MAX - j));
+                    }
                 }
             }
         }

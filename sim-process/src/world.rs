@@ -121,8 +121,9 @@ pub fn build(scn: &Scenario, seed: u64) -> Result<World, WorldError> {
         if !ok {
             continue;
         }
+        // Connectivity maintenance needs a connected start (λ₂ > ε); without
+        // it the rendezvous is local and the graph may start split.
         let connected = scn.robots < 2 || !p.connectivity || fiedler(&xs, &p, &mut fied) > 2.0 * p.epsilon;
-        let connected = connected && (p.connectivity || scn.robots < 2 || fiedler(&xs, &p, &mut fied) > 1e-9);
         if connected {
             let initial = xs.iter().map(|&x| State { x, v: DVec3::ZERO }).collect();
             return Ok(World { obstacles, initial });
