@@ -27,9 +27,13 @@ pub struct ObstacleGrid {
 /// The same grid over moving points, rebuilt every tick in place.
 pub type PointGrid = ObstacleGrid;
 
-/// Most cells a grid allocates; a larger box gets larger cells (still a
-/// correct superset for every query).
-const MAX_CELLS: f64 = 2_000_000.0;
+/// Most cells a grid allocates: 8 per point (plus a floor), at most 2
+/// million; a larger box gets larger cells (still a correct superset for
+/// every query), so a robot that flies far away cannot make a rebuild cost
+/// more than O(N).
+fn max_cells(points: usize) -> f64 {
+    (8.0 * points as f64 + 4096.0).min(2_000_000.0)
+}
 
 impl ObstacleGrid {
     /// A grid whose cells are at least `reach` wide: every obstacle whose
@@ -55,9 +59,11 @@ impl ObstacleGrid {
     /// buffers have grown (a counting sort over the cells).
     pub fn rebuild(&mut self, points: impl Iterator<Item = DVec3> + Clone) {
         let (mut lo, mut hi) = (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY));
+        let mut count = 0usize;
         for x in points.clone() {
             lo = lo.min(x);
             hi = hi.max(x);
+            count += 1;
         }
         if !lo.is_finite() {
             lo = DVec3::ZERO;
@@ -65,7 +71,7 @@ impl ObstacleGrid {
         }
         let extent = (hi - lo).max(DVec3::splat(1e-9));
         let volume = extent.x * extent.y * extent.z;
-        self.cell = self.reach.max((volume / MAX_CELLS).cbrt());
+        self.cell = self.reach.max((volume / max_cells(count)).cbrt());
         self.origin = lo;
         let d = (extent / self.cell).floor() + DVec3::ONE;
         self.dims = [d.x as i64, d.y as i64, d.z as i64];

@@ -158,6 +158,12 @@ impl IpcSource {
     /// processes and waits until every robot has said hello.
     pub fn launch(scn: &Scenario, seed: u64, obstacles: &[Obstacle], opts: IpcOptions) -> Result<Self, RunError> {
         transport::quiet_logs();
+        if !opts.robot_exe.is_file() {
+            return Err(RunError(format!(
+                "{} not found: build both binaries with `cargo build --release` (or run with --controllers inproc)",
+                opts.robot_exe.display()
+            )));
+        }
         let n = scn.robots;
         let g = opts.robots_per_process.max(1);
         let procs = n.div_ceil(g);
