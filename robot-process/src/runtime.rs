@@ -140,6 +140,12 @@ pub fn grid_reach(obstacles: &[Obstacle], p: &LawParams) -> f64 {
 /// Serves robots `first .. first + count` until the sim stops the run, the
 /// sim disappears, or `stop` is set.
 pub fn run(cfg: &RobotConfig, stop: &AtomicBool) -> Result<End, RuntimeError> {
+    run_with(cfg, stop, &mut |_| {})
+}
+
+/// [`run`], calling `after_tick(ticks served so far)` after each answered
+/// state sample (the binary uses it to count allocations in steady state).
+pub fn run_with(cfg: &RobotConfig, stop: &AtomicBool, after_tick: &mut dyn FnMut(u64)) -> Result<End, RuntimeError> {
     let params = LawParams {
         mass: cfg.mass,
         ..cfg.law
@@ -220,6 +226,7 @@ pub fn run(cfg: &RobotConfig, stop: &AtomicBool) -> Result<End, RuntimeError> {
     let mut last_seq: Option<u64> = None;
     let mut last_rx = Instant::now();
     let model = cfg.dynamics;
+    let mut served = 0u64;
 
     loop {
         if stop.load(Ordering::Relaxed) {
@@ -290,5 +297,7 @@ pub fn run(cfg: &RobotConfig, stop: &AtomicBool) -> Result<End, RuntimeError> {
         let s = s.write_from_fn(|j| out[j]);
         s.send().map_err(err("send command"))?;
         cmd_notifier.notify().map_err(err("notify command"))?;
+        served += 1;
+        after_tick(served);
     }
 }

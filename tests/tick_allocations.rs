@@ -1,0 +1,139 @@
+//! Proves with a counting global allocator that a steady-state tick of the
+//! sim allocates nothing of its own — in process, and driving real robot
+//! processes over shared memory (lockstep) — and that a robot process's
+//! steady-state loop does too (its binary counts allocations and reports
+//! them with `GYROSWARM_ALLOC_REPORT`). Over iceoryx2 0.10 each loaned
+//! sample makes one 48-byte allocation inside iceoryx2 (the sample's
+//! `Rc`-shared state, `SampleMutUninit` → `ChunkMutSharedState`), found with
+//! a backtrace from this allocator: the sim loans one state sample a tick
+//! and a robot process one command sample, so at most one allocation a tick
+//! is iceoryx2's and none is ours.
+//! Connectivity maintenance is off here: its λ₂ comes from nalgebra's dense
+//! eigen-decomposition, which allocates every tick (a known gap, see README).
+
+mod common;
+use robot_process::Avoidance;
+use sim_process::engine::{NoSink, Simulation};
+use sim_process::ipc::{Clock, IpcOptions, IpcSource, MissPolicy};
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::Duration;
+
+struct Counting;
+static ALLOCS: AtomicU64 = AtomicU64::new(0);
+
+// SAFETY: forwards to the system allocator, only counting calls.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCS.fetch_add(1, Ordering::Relaxed);
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        ALLOCS.fetch_add(1, Ordering::Relaxed);
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+/// The allocator counts every thread: tests of this file take turns.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+fn scenario() -> sim_process::scenario::Scenario {
+    let mut s = common::paper();
+    s.law.connectivity = false;
+    s.avoidance = Avoidance::Gyroscopic;
+    s.robots = 6;
+    s.ticks = Some(100_000);
+    s.validate().unwrap();
+    s
+}
+
+fn steady_state_allocations(sim: &mut Simulation) -> u64 {
+    for _ in 0..1500 {
+        assert!(sim.step(&mut NoSink), "{:?}", sim.error());
+    }
+    let before = ALLOCS.load(Ordering::Relaxed);
+    for _ in 0..3000 {
+        assert!(sim.step(&mut NoSink), "{:?}", sim.error());
+    }
+    ALLOCS.load(Ordering::Relaxed) - before
+}
+
+#[test]
+fn in_process_tick_allocates_nothing() {
+    let _turn = one_at_a_time();
+    let s = scenario();
+    let mut sim = Simulation::new(&s, 3).unwrap();
+    assert_eq!(steady_state_allocations(&mut sim), 0);
+}
+
+#[test]
+fn multi_process_tick_allocates_nothing_in_the_sim() {
+    let _turn = one_at_a_time();
+    let s = scenario();
+    let mut sim = Simulation::new(&s, 3).unwrap();
+    let opts = IpcOptions {
+        clock: Clock::Lockstep,
+        rate_hz: 1000.0,
+        deadline: Duration::from_millis(1),
+        miss_policy: MissPolicy::Hold,
+        robots_per_process: 2,
+        startup_timeout: Duration::from_secs(20),
+        lockstep_timeout: Duration::from_secs(20),
+        robot_exe: common::bin("robot-process"),
+    };
+    let src = IpcSource::launch(&s, 3, sim.obstacles(), opts).unwrap();
+    sim.set_source(Box::new(src));
+    let n = steady_state_allocations(&mut sim);
+    let summary = sim.finish();
+    assert_eq!(summary.processes, Some(3));
+    assert!(
+        n <= 3000,
+        "the sim allocated {n} times in 3000 steady-state ticks (iceoryx2's loans: at most 3000)"
+    );
+}
+
+#[test]
+fn robot_process_loop_allocates_nothing_of_its_own() {
+    let _turn = one_at_a_time();
+    let d = tempfile::tempdir().unwrap();
+    let reports = d.path().join("allocs");
+    std::fs::create_dir_all(&reports).unwrap();
+    let paper = common::scenario_path("paper.toml");
+    let out = d.path().join("run");
+    let status = std::process::Command::new(common::bin("sim-process"))
+        .args([
+            "run",
+            paper.to_str().unwrap(),
+            "--robots",
+            "4",
+            "--robots-per-process",
+            "2",
+        ])
+        .args(["--ticks", "3000", "--clock", "lockstep", "--out", out.to_str().unwrap()])
+        .env("GYROSWARM_ALLOC_REPORT", &reports)
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .map(|mut c| common::wait_with_timeout(&mut c, Duration::from_secs(120)))
+        .unwrap();
+    assert!(status.success());
+    for first in [0, 2] {
+        let text = std::fs::read_to_string(reports.join(format!("robot-{first}.allocs"))).unwrap();
+        let v: Vec<u64> = text.split_whitespace().map(|x| x.parse().unwrap()).collect();
+        let (ticks, allocs) = (v[0], v[1]);
+        assert_eq!(ticks, 2500, "ticks after the warm-up");
+        assert!(
+            allocs <= ticks,
+            "robot process {first}: {allocs} allocations in {ticks} ticks (iceoryx2's loans: at most {ticks})"
+        );
+    }
+}
