@@ -226,6 +226,7 @@ fn two_runs_at_once_do_not_interfere() {
         ));
     }
     for (dir, mut child) in sims {
+        let pid = child.id();
         let status = wait_with_timeout(&mut child, T);
         assert!(
             status.success(),
@@ -236,6 +237,11 @@ fn two_runs_at_once_do_not_interfere() {
             std::fs::read(dir.join("trace.csv")).unwrap() == reference,
             "{}",
             dir.display()
+        );
+        assert_eq!(
+            run_files_of(pid),
+            Vec::<std::path::PathBuf>::new(),
+            "a normal exit leaves no iceoryx2 file"
         );
     }
 }
