@@ -187,6 +187,10 @@ pub struct Neighbourhood {
     buf: Vec<shared_types::RobotSample>,
 }
 
+/// Up to this many robots a robot scans the whole swarm (the law filters by
+/// distance itself, so the result is the same).
+pub const SMALL_SWARM: usize = 128;
+
 /// The neighbourhood radius for parameters `p`, m.
 pub fn neighbour_reach(p: &crate::LawParams) -> f64 {
     p.comm_radius.max(p.sensing_radius + 2.0 * p.robot_radius)
@@ -202,14 +206,28 @@ impl Neighbourhood {
         }
     }
 
-    /// Buckets this tick's robots (index = id).
+    /// Buckets this tick's robots (index = id); small swarms are not
+    /// bucketed: scanning them is cheaper than a grid query.
     pub fn rebuild(&mut self, robots: &[shared_types::RobotSample]) {
-        self.grid.rebuild(robots.iter().map(|r| DVec3::from_array(r.position)));
+        if robots.len() > SMALL_SWARM {
+            self.grid.rebuild(robots.iter().map(|r| DVec3::from_array(r.position)));
+        }
     }
 
     /// The robots near `x` (a superset of those within reach), in id order.
-    pub fn gather(&mut self, x: DVec3, robots: &[shared_types::RobotSample]) -> &[shared_types::RobotSample] {
+    /// When that is every robot, the swarm's own slice (no copy).
+    pub fn gather<'a>(
+        &'a mut self,
+        x: DVec3,
+        robots: &'a [shared_types::RobotSample],
+    ) -> &'a [shared_types::RobotSample] {
+        if robots.len() <= SMALL_SWARM {
+            return robots;
+        }
         self.grid.query(x, &mut self.idx);
+        if self.idx.len() == robots.len() {
+            return robots;
+        }
         self.buf.clear();
         self.buf
             .extend(self.idx.iter().filter_map(|&i| robots.get(i as usize).copied()));
