@@ -392,7 +392,8 @@ pub fn latency_percentiles(path: &Path, report: &crate::latency::IpcReport) -> R
             if p < 99.0 {
                 format!("{p:.0}%")
             } else {
-                format!("{p:.4}%").trim_end_matches('0').to_string()
+                let t = format!("{p:.4}");
+                format!("{}%", t.trim_end_matches('0').trim_end_matches('.'))
             }
         })
         .draw()
