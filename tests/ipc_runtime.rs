@@ -89,14 +89,20 @@ fn realtime_run_of_8_robots_writes_its_latency() {
         for k in ["count", "p50", "p90", "p99", "p999", "p9999", "max"] {
             assert!(l[k].is_number(), "{series}.{k} in {l}");
         }
-        assert!(l["count"].as_u64().unwrap() >= 1000, "{series}");
-        assert!(l["p50"].as_f64().unwrap() <= l["max"].as_f64().unwrap());
         let hlog = std::fs::read_to_string(d.path().join(format!("{series}.hlog"))).unwrap();
         assert!(
             hlog.contains("#[") && hlog.lines().any(|l| l.starts_with("Tag=")),
             "{series}.hlog"
         );
     }
+    // a round trip is at least the robots' compute: the series are real
+    let rt = &s["latency_us"]["round_trip"];
+    let rc = &s["latency_us"]["robot_compute"];
+    assert!(rt["p50"].as_f64().unwrap() > rc["p50"].as_f64().unwrap());
+    assert!(
+        s["latency_us"]["state_delivery"]["count"].as_u64().unwrap() >= 1000,
+        "robots answered"
+    );
     // every robot answered every tick it was not late for
     assert_eq!(
         s["latency_us"]["robot_compute"]["count"].as_u64().unwrap() + s["deadline"]["missed"].as_u64().unwrap(),
@@ -136,7 +142,8 @@ fn ctrl_c_leaves_no_process_and_no_file() {
         !run_files_of(pid).is_empty(),
         "the run has shared-memory files while it runs"
     );
-    signal(pid, "INT");
+    // what a terminal does: SIGINT to the foreground process group
+    signal_group(pid, "INT");
     let status = wait_with_timeout(&mut sim, Duration::from_secs(30));
     assert_eq!(
         status.code(),

@@ -77,7 +77,7 @@ fn in_process_tick_allocates_nothing() {
 }
 
 #[test]
-fn multi_process_tick_allocates_nothing_in_the_sim() {
+fn multi_process_tick_allocates_nothing_of_its_own_in_the_sim() {
     let _turn = one_at_a_time();
     let s = scenario();
     let mut sim = Simulation::new(&s, 3).unwrap();

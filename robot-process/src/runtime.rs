@@ -146,6 +146,7 @@ pub fn run(cfg: &RobotConfig, stop: &AtomicBool) -> Result<End, RuntimeError> {
 /// [`run`], calling `after_tick(ticks served so far)` after each answered
 /// state sample (the binary uses it to count allocations in steady state).
 pub fn run_with(cfg: &RobotConfig, stop: &AtomicBool, after_tick: &mut dyn FnMut(u64)) -> Result<End, RuntimeError> {
+    let parent = std::os::unix::process::parent_id();
     let params = LawParams {
         mass: cfg.mass,
         ..cfg.law
@@ -170,7 +171,6 @@ pub fn run_with(cfg: &RobotConfig, stop: &AtomicBool, after_tick: &mut dyn FnMut
     let cmd_pub = services.command_publisher(cfg.count as usize)?;
     let state_listener = Services::listener(&services.state_ready)?;
     let cmd_notifier = Services::notifier(&services.commands_ready)?;
-    let parent = std::os::unix::process::parent_id();
 
     let hello = |pubr: &transport::CommandPublisher| -> Result<(), TransportError> {
         let s = pubr.loan_slice_uninit(cfg.count as usize).map_err(err("loan hello"))?;
@@ -195,10 +195,11 @@ pub fn run_with(cfg: &RobotConfig, stop: &AtomicBool, after_tick: &mut dyn FnMut
         Ok(())
     };
 
-    // The obstacle table comes from the service's history.
+    // The obstacle table comes from the service's history (the sim keeps
+    // updating its connections until every robot has said hello). A robot
+    // says hello only once it has the table, so tick 0 finds it ready.
     let wait = Duration::from_secs(20);
     let started = Instant::now();
-    let mut last_hello = Instant::now() - Duration::from_secs(1);
     let obstacles: Vec<Obstacle> = loop {
         if stop.load(Ordering::Relaxed) {
             return Ok(End::Interrupted);
@@ -206,9 +207,8 @@ pub fn run_with(cfg: &RobotConfig, stop: &AtomicBool, after_tick: &mut dyn FnMut
         if let Some(s) = obstacle_sub.receive().map_err(err("receive obstacles"))? {
             break s.payload().to_vec();
         }
-        if last_hello.elapsed() >= Duration::from_millis(100) {
-            hello(&cmd_pub)?;
-            last_hello = Instant::now();
+        if std::os::unix::process::parent_id() != parent {
+            return Ok(End::SimGone);
         }
         if started.elapsed() > wait {
             return Err(RuntimeError::NoObstacles(wait));

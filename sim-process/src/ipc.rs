@@ -20,6 +20,7 @@ use robot_process::transport::{
 use robot_process::{Command, Dynamics};
 use serde::{Deserialize, Serialize};
 use shared_types::{Obstacle, StateHeader, CMD_HELLO, STATE_STOP};
+use std::os::unix::process::CommandExt;
 use std::path::PathBuf;
 use std::process::{Child, Stdio};
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -138,6 +139,8 @@ pub struct IpcSource {
     seq: u64,
     received: Vec<bool>,
     last: Vec<Command>,
+    have_last: Vec<bool>,
+    last_child_check: Instant,
     hist: Histograms,
     missed: u64,
     late: u64,
@@ -216,6 +219,8 @@ impl IpcSource {
             seq: 0,
             received: vec![false; n],
             last: vec![zero_command(); n],
+            have_last: vec![false; n],
+            last_child_check: Instant::now(),
             hist: Histograms::default(),
             missed: 0,
             late: 0,
@@ -244,10 +249,13 @@ impl IpcSource {
                 mass: params.mass,
             };
             let json = serde_json::to_string(&cfg).map_err(run_err)?;
+            // Its own process group: a terminal's Ctrl-C reaches the sim only,
+            // and the sim stops the robot processes in order.
             let child = std::process::Command::new(&me.opts.robot_exe)
                 .arg("--config")
                 .arg(json)
                 .stdin(Stdio::null())
+                .process_group(0)
                 .spawn()
                 .map_err(|e| RunError(format!("cannot start {}: {e}", me.opts.robot_exe.display())))?;
             me.children.push((first, count, child));
@@ -345,9 +353,10 @@ impl IpcSource {
 
     fn apply_miss(&self, i: usize, x: DVec3, v: DVec3) -> Command {
         match self.opts.miss_policy {
-            MissPolicy::Hold => self.last[i],
+            MissPolicy::Hold if self.have_last[i] => self.last[i],
             MissPolicy::Zero => zero_command(),
-            MissPolicy::Brake => {
+            // `hold` with nothing to hold yet brakes
+            MissPolicy::Hold | MissPolicy::Brake => {
                 let mut c = zero_command();
                 c.gravity = self.model.gravity(x);
                 c.u = c.gravity - self.k_d * v;
@@ -504,12 +513,12 @@ impl CommandSource for IpcSource {
                     if !self.received[i] {
                         self.received[i] = true;
                         got += 1;
+                        last_in_ns = transport::monotonic_ns();
                         out[i] = from_sample(c);
                         let _ = self.hist.robot_compute.record(c.compute_ns.max(1));
                         let _ = self.hist.state_delivery.record(c.delivery_ns.max(1));
                     }
                 }
-                last_in_ns = transport::monotonic_ns();
             }
             if got == n {
                 break;
@@ -542,7 +551,9 @@ impl CommandSource for IpcSource {
                 let _ = p.cmd_listener.timed_wait(|_| {}, Duration::from_millis(20));
             }
         }
-        let rt = last_in_ns.saturating_sub(write_ns).max(1);
+        // a tick with misses lasted until the deadline
+        let end_ns = if got < n { transport::monotonic_ns() } else { last_in_ns };
+        let rt = end_ns.saturating_sub(write_ns).max(1);
         if realtime {
             let _ = self.hist.round_trip.record_correct(rt, self.period_ns);
         } else {
@@ -558,6 +569,13 @@ impl CommandSource for IpcSource {
             }
         }
         self.last.copy_from_slice(out);
+        for (h, r) in self.have_last.iter_mut().zip(&self.received) {
+            *h |= *r;
+        }
+        if realtime && self.last_child_check.elapsed() > Duration::from_millis(100) {
+            self.last_child_check = Instant::now();
+            self.check_children()?;
+        }
         self.ticks += 1;
         Ok(())
     }

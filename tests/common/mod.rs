@@ -84,11 +84,14 @@ pub fn sim_process(args: &[&str], timeout: Duration) -> Output {
     }
 }
 
-/// Starts `sim-process` in the background (stdout/stderr to files in `dir`).
+/// Starts `sim-process` in the background (stdout/stderr to files in `dir`),
+/// in a process group of its own, as a shell starts a foreground job.
 pub fn spawn_sim(args: &[&str], dir: &Path) -> std::process::Child {
+    use std::os::unix::process::CommandExt;
     std::fs::create_dir_all(dir).unwrap();
     Command::new(bin("sim-process"))
         .args(args)
+        .process_group(0)
         .stdin(Stdio::null())
         .stdout(std::fs::File::create(dir.join("stdout.txt")).unwrap())
         .stderr(std::fs::File::create(dir.join("stderr.txt")).unwrap())
@@ -149,12 +152,21 @@ pub fn alive(pid: u32) -> bool {
 
 /// Sends `signal` (e.g. "INT", "KILL") to `pid` with kill(1).
 pub fn signal(pid: u32, signal: &str) {
+    send(&pid.to_string(), signal);
+}
+
+/// Sends `signal` to every process of group `pgid`, as a terminal's Ctrl-C does.
+pub fn signal_group(pgid: u32, signal: &str) {
+    send(&format!("-{pgid}"), signal);
+}
+
+fn send(target: &str, signal: &str) {
     let ok = Command::new("kill")
-        .args([&format!("-{signal}"), &pid.to_string()])
+        .args([&format!("-{signal}"), "--", target])
         .status()
         .expect("kill(1)")
         .success();
-    assert!(ok, "kill -{signal} {pid}");
+    assert!(ok, "kill -{signal} -- {target}");
 }
 
 /// iceoryx2 files of the runs of sim process `pid`.
