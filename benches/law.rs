@@ -4,8 +4,7 @@
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use glam::DVec3;
-use robot_process::{control, Avoidance, ControllerState, DynamicsModel, LawParams, Observation};
-use shared_types::SwarmGlobals;
+use robot_process::{control, Avoidance, ControllerState, DynamicsModel, LawParams};
 use std::hint::black_box;
 
 #[path = "support/world.rs"]
@@ -26,20 +25,7 @@ fn bench_law(c: &mut Criterion) {
             let mut state = ControllerState::new(1, 0);
             g.bench_with_input(BenchmarkId::new(avoidance.name(), k), &k, |b, _| {
                 b.iter(|| {
-                    let obs = Observation {
-                        id: 0,
-                        position: DVec3::ZERO,
-                        velocity: DVec3::new(0.3, 0.2, -0.1),
-                        fiedler: 0.5,
-                        globals: SwarmGlobals {
-                            lambda2: 0.8,
-                            potential: 1.5,
-                        },
-                        swarm_size: 4,
-                        robots: black_box(&robots),
-                        obstacles: black_box(&obstacles),
-                        nearby: &nearby,
-                    };
+                    let obs = world::observation(black_box(&robots), black_box(&obstacles), &nearby);
                     black_box(control(&obs, &p, avoidance, &model, &mut state))
                 })
             });

@@ -7,8 +7,7 @@
 mod world;
 
 use glam::DVec3;
-use robot_process::{control, Avoidance, ControllerState, DynamicsModel, LawParams, Observation};
-use shared_types::SwarmGlobals;
+use robot_process::{control, Avoidance, ControllerState, DynamicsModel, LawParams};
 use std::hint::black_box;
 
 fn main() {
@@ -29,20 +28,7 @@ fn main() {
     let mut state = ControllerState::new(1, 0);
     let mut acc = DVec3::ZERO;
     for _ in 0..calls {
-        let obs = Observation {
-            id: 0,
-            position: DVec3::ZERO,
-            velocity: DVec3::new(0.3, 0.2, -0.1),
-            fiedler: 0.5,
-            globals: SwarmGlobals {
-                lambda2: 0.8,
-                potential: 1.5,
-            },
-            swarm_size: 4,
-            robots: black_box(&robots),
-            obstacles: black_box(&obstacles),
-            nearby: &nearby,
-        };
+        let obs = world::observation(black_box(&robots), black_box(&obstacles), &nearby);
         acc += control(&obs, &p, avoidance, &model, &mut state).u;
     }
     println!("{acc}");

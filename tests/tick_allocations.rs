@@ -12,33 +12,14 @@
 //! eigen-decomposition, which allocates every tick (a known gap, see README).
 
 mod common;
+use robot_process::alloc_count::{allocations, CountingAllocator};
 use robot_process::Avoidance;
 use sim_process::engine::{NoSink, Simulation};
 use sim_process::ipc::{Clock, IpcOptions, IpcSource, MissPolicy};
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
-struct Counting;
-static ALLOCS: AtomicU64 = AtomicU64::new(0);
-
-// SAFETY: forwards to the system allocator, only counting calls.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: CountingAllocator = CountingAllocator;
 
 /// The allocator counts every thread: tests of this file take turns.
 static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
@@ -61,11 +42,11 @@ fn steady_state_allocations(sim: &mut Simulation) -> u64 {
     for _ in 0..1500 {
         assert!(sim.step(&mut NoSink), "{:?}", sim.error());
     }
-    let before = ALLOCS.load(Ordering::Relaxed);
+    let before = allocations();
     for _ in 0..3000 {
         assert!(sim.step(&mut NoSink), "{:?}", sim.error());
     }
-    ALLOCS.load(Ordering::Relaxed) - before
+    allocations() - before
 }
 
 #[test]

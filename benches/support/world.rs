@@ -5,8 +5,8 @@
 use glam::DVec3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use robot_process::LawParams;
-use shared_types::{Obstacle, RobotSample};
+use robot_process::{LawParams, Observation};
+use shared_types::{Obstacle, RobotSample, SwarmGlobals};
 
 /// `k` obstacles in range and four robots.
 pub fn world(k: usize, p: &LawParams) -> (Vec<Obstacle>, Vec<RobotSample>) {
@@ -36,4 +36,22 @@ pub fn world(k: usize, p: &LawParams) -> (Vec<Obstacle>, Vec<RobotSample>) {
         })
         .collect();
     (obstacles, robots)
+}
+
+/// Robot 0 at the origin, moving, among `robots` and `obstacles` (all near).
+pub fn observation<'a>(robots: &'a [RobotSample], obstacles: &'a [Obstacle], nearby: &'a [u32]) -> Observation<'a> {
+    Observation {
+        id: 0,
+        position: DVec3::ZERO,
+        velocity: DVec3::new(0.3, 0.2, -0.1),
+        fiedler: 0.5,
+        globals: SwarmGlobals {
+            lambda2: 0.8,
+            potential: 1.5,
+        },
+        swarm_size: 4,
+        robots,
+        obstacles,
+        nearby,
+    }
 }

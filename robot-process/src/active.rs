@@ -22,11 +22,6 @@ impl ObstacleKey {
     pub const fn robot(id: u32) -> Self {
         ObstacleKey(ROBOT_BIT | id as u64)
     }
-
-    /// Whether this is another robot.
-    pub const fn is_robot(self) -> bool {
-        self.0 & ROBOT_BIT != 0
-    }
 }
 
 /// σ_ij of eq (5): within the sensing radius R and x'ᵀ n_ij ≥ 0.
@@ -135,11 +130,6 @@ impl ActiveMemory {
     /// The active set after the last [`ActiveMemory::finish`].
     pub fn active(&self) -> &[Activation] {
         &self.prev
-    }
-
-    /// Capacity of the buffers (for allocation checks).
-    pub fn capacity(&self) -> usize {
-        self.prev.capacity().min(self.next.capacity())
     }
 }
 

@@ -17,14 +17,6 @@ pub struct Clearance {
     pub dist: f64,
 }
 
-impl Clearance {
-    /// n_ij itself (length floored at `floor` so that a contact keeps a
-    /// defined direction and finite forces).
-    pub fn n(&self, floor: f64) -> DVec3 {
-        self.dir * self.dist.max(floor)
-    }
-}
-
 /// Clearance from a robot at `x` to a sphere of radius `radius` at
 /// `center`, both grown by `r_robot` (a robot obstacle: `radius = r_robot`).
 /// `None` when the centres coincide (no direction is defined).
@@ -55,6 +47,5 @@ mod tests {
         assert!(clearance(x, x, 0.0, 0.1).is_none());
         let contact = clearance(x, DVec3::new(0.05, 0.0, 0.0), 0.0, 0.1).unwrap();
         assert!(contact.dist < 0.0);
-        assert!((contact.n(1e-9).length() - 1e-9).abs() < 1e-20);
     }
 }

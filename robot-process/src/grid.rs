@@ -136,11 +136,6 @@ impl ObstacleGrid {
         }
         out.sort_unstable();
     }
-
-    /// Cell size, m.
-    pub fn cell(&self) -> f64 {
-        self.cell
-    }
 }
 
 #[cfg(test)]

@@ -74,6 +74,24 @@ pub struct Command {
     pub gyro_case: Option<GyroCase>,
 }
 
+impl Command {
+    /// All terms zero (u = 0).
+    pub fn zero() -> Self {
+        Command {
+            ud: DVec3::ZERO,
+            ua: DVec3::ZERO,
+            b: DVec3::ZERO,
+            uo: DVec3::ZERO,
+            gravity: DVec3::ZERO,
+            u: DVec3::ZERO,
+            sigma: false,
+            delta: None,
+            active: 0,
+            gyro_case: None,
+        }
+    }
+}
+
 /// What one robot's controller carries from tick to tick.
 #[derive(Debug, Clone)]
 pub struct ControllerState {
@@ -117,21 +135,16 @@ fn is_connected_peer(r: &RobotSample) -> bool {
     r.status == RobotStatus::Active.code()
 }
 
-/// The desired control u^d_i (10)–(13), (75)–(77), and robot i's own share
-/// U^d_i of eq (12), J.
-pub fn desired(obs: &Observation, p: &LawParams) -> (DVec3, f64) {
+fn in_comm_range<'a>(obs: &'a Observation<'a>, p: &LawParams) -> impl Iterator<Item = &'a RobotSample> + 'a {
     let x = obs.position;
     let rs2 = p.comm_radius * p.comm_radius;
-    let in_range = |r: &&RobotSample| is_connected_peer(r) && DVec3::from_array(r.position).distance_squared(x) <= rs2;
-    let ur = rendezvous_force(
-        p.k_r,
-        x,
-        others(obs).filter(in_range).map(|r| DVec3::from_array(r.position)),
-    );
-    let mut own = 0.0;
-    for r in others(obs).filter(in_range) {
-        own += 0.5 * pair_potential(p.k_r, DVec3::from_array(r.position).distance_squared(x));
-    }
+    others(obs).filter(move |r| is_connected_peer(r) && DVec3::from_array(r.position).distance_squared(x) <= rs2)
+}
+
+/// The desired control u^d_i (10)–(13), (75)–(77).
+pub fn desired(obs: &Observation, p: &LawParams) -> DVec3 {
+    let x = obs.position;
+    let ur = rendezvous_force(p.k_r, x, in_comm_range(obs, p).map(|r| DVec3::from_array(r.position)));
     let mut uc = DVec3::ZERO;
     if p.connectivity {
         uc = connectivity_force(
@@ -143,9 +156,21 @@ pub fn desired(obs: &Observation, p: &LawParams) -> (DVec3, f64) {
                 .map(|r| (DVec3::from_array(r.position), r.fiedler)),
             p,
         );
+    }
+    ur + uc - p.k_d * obs.velocity
+}
+
+/// Robot i's own share U^d_i of eq (12), J: half of each of its rendezvous
+/// pairs and 1/N of U_c.
+pub fn own_share(obs: &Observation, p: &LawParams) -> f64 {
+    let x = obs.position;
+    let mut own: f64 = in_comm_range(obs, p)
+        .map(|r| 0.5 * pair_potential(p.k_r, DVec3::from_array(r.position).distance_squared(x)))
+        .sum();
+    if p.connectivity {
         own += connectivity_potential(obs.globals.lambda2, p) / obs.swarm_size.max(1) as f64;
     }
-    (ur + uc - p.k_d * obs.velocity, own)
+    own
 }
 
 fn is_connected_peer_ref(r: &&RobotSample) -> bool {
@@ -163,7 +188,7 @@ pub fn control<D: Dynamics>(
     let x = obs.position;
     let v = obs.velocity;
     let gravity = model.gravity(x);
-    let (ud, own_share) = desired(obs, p);
+    let ud = desired(obs, p);
     let mut ua = DVec3::ZERO;
     let mut b = DVec3::ZERO;
     let mut uo = DVec3::ZERO;
@@ -198,7 +223,7 @@ pub fn control<D: Dynamics>(
         Avoidance::Gyroscopic => {
             let u_bar_now = match p.braking_energy {
                 BrakingEnergy::Total => obs.globals.potential,
-                BrakingEnergy::OwnShare => own_share,
+                BrakingEnergy::OwnShare => own_share(obs, p),
             };
             let k_bar = p.k_bar();
             let mut n_i = DVec3::ZERO;

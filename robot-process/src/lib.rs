@@ -17,6 +17,7 @@
 //! nalgebra measurement).
 
 pub mod active;
+pub mod alloc_count;
 pub mod apf;
 pub mod braking;
 pub mod connectivity;
@@ -28,6 +29,7 @@ pub mod law;
 pub mod params;
 pub mod rendezvous;
 pub mod runtime;
+pub mod serve;
 pub mod transport;
 
 pub use dynamics::{Dynamics, DynamicsModel};

@@ -2,10 +2,10 @@
 //! the law for the robots it serves, returns their commands. The law itself
 //! stays pure ([`crate::law::control`]); this is the I/O around it.
 
-use crate::grid::{Neighbourhood, ObstacleGrid};
 use crate::gyroscopic::GyroCase;
-use crate::law::{control, Command, ControllerState, Observation};
+use crate::law::{Command, ControllerState};
 use crate::params::{Avoidance, LawParams};
+use crate::serve::Server;
 use crate::transport::{self, err, Limits, Services, TransportError};
 use crate::DynamicsModel;
 use glam::DVec3;
@@ -216,16 +216,13 @@ pub fn run_with(cfg: &RobotConfig, stop: &AtomicBool, after_tick: &mut dyn FnMut
         std::thread::sleep(Duration::from_millis(1));
     };
     hello(&cmd_pub)?;
-    let grid = ObstacleGrid::new(&obstacles, grid_reach(&obstacles, &params));
-    let mut hood = Neighbourhood::new(&params);
+    let mut server = Server::new(params, cfg.avoidance, cfg.dynamics, obstacles);
     let mut controllers: Vec<ControllerState> = (0..cfg.count)
         .map(|j| ControllerState::new(cfg.seed, cfg.first + j))
         .collect();
-    let mut nearby: Vec<u32> = Vec::with_capacity(obstacles.len().min(4096));
     let mut out: Vec<CommandSample> = Vec::with_capacity(cfg.count as usize);
     let mut last_seq: Option<u64> = None;
     let mut last_rx = Instant::now();
-    let model = cfg.dynamics;
     let mut served = 0u64;
 
     loop {
@@ -268,27 +265,12 @@ pub fn run_with(cfg: &RobotConfig, stop: &AtomicBool, after_tick: &mut dyn FnMut
             });
         }
         let delivery_ns = rx_ns.saturating_sub(h.write_ns);
-        hood.rebuild(robots);
+        server.begin_tick(robots);
         out.clear();
         for (j, ctrl) in controllers.iter_mut().enumerate() {
             let id = cfg.first + j as u32;
-            let me = &robots[id as usize];
-            let x = DVec3::from_array(me.position);
-            grid.query(x, &mut nearby);
-            let near = hood.gather(x, robots);
-            let obs = Observation {
-                id,
-                position: x,
-                velocity: DVec3::from_array(me.velocity),
-                fiedler: me.fiedler,
-                globals: h.globals,
-                swarm_size: robots.len(),
-                robots: near,
-                obstacles: &obstacles,
-                nearby: &nearby,
-            };
             let t0 = transport::monotonic_ns();
-            let c = control(&obs, &params, cfg.avoidance, &model, ctrl);
+            let c = server.command(id, robots, h.globals, ctrl);
             let compute_ns = transport::monotonic_ns().saturating_sub(t0);
             out.push(to_sample(id, h.seq, &c, compute_ns, delivery_ns));
         }

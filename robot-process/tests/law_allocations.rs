@@ -3,32 +3,12 @@
 //! obstacles entering and leaving the active set make no allocation.
 
 use glam::DVec3;
+use robot_process::alloc_count::{allocations, CountingAllocator};
 use robot_process::{control, Avoidance, ControllerState, DynamicsModel, LawParams, Observation};
 use shared_types::{Obstacle, RobotSample, SwarmGlobals};
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicU64, Ordering};
-
-struct Counting;
-static ALLOCS: AtomicU64 = AtomicU64::new(0);
-
-// SAFETY: forwards to the system allocator, only counting calls.
-#[allow(unsafe_code)]
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
 
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: CountingAllocator = CountingAllocator;
 
 #[test]
 fn steady_state_law_does_not_allocate() {
@@ -80,13 +60,13 @@ fn steady_state_law_does_not_allocate() {
         for k in 0..700 {
             std::hint::black_box(control(&obs_at(k), &p, avoidance, &model, &mut state));
         }
-        let before = ALLOCS.load(Ordering::Relaxed);
+        let before = allocations();
         let mut sigma = 0;
         for k in 0..5000 {
             let c = control(&obs_at(k), &p, avoidance, &model, &mut state);
             sigma += u32::from(c.sigma);
         }
-        let after = ALLOCS.load(Ordering::Relaxed);
+        let after = allocations();
         assert_eq!(after - before, 0, "{avoidance:?} allocated in steady state");
         if avoidance == Avoidance::Gyroscopic {
             assert!(sigma > 0);

@@ -1,7 +1,7 @@
 //! The command line of SPEC §3. Exit codes: 0 success, 2 bad input (one
 //! line naming the file, key and reason), 1 a run that failed.
 
-use crate::engine::{Simulation, Sink, TickView};
+use crate::engine::{NoSink, Simulation, Sink, TickView};
 use crate::ipc::{default_robot_exe, Clock, IpcOptions, IpcSource, MissPolicy};
 use crate::montecarlo::{study, sweep_md, table_md, SweepEntry};
 use crate::plots::{figures, xy_panels, Curve, RunPlot};
@@ -231,11 +231,6 @@ impl Sink for Both<'_> {
     }
 }
 
-struct NoTrace;
-impl Sink for NoTrace {
-    fn tick(&mut self, _v: &TickView) {}
-}
-
 /// Set by Ctrl-C (SIGINT/SIGTERM): the run stops after the current tick.
 static INTERRUPTED: AtomicBool = AtomicBool::new(false);
 
@@ -365,7 +360,7 @@ fn run(r: RunArgs) -> Result<ExitCode, Failure> {
             .with_context(|| format!("cannot write {}", path.display()))?;
         out
     } else {
-        run_recorded(&scn, scn.seed, &mut NoTrace, r.fail_on_collision, Some(&pb))?
+        run_recorded(&scn, scn.seed, &mut NoSink, r.fail_on_collision, Some(&pb))?
     };
     pb.finish_and_clear();
     write_json(&dir.join("summary.json"), &summary)?;
@@ -498,7 +493,7 @@ fn montecarlo(m: McArgs) -> Result<ExitCode, Failure> {
     for &a in &strategies {
         let mut s = scn.clone();
         s.avoidance = a;
-        let (_, series, obs) = run_recorded(&s, s.seed, &mut NoTrace, false, None)?;
+        let (_, series, obs) = run_recorded(&s, s.seed, &mut NoSink, false, None)?;
         obstacles = obs;
         recorded.push((a, series));
     }

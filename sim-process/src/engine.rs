@@ -8,10 +8,9 @@ use crate::summary::RunSummary;
 use crate::world::{build, World, WorldError};
 use glam::DVec3;
 use robot_process::connectivity::{connectivity_potential, fiedler};
-use robot_process::grid::{Neighbourhood, ObstacleGrid};
 use robot_process::rendezvous::pair_potential;
-use robot_process::runtime::grid_reach;
-use robot_process::{control, Avoidance, Command, ControllerState, Dynamics, LawParams, Observation};
+use robot_process::serve::Server;
+use robot_process::{Command, ControllerState, Dynamics, LawParams};
 use shared_types::{Obstacle, RobotSample, RobotStatus, SwarmGlobals};
 
 /// What a sink sees of one tick.
@@ -81,54 +80,28 @@ pub trait CommandSource {
     }
 }
 
-/// The law in the sim's own process.
+/// The law in the sim's own process (the same [`Server`] as a robot
+/// process runs, so lockstep runs give the same bits).
 pub struct InProc {
-    params: LawParams,
-    avoidance: Avoidance,
-    model: robot_process::DynamicsModel,
+    server: Server,
     controllers: Vec<ControllerState>,
-    grid: ObstacleGrid,
-    nearby: Vec<u32>,
-    hood: Neighbourhood,
 }
 
 impl InProc {
-    /// Controllers for `robots` robots of a run seeded with `seed`.
+    /// Controllers for the robots of a run seeded with `seed`.
     pub fn new(scn: &Scenario, seed: u64, obstacles: &[Obstacle]) -> Self {
-        let params = scn.law_params();
         InProc {
-            params,
-            avoidance: scn.avoidance,
-            model: scn.dynamics,
+            server: Server::new(scn.law_params(), scn.avoidance, scn.dynamics, obstacles.to_vec()),
             controllers: (0..scn.robots as u32).map(|i| ControllerState::new(seed, i)).collect(),
-            grid: ObstacleGrid::new(obstacles, grid_reach(obstacles, &params)),
-            nearby: Vec::with_capacity(obstacles.len().min(4096)),
-            hood: Neighbourhood::new(&params),
         }
     }
 }
 
 impl CommandSource for InProc {
     fn commands(&mut self, input: &ControlInput, out: &mut [Command]) -> Result<(), RunError> {
-        let n = input.samples.len();
-        self.hood.rebuild(input.samples);
-        for (i, (ctrl, cmd)) in self.controllers.iter_mut().zip(out.iter_mut()).enumerate().take(n) {
-            let s = &input.samples[i];
-            let x = DVec3::from_array(s.position);
-            self.grid.query(x, &mut self.nearby);
-            let near = self.hood.gather(x, input.samples);
-            let obs = Observation {
-                id: i as u32,
-                position: x,
-                velocity: DVec3::from_array(s.velocity),
-                fiedler: s.fiedler,
-                globals: input.globals,
-                swarm_size: n,
-                robots: near,
-                obstacles: input.obstacles,
-                nearby: &self.nearby,
-            };
-            *cmd = control(&obs, &self.params, self.avoidance, &self.model, ctrl);
+        self.server.begin_tick(input.samples);
+        for (i, (ctrl, cmd)) in self.controllers.iter_mut().zip(out.iter_mut()).enumerate() {
+            *cmd = self.server.command(i as u32, input.samples, input.globals, ctrl);
         }
         Ok(())
     }
@@ -170,18 +143,7 @@ impl Simulation {
     pub fn with_world(scn: &Scenario, seed: u64, obstacles: Vec<Obstacle>, initial: Vec<State>) -> Self {
         let n = initial.len();
         let source = Box::new(InProc::new(scn, seed, &obstacles));
-        let zero = Command {
-            ud: DVec3::ZERO,
-            ua: DVec3::ZERO,
-            b: DVec3::ZERO,
-            uo: DVec3::ZERO,
-            gravity: DVec3::ZERO,
-            u: DVec3::ZERO,
-            sigma: false,
-            delta: None,
-            active: 0,
-            gyro_case: None,
-        };
+
         Simulation {
             scn: scn.clone(),
             seed,
@@ -193,7 +155,7 @@ impl Simulation {
             samples: Vec::with_capacity(n),
             source,
             error: None,
-            commands: vec![zero; n],
+            commands: vec![Command::zero(); n],
             tick: 0,
             metrics: Metrics::default(),
             stopped_on_collision: false,
@@ -344,14 +306,10 @@ impl Simulation {
             *s = step_zoh(&model, *s, c.u, self.scn.dt, self.scn.substeps);
         }
         self.tick += 1;
-        if self.scn_fail_on_collision() && (distances.new_collisions.0 + distances.new_collisions.1) > 0 {
+        if self.fail_on_collision && (distances.new_collisions.0 + distances.new_collisions.1) > 0 {
             self.stopped_on_collision = true;
         }
         true
-    }
-
-    fn scn_fail_on_collision(&self) -> bool {
-        self.fail_on_collision
     }
 
     /// Whether the run has done its ticks (or stopped at a collision).
@@ -367,10 +325,9 @@ impl Simulation {
 
     /// Summarizes the run (the final state's distances included).
     pub fn finish(mut self) -> RunSummary {
-        let final_distances = self
-            .metrics
+        // the final state counts for distances and collisions too
+        self.metrics
             .observe_state(&self.states, &self.obstacles, self.params.robot_radius);
-        let _ = final_distances;
         let final_max_speed = self.states.iter().map(|s| s.v.length()).fold(0.0, f64::max);
         let report = self.source.finish();
         let mut summary = RunSummary::from_metrics(
@@ -391,10 +348,5 @@ impl Simulation {
             summary.ipc = Some(r);
         }
         summary
-    }
-
-    /// The avoidance law of this run.
-    pub fn avoidance(&self) -> Avoidance {
-        self.scn.avoidance
     }
 }

@@ -218,7 +218,7 @@ impl IpcSource {
             k_d: scn.law.k_d,
             seq: 0,
             received: vec![false; n],
-            last: vec![zero_command(); n],
+            last: vec![Command::zero(); n],
             have_last: vec![false; n],
             last_child_check: Instant::now(),
             hist: Histograms::default(),
@@ -262,16 +262,6 @@ impl IpcSource {
         }
         me.wait_for_hellos()?;
         Ok(me)
-    }
-
-    /// The run's iceoryx2 file prefix.
-    pub fn prefix(&self) -> &str {
-        &self.prefix
-    }
-
-    /// Process ids of the robot processes.
-    pub fn child_pids(&self) -> Vec<u32> {
-        self.children.iter().map(|c| c.2.id()).collect()
     }
 
     fn check_children(&mut self) -> Result<(), RunError> {
@@ -354,10 +344,10 @@ impl IpcSource {
     fn apply_miss(&self, i: usize, x: DVec3, v: DVec3) -> Command {
         match self.opts.miss_policy {
             MissPolicy::Hold if self.have_last[i] => self.last[i],
-            MissPolicy::Zero => zero_command(),
+            MissPolicy::Zero => Command::zero(),
             // `hold` with nothing to hold yet brakes
             MissPolicy::Hold | MissPolicy::Brake => {
-                let mut c = zero_command();
+                let mut c = Command::zero();
                 c.gravity = self.model.gravity(x);
                 c.u = c.gravity - self.k_d * v;
                 c
@@ -439,22 +429,6 @@ fn unreachable_sample() -> shared_types::RobotSample {
         fiedler: 0.0,
         id: u32::MAX,
         status: 0,
-    }
-}
-
-/// A command of all zeros.
-pub fn zero_command() -> Command {
-    Command {
-        ud: DVec3::ZERO,
-        ua: DVec3::ZERO,
-        b: DVec3::ZERO,
-        uo: DVec3::ZERO,
-        gravity: DVec3::ZERO,
-        u: DVec3::ZERO,
-        sigma: false,
-        delta: None,
-        active: 0,
-        gyro_case: None,
     }
 }
 

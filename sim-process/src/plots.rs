@@ -2,6 +2,7 @@
 
 use crate::series::Series;
 use glam::DVec3;
+use plotters::coord::ranged1d::ValueFormatter;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use shared_types::Obstacle;
@@ -147,61 +148,52 @@ pub fn over_time(
         runs.iter()
             .flat_map(|r| (0..r.series.t.len()).map(|i| pick(r.series, i))),
     );
-    if log_y {
-        let lo = y0.max(1e-3) * 0.8;
-        let hi = (y1 * 1.25).max(lo * 10.0);
-        let mut chart = ChartBuilder::on(&root)
-            .caption(title, ("sans-serif", 20))
-            .margin(12)
-            .x_label_area_size(35)
-            .y_label_area_size(60)
-            .build_cartesian_2d(0.0..t_max, (lo..hi).log_scale())
-            .map_err(|x| e(x.to_string()))?;
-        chart
-            .configure_mesh()
-            .x_desc("t (s)")
-            .y_desc(y_desc)
-            .draw()
-            .map_err(|x| e(x.to_string()))?;
-        for (i, r) in runs.iter().enumerate() {
-            let c = COLORS[i % COLORS.len()];
-            let s = r.series;
-            chart
-                .draw_series(LineSeries::new(
-                    thin(&s.t, |k| pick(s, k).max(lo), 3000),
-                    c.stroke_width(1),
-                ))
-                .map_err(|x| e(x.to_string()))?
-                .label(r.label)
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
-        }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .draw()
-            .map_err(|x| e(x.to_string()))?;
-        return root.present().map_err(|x| e(x.to_string()));
-    }
-    let mut chart = ChartBuilder::on(&root)
+    let mut builder = ChartBuilder::on(&root);
+    builder
         .caption(title, ("sans-serif", 20))
         .margin(12)
         .x_label_area_size(35)
-        .y_label_area_size(60)
-        .build_cartesian_2d(0.0..t_max, y0..y1)
-        .map_err(|x| e(x.to_string()))?;
+        .y_label_area_size(60);
+    if log_y {
+        let lo = y0.max(1e-3) * 0.8;
+        let hi = (y1 * 1.25).max(lo * 10.0);
+        let chart = builder
+            .build_cartesian_2d(0.0..t_max, (lo..hi).log_scale())
+            .map_err(|x| e(x.to_string()))?;
+        draw_time_series(chart, y_desc, runs, |s, k| pick(s, k).max(lo), 1).map_err(&e)?;
+    } else {
+        let chart = builder
+            .build_cartesian_2d(0.0..t_max, y0..y1)
+            .map_err(|x| e(x.to_string()))?;
+        draw_time_series(chart, y_desc, runs, pick, 2).map_err(&e)?;
+    }
+    root.present().map_err(|x| e(x.to_string()))
+}
+
+/// The mesh, one line per law and the legend of [`over_time`], on either axis kind.
+fn draw_time_series<'a, X, Y>(
+    mut chart: ChartContext<'a, SVGBackend<'a>, Cartesian2d<X, Y>>,
+    y_desc: &str,
+    runs: &[RunPlot],
+    pick: impl Fn(&Series, usize) -> f64,
+    width: u32,
+) -> Result<(), String>
+where
+    X: Ranged<ValueType = f64> + ValueFormatter<f64>,
+    Y: Ranged<ValueType = f64> + ValueFormatter<f64>,
+{
     chart
         .configure_mesh()
         .x_desc("t (s)")
         .y_desc(y_desc)
         .draw()
-        .map_err(|x| e(x.to_string()))?;
+        .map_err(|x| x.to_string())?;
     for (i, r) in runs.iter().enumerate() {
         let c = COLORS[i % COLORS.len()];
         let s = r.series;
         chart
-            .draw_series(LineSeries::new(thin(&s.t, |k| pick(s, k), 3000), c.stroke_width(2)))
-            .map_err(|x| e(x.to_string()))?
+            .draw_series(LineSeries::new(thin(&s.t, |k| pick(s, k), 3000), c.stroke_width(width)))
+            .map_err(|x| x.to_string())?
             .label(r.label)
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
     }
@@ -210,8 +202,7 @@ pub fn over_time(
         .background_style(WHITE.mix(0.85))
         .border_style(BLACK)
         .draw()
-        .map_err(|x| e(x.to_string()))?;
-    root.present().map_err(|x| e(x.to_string()))
+        .map_err(|x| x.to_string())
 }
 
 /// Figures 3–4: per-axis maximum over robots of the avoidance action's

@@ -1,41 +1,20 @@
 //! The robot-controller process, started by `sim-process run --controllers
 //! ipc` with its configuration as JSON: `robot-process --config JSON`.
 
+use robot_process::alloc_count::{allocations, CountingAllocator};
 use robot_process::runtime::{run_with, End, RobotConfig};
-use std::alloc::{GlobalAlloc, Layout, System};
 use std::process::ExitCode;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
 /// Counts heap allocations (one relaxed atomic add each), so that a test
 /// can check the steady-state loop: with `GYROSWARM_ALLOC_REPORT=DIR` the
 /// process writes `DIR/robot-FIRST.allocs` at exit: "ticks allocations",
 /// both counted from the end of a 500-tick warm-up to the last tick served.
-struct Counting;
-static ALLOCS: AtomicU64 = AtomicU64::new(0);
-const WARMUP: u64 = 500;
-
-// SAFETY: forwards to the system allocator, only counting calls.
-#[allow(unsafe_code)]
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: CountingAllocator = CountingAllocator;
+
+const WARMUP: u64 = 500;
 
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().collect();
@@ -68,7 +47,7 @@ fn main() -> ExitCode {
     let mut served = 0u64;
     let mut count = |ticks: u64| {
         served = ticks;
-        at_last = ALLOCS.load(Ordering::Relaxed);
+        at_last = allocations();
         if ticks == WARMUP {
             at_warm = at_last;
         }
