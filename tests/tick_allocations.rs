@@ -14,8 +14,9 @@
 mod common;
 use robot_process::alloc_count::{allocations, CountingAllocator};
 use robot_process::Avoidance;
+use sim_process::cli::ipc_options;
 use sim_process::engine::{NoSink, Simulation};
-use sim_process::ipc::{Clock, IpcOptions, IpcSource, MissPolicy};
+use sim_process::ipc::{Clock, IpcOptions, IpcSource};
 use std::time::Duration;
 
 #[global_allocator]
@@ -66,11 +67,11 @@ fn multi_process_tick_allocates_nothing_of_its_own_in_the_sim() {
         clock: Clock::Lockstep,
         rate_hz: 1000.0,
         deadline: Duration::from_millis(1),
-        miss_policy: MissPolicy::Hold,
         robots_per_process: 2,
         startup_timeout: Duration::from_secs(20),
         lockstep_timeout: Duration::from_secs(20),
         robot_exe: common::bin("robot-process"),
+        ..ipc_options(&s)
     };
     let src = IpcSource::launch(&s, 3, sim.obstacles(), opts).unwrap();
     sim.set_source(Box::new(src));

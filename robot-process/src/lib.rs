@@ -13,17 +13,24 @@
 //! | [`dynamics`] | the Lagrangian models (1), (72)–(74) |
 //! | [`law`] | the whole input (9), (14) and the distortion index (79) |
 //!
+//! Around the law: [`serve`] (neighbourhoods, observation), [`group`] (the
+//! robots of one process, fault injection, delay compensation), [`faults`],
+//! [`auth`] (command tags), [`transport`] and [`runtime`] (the process).
+//!
 //! Vector math uses glam's `DVec3` (see `benches/law.rs` for the glam vs
 //! nalgebra measurement).
 
 pub mod active;
 pub mod alloc_count;
 pub mod apf;
+pub mod auth;
 pub mod braking;
 pub mod connectivity;
 pub mod dynamics;
+pub mod faults;
 pub mod geometry;
 pub mod grid;
+pub mod group;
 pub mod gyroscopic;
 pub mod law;
 pub mod params;

@@ -2,10 +2,12 @@
 //! the law for the robots it serves, returns their commands. The law itself
 //! stays pure ([`crate::law::control`]); this is the I/O around it.
 
+use crate::auth::Key;
+use crate::faults::{classify, Arrival};
+use crate::group::{GroupConfig, RobotGroup};
 use crate::gyroscopic::GyroCase;
-use crate::law::{Command, ControllerState};
+use crate::law::Command;
 use crate::params::{Avoidance, LawParams};
-use crate::serve::Server;
 use crate::transport::{self, err, Limits, Services, TransportError};
 use crate::DynamicsModel;
 use glam::DVec3;
@@ -39,6 +41,33 @@ pub struct RobotConfig {
     pub law: LawParams,
     /// m, kg.
     pub mass: f64,
+    /// Control period, s.
+    pub dt: f64,
+    /// RK4 substeps per period.
+    pub substeps: u32,
+    /// Robot-side fault injection and delay compensation.
+    pub faults: crate::faults::FaultRates,
+}
+
+impl RobotConfig {
+    /// The group this process serves.
+    pub fn group(&self) -> GroupConfig {
+        GroupConfig {
+            first: self.first,
+            count: self.count,
+            robots: self.robots,
+            seed: self.seed,
+            params: LawParams {
+                mass: self.mass,
+                ..self.law
+            },
+            avoidance: self.avoidance,
+            model: self.dynamics,
+            dt: self.dt,
+            substeps: self.substeps,
+            faults: self.faults,
+        }
+    }
 }
 
 /// Why a robot process stopped.
@@ -74,7 +103,7 @@ pub enum RuntimeError {
 }
 
 /// The [`CommandSample`] of a [`Command`].
-pub fn to_sample(id: u32, seq: u64, c: &Command, compute_ns: u64, delivery_ns: u64) -> CommandSample {
+pub fn to_sample(id: u32, seq: u64, c: &Command, compute_ns: u64, delivery_ns: u64, state_tick: u64) -> CommandSample {
     let mut flags = 0;
     if c.sigma {
         flags |= CMD_SIGMA;
@@ -104,6 +133,8 @@ pub fn to_sample(id: u32, seq: u64, c: &Command, compute_ns: u64, delivery_ns: u
             Some(GyroCase::Perturbed) => 4,
             Some(GyroCase::Unconstrained) => 5,
         },
+        state_tick,
+        mac: [0; 2],
     }
 }
 
@@ -138,19 +169,20 @@ pub fn grid_reach(obstacles: &[Obstacle], p: &LawParams) -> f64 {
 }
 
 /// Serves robots `first .. first + count` until the sim stops the run, the
-/// sim disappears, or `stop` is set.
-pub fn run(cfg: &RobotConfig, stop: &AtomicBool) -> Result<End, RuntimeError> {
-    run_with(cfg, stop, &mut |_| {})
+/// sim disappears, or `stop` is set; commands are signed with `key`.
+pub fn run(cfg: &RobotConfig, key: &Key, stop: &AtomicBool) -> Result<End, RuntimeError> {
+    run_with(cfg, key, stop, &mut |_| {})
 }
 
 /// [`run`], calling `after_tick(ticks served so far)` after each answered
 /// state sample (the binary uses it to count allocations in steady state).
-pub fn run_with(cfg: &RobotConfig, stop: &AtomicBool, after_tick: &mut dyn FnMut(u64)) -> Result<End, RuntimeError> {
+pub fn run_with(
+    cfg: &RobotConfig,
+    key: &Key,
+    stop: &AtomicBool,
+    after_tick: &mut dyn FnMut(u64),
+) -> Result<End, RuntimeError> {
     let parent = std::os::unix::process::parent_id();
-    let params = LawParams {
-        mass: cfg.mass,
-        ..cfg.law
-    };
     let config = transport::config(&cfg.prefix)?;
     let node = transport::node(&config, &format!("robot-{}", cfg.first))?;
     let limits = Limits {
@@ -174,21 +206,11 @@ pub fn run_with(cfg: &RobotConfig, stop: &AtomicBool, after_tick: &mut dyn FnMut
 
     let hello = |pubr: &transport::CommandPublisher| -> Result<(), TransportError> {
         let s = pubr.loan_slice_uninit(cfg.count as usize).map_err(err("loan hello"))?;
-        let s = s.write_from_fn(|j| CommandSample {
-            seq: 0,
-            robot: cfg.first + j as u32,
-            flags: CMD_HELLO,
-            u: [0.0; 3],
-            ud: [0.0; 3],
-            ua: [0.0; 3],
-            b: [0.0; 3],
-            uo: [0.0; 3],
-            gravity: [0.0; 3],
-            delta: f64::NAN,
-            compute_ns: 0,
-            delivery_ns: 0,
-            active: 0,
-            gyro_case: 0,
+        let s = s.write_from_fn(|j| {
+            let mut c = to_sample(cfg.first + j as u32, 0, &Command::zero(), 0, 0, 0);
+            c.flags = CMD_HELLO;
+            key.sign(&mut c);
+            c
         });
         s.send().map_err(err("send hello"))?;
         cmd_notifier.notify().map_err(err("notify hello"))?;
@@ -216,10 +238,7 @@ pub fn run_with(cfg: &RobotConfig, stop: &AtomicBool, after_tick: &mut dyn FnMut
         std::thread::sleep(Duration::from_millis(1));
     };
     hello(&cmd_pub)?;
-    let mut server = Server::new(params, cfg.avoidance, cfg.dynamics, obstacles);
-    let mut controllers: Vec<ControllerState> = (0..cfg.count)
-        .map(|j| ControllerState::new(cfg.seed, cfg.first + j))
-        .collect();
+    let mut group = RobotGroup::new(cfg.group(), obstacles, Some(key.clone()));
     let mut out: Vec<CommandSample> = Vec::with_capacity(cfg.count as usize);
     let mut last_seq: Option<u64> = None;
     let mut last_rx = Instant::now();
@@ -251,8 +270,9 @@ pub fn run_with(cfg: &RobotConfig, stop: &AtomicBool, after_tick: &mut dyn FnMut
         if h.flags & STATE_STOP != 0 {
             return Ok(End::Stopped);
         }
-        if last_seq.is_some_and(|l| h.seq <= l) {
-            continue; // duplicate or out of order
+        // a sample seen before, or older than one acted on, is not answered
+        if classify(last_seq, h.seq) != Arrival::Fresh {
+            continue;
         }
         last_seq = Some(h.seq);
         let robots = sample.payload();
@@ -265,15 +285,7 @@ pub fn run_with(cfg: &RobotConfig, stop: &AtomicBool, after_tick: &mut dyn FnMut
             });
         }
         let delivery_ns = rx_ns.saturating_sub(h.write_ns);
-        server.begin_tick(robots);
-        out.clear();
-        for (j, ctrl) in controllers.iter_mut().enumerate() {
-            let id = cfg.first + j as u32;
-            let t0 = transport::monotonic_ns();
-            let c = server.command(id, robots, h.globals, ctrl);
-            let compute_ns = transport::monotonic_ns().saturating_sub(t0);
-            out.push(to_sample(id, h.seq, &c, compute_ns, delivery_ns));
-        }
+        group.serve(&h, robots, delivery_ns, &mut out);
         drop(sample);
         let s = cmd_pub.loan_slice_uninit(out.len()).map_err(err("loan command"))?;
         let s = s.write_from_fn(|j| out[j]);

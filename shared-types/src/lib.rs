@@ -139,9 +139,16 @@ pub struct CommandSample {
     pub active: u32,
     /// Which branch of eqs (29)–(33) produced u^g (0 none, 1..=5 as `GyroCase`).
     pub gyro_case: u32,
+    /// Tick of the state sample the law acted on (older than the tick
+    /// answered when samples were dropped or delayed).
+    pub state_tick: u64,
+    /// Keyed BLAKE3 of every other field under the key the launcher gave
+    /// this robot's process (first 16 bytes, little endian): the sim drops
+    /// a command whose tag does not verify.
+    pub mac: [u64; 2],
 }
 
-const _: () = assert!(core::mem::size_of::<CommandSample>() == 192);
+const _: () = assert!(core::mem::size_of::<CommandSample>() == 216);
 const _: () = assert!(core::mem::align_of::<CommandSample>() == 8);
 
 /// [`CommandSample::flags`]: a robot process announcing itself (no command).
@@ -150,6 +157,13 @@ pub const CMD_HELLO: u32 = 1;
 pub const CMD_SIGMA: u32 = 2;
 /// [`CommandSample::flags`]: `delta` is defined.
 pub const CMD_HAS_DELTA: u32 = 4;
+/// [`CommandSample::flags`]: the state acted on was older than the tick
+/// answered and was predicted forward by its age (delay compensation).
+pub const CMD_PREDICTED: u32 = 8;
+/// [`CommandSample::flags`]: the robot has no state recent enough to act on
+/// (none yet, or older than its `max_state_age`); no input is proposed and
+/// the sim applies its miss policy.
+pub const CMD_NO_INPUT: u32 = 16;
 
 #[cfg(test)]
 mod tests {

@@ -246,16 +246,18 @@ fn install_ctrlc() -> Result<(), Failure> {
 
 /// The IPC options of a scenario.
 pub fn ipc_options(scn: &Scenario) -> IpcOptions {
-    let r = scn.runtime;
+    let r = &scn.runtime;
     IpcOptions {
         clock: r.clock,
         rate_hz: r.rate_hz,
         deadline: std::time::Duration::from_micros(r.deadline_us),
-        miss_policy: r.miss_policy,
         robots_per_process: r.robots_per_process,
         startup_timeout: std::time::Duration::from_secs(10 + scn.robots as u64 / 50),
         lockstep_timeout: std::time::Duration::from_secs(10),
         robot_exe: default_robot_exe(),
+        restart: r.restart,
+        kill: r.kill_robot.clone(),
+        stall: r.stall_robot.clone(),
     }
 }
 

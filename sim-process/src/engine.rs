@@ -1,17 +1,21 @@
 //! The in-process simulation loop: globals (λ₂, Fiedler vector, U^d), the
 //! law for every robot, metrics, then the physics over one held period.
 
+use crate::ipc::MissPolicy;
 use crate::metrics::{Distances, Metrics};
 use crate::physics::{step_zoh, State};
 use crate::scenario::Scenario;
+use crate::summary::Faults;
 use crate::summary::RunSummary;
 use crate::world::{build, World, WorldError};
 use glam::DVec3;
 use robot_process::connectivity::{connectivity_potential, fiedler};
+use robot_process::faults::{plan, FaultRates};
+use robot_process::group::{GroupConfig, RobotGroup};
 use robot_process::rendezvous::pair_potential;
-use robot_process::serve::Server;
-use robot_process::{Command, ControllerState, Dynamics, LawParams};
-use shared_types::{Obstacle, RobotSample, RobotStatus, SwarmGlobals};
+use robot_process::runtime::from_sample;
+use robot_process::{Command, Dynamics, DynamicsModel, LawParams};
+use shared_types::{CommandSample, Obstacle, RobotSample, RobotStatus, StateHeader, SwarmGlobals, CMD_NO_INPUT};
 
 /// What a sink sees of one tick.
 #[derive(Debug, Clone, Copy)]
@@ -71,8 +75,15 @@ pub struct ControlInput<'a> {
 /// Where a tick's commands come from: the law in this process, or robot
 /// processes over shared memory.
 pub trait CommandSource {
-    /// Fills `out` (one per robot) for this tick.
-    fn commands(&mut self, input: &ControlInput, out: &mut [Command]) -> Result<(), RunError>;
+    /// Fills `out` (one per robot) for this tick and sets `got[i]` for each
+    /// robot whose controller proposed an input; the others get the miss
+    /// policy. `got` arrives all false.
+    fn commands(&mut self, input: &ControlInput, out: &mut [Command], got: &mut [bool]) -> Result<(), RunError>;
+
+    /// Robots whose controller is gone (empty: none).
+    fn lost(&self) -> &[bool] {
+        &[]
+    }
 
     /// Ends the source (stops processes) and reports on it.
     fn finish(&mut self) -> Option<crate::latency::IpcReport> {
@@ -80,31 +91,82 @@ pub trait CommandSource {
     }
 }
 
-/// The law in the sim's own process (the same [`Server`] as a robot
-/// process runs, so lockstep runs give the same bits).
+/// The law in the sim's own process: the same [`RobotGroup`] as a robot
+/// process runs (faults and delay compensation included), serving every
+/// robot, so lockstep runs give the same bits.
 pub struct InProc {
-    server: Server,
-    controllers: Vec<ControllerState>,
+    group: RobotGroup,
+    answers: Vec<CommandSample>,
+}
+
+/// The group serving robots `first .. first + count` of a run of `scn`.
+pub fn group_config(scn: &Scenario, seed: u64, first: u32, count: u32) -> GroupConfig {
+    GroupConfig {
+        first,
+        count,
+        robots: scn.robots,
+        seed,
+        params: scn.law_params(),
+        avoidance: scn.avoidance,
+        model: scn.dynamics,
+        dt: scn.dt,
+        substeps: scn.substeps,
+        faults: scn.faults,
+    }
 }
 
 impl InProc {
     /// Controllers for the robots of a run seeded with `seed`.
     pub fn new(scn: &Scenario, seed: u64, obstacles: &[Obstacle]) -> Self {
         InProc {
-            server: Server::new(scn.law_params(), scn.avoidance, scn.dynamics, obstacles.to_vec()),
-            controllers: (0..scn.robots as u32).map(|i| ControllerState::new(seed, i)).collect(),
+            group: RobotGroup::new(group_config(scn, seed, 0, scn.robots as u32), obstacles.to_vec(), None),
+            answers: Vec::with_capacity(scn.robots),
         }
     }
 }
 
 impl CommandSource for InProc {
-    fn commands(&mut self, input: &ControlInput, out: &mut [Command]) -> Result<(), RunError> {
-        self.server.begin_tick(input.samples);
-        for (i, (ctrl, cmd)) in self.controllers.iter_mut().zip(out.iter_mut()).enumerate() {
-            *cmd = self.server.command(i as u32, input.samples, input.globals, ctrl);
+    fn commands(&mut self, input: &ControlInput, out: &mut [Command], got: &mut [bool]) -> Result<(), RunError> {
+        let header = StateHeader {
+            seq: input.tick + 1,
+            tick: input.tick,
+            sim_time: input.t,
+            write_ns: 0,
+            globals: input.globals,
+            robots: input.samples.len() as u32,
+            flags: 0,
+        };
+        self.group.serve(&header, input.samples, 0, &mut self.answers);
+        for a in &self.answers {
+            let i = a.robot as usize;
+            if a.flags & CMD_NO_INPUT == 0 {
+                out[i] = from_sample(a);
+                got[i] = true;
+            }
         }
         Ok(())
     }
+}
+
+/// What the sim applies for robot `i` without a valid command this tick.
+pub fn fallback(policy: MissPolicy, model: &DynamicsModel, k_d: f64, s: &State, last: Option<&Command>) -> Command {
+    match (policy, last) {
+        (MissPolicy::Hold, Some(c)) => *c,
+        (MissPolicy::Zero, _) => Command::zero(),
+        // `hold` with nothing to hold yet brakes
+        (MissPolicy::Hold, None) | (MissPolicy::Brake, _) => {
+            let mut c = Command::zero();
+            c.gravity = model.gravity(s.x);
+            c.u = c.gravity - k_d * s.v;
+            c
+        }
+    }
+}
+
+/// Whether a command may reach the physics: finite and within the
+/// actuator limit.
+pub fn valid_input(c: &Command, u_max: f64) -> bool {
+    c.u.is_finite() && c.u.length() <= u_max
 }
 
 /// One run's simulation.
@@ -120,6 +182,12 @@ pub struct Simulation {
     source: Box<dyn CommandSource>,
     error: Option<RunError>,
     commands: Vec<Command>,
+    got: Vec<bool>,
+    last: Vec<Command>,
+    have_last: Vec<bool>,
+    faults: Faults,
+    rates: FaultRates,
+    max_input: f64,
     tick: u64,
     metrics: Metrics,
     stopped_on_collision: bool,
@@ -156,6 +224,12 @@ impl Simulation {
             source,
             error: None,
             commands: vec![Command::zero(); n],
+            got: vec![false; n],
+            last: vec![Command::zero(); n],
+            have_last: vec![false; n],
+            faults: Faults::default(),
+            rates: scn.faults,
+            max_input: 0.0,
             tick: 0,
             metrics: Metrics::default(),
             stopped_on_collision: false,
@@ -254,6 +328,43 @@ impl Simulation {
         SwarmGlobals { lambda2, potential }
     }
 
+    /// Between the controllers and the physics: the command faults of this
+    /// tick, validation, and the miss policy for every robot without a
+    /// valid command (a lost robot is braked to rest whatever the policy:
+    /// its drive's fail-safe). Nothing invalid reaches the physics.
+    fn screen_commands(&mut self) {
+        let rt = &self.scn.runtime;
+        let lost = self.source.lost();
+        for i in 0..self.states.len() {
+            let is_lost = lost.get(i).copied().unwrap_or(false);
+            if self.rates.any() && !is_lost {
+                let f = plan(&self.rates, self.seed, i as u32, self.tick);
+                if self.rates.state_faults() {
+                    self.faults.state_dropped += u64::from(f.drop_state);
+                    self.faults.state_delayed += u64::from(!f.drop_state && f.delay > 0);
+                }
+                if self.got[i] && f.drop_command {
+                    self.got[i] = false;
+                    self.faults.commands_dropped += 1;
+                }
+            }
+            if self.got[i] && !valid_input(&self.commands[i], rt.u_max) {
+                self.got[i] = false;
+                self.faults.commands_rejected += 1;
+            }
+            if self.got[i] {
+                self.last[i] = self.commands[i];
+                self.have_last[i] = true;
+                self.max_input = self.max_input.max(self.commands[i].u.length());
+            } else {
+                let policy = if is_lost { MissPolicy::Brake } else { rt.miss_policy };
+                let last = self.have_last[i].then_some(&self.last[i]);
+                self.commands[i] = fallback(policy, &self.scn.dynamics, self.params.k_d, &self.states[i], last);
+                self.faults.fallback += 1;
+            }
+        }
+    }
+
     /// Runs one control tick; returns false once the run is over.
     pub fn step(&mut self, sink: &mut dyn Sink) -> bool {
         if self.is_finished() {
@@ -264,13 +375,19 @@ impl Simulation {
         let kinetic: f64 = self.states.iter().map(|s| model.kinetic_energy(s.v)).sum();
         let energy = globals.potential + kinetic;
         self.samples.clear();
+        let lost = self.source.lost();
         for (i, s) in self.states.iter().enumerate() {
+            let status = if lost.get(i).copied().unwrap_or(false) {
+                RobotStatus::Lost
+            } else {
+                RobotStatus::Active
+            };
             self.samples.push(RobotSample {
                 position: s.x.to_array(),
                 velocity: s.v.to_array(),
                 fiedler: self.fiedler[i],
                 id: i as u32,
-                status: RobotStatus::Active.code(),
+                status: status.code(),
             });
         }
         let input = ControlInput {
@@ -281,10 +398,12 @@ impl Simulation {
             states: &self.states,
             obstacles: &self.obstacles,
         };
-        if let Err(e) = self.source.commands(&input, &mut self.commands) {
+        self.got.fill(false);
+        if let Err(e) = self.source.commands(&input, &mut self.commands, &mut self.got) {
             self.error = Some(e);
             return false;
         }
+        self.screen_commands();
         let t = self.time();
         let distances = self
             .metrics
@@ -339,8 +458,16 @@ impl Simulation {
             self.stopped_on_collision,
         );
         summary.interrupted = self.interrupted;
+        summary.max_input_n = self.max_input;
+        summary.faults = self.faults;
+        let robot_ticks = (self.tick * self.states.len() as u64).max(1);
+        summary.faults.fallback_ratio = self.faults.fallback as f64 / robot_ticks as f64;
         summary.error = self.error.as_ref().map(|e| e.0.clone());
         if let Some(r) = report {
+            summary.faults.robots_lost = r.robots_lost;
+            summary.faults.robots_restarted = r.robots_restarted;
+            summary.faults.commands_unauthenticated = r.unauthenticated;
+            summary.faults.rejoin_ms_max = r.rejoin_ms_max;
             summary.clock = Some(r.clock.clone());
             summary.processes = Some(r.processes);
             summary.deadline = Some(r.deadline);

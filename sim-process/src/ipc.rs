@@ -8,18 +8,20 @@
 //! is deterministic (its trace equals the in-process run's, bit for bit).
 
 use crate::engine::{CommandSource, ControlInput, RunError};
+use crate::faults::{KillAt, Restart, StallAt};
 use crate::latency::{DeadlineReport, Histograms, IpcReport};
 use crate::scenario::Scenario;
-use glam::DVec3;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
+use robot_process::auth::Key;
 use robot_process::runtime::{from_sample, RobotConfig};
 use robot_process::transport::{
     self, err, CommandSubscriber, Ipc, Limits, ObstaclePublisher, Services, StatePublisher,
 };
-use robot_process::{Command, Dynamics};
+use robot_process::Command;
 use serde::{Deserialize, Serialize};
-use shared_types::{Obstacle, StateHeader, CMD_HELLO, STATE_STOP};
+use shared_types::{Obstacle, StateHeader, CMD_HELLO, CMD_NO_INPUT, STATE_STOP};
+use std::io::Write;
 use std::os::unix::process::CommandExt;
 use std::path::PathBuf;
 use std::process::{Child, Stdio};
@@ -80,8 +82,6 @@ pub struct IpcOptions {
     pub rate_hz: f64,
     /// Deadline after the state is published.
     pub deadline: Duration,
-    /// Miss policy.
-    pub miss_policy: MissPolicy,
     /// Robots per robot process G.
     pub robots_per_process: usize,
     /// How long robot processes may take to connect.
@@ -90,6 +90,12 @@ pub struct IpcOptions {
     pub lockstep_timeout: Duration,
     /// The `robot-process` executable.
     pub robot_exe: PathBuf,
+    /// Restart a robot process that died.
+    pub restart: Restart,
+    /// SIGKILL the process serving a robot at a tick.
+    pub kill: Vec<KillAt>,
+    /// SIGSTOP the process serving a robot at a tick, for a while.
+    pub stall: Vec<StallAt>,
 }
 
 /// The `robot-process` next to this executable.
@@ -126,24 +132,40 @@ fn gone() -> RunError {
     RunError("the multi-process runtime is already shut down".into())
 }
 
+/// One robot process as the launcher sees it.
+struct Proc {
+    first: u32,
+    count: u32,
+    /// None once it died (and was reaped).
+    child: Option<Child>,
+    key: Key,
+    /// When this process was (re)started; cleared at its hello.
+    started: Option<Instant>,
+    /// SIGCONT due at this time (stalled).
+    stalled_until: Option<Instant>,
+}
+
 /// The multi-process command source: owns the ports and the children.
 pub struct IpcSource {
     prefix: String,
     config: Config,
     opts: IpcOptions,
     robots: usize,
-    children: Vec<(u32, u32, Child)>,
+    group: usize,
+    procs: Vec<Proc>,
+    json: Vec<String>,
     ports: Option<Ports>,
-    model: robot_process::DynamicsModel,
-    k_d: f64,
     seq: u64,
-    received: Vec<bool>,
-    last: Vec<Command>,
-    have_last: Vec<bool>,
+    answered: Vec<bool>,
+    lost: Vec<bool>,
     last_child_check: Instant,
     hist: Histograms,
     missed: u64,
     late: u64,
+    unauthenticated: u64,
+    robots_lost: u64,
+    restarted: u64,
+    rejoin_ms_max: Option<f64>,
     skipped: u64,
     ticks: u64,
     period_ns: u64,
@@ -154,6 +176,32 @@ pub struct IpcSource {
 
 fn run_err(e: impl std::fmt::Display) -> RunError {
     RunError(e.to_string())
+}
+
+/// Starts `robot-process --config JSON` in its own process group and hands
+/// it `key` over its stdin.
+fn spawn(exe: &std::path::Path, json: &str, key: &Key) -> Result<Child, RunError> {
+    // Its own process group: a terminal's Ctrl-C reaches the sim only, and
+    // the sim stops the robot processes in order.
+    let mut child = std::process::Command::new(exe)
+        .arg("--config")
+        .arg(json)
+        .stdin(Stdio::piped())
+        .process_group(0)
+        .spawn()
+        .map_err(|e| RunError(format!("cannot start {}: {e}", exe.display())))?;
+    if let Some(mut stdin) = child.stdin.take() {
+        // the pipe is private to the two processes; closed when dropped
+        writeln!(stdin, "{}", key.to_hex())
+            .map_err(|e| RunError(format!("cannot hand a key to robot-process: {e}")))?;
+    }
+    Ok(child)
+}
+
+fn signal(child: &Child, sig: rustix::process::Signal) {
+    if let Some(pid) = rustix::process::Pid::from_raw(child.id() as i32) {
+        let _ = rustix::process::kill_process(pid, sig);
+    }
 }
 
 impl IpcSource {
@@ -204,7 +252,9 @@ impl IpcSource {
             prefix: prefix.clone(),
             config,
             robots: n,
-            children: Vec::with_capacity(procs),
+            group: g,
+            procs: Vec::with_capacity(procs),
+            json: Vec::with_capacity(procs),
             ports: Some(Ports {
                 state_pub,
                 obstacle_pub,
@@ -214,16 +264,17 @@ impl IpcSource {
                 _services: services,
                 _node: node,
             }),
-            model: scn.dynamics,
-            k_d: scn.law.k_d,
             seq: 0,
-            received: vec![false; n],
-            last: vec![Command::zero(); n],
-            have_last: vec![false; n],
+            answered: vec![false; n],
+            lost: vec![false; n],
             last_child_check: Instant::now(),
             hist: Histograms::default(),
             missed: 0,
             late: 0,
+            unauthenticated: 0,
+            robots_lost: 0,
+            restarted: 0,
+            rejoin_ms_max: None,
             skipped: 0,
             ticks: 0,
             period_ns: (1e9 / opts.rate_hz).round() as u64,
@@ -247,33 +298,129 @@ impl IpcSource {
                 dynamics: scn.dynamics,
                 law: scn.law,
                 mass: params.mass,
+                dt: scn.dt,
+                substeps: scn.substeps,
+                faults: scn.faults,
             };
             let json = serde_json::to_string(&cfg).map_err(run_err)?;
-            // Its own process group: a terminal's Ctrl-C reaches the sim only,
-            // and the sim stops the robot processes in order.
-            let child = std::process::Command::new(&me.opts.robot_exe)
-                .arg("--config")
-                .arg(json)
-                .stdin(Stdio::null())
-                .process_group(0)
-                .spawn()
-                .map_err(|e| RunError(format!("cannot start {}: {e}", me.opts.robot_exe.display())))?;
-            me.children.push((first, count, child));
+            let key = Key::random().map_err(run_err)?;
+            let child = spawn(&me.opts.robot_exe, &json, &key)?;
+            me.json.push(json);
+            me.procs.push(Proc {
+                first,
+                count,
+                child: Some(child),
+                key,
+                started: None,
+                stalled_until: None,
+            });
         }
         me.wait_for_hellos()?;
         Ok(me)
     }
 
+    /// Before tick 0: a robot process that exits is an error.
     fn check_children(&mut self) -> Result<(), RunError> {
-        for (first, count, child) in &mut self.children {
-            if let Ok(Some(status)) = child.try_wait() {
-                return Err(RunError(format!(
-                    "robot-process for robots {first}..{} exited: {status}",
-                    *first + *count
-                )));
+        for p in &mut self.procs {
+            if let Some(child) = &mut p.child {
+                if let Ok(Some(status)) = child.try_wait() {
+                    return Err(RunError(format!(
+                        "robot-process for robots {}..{} exited: {status}",
+                        p.first,
+                        p.first + p.count
+                    )));
+                }
             }
         }
         Ok(())
+    }
+
+    /// During the run: a robot process that died has its robots marked lost
+    /// (they stay in the state, braked, and the others avoid them), its
+    /// iceoryx2 resources removed, and — with `restart = on-failure` — a
+    /// new process started for them.
+    fn reap_children(&mut self) -> Result<(), RunError> {
+        for k in 0..self.procs.len() {
+            let died = match &mut self.procs[k].child {
+                Some(child) => matches!(child.try_wait(), Ok(Some(_))),
+                None => false,
+            };
+            if died {
+                self.lose(k)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Process `k` is gone (reaped): its robots are lost.
+    fn lose(&mut self, k: usize) -> Result<(), RunError> {
+        let p = &mut self.procs[k];
+        p.child = None;
+        p.stalled_until = None;
+        p.started = None;
+        let range = p.first as usize..(p.first + p.count) as usize;
+        for l in &mut self.lost[range] {
+            if !*l {
+                *l = true;
+                self.robots_lost += 1;
+            }
+        }
+        transport::remove_dead_nodes(&self.config);
+        if self.opts.restart == Restart::OnFailure {
+            let key = Key::random().map_err(run_err)?;
+            let child = spawn(&self.opts.robot_exe, &self.json[k], &key)?;
+            let p = &mut self.procs[k];
+            p.key = key;
+            p.child = Some(child);
+            p.started = Some(Instant::now());
+            self.restarted += 1;
+        }
+        Ok(())
+    }
+
+    /// The process serving robot `robot`.
+    fn owner(&self, robot: u32) -> usize {
+        robot as usize / self.group
+    }
+
+    /// SIGKILLs (and reaps) the process of each robot due at `tick`; SIGSTOPs
+    /// those due to stall, SIGCONTs those whose stall is over.
+    fn inject(&mut self, tick: u64) -> Result<(), RunError> {
+        for i in 0..self.opts.kill.len() {
+            let KillAt { robot, tick: at } = self.opts.kill[i];
+            let k = self.owner(robot);
+            if at == tick {
+                if let Some(mut child) = self.procs[k].child.take() {
+                    let _ = child.kill();
+                    let _ = child.wait();
+                    self.lose(k)?;
+                }
+            }
+        }
+        for i in 0..self.opts.stall.len() {
+            let StallAt { robot, tick: at, ms } = self.opts.stall[i];
+            let p = &mut self.procs[robot as usize / self.group];
+            if at == tick {
+                if let Some(child) = &p.child {
+                    signal(child, rustix::process::Signal::STOP);
+                    p.stalled_until = Some(Instant::now() + Duration::from_millis(ms));
+                }
+            }
+        }
+        self.resume_stalled();
+        Ok(())
+    }
+
+    fn resume_stalled(&mut self) {
+        let now = Instant::now();
+        for p in &mut self.procs {
+            if p.stalled_until.is_some_and(|t| now >= t) {
+                p.stalled_until = None;
+                if let Some(child) = &p.child {
+                    signal(child, rustix::process::Signal::CONT);
+                }
+            }
+        }
     }
 
     fn wait_for_hellos(&mut self) -> Result<(), RunError> {
@@ -294,13 +441,17 @@ impl IpcSource {
             let _ = p.obstacle_pub.update_connections();
             while let Some(s) = p.cmd_sub.receive().map_err(|e| run_err(err::<_>("receive hello")(e)))? {
                 for c in s.payload() {
-                    if c.flags & CMD_HELLO != 0 {
-                        if let Some(f) = seen.get_mut(c.robot as usize) {
-                            if !*f {
-                                *f = true;
-                                left -= 1;
-                            }
-                        }
+                    let i = c.robot as usize;
+                    if c.flags & CMD_HELLO == 0 || i >= self.robots {
+                        continue;
+                    }
+                    if !self.procs[i / self.group].key.verify(c) {
+                        self.unauthenticated += 1;
+                        continue;
+                    }
+                    if !seen[i] {
+                        seen[i] = true;
+                        left -= 1;
                     }
                 }
             }
@@ -341,20 +492,6 @@ impl IpcSource {
         Instant::now().saturating_duration_since(target).as_nanos() as u64
     }
 
-    fn apply_miss(&self, i: usize, x: DVec3, v: DVec3) -> Command {
-        match self.opts.miss_policy {
-            MissPolicy::Hold if self.have_last[i] => self.last[i],
-            MissPolicy::Zero => Command::zero(),
-            // `hold` with nothing to hold yet brakes
-            MissPolicy::Hold | MissPolicy::Brake => {
-                let mut c = Command::zero();
-                c.gravity = self.model.gravity(x);
-                c.u = c.gravity - self.k_d * v;
-                c
-            }
-        }
-    }
-
     /// Ends the run: tells the robot processes to exit, waits for them
     /// (SIGKILL after 2 s), and removes what dead nodes left behind.
     pub fn shutdown(&mut self) {
@@ -384,7 +521,13 @@ impl IpcSource {
             let _ = p.state_notifier.notify();
         }
         let deadline = Instant::now() + Duration::from_secs(2);
-        for (_, _, child) in &mut self.children {
+        for p in &mut self.procs {
+            let Some(child) = &mut p.child else {
+                continue;
+            };
+            if p.stalled_until.take().is_some() {
+                signal(child, rustix::process::Signal::CONT);
+            }
             loop {
                 match child.try_wait() {
                     Ok(Some(_)) => break,
@@ -408,7 +551,7 @@ impl IpcSource {
         let total = (self.ticks * self.robots as u64).max(1);
         IpcReport {
             clock: self.opts.clock.name().to_string(),
-            processes: self.children.len(),
+            processes: self.procs.len(),
             deadline: DeadlineReport {
                 period_us: self.period_ns as f64 / 1000.0,
                 deadline_us: self.opts.deadline.as_nanos() as f64 / 1000.0,
@@ -418,6 +561,10 @@ impl IpcSource {
                 late_commands: self.late,
             },
             histograms: self.hist.clone(),
+            robots_lost: self.robots_lost,
+            robots_restarted: self.restarted,
+            unauthenticated: self.unauthenticated,
+            rejoin_ms_max: self.rejoin_ms_max,
         }
     }
 }
@@ -433,8 +580,9 @@ fn unreachable_sample() -> shared_types::RobotSample {
 }
 
 impl CommandSource for IpcSource {
-    fn commands(&mut self, input: &ControlInput, out: &mut [Command]) -> Result<(), RunError> {
+    fn commands(&mut self, input: &ControlInput, out: &mut [Command], got: &mut [bool]) -> Result<(), RunError> {
         let realtime = self.opts.clock == Clock::Realtime;
+        self.inject(input.tick)?;
         if realtime {
             let late = self.pace();
             let _ = self.hist.tick_jitter.record_correct(late.max(1), self.period_ns);
@@ -442,7 +590,9 @@ impl CommandSource for IpcSource {
         self.seq += 1;
         let seq = self.seq;
         let n = self.robots;
-        let p = self.ports.as_ref().ok_or_else(gone)?;
+        let Some(p) = self.ports.as_ref() else {
+            return Err(gone());
+        };
         let sample = p
             .state_pub
             .loan_slice_uninit(n)
@@ -464,37 +614,61 @@ impl CommandSource for IpcSource {
         p.state_notifier
             .notify()
             .map_err(|e| run_err(err::<_>("notify state")(e)))?;
-        self.received.fill(false);
-        let mut got = 0usize;
+        self.answered.fill(false);
+        let expected = self.lost.iter().filter(|l| !**l).count();
+        let mut answers = 0usize;
         let mut last_in_ns = write_ns;
         let deadline = published + self.opts.deadline;
         let mut last_check = Instant::now();
         loop {
+            let Some(p) = self.ports.as_ref() else {
+                return Err(gone());
+            };
             while let Some(s) = p
                 .cmd_sub
                 .receive()
                 .map_err(|e| run_err(err::<_>("receive commands")(e)))?
             {
                 for c in s.payload() {
-                    if c.flags & CMD_HELLO != 0 {
+                    let i = c.robot as usize;
+                    if i >= n {
+                        self.unauthenticated += 1;
                         continue;
                     }
-                    let i = c.robot as usize;
-                    if c.seq != seq || i >= n {
+                    // only the process launched for robot i commands robot i
+                    let owner = &mut self.procs[i / self.group];
+                    if !owner.key.verify(c) {
+                        self.unauthenticated += 1;
+                        continue;
+                    }
+                    if c.flags & CMD_HELLO != 0 {
+                        // a restarted process rejoins
+                        if let Some(t) = owner.started.take() {
+                            let ms = t.elapsed().as_secs_f64() * 1e3;
+                            self.rejoin_ms_max = Some(self.rejoin_ms_max.map_or(ms, |m: f64| m.max(ms)));
+                            let range = owner.first as usize..(owner.first + owner.count) as usize;
+                            self.lost[range].fill(false);
+                        }
+                        continue;
+                    }
+                    if c.seq != seq || self.lost[i] {
                         self.late += 1;
                         continue;
                     }
-                    if !self.received[i] {
-                        self.received[i] = true;
-                        got += 1;
+                    if !self.answered[i] {
+                        self.answered[i] = true;
+                        answers += 1;
                         last_in_ns = transport::monotonic_ns();
-                        out[i] = from_sample(c);
+                        if c.flags & CMD_NO_INPUT == 0 {
+                            out[i] = from_sample(c);
+                            got[i] = true;
+                        }
                         let _ = self.hist.robot_compute.record(c.compute_ns.max(1));
                         let _ = self.hist.state_delivery.record(c.delivery_ns.max(1));
                     }
                 }
             }
-            if got == n {
+            if answers >= expected {
                 break;
             }
             let now = Instant::now();
@@ -504,54 +678,53 @@ impl CommandSource for IpcSource {
                 }
                 let _ = p.cmd_listener.timed_wait(|_| {}, deadline - now);
             } else {
+                let _ = p.cmd_listener.timed_wait(|_| {}, Duration::from_millis(5));
+                self.resume_stalled();
                 if now - last_check > Duration::from_millis(100) {
                     last_check = now;
-                    for (first, count, child) in &mut self.children {
-                        if let Ok(Some(status)) = child.try_wait() {
-                            return Err(RunError(format!(
-                                "robot-process for robots {first}..{} exited: {status}",
-                                *first + *count
-                            )));
-                        }
-                    }
+                    self.reap_children()?;
                     if now - published > self.opts.lockstep_timeout {
                         return Err(RunError(format!(
                             "lockstep: no command from {} robot(s) within {:?}",
-                            n - got,
+                            expected.saturating_sub(answers),
                             self.opts.lockstep_timeout
                         )));
                     }
+                    // robots lost meanwhile are not waited for
+                    let still = self.lost.iter().filter(|l| !**l).count();
+                    if answers >= still {
+                        break;
+                    }
                 }
-                let _ = p.cmd_listener.timed_wait(|_| {}, Duration::from_millis(20));
             }
         }
         // a tick with misses lasted until the deadline
-        let end_ns = if got < n { transport::monotonic_ns() } else { last_in_ns };
+        let end_ns = if answers < expected {
+            transport::monotonic_ns()
+        } else {
+            last_in_ns
+        };
         let rt = end_ns.saturating_sub(write_ns).max(1);
         if realtime {
             let _ = self.hist.round_trip.record_correct(rt, self.period_ns);
         } else {
             let _ = self.hist.round_trip.record(rt);
         }
-        if got < n {
-            for (i, o) in out.iter_mut().enumerate().take(n) {
-                if !self.received[i] {
-                    self.missed += 1;
-                    let s = &input.samples[i];
-                    *o = self.apply_miss(i, DVec3::from_array(s.position), DVec3::from_array(s.velocity));
-                }
+        for (a, l) in self.answered.iter().zip(&self.lost) {
+            if !*a && !*l {
+                self.missed += 1;
             }
-        }
-        self.last.copy_from_slice(out);
-        for (h, r) in self.have_last.iter_mut().zip(&self.received) {
-            *h |= *r;
         }
         if realtime && self.last_child_check.elapsed() > Duration::from_millis(100) {
             self.last_child_check = Instant::now();
-            self.check_children()?;
+            self.reap_children()?;
         }
         self.ticks += 1;
         Ok(())
+    }
+
+    fn lost(&self) -> &[bool] {
+        &self.lost
     }
 
     fn finish(&mut self) -> Option<IpcReport> {

@@ -111,6 +111,14 @@ pub struct IpcReport {
     pub deadline: DeadlineReport,
     /// The histograms.
     pub histograms: Histograms,
+    /// Robots whose process died during the run.
+    pub robots_lost: u64,
+    /// Robot processes the launcher restarted.
+    pub robots_restarted: u64,
+    /// Commands rejected because their tag did not verify.
+    pub unauthenticated: u64,
+    /// Longest start-to-hello of a restarted process, ms.
+    pub rejoin_ms_max: Option<f64>,
 }
 
 impl IpcReport {

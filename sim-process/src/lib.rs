@@ -7,6 +7,7 @@
 
 pub mod cli;
 pub mod engine;
+pub mod faults;
 pub mod ipc;
 pub mod latency;
 pub mod metrics;

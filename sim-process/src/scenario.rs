@@ -68,8 +68,9 @@ pub struct PointSpec {
 }
 
 /// How a multi-process run is paced (SPEC §3); `--clock`, `--rate-hz`,
-/// `--deadline-us`, `--miss-policy` and `--robots-per-process` override it.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+/// `--deadline-us`, `--miss-policy`, `--robots-per-process`, `--restart`,
+/// `--kill-robot` and `--stall-robot` override it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Runtime {
     /// `realtime` or `lockstep`.
@@ -83,6 +84,19 @@ pub struct Runtime {
     pub miss_policy: crate::ipc::MissPolicy,
     /// Robots served by one robot process.
     pub robots_per_process: usize,
+    /// Actuator limit ‖u‖ ≤ u_max, N: the sim rejects (and counts) a command
+    /// beyond it, or one that is not finite, and applies the miss policy.
+    pub u_max: f64,
+    /// Whether the launcher restarts a robot process that died.
+    #[serde(default)]
+    pub restart: crate::faults::Restart,
+    /// SIGKILL the process serving robot ID at tick TICK: `"ID@TICK"`.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub kill_robot: Vec<crate::faults::KillAt>,
+    /// SIGSTOP the process serving robot ID at tick TICK for MS ms:
+    /// `"ID@TICK:MS"`.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub stall_robot: Vec<crate::faults::StallAt>,
 }
 
 /// One scenario: the world, the swarm, the law and the run length.
@@ -124,8 +138,11 @@ pub struct Scenario {
     pub law: LawParams,
     /// Rendezvous criteria.
     pub convergence: Convergence,
-    /// Multi-process pacing.
+    /// Multi-process pacing, actuator limit, process faults.
     pub runtime: Runtime,
+    /// Injected faults of state samples and commands (absent: none).
+    #[serde(default)]
+    pub faults: robot_process::faults::FaultRates,
     /// Spherical obstacles placed by hand.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub spheres: Vec<SphereSpec>,
@@ -292,6 +309,45 @@ impl Scenario {
         }
         if r.robots_per_process == 0 {
             return Err(bad("runtime.robots_per_process", "must be at least 1"));
+        }
+        positive("runtime.u_max", r.u_max)?;
+        for k in &r.kill_robot {
+            if k.robot as usize >= self.robots {
+                return Err(bad(
+                    "runtime.kill_robot",
+                    format!("robot {} of {} robots", k.robot, self.robots),
+                ));
+            }
+        }
+        for k in &r.stall_robot {
+            if k.robot as usize >= self.robots {
+                return Err(bad(
+                    "runtime.stall_robot",
+                    format!("robot {} of {} robots", k.robot, self.robots),
+                ));
+            }
+        }
+        let f = &self.faults;
+        for (key, p) in [
+            ("faults.drop_state", f.drop_state),
+            ("faults.drop_commands", f.drop_commands),
+            ("faults.corrupt_commands", f.corrupt_commands),
+        ] {
+            if !(0.0..=1.0).contains(&p) {
+                return Err(bad(key, format!("is a probability: 0..=1 (got {p})")));
+            }
+        }
+        if f.delay_state > f.max_state_age {
+            return Err(bad(
+                "faults.delay_state",
+                format!(
+                    "{} ticks is older than faults.max_state_age = {}: no sample would be used",
+                    f.delay_state, f.max_state_age
+                ),
+            ));
+        }
+        if f.max_state_age > 10_000 {
+            return Err(bad("faults.max_state_age", "must be at most 10000 ticks"));
         }
         let c = &self.convergence;
         positive("convergence.converge_radius", c.converge_radius)?;

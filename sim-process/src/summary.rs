@@ -29,7 +29,7 @@ pub struct Energy {
     pub rise_max_j: f64,
 }
 
-/// Fault counters (SPEC §4); all zero until fault injection exists.
+/// Fault counters (SPEC §4), counted by the sim.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
 pub struct Faults {
     /// State samples dropped.
@@ -44,6 +44,17 @@ pub struct Faults {
     pub robots_lost: u64,
     /// Robot processes restarted.
     pub robots_restarted: u64,
+    /// Commands whose tag did not verify under the key of the process
+    /// serving that robot (not from the process launched for it).
+    pub commands_unauthenticated: u64,
+    /// Robot-ticks that got the miss policy (late, dropped, rejected, no
+    /// usable state, lost), not the robot's own command.
+    pub fallback: u64,
+    /// `fallback` / (ticks × robots).
+    pub fallback_ratio: f64,
+    /// Longest time from starting a replacement robot process to its
+    /// hello, ms (null when none was restarted).
+    pub rejoin_ms_max: Option<f64>,
 }
 
 /// One run's results, SI units.
@@ -95,6 +106,8 @@ pub struct RunSummary {
     pub lambda2_min: Option<f64>,
     /// The run stopped at its first collision (`--fail-on-collision`).
     pub stopped_on_collision: bool,
+    /// Largest ‖u‖ that reached the physics from a controller, N.
+    pub max_input_n: f64,
     /// Fault counters.
     pub faults: Faults,
     /// Stopped by Ctrl-C (SIGINT/SIGTERM) before its end.
@@ -167,6 +180,7 @@ impl RunSummary {
             },
             lambda2_min: finite(m.lambda2_min),
             stopped_on_collision,
+            max_input_n: 0.0,
             faults: Faults::default(),
             interrupted: false,
             error: None,

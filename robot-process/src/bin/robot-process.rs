@@ -1,5 +1,7 @@
 //! The robot-controller process, started by `sim-process run --controllers
-//! ipc` with its configuration as JSON: `robot-process --config JSON`.
+//! ipc` with its configuration as JSON: `robot-process --config JSON`, and
+//! its command key as one line of 64 hex digits on stdin (see
+//! `robot_process::auth`).
 
 use robot_process::alloc_count::{allocations, CountingAllocator};
 use robot_process::runtime::{run_with, End, RobotConfig};
@@ -34,6 +36,25 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
+    if let Err(e) = robot_process::auth::protect_process() {
+        eprintln!("robot-process: error: cannot make the process non-dumpable: {e}");
+        return ExitCode::from(1);
+    }
+    let mut line = String::new();
+    let key = match std::io::stdin()
+        .read_line(&mut line)
+        .map_err(|e| e.to_string())
+        .and_then(|_| robot_process::auth::Key::from_hex(&line).map_err(|e| e.to_string()))
+    {
+        Ok(k) => k,
+        Err(e) => {
+            eprintln!(
+                "robot-process: error: no command key on stdin ({e}); robot processes are started by sim-process"
+            );
+            return ExitCode::from(2);
+        }
+    };
+    line.clear();
     robot_process::transport::quiet_logs();
     let stop = Arc::new(AtomicBool::new(false));
     let flag = Arc::clone(&stop);
@@ -52,7 +73,7 @@ fn main() -> ExitCode {
             at_warm = at_last;
         }
     };
-    let result = run_with(&cfg, &stop, &mut count);
+    let result = run_with(&cfg, &key, &stop, &mut count);
     if let Some(dir) = std::env::var_os("GYROSWARM_ALLOC_REPORT") {
         if served > WARMUP {
             let report = format!("{} {}\n", served - WARMUP, at_last - at_warm);

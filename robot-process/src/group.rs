@@ -1,0 +1,259 @@
+//! A group of robots served together — one robot process, or the sim's
+//! in-process controllers — with the robot side of fault injection: state
+//! samples dropped or delayed per robot ([`crate::faults::plan`]), stale,
+//! duplicated and out-of-order samples recognised by their tick, delay
+//! compensation, corrupted commands. The in-process run and the robot
+//! processes run this same code, so a lockstep multi-process run with
+//! faults gives the in-process run's bits.
+
+use crate::auth::Key;
+use crate::dynamics::{step_zoh, State};
+use crate::faults::{classify, plan, Arrival, Detected, FaultRates};
+use crate::law::{Command, ControllerState};
+use crate::params::{Avoidance, LawParams};
+use crate::runtime::to_sample;
+use crate::serve::Server;
+use crate::transport::monotonic_ns;
+use crate::DynamicsModel;
+use glam::DVec3;
+use shared_types::{CommandSample, Obstacle, RobotSample, StateHeader, CMD_NO_INPUT, CMD_PREDICTED};
+
+/// What a group serves and how.
+#[derive(Debug, Clone)]
+pub struct GroupConfig {
+    /// First robot id served.
+    pub first: u32,
+    /// Robots served.
+    pub count: u32,
+    /// Robots N in the swarm.
+    pub robots: usize,
+    /// The run's seed (law perturbations and faults).
+    pub seed: u64,
+    /// The law's parameters, mass included.
+    pub params: LawParams,
+    /// The law.
+    pub avoidance: Avoidance,
+    /// The plant model (gravity compensation, prediction).
+    pub model: DynamicsModel,
+    /// Control period, s.
+    pub dt: f64,
+    /// RK4 substeps per period (prediction integrates as the physics does).
+    pub substeps: u32,
+    /// Faults injected on the robot side.
+    pub faults: FaultRates,
+}
+
+/// A state sample kept for delayed delivery.
+#[derive(Debug, Clone)]
+struct Slot {
+    tick: Option<u64>,
+    header: StateHeader,
+    robots: Vec<RobotSample>,
+}
+
+/// The robots of one group with their controllers.
+#[derive(Debug)]
+pub struct RobotGroup {
+    cfg: GroupConfig,
+    server: Server,
+    controllers: Vec<ControllerState>,
+    key: Option<Key>,
+    slots: Vec<Slot>,
+    accepted: Vec<Option<u64>>,
+    sent: Vec<(u64, DVec3)>,
+    last_sent: Vec<DVec3>,
+    scratch: Vec<RobotSample>,
+    detected: Detected,
+}
+
+impl RobotGroup {
+    /// A group among the static `obstacles`; commands are signed with `key`
+    /// when given.
+    pub fn new(cfg: GroupConfig, obstacles: Vec<Obstacle>, key: Option<Key>) -> Self {
+        let count = cfg.count as usize;
+        // enough history for the oldest state a robot may act on
+        let h = if cfg.faults.state_faults() {
+            cfg.faults.max_state_age as usize + 1
+        } else {
+            0
+        };
+        let slots = (0..h)
+            .map(|_| Slot {
+                tick: None,
+                header: StateHeader::default(),
+                robots: Vec::with_capacity(cfg.robots),
+            })
+            .collect();
+        RobotGroup {
+            server: Server::new(cfg.params, cfg.avoidance, cfg.model, obstacles),
+            controllers: (0..cfg.count)
+                .map(|j| ControllerState::new(cfg.seed, cfg.first + j))
+                .collect(),
+            key,
+            slots,
+            accepted: vec![None; count],
+            sent: vec![(u64::MAX, DVec3::ZERO); count * h],
+            last_sent: vec![DVec3::ZERO; count],
+            scratch: Vec::with_capacity(if h > 0 { cfg.robots } else { 0 }),
+            detected: Detected::default(),
+            cfg,
+        }
+    }
+
+    /// What the group detected so far.
+    pub fn detected(&self) -> Detected {
+        self.detected
+    }
+
+    /// Answers the state sample `header` + `robots` (received `delivery_ns`
+    /// after it was written): one command sample per robot served, pushed
+    /// to `out` in id order. A robot with no usable state answers with
+    /// [`CMD_NO_INPUT`] and u = 0.
+    pub fn serve(
+        &mut self,
+        header: &StateHeader,
+        robots: &[RobotSample],
+        delivery_ns: u64,
+        out: &mut Vec<CommandSample>,
+    ) {
+        out.clear();
+        if self.slots.is_empty() {
+            self.server.begin_tick(robots);
+            for j in 0..self.cfg.count as usize {
+                let id = self.cfg.first + j as u32;
+                let t0 = monotonic_ns();
+                let c = self
+                    .server
+                    .command(id, robots, header.globals, &mut self.controllers[j]);
+                let compute_ns = monotonic_ns().saturating_sub(t0);
+                self.last_sent[j] = c.u;
+                let s = to_sample(id, header.seq, &c, compute_ns, delivery_ns, header.tick);
+                out.push(self.finish(s, header.tick));
+            }
+            return;
+        }
+        let h = self.slots.len() as u64;
+        let k = header.tick;
+        let slot = &mut self.slots[(k % h) as usize];
+        slot.tick = Some(k);
+        slot.header = *header;
+        slot.robots.clear();
+        slot.robots.extend_from_slice(robots);
+        let faults = self.cfg.faults;
+        // what the server's neighbourhood was last built from: (tick, predicted)
+        let mut begun: Option<(u64, bool)> = None;
+        for j in 0..self.cfg.count as usize {
+            let id = self.cfg.first + j as u32;
+            let f = plan(&faults, self.cfg.seed, id, k);
+            if !f.drop_state {
+                let cand = k.saturating_sub(u64::from(f.delay));
+                if self.slots[(cand % h) as usize].tick == Some(cand) {
+                    match classify(self.accepted[j], cand) {
+                        Arrival::Fresh => self.accepted[j] = Some(cand),
+                        Arrival::Duplicate => self.detected.duplicates += 1,
+                        Arrival::OutOfOrder => self.detected.out_of_order += 1,
+                    }
+                }
+            }
+            let usable = self.accepted[j].filter(|&s| k - s <= u64::from(faults.max_state_age));
+            let Some(s) = usable else {
+                self.detected.stale += 1;
+                let mut c = Command::zero();
+                c.u = DVec3::ZERO;
+                let mut sample = to_sample(id, header.seq, &c, 0, delivery_ns, k);
+                sample.flags |= CMD_NO_INPUT;
+                out.push(self.finish(sample, k));
+                continue;
+            };
+            let age = k - s;
+            let si = (s % h) as usize;
+            let predict = age > 0 && faults.delay_compensation;
+            let t0 = monotonic_ns();
+            let c = if predict {
+                if begun != Some((s, true)) {
+                    // the others at constant velocity over the sample's age
+                    let tau = age as f64 * self.cfg.dt;
+                    self.scratch.clear();
+                    self.scratch.extend(self.slots[si].robots.iter().map(|r| {
+                        let mut r = *r;
+                        for a in 0..3 {
+                            r.position[a] += r.velocity[a] * tau;
+                        }
+                        r
+                    }));
+                    self.server.begin_tick(&self.scratch);
+                    begun = Some((s, true));
+                }
+                // this robot with the model and its own commands since
+                let own = self.predict_own(j, id, si, s, k);
+                let saved = self.scratch[id as usize];
+                self.scratch[id as usize].position = own.x.to_array();
+                self.scratch[id as usize].velocity = own.v.to_array();
+                let globals = self.slots[si].header.globals;
+                let c = self
+                    .server
+                    .command(id, &self.scratch, globals, &mut self.controllers[j]);
+                self.scratch[id as usize] = saved;
+                self.detected.predicted += 1;
+                c
+            } else {
+                let slot = &self.slots[si];
+                if begun != Some((s, false)) {
+                    self.server.begin_tick(&slot.robots);
+                    begun = Some((s, false));
+                }
+                self.server
+                    .command(id, &slot.robots, slot.header.globals, &mut self.controllers[j])
+            };
+            let compute_ns = monotonic_ns().saturating_sub(t0);
+            self.sent[j * h as usize + (k % h) as usize] = (k, c.u);
+            self.last_sent[j] = c.u;
+            let mut sample = to_sample(id, header.seq, &c, compute_ns, delivery_ns, s);
+            if predict {
+                sample.flags |= CMD_PREDICTED;
+            }
+            out.push(self.finish(sample, k));
+        }
+    }
+
+    /// Robot `id`'s state at tick `k` from the sample of tick `s` (slot
+    /// `si`), integrating the commands it sent at ticks s..k as the physics
+    /// does (a tick it sent nothing holds the command before).
+    fn predict_own(&self, j: usize, id: u32, si: usize, s: u64, k: u64) -> State {
+        let h = self.slots.len();
+        let r = &self.slots[si].robots[id as usize];
+        let mut st = State {
+            x: DVec3::from_array(r.position),
+            v: DVec3::from_array(r.velocity),
+        };
+        let mut u = self.last_sent[j];
+        // the command before tick s, if it is still in the ring
+        if s > 0 {
+            let e = self.sent[j * h + ((s - 1) % h as u64) as usize];
+            if e.0 == s - 1 {
+                u = e.1;
+            }
+        }
+        for t in s..k {
+            let e = self.sent[j * h + (t % h as u64) as usize];
+            if e.0 == t {
+                u = e.1;
+            }
+            st = step_zoh(&self.cfg.model, st, u, self.cfg.dt, self.cfg.substeps);
+        }
+        st
+    }
+
+    /// Corrupts (when the plan says so) and signs a command of tick `k`.
+    fn finish(&self, mut s: CommandSample, k: u64) -> CommandSample {
+        if self.cfg.faults.corrupt_commands > 0.0 {
+            if let Some(c) = plan(&self.cfg.faults, self.cfg.seed, s.robot, k).corrupt {
+                c.apply(&mut s.u);
+            }
+        }
+        if let Some(key) = &self.key {
+            key.sign(&mut s);
+        }
+        s
+    }
+}
