@@ -31,6 +31,9 @@ enum Command {
     Run(RunArgs),
     /// K seeded runs per strategy: montecarlo.json, table.md, figures.
     Montecarlo(McArgs),
+    /// The fault sweep (SPEC §4): faults.json, faults.md and plots of how
+    /// the law copes with dropped and delayed samples.
+    Faults(FaultsArgs),
     /// Validate only and print the resolved scenario.
     Check(CommonArgs),
 }
@@ -90,6 +93,57 @@ struct RunArgs {
     /// Exit 1 at the first collision.
     #[arg(long)]
     fail_on_collision: bool,
+    #[command(flatten)]
+    faults: FaultArgs,
+}
+
+/// Fault injection (SPEC §3); each overrides the scenario's `[faults]` or
+/// `[runtime]` key of the same name.
+#[derive(Debug, Args)]
+struct FaultArgs {
+    /// Probability that a robot misses a tick's state sample.
+    #[arg(long, value_name = "P")]
+    drop_state: Option<f64>,
+    /// A robot gets the state of tick k − TICKS.
+    #[arg(long, value_name = "TICKS")]
+    delay_state: Option<u32>,
+    /// Draw each delay uniformly from 0..=--delay-state.
+    #[arg(long)]
+    delay_random: bool,
+    /// Probability that a command is lost on its way to the sim.
+    #[arg(long, value_name = "P")]
+    drop_commands: Option<f64>,
+    /// Probability that a robot sends a corrupted u (NaN, ∞, 1e12 N).
+    #[arg(long, value_name = "P")]
+    corrupt_commands: Option<f64>,
+    /// SIGKILL the process serving robot ID at tick TICK (repeatable).
+    #[arg(long, value_name = "ID@TICK")]
+    kill_robot: Vec<crate::faults::KillAt>,
+    /// SIGSTOP the process serving robot ID at TICK for MS ms (repeatable).
+    #[arg(long, value_name = "ID@TICK:MS")]
+    stall_robot: Vec<crate::faults::StallAt>,
+    /// on | off: predict a delayed state forward by its age.
+    #[arg(long)]
+    delay_compensation: Option<String>,
+    /// never | on-failure: restart a robot process that died.
+    #[arg(long)]
+    restart: Option<String>,
+}
+
+#[derive(Debug, Args)]
+struct FaultsArgs {
+    #[command(flatten)]
+    common: CommonArgs,
+    /// Runs per setting.
+    #[arg(long, default_value_t = 100)]
+    runs: usize,
+    /// Where the law runs: inproc (all cores, the same code as a robot
+    /// process) | ipc (lockstep robot processes, one run at a time).
+    #[arg(long, default_value = "inproc")]
+    controllers: String,
+    /// Output folder (default runs/<timestamp>).
+    #[arg(long)]
+    out: Option<PathBuf>,
 }
 
 #[derive(Debug, Args)]
@@ -156,6 +210,7 @@ fn dispatch(cli: Cli) -> Result<ExitCode, Failure> {
         }
         Command::Run(r) => run(r),
         Command::Montecarlo(m) => montecarlo(m),
+        Command::Faults(f) => faults_sweep(f),
     }
 }
 
@@ -348,6 +403,14 @@ fn run(r: RunArgs) -> Result<ExitCode, Failure> {
     if let Some(v) = r.robots_per_process {
         scn.runtime.robots_per_process = v;
     }
+    apply_faults(&mut scn, &r.faults)?;
+    if scn.controllers == Controllers::Inproc
+        && (!scn.runtime.kill_robot.is_empty() || !scn.runtime.stall_robot.is_empty())
+    {
+        return Err(bad(anyhow!(
+            "--kill-robot/--stall-robot act on robot processes: they need --controllers ipc"
+        )));
+    }
     scn.validate()
         .map_err(|e| bad(anyhow!("{}: command line: {e}", r.common.scenario.display())))?;
     install_ctrlc()?;
@@ -399,6 +462,41 @@ fn run(r: RunArgs) -> Result<ExitCode, Failure> {
     Ok(ExitCode::SUCCESS)
 }
 
+fn apply_faults(scn: &mut Scenario, f: &FaultArgs) -> Result<(), Failure> {
+    let r = &mut scn.faults;
+    if let Some(v) = f.drop_state {
+        r.drop_state = v;
+    }
+    if let Some(v) = f.delay_state {
+        r.delay_state = v;
+    }
+    if f.delay_random {
+        r.delay_random = true;
+    }
+    if let Some(v) = f.drop_commands {
+        r.drop_commands = v;
+    }
+    if let Some(v) = f.corrupt_commands {
+        r.corrupt_commands = v;
+    }
+    if let Some(v) = &f.delay_compensation {
+        r.delay_compensation = parse_choice("delay-compensation", v, &[("on", true), ("off", false)])?;
+    }
+    if let Some(v) = &f.restart {
+        scn.runtime.restart = parse_choice(
+            "restart",
+            v,
+            &[
+                ("never", crate::faults::Restart::Never),
+                ("on-failure", crate::faults::Restart::OnFailure),
+            ],
+        )?;
+    }
+    scn.runtime.kill_robot.extend_from_slice(&f.kill_robot);
+    scn.runtime.stall_robot.extend_from_slice(&f.stall_robot);
+    Ok(())
+}
+
 fn opt(v: Option<f64>) -> String {
     v.map(|x| format!("{x:.4}")).unwrap_or_else(|| "–".into())
 }
@@ -423,6 +521,21 @@ fn print_summary(s: &RunSummary, dir: &Path) {
         opt(s.min_robot_obstacle_distance_m),
         opt(s.min_robot_robot_distance_m)
     );
+    let f = &s.faults;
+    if f.fallback > 0 || f.robots_lost > 0 || f.commands_unauthenticated > 0 {
+        println!(
+            "  faults: state dropped {} delayed {}, commands dropped {} rejected {} unauthenticated {}, robots lost {} restarted {}, miss policy applied {} ({:.2e})",
+            f.state_dropped,
+            f.state_delayed,
+            f.commands_dropped,
+            f.commands_rejected,
+            f.commands_unauthenticated,
+            f.robots_lost,
+            f.robots_restarted,
+            f.fallback,
+            f.fallback_ratio
+        );
+    }
     if let Some(ipc) = &s.ipc {
         println!("  {} clock, {} robot processes", ipc.clock, ipc.processes);
         print!("{}", ipc.table());
@@ -516,6 +629,83 @@ fn montecarlo(m: McArgs) -> Result<ExitCode, Failure> {
         dir.display()
     );
     Ok(ExitCode::SUCCESS)
+}
+
+fn faults_sweep(f: FaultsArgs) -> Result<ExitCode, Failure> {
+    use crate::faults::{faults_md, sweep};
+    if f.runs == 0 {
+        return Err(bad(anyhow!("--runs: must be at least 1")));
+    }
+    let mut scn = resolve(&f.common, &[])?;
+    scn.controllers = parse_choice(
+        "controllers",
+        &f.controllers,
+        &[("inproc", Controllers::Inproc), ("ipc", Controllers::Ipc)],
+    )?;
+    // lockstep: the faults, not the machine's load, decide what is late
+    scn.runtime.clock = Clock::Lockstep;
+    install_ctrlc()?;
+    let dir = out_dir(f.out)?;
+    let settings = crate::faults::sweep_settings();
+    let pb = bar((settings.len() * f.runs) as u64, "faults");
+    let tick = || pb.inc(1);
+    let started = std::time::Instant::now();
+    let run_one = |s: &Scenario, seed: u64| -> Result<RunSummary, Failure> {
+        if INTERRUPTED.load(Ordering::Relaxed) {
+            return Err(Failure::Failed(anyhow!("interrupted")));
+        }
+        if s.controllers == Controllers::Ipc {
+            return run_recorded(s, seed, &mut NoSink, false, None).map(|r| r.0);
+        }
+        Ok(Simulation::new(s, seed).map_err(bad)?.run(&mut NoSink))
+    };
+    let rows = sweep(&scn, f.runs, scn.controllers == Controllers::Inproc, &run_one, &tick)?;
+    pb.finish_and_clear();
+    write_json(&dir.join("faults.json"), &rows)?;
+    let md = faults_md(&scn, &rows, scn.controllers.name());
+    std::fs::write(dir.join("faults.md"), &md).with_context(|| format!("cannot write {}", dir.display()))?;
+    for kind in ["drop_state", "delay_state", "drop_commands"] {
+        faults_plot(&dir.join(format!("faults-{kind}.svg")), kind, &rows)?;
+    }
+    print!("{md}");
+    println!(
+        "{} runs in {:.1} s; wrote {}",
+        settings.len() * f.runs,
+        started.elapsed().as_secs_f64(),
+        dir.display()
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Collisions, convergence, clearance and δ against one fault's value,
+/// with and without delay compensation (the no-fault row at value 0).
+fn faults_plot(path: &Path, kind: &str, rows: &[crate::faults::FaultRow]) -> Result<(), Failure> {
+    let curves = |f: fn(&crate::faults::FaultRow) -> Option<f64>| -> Vec<Curve> {
+        [(false, "compensation off"), (true, "compensation on")]
+            .iter()
+            .map(|&(comp, label)| Curve {
+                label,
+                points: rows
+                    .iter()
+                    .filter(|r| r.which.delay_compensation == comp && (r.which.kind == kind || r.which.kind == "none"))
+                    .filter_map(|r| f(r).map(|y| (r.which.value, y)))
+                    .collect(),
+            })
+            .collect()
+    };
+    xy_panels(
+        path,
+        &format!("Fault sweep: {kind}"),
+        kind,
+        &[
+            ("collision runs", curves(|r| Some(r.collision_runs as f64))),
+            ("converged runs", curves(|r| Some(r.converged_runs as f64))),
+            ("min distance (m)", curves(|r| r.min_distance_m)),
+            ("δ mean", curves(|r| r.distortion_mean)),
+            ("missed ratio", curves(|r| Some(r.missed_ratio))),
+        ],
+    )?;
+    Ok(())
 }
 
 fn sweep_plot(path: &Path, key: &str, entries: &[SweepEntry], strategies: &[Avoidance]) -> Result<(), Failure> {

@@ -13,6 +13,7 @@ use crate::latency::{DeadlineReport, Histograms, IpcReport};
 use crate::scenario::Scenario;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
+use iceoryx2_bb_posix::file_descriptor_set::{FileDescriptorSet, FileEvent};
 use robot_process::auth::Key;
 use robot_process::runtime::{from_sample, RobotConfig};
 use robot_process::transport::{
@@ -124,6 +125,10 @@ struct Ports {
     cmd_sub: CommandSubscriber,
     state_notifier: iceoryx2::port::notifier::Notifier<Ipc>,
     cmd_listener: iceoryx2::port::listener::Listener<Ipc>,
+    /// select(2) on `cmd_listener`: the listener's own timed wait is a
+    /// socket timeout, rounded up to the kernel's tick (4–8 ms here), far
+    /// past a 1 ms deadline; select's timeout is an hrtimer.
+    waiter: FileDescriptorSet,
     _services: Services,
     _node: Node<Ipc>,
 }
@@ -261,6 +266,7 @@ impl IpcSource {
                 cmd_sub,
                 state_notifier,
                 cmd_listener,
+                waiter: FileDescriptorSet::new(),
                 _services: services,
                 _node: node,
             }),
@@ -593,6 +599,10 @@ impl CommandSource for IpcSource {
         let Some(p) = self.ports.as_ref() else {
             return Err(gone());
         };
+        if self.procs.iter().any(|q| q.started.is_some()) {
+            // a restarted process gets the obstacle table from the history
+            let _ = p.obstacle_pub.update_connections();
+        }
         let sample = p
             .state_pub
             .loan_slice_uninit(n)
@@ -676,7 +686,17 @@ impl CommandSource for IpcSource {
                 if now >= deadline {
                     break;
                 }
-                let _ = p.cmd_listener.timed_wait(|_| {}, deadline - now);
+                match p.waiter.add(&p.cmd_listener) {
+                    Ok(guard) => {
+                        let _ = p.waiter.timed_wait(deadline - now, FileEvent::Read, |_| {});
+                        drop(guard);
+                        // consume the wake-ups so the notifiers' socket never fills
+                        let _ = p.cmd_listener.try_wait(|_| {});
+                    }
+                    Err(_) => {
+                        let _ = p.cmd_listener.timed_wait(|_| {}, deadline - now);
+                    }
+                }
             } else {
                 let _ = p.cmd_listener.timed_wait(|_| {}, Duration::from_millis(5));
                 self.resume_stalled();
