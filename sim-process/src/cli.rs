@@ -28,7 +28,7 @@ pub struct Cli {
 #[derive(Debug, Subcommand)]
 enum Command {
     /// One run: summary.json, plots, optionally trace.csv.
-    Run(RunArgs),
+    Run(Box<RunArgs>),
     /// K seeded runs per strategy: montecarlo.json, table.md, figures.
     Montecarlo(McArgs),
     /// The fault sweep (SPEC §4): faults.json, faults.md and plots of how
@@ -208,7 +208,7 @@ fn dispatch(cli: Cli) -> Result<ExitCode, Failure> {
             print!("{}", scn.to_toml());
             Ok(ExitCode::SUCCESS)
         }
-        Command::Run(r) => run(r),
+        Command::Run(r) => run(*r),
         Command::Montecarlo(m) => montecarlo(m),
         Command::Faults(f) => faults_sweep(f),
     }
