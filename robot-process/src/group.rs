@@ -257,3 +257,158 @@ impl RobotGroup {
         s
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dynamics::Dynamics;
+    use shared_types::{RobotStatus, SwarmGlobals};
+
+    fn config(faults: FaultRates) -> GroupConfig {
+        GroupConfig {
+            first: 0,
+            count: 1,
+            robots: 1,
+            seed: 3,
+            params: LawParams {
+                mass: 1.0,
+                ..LawParams::default()
+            },
+            avoidance: Avoidance::Gyroscopic,
+            model: DynamicsModel::Kristiansen {
+                mass: 1.0,
+                orbit_radius: 6.778e6,
+            },
+            dt: 0.01,
+            substeps: 1,
+            faults,
+        }
+    }
+
+    /// One robot under the plant of its own model; the states it goes
+    /// through and the group's counters.
+    fn fly(faults: FaultRates, ticks: u64) -> (Vec<State>, Detected, u64) {
+        let cfg = config(faults);
+        let model = cfg.model;
+        let mut g = RobotGroup::new(cfg, Vec::new(), None);
+        let mut s = State {
+            x: DVec3::new(1.0, -2.0, 0.5),
+            v: DVec3::new(0.1, 0.05, -0.1),
+        };
+        let mut out = Vec::new();
+        let mut states = Vec::new();
+        let mut silent = 0;
+        for k in 0..ticks {
+            let h = StateHeader {
+                seq: k + 1,
+                tick: k,
+                sim_time: k as f64 * 0.01,
+                write_ns: 0,
+                globals: SwarmGlobals::default(),
+                robots: 1,
+                flags: 0,
+            };
+            let robots = [RobotSample {
+                position: s.x.to_array(),
+                velocity: s.v.to_array(),
+                fiedler: 0.0,
+                id: 0,
+                status: RobotStatus::Active.code(),
+            }];
+            g.serve(&h, &robots, 0, &mut out);
+            assert_eq!(out.len(), 1);
+            let u = if out[0].flags & CMD_NO_INPUT != 0 {
+                silent += 1;
+                model.gravity(s.x)
+            } else {
+                DVec3::from_array(out[0].u)
+            };
+            s = step_zoh(&model, s, u, 0.01, 1);
+            states.push(s);
+        }
+        (states, g.detected(), silent)
+    }
+
+    fn bits(v: &[State]) -> Vec<[u64; 6]> {
+        v.iter()
+            .map(|s| {
+                let (x, v) = (s.x.to_array(), s.v.to_array());
+                [x[0], x[1], x[2], v[0], v[1], v[2]].map(f64::to_bits)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn compensation_undoes_a_delay_exactly_when_the_model_is_the_plant() {
+        let clean = fly(FaultRates::default(), 800).0;
+        let delayed = |comp| {
+            fly(
+                FaultRates {
+                    delay_state: 7,
+                    drop_state: 0.3,
+                    delay_compensation: comp,
+                    ..FaultRates::default()
+                },
+                800,
+            )
+        };
+        let (on, det_on, silent_on) = delayed(true);
+        let (off, _, _) = delayed(false);
+        assert_eq!(silent_on, 0);
+        assert!(det_on.predicted > 700, "{det_on:?}");
+        assert_eq!(
+            bits(&on),
+            bits(&clean),
+            "own state predicted with the plant's model and inputs"
+        );
+        assert_ne!(bits(&off), bits(&clean), "uncompensated, the delay changes the flight");
+        let gap = off
+            .iter()
+            .zip(&clean)
+            .map(|(a, b)| a.x.distance(b.x))
+            .fold(0.0, f64::max);
+        assert!(gap > 1e-6, "{gap}");
+    }
+
+    #[test]
+    fn random_delays_arrive_out_of_order_and_the_newest_is_kept() {
+        let (_, det, silent) = fly(
+            FaultRates {
+                delay_state: 6,
+                delay_random: true,
+                ..FaultRates::default()
+            },
+            2000,
+        );
+        assert_eq!(silent, 0);
+        assert!(det.out_of_order > 100, "{det:?}");
+        assert!(det.duplicates > 100, "{det:?}");
+    }
+
+    #[test]
+    fn a_robot_without_a_recent_state_proposes_nothing() {
+        // every sample lost: nothing to act on, ever
+        let (_, det, silent) = fly(
+            FaultRates {
+                drop_state: 1.0,
+                ..FaultRates::default()
+            },
+            300,
+        );
+        assert_eq!(silent, 300);
+        assert_eq!(det.stale, 300);
+        // half lost, and an age limit of 2 ticks: some ticks are too old
+        let (_, det, silent) = fly(
+            FaultRates {
+                drop_state: 0.5,
+                max_state_age: 2,
+                ..FaultRates::default()
+            },
+            4000,
+        );
+        // P(3 drops in a row) = 1/8
+        let ratio = silent as f64 / 4000.0;
+        assert!((ratio - 0.125).abs() < 0.03, "{ratio}");
+        assert_eq!(det.stale, silent);
+    }
+}

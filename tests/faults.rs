@@ -1,0 +1,442 @@
+//! Proves fault injection, detection and coping end to end, with the real
+//! binaries and real shared memory: a killed robot is lost, avoided and
+//! leaves nothing behind; a restarted one rejoins within 100 ms; a stalled
+//! one misses its deadlines and then recovers; dropped, delayed and
+//! corrupted samples give the in-process run's bits in a lockstep
+//! multi-process run and no corrupted input reaches the physics; a rogue
+//! publisher on the same machine cannot command any robot; the sweep writes
+//! its table.
+
+mod common;
+use common::*;
+use std::sync::Mutex;
+use std::time::Duration;
+
+const T: Duration = Duration::from_secs(120);
+
+/// Realtime tests of this file run one at a time (their deadlines are
+/// what they measure).
+static REALTIME: Mutex<()> = Mutex::new(());
+
+fn paper_path() -> String {
+    scenario_path("paper.toml").display().to_string()
+}
+
+fn summary(dir: &std::path::Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
+}
+
+/// Processes whose command line names a run of sim `pid` (its robot
+/// processes carry the run's iceoryx2 prefix in their configuration).
+fn robot_processes_of(pid: u32) -> Vec<u32> {
+    let needle = format!("gyroswarm_{pid}_");
+    let mut out = Vec::new();
+    for e in std::fs::read_dir("/proc").unwrap().flatten() {
+        let Ok(p) = e.file_name().to_string_lossy().parse::<u32>() else {
+            continue;
+        };
+        if let Ok(cmd) = std::fs::read(format!("/proc/{p}/cmdline")) {
+            if String::from_utf8_lossy(&cmd).contains(&needle) && alive(p) {
+                out.push(p);
+            }
+        }
+    }
+    out
+}
+
+/// Runs `sim-process ARGS` to the end; returns (exit code, sim pid).
+fn run_sim(args: &[&str], dir: &std::path::Path) -> (Option<i32>, u32) {
+    let mut child = spawn_sim(args, dir);
+    let pid = child.id();
+    let status = wait_with_timeout(&mut child, T);
+    (status.code(), pid)
+}
+
+fn stderr_of(dir: &std::path::Path) -> String {
+    std::fs::read_to_string(dir.join("stderr.txt")).unwrap_or_default()
+}
+
+#[test]
+fn a_killed_robot_is_lost_avoided_and_leaves_nothing_behind() {
+    let d = tempfile::tempdir().unwrap();
+    let p = paper_path();
+    let out = d.path().display().to_string();
+    let (code, pid) = run_sim(
+        &[
+            "run",
+            &p,
+            "--robots",
+            "8",
+            "--ticks",
+            "3000",
+            "--clock",
+            "lockstep",
+            "--kill-robot",
+            "3@1500",
+            "--out",
+            &out,
+        ],
+        d.path(),
+    );
+    assert_eq!(code, Some(0), "{}", stderr_of(d.path()));
+    let s = summary(d.path());
+    assert_eq!(s["faults"]["robots_lost"], 1);
+    assert_eq!(s["faults"]["robots_restarted"], 0);
+    assert_eq!(s["collisions"], 0);
+    assert_eq!(s["ticks"], 3000);
+    // robot 3 got the brake from tick 1500 on, and nobody else anything but their own command
+    assert_eq!(s["faults"]["fallback"], 1500);
+    assert!(robot_processes_of(pid).is_empty(), "a robot process outlived the run");
+    assert!(
+        run_files_of(pid).is_empty(),
+        "iceoryx2 files left: {:?}",
+        run_files_of(pid)
+    );
+}
+
+#[test]
+fn a_restarted_robot_rejoins_within_100_ms() {
+    let _one = REALTIME.lock().unwrap_or_else(|e| e.into_inner());
+    let d = tempfile::tempdir().unwrap();
+    let p = paper_path();
+    let out = d.path().display().to_string();
+    let (code, pid) = run_sim(
+        &[
+            "run",
+            &p,
+            "--robots",
+            "4",
+            "--ticks",
+            "2000",
+            "--rate-hz",
+            "1000",
+            "--deadline-us",
+            "1000",
+            "--kill-robot",
+            "2@500",
+            "--restart",
+            "on-failure",
+            "--out",
+            &out,
+        ],
+        d.path(),
+    );
+    assert_eq!(code, Some(0), "{}", stderr_of(d.path()));
+    let s = summary(d.path());
+    assert_eq!(s["faults"]["robots_lost"], 1);
+    assert_eq!(s["faults"]["robots_restarted"], 1);
+    let rejoin = s["faults"]["rejoin_ms_max"]
+        .as_f64()
+        .expect("the restarted process said hello");
+    assert!(rejoin <= 100.0, "rejoined after {rejoin} ms");
+    // lost for the rejoin, not for the 1500 ticks left
+    let fallback = s["faults"]["fallback"].as_u64().unwrap();
+    assert!(fallback < 500, "{fallback} robot-ticks without the robot's own command");
+    assert!(robot_processes_of(pid).is_empty());
+    assert!(run_files_of(pid).is_empty());
+}
+
+#[test]
+fn a_stalled_robot_misses_its_deadlines_then_recovers() {
+    let _one = REALTIME.lock().unwrap_or_else(|e| e.into_inner());
+    let d = tempfile::tempdir().unwrap();
+    let p = paper_path();
+    let out = d.path().display().to_string();
+    let (code, pid) = run_sim(
+        &[
+            "run",
+            &p,
+            "--robots",
+            "2",
+            "--ticks",
+            "1000",
+            "--rate-hz",
+            "1000",
+            "--deadline-us",
+            "1000",
+            "--stall-robot",
+            "1@300:200",
+            "--out",
+            &out,
+        ],
+        d.path(),
+    );
+    assert_eq!(code, Some(0), "{}", stderr_of(d.path()));
+    let s = summary(d.path());
+    let missed = s["deadline"]["missed"].as_u64().unwrap();
+    let skipped = s["deadline"]["skipped_periods"].as_u64().unwrap();
+    // 200 ms at 1 kHz: the sim keeps its period (it does not wait for the
+    // stalled robot), so most of those ticks are misses, not skipped periods
+    assert!(missed >= 100, "missed {missed}, skipped {skipped}");
+    assert!(missed > skipped, "missed {missed}, skipped {skipped}");
+    // and the robot answers again after the stall
+    assert!(missed <= 400, "missed {missed}");
+    assert_eq!(s["faults"]["robots_lost"], 0);
+    assert!(robot_processes_of(pid).is_empty());
+}
+
+fn fault_trace(dir: &std::path::Path, extra: &[&str]) -> Vec<u8> {
+    let p = paper_path();
+    let d = dir.display().to_string();
+    let mut args = vec![
+        "run",
+        &p,
+        "--robots",
+        "5",
+        "--ticks",
+        "1500",
+        "--drop-state",
+        "0.3",
+        "--delay-state",
+        "4",
+        "--delay-random",
+        "--drop-commands",
+        "0.1",
+        "--corrupt-commands",
+        "0.1",
+        "--trace",
+        "--out",
+        &d,
+    ];
+    args.extend_from_slice(extra);
+    let out = sim_process(&args, T);
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    std::fs::read(dir.join("trace.csv")).unwrap()
+}
+
+#[test]
+fn faults_are_seeded_and_the_same_in_processes_and_in_process() {
+    let d = tempfile::tempdir().unwrap();
+    let inproc = fault_trace(&d.path().join("inproc"), &["--controllers", "inproc"]);
+    let ipc = fault_trace(
+        &d.path().join("ipc"),
+        &[
+            "--controllers",
+            "ipc",
+            "--clock",
+            "lockstep",
+            "--robots-per-process",
+            "2",
+        ],
+    );
+    assert!(
+        ipc == inproc,
+        "lockstep multi-process run with faults = in-process run, bit for bit"
+    );
+    let a = summary(&d.path().join("inproc"));
+    let b = summary(&d.path().join("ipc"));
+    assert_eq!(a["faults"], b["faults"]);
+    let f = &a["faults"];
+    for key in [
+        "state_dropped",
+        "state_delayed",
+        "commands_dropped",
+        "commands_rejected",
+    ] {
+        assert!(f[key].as_u64().unwrap() > 0, "{key} counted: {f}");
+    }
+    // 5 robots × 1500 ticks × 30 %: the drop counter is the plan's
+    let dropped = f["state_dropped"].as_u64().unwrap() as f64;
+    assert!((dropped / 7500.0 - 0.3).abs() < 0.03, "{dropped}");
+    assert_eq!(b["faults"]["commands_unauthenticated"], 0);
+    // no corrupted input reached the physics: every applied u is finite and small
+    let text = String::from_utf8(inproc).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |n: &str| header.iter().position(|h| *h == n).unwrap();
+    let (ux, uy, uz) = (col("u_x"), col("u_y"), col("u_z"));
+    let mut rows = 0;
+    for l in lines {
+        let v: Vec<&str> = l.split(',').collect();
+        let u: Vec<f64> = [ux, uy, uz].iter().map(|&c| v[c].parse::<f64>().unwrap()).collect();
+        let norm = (u[0] * u[0] + u[1] * u[1] + u[2] * u[2]).sqrt();
+        assert!(norm.is_finite() && norm < 1e3, "applied u = {u:?}");
+        rows += 1;
+    }
+    assert_eq!(rows, 7500);
+}
+
+#[test]
+fn no_fault_at_any_rate_makes_a_run_fail() {
+    let d = tempfile::tempdir().unwrap();
+    let p = paper_path();
+    for (i, extra) in [
+        ["--drop-state", "1.0", "--corrupt-commands", "1.0"],
+        ["--delay-state", "50", "--drop-commands", "1.0"],
+        ["--drop-state", "0.999", "--delay-compensation", "off"],
+    ]
+    .iter()
+    .enumerate()
+    {
+        for controllers in ["inproc", "ipc"] {
+            let dir = d.path().join(format!("{i}-{controllers}"));
+            let out_dir = dir.display().to_string();
+            let mut args = vec![
+                "run",
+                &p,
+                "--robots",
+                "3",
+                "--ticks",
+                "600",
+                "--clock",
+                "lockstep",
+                "--controllers",
+                controllers,
+                "--out",
+                &out_dir,
+            ];
+            args.extend_from_slice(extra);
+            let out = sim_process(&args, T);
+            let err = String::from_utf8_lossy(&out.stderr);
+            assert_eq!(out.status.code(), Some(0), "{extra:?} {controllers}: {err}");
+            assert!(!err.contains("panicked"), "{err}");
+            let s = summary(&dir);
+            assert_eq!(s["ticks"], 600);
+        }
+    }
+}
+
+#[test]
+fn a_rogue_publisher_cannot_command_any_robot() {
+    use robot_process::transport::{self, Limits, Services};
+    transport::quiet_logs();
+    let d = tempfile::tempdir().unwrap();
+    let p = paper_path();
+    // the reference: the same run with nobody else on the machine
+    let reference = d.path().join("reference");
+    let r = reference.display().to_string();
+    let args = |out: &str| -> Vec<String> {
+        [
+            "run", &p, "--robots", "4", "--ticks", "15000", "--clock", "lockstep", "--trace", "--out", out,
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect()
+    };
+    let ra = args(&r);
+    let ra: Vec<&str> = ra.iter().map(String::as_str).collect();
+    let out = sim_process(&ra, T);
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+
+    let attacked = d.path().join("attacked");
+    let a = attacked.display().to_string();
+    let aa = args(&a);
+    let aa: Vec<&str> = aa.iter().map(String::as_str).collect();
+    let mut sim = spawn_sim(&aa, &attacked);
+    let pid = sim.id();
+    // the rogue: same machine, same user; it finds the run's files and
+    // opens its services like a robot process would
+    assert!(
+        wait_until(Duration::from_secs(30), || children_of(pid).len() == 4),
+        "robot processes started"
+    );
+    let name = run_files_of(pid)
+        .iter()
+        .filter_map(|f| f.file_name().map(|n| n.to_string_lossy().into_owned()))
+        .next()
+        .expect("the run's files");
+    let mut parts = name.splitn(4, '_');
+    let prefix = format!(
+        "{}_{}_{}_",
+        parts.next().unwrap(),
+        parts.next().unwrap(),
+        parts.next().unwrap()
+    );
+    let config = transport::config(&prefix).unwrap();
+    let node = transport::node(&config, "rogue").unwrap();
+    let services = Services::open_or_create(
+        &node,
+        Limits {
+            processes: 4,
+            robots: 4,
+        },
+        false,
+    )
+    .unwrap();
+    let state = services.state.subscriber_builder().create().unwrap();
+    let commands = services.command_publisher(4).unwrap();
+    let wake = Services::notifier(&services.commands_ready).unwrap();
+    let mut forged = 0u64;
+    let started = std::time::Instant::now();
+    while sim.try_wait().unwrap().is_none() && started.elapsed() < T {
+        let mut latest = None;
+        while let Ok(Some(s)) = state.receive() {
+            latest = Some(s.user_header().seq);
+        }
+        let Some(seq) = latest else {
+            std::thread::yield_now();
+            continue;
+        };
+        // a command for every robot, answering the current tick, with a
+        // tag made up (the rogue has no key)
+        let s = commands.loan_slice_uninit(4).unwrap();
+        let s = s.write_from_fn(|j| {
+            let mut c =
+                robot_process::runtime::to_sample(j as u32, seq, &robot_process::Command::zero(), 0, 0, seq - 1);
+            c.u = [0.5, -0.5, 0.5];
+            c.mac = [seq, j as u64];
+            c
+        });
+        s.send().unwrap();
+        let _ = wake.notify();
+        forged += 1;
+    }
+    drop((state, commands, wake, services, node));
+    let status = wait_with_timeout(&mut sim, T);
+    assert_eq!(status.code(), Some(0), "{}", stderr_of(&attacked));
+    assert!(forged > 100, "the rogue sent {forged} forged samples");
+    let s = summary(&attacked);
+    let rejected = s["faults"]["commands_unauthenticated"].as_u64().unwrap();
+    assert!(rejected > 100, "forged commands seen and rejected: {rejected}");
+    assert_eq!(s["faults"]["fallback"], 0, "no robot lost its own command");
+    let want = std::fs::read(reference.join("trace.csv")).unwrap();
+    let got = std::fs::read(attacked.join("trace.csv")).unwrap();
+    assert!(got == want, "the attacked run's trace equals the reference bit for bit");
+    assert!(run_files_of(pid).is_empty());
+}
+
+#[test]
+fn the_sweep_writes_its_table_and_plots() {
+    let d = tempfile::tempdir().unwrap();
+    let p = paper_path();
+    let out = d.path().display().to_string();
+    let o = sim_process(&["faults", &p, "--runs", "2", "--ticks", "400", "--out", &out], T);
+    assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
+    let rows: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.path().join("faults.json")).unwrap()).unwrap();
+    let rows = rows.as_array().unwrap();
+    assert_eq!(rows.len(), 32);
+    for key in [
+        "setting",
+        "runs",
+        "collision_runs",
+        "converged_runs",
+        "min_distance_m",
+        "distortion_mean",
+        "missed_ratio",
+    ] {
+        assert!(rows.iter().all(|r| r.get(key).is_some()), "{key}");
+    }
+    for (kind, value) in [("drop_state", 0.5), ("delay_state", 10.0), ("drop_commands", 0.3)] {
+        for comp in [false, true] {
+            assert!(
+                rows.iter().any(|r| r["kind"] == kind
+                    && r["value"].as_f64() == Some(value)
+                    && r["delay_compensation"] == comp),
+                "{kind}={value} comp={comp}"
+            );
+        }
+    }
+    // command drop 30 %: 30 % of robot-ticks got the miss policy
+    let r = rows
+        .iter()
+        .find(|r| r["kind"] == "drop_commands" && r["value"].as_f64() == Some(0.3))
+        .unwrap();
+    assert!((r["missed_ratio"].as_f64().unwrap() - 0.3).abs() < 0.05, "{r}");
+    let md = std::fs::read_to_string(d.path().join("faults.md")).unwrap();
+    assert!(md.contains("| state delay 3 ticks | on |"), "{md}");
+    for kind in ["drop_state", "delay_state", "drop_commands"] {
+        let svg = std::fs::read_to_string(d.path().join(format!("faults-{kind}.svg"))).unwrap();
+        assert!(svg.contains("<svg") && svg.contains("compensation on"));
+    }
+}
