@@ -295,3 +295,68 @@ pub fn run_with(
         after_tick(served);
     }
 }
+
+/// The whole robot process behind `NAME --config JSON` with the key on
+/// stdin: parses, protects the process, installs the signal handler, runs,
+/// and maps the end to an exit code (0 stopped or interrupted, 1 the sim is
+/// gone or a failure, 2 bad input). Returns the configuration it ran, if
+/// any. `robot-process` is this and an allocation counter; the latency
+/// harness runs it too, so both run the same controller.
+pub fn process_main(
+    name: &str,
+    args: &[String],
+    after_tick: &mut dyn FnMut(u64),
+) -> (std::process::ExitCode, Option<RobotConfig>) {
+    use std::process::ExitCode;
+    let json = match args {
+        [_, flag, json] if flag == "--config" => json,
+        _ => {
+            eprintln!("{name}: usage: {name} --config JSON (it is started by `sim-process run --controllers ipc`)");
+            return (ExitCode::from(2), None);
+        }
+    };
+    let cfg: RobotConfig = match serde_json::from_str(json) {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("{name}: error: --config: {e}");
+            return (ExitCode::from(2), None);
+        }
+    };
+    if let Err(e) = crate::auth::protect_process() {
+        eprintln!("{name}: error: cannot make the process non-dumpable: {e}");
+        return (ExitCode::from(1), None);
+    }
+    let mut line = String::new();
+    let key = match std::io::stdin()
+        .read_line(&mut line)
+        .map_err(|e| e.to_string())
+        .and_then(|_| Key::from_hex(&line).map_err(|e| e.to_string()))
+    {
+        Ok(k) => k,
+        Err(e) => {
+            eprintln!("{name}: error: no command key on stdin ({e}); robot processes are started by sim-process");
+            return (ExitCode::from(2), None);
+        }
+    };
+    line.clear();
+    transport::quiet_logs();
+    let stop = std::sync::Arc::new(AtomicBool::new(false));
+    let flag = std::sync::Arc::clone(&stop);
+    if let Err(e) = ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed)) {
+        eprintln!("{name}: error: cannot install the signal handler: {e}");
+        return (ExitCode::from(1), None);
+    }
+    let ids = format!("{}..{}", cfg.first, cfg.first + cfg.count);
+    let code = match run_with(&cfg, &key, &stop, after_tick) {
+        Ok(End::Stopped) | Ok(End::Interrupted) => ExitCode::SUCCESS,
+        Ok(End::SimGone) => {
+            eprintln!("{name} {ids}: the sim is gone; exiting");
+            ExitCode::from(1)
+        }
+        Err(e) => {
+            eprintln!("{name} {ids}: error: {e}");
+            ExitCode::from(1)
+        }
+    };
+    (code, Some(cfg))
+}

@@ -118,6 +118,83 @@ pub fn unique_prefix() -> String {
     )
 }
 
+/// Absolute-time pacing of a realtime loop: tick k starts at epoch + k·T;
+/// an overrun skips the periods it missed (counted), no catch-up burst.
+#[derive(Debug, Clone)]
+pub struct Pacer {
+    epoch: Option<Instant>,
+    period_ns: u64,
+    next_slot: u64,
+    /// Periods skipped because a tick overran.
+    pub skipped: u64,
+}
+
+impl Pacer {
+    /// Pacing at `rate_hz` from the first [`Pacer::pace`].
+    pub fn new(rate_hz: f64) -> Self {
+        Pacer {
+            epoch: None,
+            period_ns: (1e9 / rate_hz).round().max(1.0) as u64,
+            next_slot: 0,
+            skipped: 0,
+        }
+    }
+
+    /// The period, ns.
+    pub fn period_ns(&self) -> u64 {
+        self.period_ns
+    }
+
+    /// Sleeps until this tick's slot; returns how late it starts, ns.
+    pub fn pace(&mut self) -> u64 {
+        let epoch = *self.epoch.get_or_insert_with(Instant::now);
+        let period = self.period_ns;
+        let mut target = epoch + Duration::from_nanos(self.next_slot * period);
+        let now = Instant::now();
+        if now > target + Duration::from_nanos(period) {
+            // overran: skip the missed periods, no catch-up burst
+            let behind = (now - target).as_nanos() as u64 / period;
+            self.skipped += behind;
+            self.next_slot += behind;
+            target = epoch + Duration::from_nanos(self.next_slot * period);
+        }
+        let now = Instant::now();
+        if target > now {
+            let wait = target - now;
+            if wait > Duration::from_micros(200) {
+                std::thread::sleep(wait - Duration::from_micros(100));
+            }
+            while Instant::now() < target {
+                std::hint::spin_loop();
+            }
+        }
+        self.next_slot += 1;
+        Instant::now().saturating_duration_since(target).as_nanos() as u64
+    }
+}
+
+/// Blocks until `listener` has an event or `deadline` passes, then consumes
+/// its pending wake-ups (so the notifiers' socket never fills). Waits in
+/// select(2) on `waiter`: the listener's own timed wait is a socket
+/// timeout, rounded up to the kernel's tick (4–8 ms here), far past a 1 ms
+/// deadline; select's timeout is an hrtimer.
+pub fn wait_until(listener: &iceoryx2::port::listener::Listener<Ipc>, waiter: &FileDescriptorSet, deadline: Instant) {
+    let now = Instant::now();
+    if now >= deadline {
+        return;
+    }
+    match waiter.add(listener) {
+        Ok(guard) => {
+            let _ = waiter.timed_wait(deadline - now, FileEvent::Read, |_| {});
+            drop(guard);
+            let _ = listener.try_wait(|_| {});
+        }
+        Err(_) => {
+            let _ = listener.timed_wait(|_| {}, deadline - now);
+        }
+    }
+}
+
 /// The sim's iceoryx2 ports (dropped before the run's files are removed).
 struct Ports {
     state_pub: StatePublisher,
@@ -125,9 +202,7 @@ struct Ports {
     cmd_sub: CommandSubscriber,
     state_notifier: iceoryx2::port::notifier::Notifier<Ipc>,
     cmd_listener: iceoryx2::port::listener::Listener<Ipc>,
-    /// select(2) on `cmd_listener`: the listener's own timed wait is a
-    /// socket timeout, rounded up to the kernel's tick (4–8 ms here), far
-    /// past a 1 ms deadline; select's timeout is an hrtimer.
+    /// select(2) on `cmd_listener` (see [`wait_until`]).
     waiter: FileDescriptorSet,
     _services: Services,
     _node: Node<Ipc>,
@@ -171,11 +246,9 @@ pub struct IpcSource {
     robots_lost: u64,
     restarted: u64,
     rejoin_ms_max: Option<f64>,
-    skipped: u64,
+    pacer: Pacer,
     ticks: u64,
     period_ns: u64,
-    epoch: Option<Instant>,
-    next_slot: u64,
     stopped: bool,
 }
 
@@ -281,11 +354,9 @@ impl IpcSource {
             robots_lost: 0,
             restarted: 0,
             rejoin_ms_max: None,
-            skipped: 0,
+            pacer: Pacer::new(opts.rate_hz),
             ticks: 0,
             period_ns: (1e9 / opts.rate_hz).round() as u64,
-            epoch: None,
-            next_slot: 0,
             stopped: false,
             opts,
         };
@@ -471,33 +542,6 @@ impl IpcSource {
         Ok(())
     }
 
-    /// Realtime: sleeps until this tick's slot; returns how late it starts, ns.
-    fn pace(&mut self) -> u64 {
-        let epoch = *self.epoch.get_or_insert_with(Instant::now);
-        let period = self.period_ns;
-        let mut target = epoch + Duration::from_nanos(self.next_slot * period);
-        let now = Instant::now();
-        if now > target + Duration::from_nanos(period) {
-            // overran: skip the missed periods, no catch-up burst
-            let behind = (now - target).as_nanos() as u64 / period;
-            self.skipped += behind;
-            self.next_slot += behind;
-            target = epoch + Duration::from_nanos(self.next_slot * period);
-        }
-        let now = Instant::now();
-        if target > now {
-            let wait = target - now;
-            if wait > Duration::from_micros(200) {
-                std::thread::sleep(wait - Duration::from_micros(100));
-            }
-            while Instant::now() < target {
-                std::hint::spin_loop();
-            }
-        }
-        self.next_slot += 1;
-        Instant::now().saturating_duration_since(target).as_nanos() as u64
-    }
-
     /// Ends the run: tells the robot processes to exit, waits for them
     /// (SIGKILL after 2 s), and removes what dead nodes left behind.
     pub fn shutdown(&mut self) {
@@ -563,7 +607,7 @@ impl IpcSource {
                 deadline_us: self.opts.deadline.as_nanos() as f64 / 1000.0,
                 missed: self.missed,
                 missed_ratio: self.missed as f64 / total as f64,
-                skipped_periods: self.skipped,
+                skipped_periods: self.pacer.skipped,
                 late_commands: self.late,
             },
             histograms: self.hist.clone(),
@@ -590,7 +634,7 @@ impl CommandSource for IpcSource {
         let realtime = self.opts.clock == Clock::Realtime;
         self.inject(input.tick)?;
         if realtime {
-            let late = self.pace();
+            let late = self.pacer.pace();
             let _ = self.hist.tick_jitter.record_correct(late.max(1), self.period_ns);
         }
         self.seq += 1;
@@ -686,17 +730,7 @@ impl CommandSource for IpcSource {
                 if now >= deadline {
                     break;
                 }
-                match p.waiter.add(&p.cmd_listener) {
-                    Ok(guard) => {
-                        let _ = p.waiter.timed_wait(deadline - now, FileEvent::Read, |_| {});
-                        drop(guard);
-                        // consume the wake-ups so the notifiers' socket never fills
-                        let _ = p.cmd_listener.try_wait(|_| {});
-                    }
-                    Err(_) => {
-                        let _ = p.cmd_listener.timed_wait(|_| {}, deadline - now);
-                    }
-                }
+                wait_until(&p.cmd_listener, &p.waiter, deadline);
             } else {
                 let _ = p.cmd_listener.timed_wait(|_| {}, Duration::from_millis(5));
                 self.resume_stalled();

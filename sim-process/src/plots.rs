@@ -347,12 +347,24 @@ pub fn figures(dir: &Path, obstacles: &[Obstacle], runs: &[RunPlot]) -> Result<(
 /// Latency percentile plot: x is the percentile on a logarithmic
 /// 1/(1 − p) axis (as HdrHistogram's plotter draws it), y the latency.
 pub fn latency_percentiles(path: &Path, report: &crate::latency::IpcReport) -> Result<(), PlotError> {
+    let series: Vec<(String, &hdrhistogram::Histogram<u64>)> =
+        report.series().iter().map(|(n, h)| (n.to_string(), *h)).collect();
+    percentile_plot(path, "Latency by percentile (µs)", &series)
+}
+
+/// Histograms (ns) drawn against the percentile on a log axis, as
+/// HdrHistogram's plotter draws them: x = 1/(1 − p), from p50 up.
+pub fn percentile_plot(
+    path: &Path,
+    title: &str,
+    series: &[(String, &hdrhistogram::Histogram<u64>)],
+) -> Result<(), PlotError> {
     let e = err(path);
     let root = SVGBackend::new(path, (900, 520)).into_drawing_area();
     root.fill(&WHITE).map_err(|x| e(x.to_string()))?;
     let mut curves: Vec<(&str, Vec<(f64, f64)>)> = Vec::new();
     let mut y_max = 1.0f64;
-    for (name, h) in report.series() {
+    for (name, h) in series {
         if h.is_empty() {
             continue;
         }
@@ -365,10 +377,10 @@ pub fn latency_percentiles(path: &Path, report: &crate::latency::IpcReport) -> R
             y_max = y_max.max(v);
             pts.push((x, v.max(0.1)));
         }
-        curves.push((name, pts));
+        curves.push((name.as_str(), pts));
     }
     let mut chart = ChartBuilder::on(&root)
-        .caption("Latency by percentile (µs)", ("sans-serif", 20))
+        .caption(title, ("sans-serif", 20))
         .margin(12)
         .x_label_area_size(40)
         .y_label_area_size(60)
