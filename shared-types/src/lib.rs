@@ -80,7 +80,7 @@ const _: () = assert!(core::mem::size_of::<SwarmGlobals>() == 16);
 /// Header of a state sample (iceoryx2 user header); the payload is a slice
 /// of one [`RobotSample`] per robot, in robot-id order, sized at run time.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, ZeroCopySend)]
 #[type_name("gyroswarm::StateHeader")]
 pub struct StateHeader {
     /// Sequence number, +1 per sample sent (a reader spots gaps and repeats).
@@ -108,7 +108,7 @@ pub const STATE_STOP: u32 = 1;
 /// One robot's answer to a state sample: the applied input and every term
 /// of the law (so the sim can trace and check it), with timing.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ZeroCopySend)]
 #[type_name("gyroswarm::CommandSample")]
 pub struct CommandSample {
     /// The state sample's sequence number this answers.

@@ -13,7 +13,8 @@ use crate::latency::{DeadlineReport, Histograms, IpcReport};
 use crate::scenario::Scenario;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
-use iceoryx2_bb_posix::file_descriptor_set::{FileDescriptorSet, FileEvent};
+pub use iceoryx2_bb_posix::file_descriptor_set::FileDescriptorSet;
+use iceoryx2_bb_posix::file_descriptor_set::FileEvent;
 use robot_process::auth::Key;
 use robot_process::runtime::{from_sample, RobotConfig};
 use robot_process::transport::{

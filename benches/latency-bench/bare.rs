@@ -1,0 +1,249 @@
+//! `bare`: the fan-out/fan-in of the real loop over the same iceoryx2
+//! services — one state sample to every process, one command sample back
+//! from each, event wake-ups — with no law, no validation, no physics and
+//! no logging: the transport's floor.
+
+use crate::Measured;
+use anyhow::{anyhow, Context, Result};
+use iceoryx2::port::update_connections::UpdateConnections;
+use robot_process::transport::{self, err, Limits, Services};
+use robot_process::Command;
+use serde::{Deserialize, Serialize};
+use shared_types::{RobotSample, StateHeader, CMD_HELLO, STATE_STOP};
+use sim_process::ipc::{unique_prefix, wait_until, FileDescriptorSet, Pacer};
+use std::os::unix::process::CommandExt;
+use std::path::Path;
+use std::process::{ExitCode, Stdio};
+use std::time::{Duration, Instant};
+
+/// What a bare child serves.
+#[derive(Debug, Serialize, Deserialize)]
+struct ChildConfig {
+    prefix: String,
+    first: u32,
+    count: u32,
+    processes: usize,
+    robots: usize,
+}
+
+/// `ticks` ticks of N robots, G per process, paced at `rate_hz` with the
+/// deadline at one period.
+pub fn run(n: usize, g: usize, rate_hz: f64, ticks: u64, exe: &Path) -> Result<Measured> {
+    let procs = n.div_ceil(g);
+    let prefix = unique_prefix();
+    let config = transport::config(&prefix)?;
+    let node = transport::node(&config, "bare-sim")?;
+    let limits = Limits {
+        processes: procs,
+        robots: n,
+    };
+    let services = Services::open_or_create(&node, limits, true)?;
+    let state_pub = services.state_publisher(n)?;
+    let cmd_sub = services
+        .commands
+        .subscriber_builder()
+        .create()
+        .map_err(err("command subscriber"))?;
+    let notifier = Services::notifier(&services.state_ready)?;
+    let listener = Services::listener(&services.commands_ready)?;
+    let waiter = FileDescriptorSet::new();
+    let mut children = Vec::new();
+    for p in 0..procs {
+        let cfg = ChildConfig {
+            prefix: prefix.clone(),
+            first: (p * g) as u32,
+            count: g.min(n - p * g) as u32,
+            processes: procs,
+            robots: n,
+        };
+        children.push(
+            std::process::Command::new(exe)
+                .arg("--bare-child")
+                .arg(serde_json::to_string(&cfg)?)
+                .stdin(Stdio::null())
+                .process_group(0)
+                .spawn()
+                .context("start a bare child")?,
+        );
+    }
+    let result = (|| -> Result<Measured> {
+        // every robot says hello before tick 0
+        let mut seen = vec![false; n];
+        let mut left = n;
+        let started = Instant::now();
+        while left > 0 {
+            if started.elapsed() > Duration::from_secs(30) {
+                return Err(anyhow!("bare children did not connect within 30 s"));
+            }
+            while let Some(s) = cmd_sub.receive().map_err(err("receive hello"))? {
+                for c in s.payload() {
+                    let i = c.robot as usize;
+                    if c.flags & CMD_HELLO != 0 && i < n && !seen[i] {
+                        seen[i] = true;
+                        left -= 1;
+                    }
+                }
+            }
+            let _ = listener.timed_wait(|_| {}, Duration::from_millis(5));
+        }
+        let _ = state_pub.update_connections();
+        let robots: Vec<RobotSample> = (0..n as u32)
+            .map(|id| RobotSample {
+                position: [id as f64, 0.0, 0.0],
+                velocity: [0.0; 3],
+                fiedler: 0.0,
+                id,
+                status: 0,
+            })
+            .collect();
+        let mut pacer = Pacer::new(rate_hz);
+        let period = pacer.period_ns();
+        let mut m = Measured::new();
+        for k in 0..ticks {
+            pacer.pace();
+            let seq = k + 1;
+            let mut s = state_pub.loan_slice_uninit(n).map_err(err("loan state"))?;
+            let write_ns = transport::monotonic_ns();
+            *s.user_header_mut() = StateHeader {
+                seq,
+                tick: k,
+                write_ns,
+                robots: n as u32,
+                ..StateHeader::default()
+            };
+            let s = s.write_from_slice(&robots);
+            s.send().map_err(err("send state"))?;
+            let deadline = Instant::now() + Duration::from_nanos(period);
+            notifier.notify().map_err(err("notify"))?;
+            seen.fill(false);
+            let mut got = 0;
+            let mut last_in = write_ns;
+            loop {
+                while let Some(s) = cmd_sub.receive().map_err(err("receive"))? {
+                    for c in s.payload() {
+                        let i = c.robot as usize;
+                        if c.seq == seq && i < n && !seen[i] {
+                            seen[i] = true;
+                            got += 1;
+                            last_in = transport::monotonic_ns();
+                        }
+                    }
+                }
+                if got == n || Instant::now() >= deadline {
+                    break;
+                }
+                wait_until(&listener, &waiter, deadline);
+            }
+            let end = if got < n { transport::monotonic_ns() } else { last_in };
+            m.record(end.saturating_sub(write_ns), period, (n - got) as u64);
+        }
+        m.skipped = pacer.skipped;
+        Ok(m)
+    })();
+    // stop the children, then remove what the run left
+    if let Ok(s) = state_pub.loan_slice_uninit(0) {
+        let mut s = s;
+        *s.user_header_mut() = StateHeader {
+            flags: STATE_STOP,
+            ..StateHeader::default()
+        };
+        let s = s.write_from_fn(|_| unreachable_robot());
+        let _ = s.send();
+        let _ = notifier.notify();
+    }
+    let until = Instant::now() + Duration::from_secs(2);
+    for c in &mut children {
+        while c.try_wait().ok().flatten().is_none() && Instant::now() < until {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        let _ = c.kill();
+        let _ = c.wait();
+    }
+    transport::remove_dead_nodes(&config);
+    drop((state_pub, cmd_sub, notifier, listener, services, node));
+    transport::remove_run_files(&prefix);
+    result
+}
+
+fn unreachable_robot() -> RobotSample {
+    RobotSample {
+        position: [0.0; 3],
+        velocity: [0.0; 3],
+        fiedler: 0.0,
+        id: u32::MAX,
+        status: 0,
+    }
+}
+
+/// `latency-bench --bare-child JSON`: answers every state sample with a
+/// zero command per robot served.
+pub fn child(json: &str) -> ExitCode {
+    match child_loop(json) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("latency-bench bare child: {e:#}");
+            ExitCode::from(1)
+        }
+    }
+}
+
+fn child_loop(json: &str) -> Result<()> {
+    let cfg: ChildConfig = serde_json::from_str(json)?;
+    let parent = std::os::unix::process::parent_id();
+    let config = transport::config(&cfg.prefix)?;
+    let node = transport::node(&config, &format!("bare-{}", cfg.first))?;
+    let services = Services::open_or_create(
+        &node,
+        Limits {
+            processes: cfg.processes,
+            robots: cfg.robots,
+        },
+        false,
+    )?;
+    let state_sub = services
+        .state
+        .subscriber_builder()
+        .create()
+        .map_err(err("state subscriber"))?;
+    let cmd_pub = services.command_publisher(cfg.count as usize)?;
+    let listener = Services::listener(&services.state_ready)?;
+    let notifier = Services::notifier(&services.commands_ready)?;
+    let zero = Command::zero();
+    let s = cmd_pub
+        .loan_slice_uninit(cfg.count as usize)
+        .map_err(err("loan hello"))?;
+    let s = s.write_from_fn(|j| {
+        let mut c = robot_process::runtime::to_sample(cfg.first + j as u32, 0, &zero, 0, 0, 0);
+        c.flags = CMD_HELLO;
+        c
+    });
+    s.send().map_err(err("send hello"))?;
+    notifier.notify().map_err(err("notify hello"))?;
+    let mut last_rx = Instant::now();
+    loop {
+        let _ = listener.timed_wait(|_| {}, Duration::from_millis(50));
+        let mut latest = None;
+        while let Some(s) = state_sub.receive().map_err(err("receive"))? {
+            latest = Some(s);
+        }
+        let Some(sample) = latest else {
+            if last_rx.elapsed() > Duration::from_secs(1) && std::os::unix::process::parent_id() != parent {
+                return Ok(());
+            }
+            continue;
+        };
+        last_rx = Instant::now();
+        let h = *sample.user_header();
+        drop(sample);
+        if h.flags & STATE_STOP != 0 {
+            return Ok(());
+        }
+        let s = cmd_pub
+            .loan_slice_uninit(cfg.count as usize)
+            .map_err(err("loan command"))?;
+        let s =
+            s.write_from_fn(|j| robot_process::runtime::to_sample(cfg.first + j as u32, h.seq, &zero, 0, 0, h.tick));
+        s.send().map_err(err("send command"))?;
+        notifier.notify().map_err(err("notify command"))?;
+    }
+}

@@ -1,0 +1,383 @@
+//! `latency-bench` (SPEC §5): the round trip of a control tick — state
+//! written → last command in — for three transports run by the same
+//! harness in one invocation, configurations interleaved in rounds so the
+//! machine's drift hits all of them alike:
+//!
+//! - `gyroswarm`: the real sim/robot loop (sim-process's simulation and
+//!   IPC runtime; the robot side is `robot_process::runtime::process_main`,
+//!   the very body of the `robot-process` binary, run from this executable);
+//! - `bare`: the same fan-out/fan-in over the same iceoryx2 services with no
+//!   law, validation, physics or logging — the transport's floor;
+//! - `uds`: the same simulation and controllers with the state serialized to
+//!   every process over Unix domain sockets.
+//!
+//! Writes `DIR/latency.json`, `DIR/latency.md` (ratios to `gyroswarm`),
+//! `DIR/latency.svg` and one percentile plot per configuration.
+
+mod bare;
+mod uds;
+
+use anyhow::{anyhow, Context, Result};
+use clap::Parser;
+use hdrhistogram::Histogram;
+use serde::Serialize;
+use sim_process::cli::ipc_options;
+use sim_process::engine::{group_config, NoSink, Simulation};
+use sim_process::ipc::{Clock, IpcOptions, IpcSource};
+use sim_process::scenario::{load, Controllers, Scenario};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Instant;
+
+/// Round-trip latency of the gyroswarm loop beside its baselines.
+#[derive(Debug, Parser)]
+#[command(name = "latency-bench", about)]
+struct Args {
+    /// Swarm sizes N.
+    #[arg(long, value_delimiter = ',', default_value = "1,4,16,64,256,1024")]
+    robots: Vec<usize>,
+    /// Robots per process G (a combination with G > N, or more than
+    /// --max-processes processes, is left out).
+    #[arg(long, value_delimiter = ',', default_value = "1,8,64")]
+    robots_per_process: Vec<usize>,
+    /// Control ticks per second; the deadline is one period.
+    #[arg(long, default_value_t = 1000.0)]
+    rate_hz: f64,
+    /// Ticks per configuration and transport (100 000 puts 100 samples
+    /// beyond p99.9).
+    #[arg(long, default_value_t = 100_000)]
+    ticks: u64,
+    /// Transports.
+    #[arg(long, value_delimiter = ',', default_value = "gyroswarm,bare,uds")]
+    transports: Vec<String>,
+    /// Rounds the ticks are split into (configurations interleaved).
+    #[arg(long, default_value_t = 5)]
+    rounds: u64,
+    /// Leave out configurations with more robot processes than this.
+    #[arg(long, default_value_t = 64)]
+    max_processes: usize,
+    /// The world and law (N is overridden).
+    #[arg(long, default_value = concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/swarm-1024.toml"))]
+    scenario: PathBuf,
+    /// Output folder.
+    #[arg(long)]
+    out: PathBuf,
+}
+
+/// One transport's round trips over a configuration.
+pub struct Measured {
+    hist: Histogram<u64>,
+    missed: u64,
+    robot_ticks: u64,
+    ticks: u64,
+    skipped: u64,
+}
+
+#[allow(clippy::expect_used)]
+fn new_hist() -> Histogram<u64> {
+    // 1 ns .. 100 s, 3 significant digits: constant, valid bounds
+    Histogram::new_with_bounds(1, 100_000_000_000, 3).expect("valid constant bounds")
+}
+
+impl Measured {
+    fn new() -> Self {
+        Measured {
+            hist: new_hist(),
+            missed: 0,
+            robot_ticks: 0,
+            ticks: 0,
+            skipped: 0,
+        }
+    }
+
+    /// One tick's round trip (ns), corrected for coordinated omission at
+    /// the period, and the robots that missed it.
+    fn record(&mut self, rt_ns: u64, period_ns: u64, missed: u64) {
+        let _ = self.hist.record_correct(rt_ns.max(1), period_ns);
+        self.missed += missed;
+        self.ticks += 1;
+    }
+
+    fn add(&mut self, o: &Measured, robots: usize) {
+        let _ = self.hist.add(&o.hist);
+        self.missed += o.missed;
+        self.ticks += o.ticks;
+        self.robot_ticks += o.ticks * robots as u64;
+        self.skipped += o.skipped;
+    }
+}
+
+/// A row of `latency.json`.
+#[derive(Debug, Clone, Serialize)]
+struct Row {
+    transport: String,
+    robots: usize,
+    robots_per_process: usize,
+    processes: usize,
+    rate_hz: f64,
+    ticks: u64,
+    p50_us: f64,
+    p90_us: f64,
+    p99_us: f64,
+    p999_us: f64,
+    p9999_us: f64,
+    max_us: f64,
+    missed_ratio: f64,
+    skipped_periods: u64,
+    /// Samples above p99.9 (at least 100 for a p99.9 to trust).
+    samples_beyond_p999: u64,
+}
+
+fn scenario_for(base: &Scenario, n: usize, g: usize, rate_hz: f64, ticks: u64) -> Result<Scenario> {
+    let mut s = base.clone();
+    s.robots = n;
+    s.initial.clear();
+    s.ticks = Some(ticks);
+    s.controllers = Controllers::Ipc;
+    s.runtime.clock = Clock::Realtime;
+    s.runtime.rate_hz = rate_hz;
+    s.runtime.deadline_us = (1e6 / rate_hz).round() as u64;
+    s.runtime.robots_per_process = g;
+    s.validate().map_err(|e| anyhow!("{e}"))?;
+    Ok(s)
+}
+
+fn from_report(r: &sim_process::latency::IpcReport, ticks: u64) -> Measured {
+    Measured {
+        hist: r.histograms.round_trip.clone(),
+        missed: r.deadline.missed,
+        robot_ticks: 0,
+        ticks,
+        skipped: r.deadline.skipped_periods,
+    }
+}
+
+fn run_one(transport: &str, scn: &Scenario, exe: &Path) -> Result<Measured> {
+    let (n, g) = (scn.robots, scn.runtime.robots_per_process);
+    let ticks = scn.total_ticks();
+    match transport {
+        "bare" => bare::run(n, g, scn.runtime.rate_hz, ticks, exe),
+        "gyroswarm" | "uds" => {
+            let mut sim = Simulation::new(scn, scn.seed)?;
+            if transport == "gyroswarm" {
+                let opts = IpcOptions {
+                    robot_exe: exe.to_path_buf(),
+                    ..ipc_options(scn)
+                };
+                let src = IpcSource::launch(scn, scn.seed, sim.obstacles(), opts).map_err(|e| anyhow!("{e}"))?;
+                sim.set_source(Box::new(src));
+            } else {
+                let procs = n.div_ceil(g);
+                let cfgs = (0..procs)
+                    .map(|p| {
+                        let first = (p * g) as u32;
+                        let count = g.min(n - p * g) as u32;
+                        let gc = group_config(scn, scn.seed, first, count);
+                        robot_process::runtime::RobotConfig {
+                            prefix: String::new(),
+                            first,
+                            count,
+                            processes: procs,
+                            robots: n,
+                            seed: scn.seed,
+                            avoidance: gc.avoidance,
+                            dynamics: gc.model,
+                            law: scn.law,
+                            mass: gc.params.mass,
+                            dt: gc.dt,
+                            substeps: gc.substeps,
+                            faults: gc.faults,
+                        }
+                    })
+                    .collect();
+                let src = uds::UdsSource::launch(cfgs, sim.obstacles(), scn.runtime.rate_hz, exe)?;
+                sim.set_source(Box::new(src));
+            }
+            let summary = sim.run(&mut NoSink);
+            if let Some(e) = &summary.error {
+                return Err(anyhow!("{transport}: {e}"));
+            }
+            let r = summary
+                .ipc
+                .as_ref()
+                .ok_or_else(|| anyhow!("{transport}: no latency report"))?;
+            Ok(from_report(r, summary.ticks))
+        }
+        t => Err(anyhow!(
+            "--transports: unknown transport `{t}` (expected gyroswarm, bare, uds)"
+        )),
+    }
+}
+
+fn row(transport: &str, n: usize, g: usize, rate_hz: f64, m: &Measured) -> Row {
+    let q = |p: f64| m.hist.value_at_quantile(p) as f64 / 1e3;
+    let p999 = m.hist.value_at_quantile(0.999);
+    let beyond: u64 = m
+        .hist
+        .iter_recorded()
+        .filter(|v| v.value_iterated_to() > p999)
+        .map(|v| v.count_at_value())
+        .sum();
+    Row {
+        transport: transport.to_string(),
+        robots: n,
+        robots_per_process: g,
+        processes: n.div_ceil(g),
+        rate_hz,
+        ticks: m.ticks,
+        p50_us: q(0.5),
+        p90_us: q(0.9),
+        p99_us: q(0.99),
+        p999_us: q(0.999),
+        p9999_us: q(0.9999),
+        max_us: m.hist.max() as f64 / 1e3,
+        missed_ratio: m.missed as f64 / m.robot_ticks.max(1) as f64,
+        skipped_periods: m.skipped,
+        samples_beyond_p999: beyond,
+    }
+}
+
+fn markdown(rows: &[Row], rounds: u64) -> String {
+    let mut s = String::from(
+        "# Round-trip latency: state written → last command in (µs)\n\n\
+         | N | G | processes | transport | ticks | p50 | p90 | p99 | p99.9 | max | missed ratio | p50 / gyroswarm | p99 / gyroswarm |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for r in rows {
+        let base = rows.iter().find(|b| {
+            b.transport == "gyroswarm" && b.robots == r.robots && b.robots_per_process == r.robots_per_process
+        });
+        let ratio = |f: fn(&Row) -> f64| base.map_or("–".to_string(), |b| format!("{:.2}", f(r) / f(b)));
+        s.push_str(&format!(
+            "| {} | {} | {} | {} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.2e} | {} | {} |\n",
+            r.robots,
+            r.robots_per_process,
+            r.processes,
+            r.transport,
+            r.ticks,
+            r.p50_us,
+            r.p90_us,
+            r.p99_us,
+            r.p999_us,
+            r.max_us,
+            r.missed_ratio,
+            ratio(|r| r.p50_us),
+            ratio(|r| r.p99_us),
+        ));
+    }
+    s.push_str(&format!(
+        "\nEach configuration ran in {rounds} rounds, interleaved with the others; round trips are corrected for \
+         coordinated omission at the period (HdrHistogram `record_correct`). The deadline is one period; \
+         missed ratio = robot commands not in by it / (ticks × N).\n"
+    ));
+    s
+}
+
+fn main() -> ExitCode {
+    let argv: Vec<String> = std::env::args().collect();
+    match argv.get(1).map(String::as_str) {
+        // the robot side of `gyroswarm`: exactly the robot-process binary's body
+        Some("--config") => return robot_process::runtime::process_main("latency-bench", &argv, &mut |_| {}).0,
+        Some("--bare-child") if argv.len() == 3 => return bare::child(&argv[2]),
+        Some("--uds-child") if argv.len() == 4 => return uds::child(&argv[2], &argv[3]),
+        _ => {}
+    }
+    let args = Args::parse();
+    match bench(args) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("latency-bench: error: {e:#}");
+            ExitCode::from(1)
+        }
+    }
+}
+
+fn bench(a: Args) -> Result<()> {
+    robot_process::transport::quiet_logs();
+    if a.rounds == 0 || a.ticks < a.rounds {
+        return Err(anyhow!(
+            "--ticks must be at least --rounds (got {} and {})",
+            a.ticks,
+            a.rounds
+        ));
+    }
+    for t in &a.transports {
+        if !["gyroswarm", "bare", "uds"].contains(&t.as_str()) {
+            return Err(anyhow!(
+                "--transports: unknown transport `{t}` (expected gyroswarm, bare, uds)"
+            ));
+        }
+    }
+    let base = load(&a.scenario, &[]).map_err(|e| anyhow!("{e}"))?;
+    let exe = std::env::current_exe().context("where is this executable")?;
+    std::fs::create_dir_all(&a.out).with_context(|| format!("create {}", a.out.display()))?;
+    let mut configs: Vec<(usize, usize)> = Vec::new();
+    for &n in &a.robots {
+        for &g in &a.robots_per_process {
+            if g <= n && n.div_ceil(g) <= a.max_processes && !configs.contains(&(n, g)) {
+                configs.push((n, g));
+            }
+        }
+    }
+    if configs.is_empty() {
+        return Err(anyhow!(
+            "no configuration: every G exceeds N or needs more than --max-processes"
+        ));
+    }
+    let per_round = a.ticks.div_ceil(a.rounds);
+    let mut total: Vec<Vec<Measured>> = configs
+        .iter()
+        .map(|_| a.transports.iter().map(|_| Measured::new()).collect())
+        .collect();
+    let started = Instant::now();
+    let steps = a.rounds as usize * configs.len() * a.transports.len();
+    let mut step = 0;
+    for round in 0..a.rounds {
+        for (ci, &(n, g)) in configs.iter().enumerate() {
+            let scn = scenario_for(&base, n, g, a.rate_hz, per_round)?;
+            for (ti, t) in a.transports.iter().enumerate() {
+                step += 1;
+                let m = run_one(t, &scn, &exe).with_context(|| format!("{t}, N = {n}, G = {g}"))?;
+                let p50 = m.hist.value_at_quantile(0.5) as f64 / 1e3;
+                total[ci][ti].add(&m, n);
+                eprintln!(
+                    "[{step}/{steps}, {:.0} s] round {}/{}: {t:<9} N = {n:<4} G = {g:<3} p50 {p50:.1} µs, missed {}",
+                    started.elapsed().as_secs_f64(),
+                    round + 1,
+                    a.rounds,
+                    m.missed
+                );
+            }
+        }
+    }
+    let mut rows = Vec::new();
+    for (ci, &(n, g)) in configs.iter().enumerate() {
+        for (ti, t) in a.transports.iter().enumerate() {
+            rows.push(row(t, n, g, a.rate_hz, &total[ci][ti]));
+        }
+    }
+    std::fs::write(a.out.join("latency.json"), serde_json::to_string_pretty(&rows)? + "\n")?;
+    let md = markdown(&rows, a.rounds);
+    std::fs::write(a.out.join("latency.md"), &md)?;
+    let mut all = Vec::new();
+    for (ci, &(n, g)) in configs.iter().enumerate() {
+        let series: Vec<(String, &Histogram<u64>)> = a
+            .transports
+            .iter()
+            .enumerate()
+            .map(|(ti, t)| (t.clone(), &total[ci][ti].hist))
+            .collect();
+        sim_process::plots::percentile_plot(
+            &a.out.join(format!("latency-{n}x{g}.svg")),
+            &format!("Round trip by percentile (µs), N = {n}, G = {g}"),
+            &series,
+        )?;
+        for (ti, t) in a.transports.iter().enumerate() {
+            all.push((format!("{t} {n}/{g}"), &total[ci][ti].hist));
+        }
+    }
+    sim_process::plots::percentile_plot(&a.out.join("latency.svg"), "Round trip by percentile (µs)", &all)?;
+    print!("{md}");
+    println!("wrote {} in {:.0} s", a.out.display(), started.elapsed().as_secs_f64());
+    Ok(())
+}

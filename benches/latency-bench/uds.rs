@@ -1,0 +1,306 @@
+//! `uds`: what a user would write without shared memory — the state
+//! serialized (postcard, a compact serde binary format) and written to every
+//! robot process over a Unix domain socket, the commands serialized back
+//! the same way. The robot side runs the same controllers as `gyroswarm`
+//! (`robot_process::group::RobotGroup`), the sim side the same simulation;
+//! only the transport differs.
+
+use anyhow::{anyhow, Context, Result};
+use robot_process::group::RobotGroup;
+use robot_process::runtime::{from_sample, RobotConfig};
+use robot_process::Command;
+use shared_types::{CommandSample, Obstacle, RobotSample, StateHeader, CMD_NO_INPUT};
+use sim_process::engine::{CommandSource, ControlInput, RunError};
+use sim_process::ipc::Pacer;
+use sim_process::latency::{DeadlineReport, Histograms, IpcReport};
+use std::io::{ErrorKind, Read, Write};
+use std::os::unix::net::{UnixListener, UnixStream};
+use std::os::unix::process::CommandExt;
+use std::path::{Path, PathBuf};
+use std::process::{Child, ExitCode, Stdio};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+
+fn write_frame(s: &mut UnixStream, body: &[u8]) -> std::io::Result<()> {
+    s.write_all(&(body.len() as u32).to_le_bytes())?;
+    s.write_all(body)
+}
+
+fn read_frame(s: &mut UnixStream, buf: &mut Vec<u8>) -> std::io::Result<bool> {
+    let mut len = [0u8; 4];
+    match s.read_exact(&mut len) {
+        Ok(()) => {}
+        Err(e) if e.kind() == ErrorKind::UnexpectedEof => return Ok(false),
+        Err(e) => return Err(e),
+    }
+    buf.resize(u32::from_le_bytes(len) as usize, 0);
+    s.read_exact(buf)?;
+    Ok(true)
+}
+
+/// One robot process's socket, with what has arrived of its next frames.
+struct Peer {
+    stream: UnixStream,
+    first: u32,
+    count: u32,
+    inbox: Vec<u8>,
+}
+
+/// The sim side: a [`CommandSource`] over Unix domain sockets.
+pub struct UdsSource {
+    peers: Vec<Peer>,
+    children: Vec<Child>,
+    path: PathBuf,
+    pacer: Pacer,
+    hist: Histograms,
+    answered: Vec<bool>,
+    frame: Vec<u8>,
+    chunk: Vec<u8>,
+    seq: u64,
+    missed: u64,
+    ticks: u64,
+}
+
+static N: AtomicU64 = AtomicU64::new(0);
+
+impl UdsSource {
+    /// Starts ceil(N/G) `exe --uds-child` processes and hands each its robots
+    /// and the obstacle table.
+    pub fn launch(cfgs: Vec<RobotConfig>, obstacles: &[Obstacle], rate_hz: f64, exe: &Path) -> Result<Self> {
+        let path = std::env::temp_dir().join(format!(
+            "gyroswarm-uds-{}-{}.sock",
+            std::process::id(),
+            N.fetch_add(1, Ordering::Relaxed)
+        ));
+        let _ = std::fs::remove_file(&path);
+        let listener = UnixListener::bind(&path).with_context(|| format!("bind {}", path.display()))?;
+        listener.set_nonblocking(true)?;
+        let robots = cfgs.first().map_or(0, |c| c.robots);
+        let mut me = UdsSource {
+            peers: Vec::new(),
+            children: Vec::new(),
+            path: path.clone(),
+            pacer: Pacer::new(rate_hz),
+            hist: Histograms::default(),
+            answered: vec![false; robots],
+            frame: Vec::new(),
+            chunk: vec![0; 1 << 16],
+            seq: 0,
+            missed: 0,
+            ticks: 0,
+        };
+        for c in &cfgs {
+            me.children.push(
+                std::process::Command::new(exe)
+                    .arg("--uds-child")
+                    .arg(&path)
+                    .arg(serde_json::to_string(c)?)
+                    .stdin(Stdio::null())
+                    .process_group(0)
+                    .spawn()
+                    .context("start a uds child")?,
+            );
+        }
+        let started = Instant::now();
+        let obstacle_frame = postcard::to_stdvec(obstacles)?;
+        let mut hello = Vec::new();
+        while me.peers.len() < cfgs.len() {
+            if started.elapsed() > Duration::from_secs(30) {
+                return Err(anyhow!("uds children did not connect within 30 s"));
+            }
+            match listener.accept() {
+                Ok((mut stream, _)) => {
+                    stream.set_nonblocking(false)?;
+                    if !read_frame(&mut stream, &mut hello)? {
+                        return Err(anyhow!("a uds child hung up before its hello"));
+                    }
+                    let first: u32 = postcard::from_bytes(&hello)?;
+                    let count = cfgs.iter().find(|c| c.first == first).map_or(0, |c| c.count);
+                    write_frame(&mut stream, &obstacle_frame)?;
+                    me.peers.push(Peer {
+                        stream,
+                        first,
+                        count,
+                        inbox: Vec::new(),
+                    });
+                }
+                Err(e) if e.kind() == ErrorKind::WouldBlock => std::thread::sleep(Duration::from_millis(1)),
+                Err(e) => return Err(e.into()),
+            }
+        }
+        Ok(me)
+    }
+
+    fn shutdown(&mut self) {
+        // closing the sockets ends the children
+        self.peers.clear();
+        let until = Instant::now() + Duration::from_secs(2);
+        for c in &mut self.children {
+            while c.try_wait().ok().flatten().is_none() && Instant::now() < until {
+                std::thread::sleep(Duration::from_millis(5));
+            }
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+        self.children.clear();
+        let _ = std::fs::remove_file(&self.path);
+    }
+}
+
+impl CommandSource for UdsSource {
+    fn commands(&mut self, input: &ControlInput, out: &mut [Command], got: &mut [bool]) -> Result<(), RunError> {
+        let e = |x: &dyn std::fmt::Display| RunError(format!("uds: {x}"));
+        self.pacer.pace();
+        let period = self.pacer.period_ns();
+        self.seq += 1;
+        let seq = self.seq;
+        let n = input.samples.len();
+        let write_ns = robot_process::transport::monotonic_ns();
+        let header = StateHeader {
+            seq,
+            tick: input.tick,
+            sim_time: input.t,
+            write_ns,
+            globals: input.globals,
+            robots: n as u32,
+            flags: 0,
+        };
+        // a serialized copy of the state, the same bytes to every process
+        self.frame.clear();
+        self.frame.extend_from_slice(&[0; 4]);
+        let body = postcard::to_extend(&(header, input.samples), std::mem::take(&mut self.frame)).map_err(|x| e(&x))?;
+        self.frame = body;
+        let len = (self.frame.len() - 4) as u32;
+        self.frame[..4].copy_from_slice(&len.to_le_bytes());
+        for p in &mut self.peers {
+            p.stream.write_all(&self.frame).map_err(|x| e(&x))?;
+        }
+        let deadline = Instant::now() + Duration::from_nanos(period);
+        self.answered.fill(false);
+        let mut answers = 0usize;
+        let mut last_in = write_ns;
+        for p in &mut self.peers {
+            let mut mine = 0u32;
+            while mine < p.count {
+                // whole frames first; an old tick's late answer is dropped
+                while p.inbox.len() >= 4 {
+                    let len = u32::from_le_bytes([p.inbox[0], p.inbox[1], p.inbox[2], p.inbox[3]]) as usize;
+                    if p.inbox.len() < 4 + len {
+                        break;
+                    }
+                    let cmds: Vec<CommandSample> = postcard::from_bytes(&p.inbox[4..4 + len]).map_err(|x| e(&x))?;
+                    p.inbox.drain(..4 + len);
+                    for c in &cmds {
+                        let i = c.robot as usize;
+                        if c.seq != seq || i >= n || self.answered[i] {
+                            continue;
+                        }
+                        self.answered[i] = true;
+                        answers += 1;
+                        mine += 1;
+                        last_in = robot_process::transport::monotonic_ns();
+                        if c.flags & CMD_NO_INPUT == 0 {
+                            out[i] = from_sample(c);
+                            got[i] = true;
+                        }
+                        let _ = self.hist.robot_compute.record(c.compute_ns.max(1));
+                        let _ = self.hist.state_delivery.record(c.delivery_ns.max(1));
+                    }
+                }
+                if mine >= p.count {
+                    break;
+                }
+                let now = Instant::now();
+                if now >= deadline {
+                    break;
+                }
+                p.stream.set_read_timeout(Some(deadline - now)).map_err(|x| e(&x))?;
+                match p.stream.read(&mut self.chunk) {
+                    Ok(0) => return Err(e(&format!("robot process for {}.. hung up", p.first))),
+                    Ok(k) => p.inbox.extend_from_slice(&self.chunk[..k]),
+                    Err(x) if matches!(x.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut) => break,
+                    Err(x) => return Err(e(&x)),
+                }
+            }
+        }
+        let end = if answers < n {
+            robot_process::transport::monotonic_ns()
+        } else {
+            last_in
+        };
+        let _ = self
+            .hist
+            .round_trip
+            .record_correct(end.saturating_sub(write_ns).max(1), period);
+        self.missed += (n - answers) as u64;
+        self.ticks += 1;
+        Ok(())
+    }
+
+    fn finish(&mut self) -> Option<IpcReport> {
+        self.shutdown();
+        let n = self.answered.len() as u64;
+        Some(IpcReport {
+            clock: "realtime".into(),
+            processes: self.peers.len(),
+            deadline: DeadlineReport {
+                period_us: self.pacer.period_ns() as f64 / 1e3,
+                deadline_us: self.pacer.period_ns() as f64 / 1e3,
+                missed: self.missed,
+                missed_ratio: self.missed as f64 / (self.ticks * n).max(1) as f64,
+                skipped_periods: self.pacer.skipped,
+                late_commands: 0,
+            },
+            histograms: self.hist.clone(),
+            robots_lost: 0,
+            robots_restarted: 0,
+            unauthenticated: 0,
+            rejoin_ms_max: None,
+        })
+    }
+}
+
+impl Drop for UdsSource {
+    fn drop(&mut self) {
+        self.shutdown();
+    }
+}
+
+/// `latency-bench --uds-child PATH JSON`: serves its robots over the socket.
+pub fn child(path: &str, json: &str) -> ExitCode {
+    match child_loop(path, json) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("latency-bench uds child: {e:#}");
+            ExitCode::from(1)
+        }
+    }
+}
+
+fn child_loop(path: &str, json: &str) -> Result<()> {
+    let cfg: RobotConfig = serde_json::from_str(json)?;
+    let mut s = UnixStream::connect(path).with_context(|| format!("connect {path}"))?;
+    write_frame(&mut s, &postcard::to_stdvec(&cfg.first)?)?;
+    let mut buf = Vec::new();
+    if !read_frame(&mut s, &mut buf)? {
+        return Ok(());
+    }
+    let obstacles: Vec<Obstacle> = postcard::from_bytes(&buf)?;
+    let mut group = RobotGroup::new(cfg.group(), obstacles, None);
+    let mut out = Vec::with_capacity(cfg.count as usize);
+    let mut reply = Vec::new();
+    loop {
+        if !read_frame(&mut s, &mut buf)? {
+            return Ok(());
+        }
+        let rx = robot_process::transport::monotonic_ns();
+        let (h, robots): (StateHeader, Vec<RobotSample>) = postcard::from_bytes(&buf)?;
+        group.serve(&h, &robots, rx.saturating_sub(h.write_ns), &mut out);
+        reply.clear();
+        reply.extend_from_slice(&[0; 4]);
+        reply = postcard::to_extend(&out, std::mem::take(&mut reply))?;
+        let len = (reply.len() - 4) as u32;
+        reply[..4].copy_from_slice(&len.to_le_bytes());
+        s.write_all(&reply)?;
+    }
+}
