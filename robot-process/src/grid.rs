@@ -36,10 +36,10 @@ fn max_cells(points: usize) -> f64 {
 }
 
 impl ObstacleGrid {
-    /// A grid whose cells are at least `reach` wide: every obstacle whose
-    /// centre is within `reach` of a point lies in the 27 cells around it,
-    /// which holds with `reach` ≥ sensing radius + obstacle radius + robot
-    /// radius.
+    /// A grid whose cells are at least `reach` wide: a query finds every
+    /// obstacle whose centre is within `reach` of a point (in at most the
+    /// 27 cells around it), so `reach` ≥ sensing radius + obstacle radius +
+    /// robot radius serves the law.
     pub fn new(obstacles: &[Obstacle], reach: f64) -> Self {
         let mut g = Self::with_cell(reach);
         g.rebuild(obstacles.iter().map(|o| DVec3::from_array(o.center)));
@@ -104,8 +104,17 @@ impl ObstacleGrid {
     }
 
     fn coords(&self, x: DVec3) -> [i64; 3] {
-        let c = ((x - self.origin) / self.cell).floor();
-        [c.x as i64, c.y as i64, c.z as i64]
+        // floor by truncation (f64::floor is a libm call on baseline x86-64)
+        let floor = |v: f64| {
+            let t = v as i64;
+            if (t as f64) > v {
+                t - 1
+            } else {
+                t
+            }
+        };
+        let c = (x - self.origin) / self.cell;
+        [floor(c.x), floor(c.y), floor(c.z)]
     }
 
     fn index(&self, c: [i64; 3]) -> Option<usize> {
@@ -116,25 +125,47 @@ impl ObstacleGrid {
         Some(((c[0] * dy + c[1]) * dz + c[2]) as usize)
     }
 
-    /// Writes into `out` (cleared first), in ascending order, the indices of
-    /// the points in the 27 cells around `x`.
-    pub fn query(&self, x: DVec3, out: &mut Vec<u32>) {
-        out.clear();
+    /// Calls `f` with the range of `items` of each run of cells that the
+    /// box [x − reach, x + reach] overlaps (at most 3 × 3 × 3 cells, since
+    /// cells are at least `reach` wide; fewer where cells are wider): one
+    /// range per (x, y) column, its cells being consecutive in the layout.
+    fn for_each_run(&self, x: DVec3, mut f: impl FnMut(&[u32])) {
         if self.start.len() < 2 {
             return;
         }
-        let c = self.coords(x);
-        for dx in -1..=1 {
-            for dy in -1..=1 {
-                for dz in -1..=1 {
-                    if let Some(k) = self.index([c[0] + dx, c[1] + dy, c[2] + dz]) {
-                        let (s, e) = (self.start[k] as usize, self.start[k + 1] as usize);
-                        out.extend_from_slice(&self.items[s..e]);
-                    }
-                }
+        let lo = self.coords(x - DVec3::splat(self.reach));
+        let hi = self.coords(x + DVec3::splat(self.reach));
+        let [dx_n, dy_n, dz_n] = self.dims;
+        let z0 = lo[2].max(0);
+        let z1 = hi[2].min(dz_n - 1);
+        if z0 > z1 {
+            return;
+        }
+        for ix in lo[0].max(0)..=hi[0].min(dx_n - 1) {
+            for iy in lo[1].max(0)..=hi[1].min(dy_n - 1) {
+                let row = (ix * dy_n + iy) * dz_n;
+                let (s, e) = (
+                    self.start[(row + z0) as usize] as usize,
+                    self.start[(row + z1 + 1) as usize] as usize,
+                );
+                f(&self.items[s..e]);
             }
         }
+    }
+
+    /// Writes into `out` (cleared first), in ascending order, the indices of
+    /// the points in the cells around `x`: every point within `reach` of
+    /// `x`, and some beyond.
+    pub fn query(&self, x: DVec3, out: &mut Vec<u32>) {
+        out.clear();
+        self.for_each_run(x, |run| out.extend_from_slice(run));
         out.sort_unstable();
+    }
+
+    /// Calls `f` with the index of each point of [`ObstacleGrid::query`],
+    /// in the grid's cell order (deterministic; no sort, no buffer).
+    pub fn for_each_near(&self, x: DVec3, mut f: impl FnMut(u32)) {
+        self.for_each_run(x, |run| run.iter().for_each(|&i| f(i)));
     }
 }
 
@@ -178,6 +209,7 @@ mod tests {
 #[derive(Debug, Clone, Default)]
 pub struct Neighbourhood {
     grid: PointGrid,
+    reach2: f64,
     idx: Vec<u32>,
     buf: Vec<shared_types::RobotSample>,
 }
@@ -194,8 +226,12 @@ pub fn neighbour_reach(p: &crate::LawParams) -> f64 {
 impl Neighbourhood {
     /// For parameters `p`.
     pub fn new(p: &crate::LawParams) -> Self {
+        let reach = neighbour_reach(p);
         Neighbourhood {
-            grid: PointGrid::with_cell(neighbour_reach(p)),
+            grid: PointGrid::with_cell(reach),
+            // a hair wider than the reach: rounding never drops a robot the
+            // law would use
+            reach2: reach * reach * (1.0 + 1e-9),
             idx: Vec::new(),
             buf: Vec::new(),
         }
@@ -209,8 +245,9 @@ impl Neighbourhood {
         }
     }
 
-    /// The robots near `x` (a superset of those within reach), in id order.
-    /// When that is every robot, the swarm's own slice (no copy).
+    /// The robots within reach of `x` (and perhaps a few just beyond), in
+    /// id order. When the grid finds every robot, the swarm's own slice (no
+    /// copy).
     pub fn gather<'a>(
         &'a mut self,
         x: DVec3,
@@ -224,8 +261,14 @@ impl Neighbourhood {
             return robots;
         }
         self.buf.clear();
-        self.buf
-            .extend(self.idx.iter().filter_map(|&i| robots.get(i as usize).copied()));
+        let reach2 = self.reach2;
+        self.buf.extend(
+            self.idx
+                .iter()
+                .filter_map(|&i| robots.get(i as usize))
+                .filter(|r| DVec3::from_array(r.position).distance_squared(x) <= reach2)
+                .copied(),
+        );
         &self.buf
     }
 }

@@ -41,6 +41,9 @@ pub struct GroupConfig {
     pub substeps: u32,
     /// Faults injected on the robot side.
     pub faults: FaultRates,
+    /// Time each robot's law (`compute_ns`); off in-process, where nobody
+    /// reads it.
+    pub time_compute: bool,
 }
 
 /// A state sample kept for delayed delivery.
@@ -121,11 +124,11 @@ impl RobotGroup {
             self.server.begin_tick(robots);
             for j in 0..self.cfg.count as usize {
                 let id = self.cfg.first + j as u32;
-                let t0 = monotonic_ns();
+                let t0 = self.now();
                 let c = self
                     .server
                     .command(id, robots, header.globals, &mut self.controllers[j]);
-                let compute_ns = monotonic_ns().saturating_sub(t0);
+                let compute_ns = self.now().saturating_sub(t0);
                 self.last_sent[j] = c.u;
                 let s = to_sample(id, header.seq, &c, compute_ns, delivery_ns, header.tick);
                 out.push(self.finish(s, header.tick));
@@ -168,7 +171,7 @@ impl RobotGroup {
             let age = k - s;
             let si = (s % h) as usize;
             let predict = age > 0 && faults.delay_compensation;
-            let t0 = monotonic_ns();
+            let t0 = self.now();
             let c = if predict {
                 if begun != Some((s, true)) {
                     // the others at constant velocity over the sample's age
@@ -205,7 +208,7 @@ impl RobotGroup {
                 self.server
                     .command(id, &slot.robots, slot.header.globals, &mut self.controllers[j])
             };
-            let compute_ns = monotonic_ns().saturating_sub(t0);
+            let compute_ns = self.now().saturating_sub(t0);
             self.sent[j * h as usize + (k % h) as usize] = (k, c.u);
             self.last_sent[j] = c.u;
             let mut sample = to_sample(id, header.seq, &c, compute_ns, delivery_ns, s);
@@ -213,6 +216,14 @@ impl RobotGroup {
                 sample.flags |= CMD_PREDICTED;
             }
             out.push(self.finish(sample, k));
+        }
+    }
+
+    fn now(&self) -> u64 {
+        if self.cfg.time_compute {
+            monotonic_ns()
+        } else {
+            0
         }
     }
 
@@ -282,6 +293,7 @@ mod tests {
             dt: 0.01,
             substeps: 1,
             faults,
+            time_compute: false,
         }
     }
 

@@ -66,6 +66,7 @@ impl RobotConfig {
             dt: self.dt,
             substeps: self.substeps,
             faults: self.faults,
+            time_compute: true,
         }
     }
 }

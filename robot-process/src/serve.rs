@@ -69,3 +69,73 @@ impl Server {
         control(&obs, &self.params, self.avoidance, &self.model, ctrl)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::law::control;
+    use rand::{Rng, SeedableRng};
+
+    /// The grids only narrow what the law looks at: for a swarm big enough
+    /// to be bucketed, every robot's command equals, bit for bit, the law
+    /// run over the whole swarm and the whole obstacle table.
+    #[test]
+    fn neighbourhoods_give_the_bits_of_a_full_scan() {
+        let p = LawParams {
+            comm_radius: 1.5,
+            sensing_radius: 0.6,
+            braking_energy: crate::params::BrakingEnergy::OwnShare,
+            connectivity: false,
+            ..LawParams::default()
+        };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let mut pt = |side: f64| [0, 1, 2].map(|_| rng.random::<f64>() * side);
+        let robots: Vec<RobotSample> = (0..400u32)
+            .map(|id| RobotSample {
+                position: pt(12.0),
+                velocity: pt(0.4).map(|v| v - 0.2),
+                fiedler: 0.0,
+                id,
+                status: 0,
+            })
+            .collect();
+        let obstacles: Vec<Obstacle> = (0..3000)
+            .map(|k| Obstacle {
+                center: pt(12.0),
+                radius: if k % 7 == 0 { 0.2 } else { 0.0 },
+            })
+            .collect();
+        let model = DynamicsModel::Kristiansen {
+            mass: 1.0,
+            orbit_radius: 6.778e6,
+        };
+        let globals = SwarmGlobals::default();
+        for avoidance in [Avoidance::Gyroscopic, Avoidance::Apf] {
+            let mut server = Server::new(p, avoidance, model, obstacles.clone());
+            server.begin_tick(&robots);
+            let all: Vec<u32> = (0..obstacles.len() as u32).collect();
+            let mut used = 0;
+            for r in &robots {
+                let mut a = ControllerState::new(1, r.id);
+                let mut b = ControllerState::new(1, r.id);
+                let got = server.command(r.id, &robots, globals, &mut a);
+                let obs = Observation {
+                    id: r.id,
+                    position: DVec3::from_array(r.position),
+                    velocity: DVec3::from_array(r.velocity),
+                    fiedler: 0.0,
+                    globals,
+                    swarm_size: robots.len(),
+                    robots: &robots,
+                    obstacles: &obstacles,
+                    nearby: &all,
+                };
+                let want = control(&obs, &p, avoidance, &model, &mut b);
+                assert_eq!(got.u.to_array().map(f64::to_bits), want.u.to_array().map(f64::to_bits));
+                assert_eq!(got, want);
+                used += usize::from(got.active > 0);
+            }
+            assert!(used > 20, "{avoidance:?}: the test exercises avoidance ({used} robots)");
+        }
+    }
+}

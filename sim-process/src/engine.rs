@@ -112,6 +112,7 @@ pub fn group_config(scn: &Scenario, seed: u64, first: u32, count: u32) -> GroupC
         dt: scn.dt,
         substeps: scn.substeps,
         faults: scn.faults,
+        time_compute: false,
     }
 }
 
@@ -194,7 +195,6 @@ pub struct Simulation {
     fail_on_collision: bool,
     interrupted: bool,
     pair_grid: robot_process::grid::PointGrid,
-    pair_idx: Vec<u32>,
 }
 
 /// Above this many robots U_r is summed through a grid instead of all pairs.
@@ -236,7 +236,6 @@ impl Simulation {
             fail_on_collision: false,
             interrupted: false,
             pair_grid: robot_process::grid::PointGrid::with_cell(scn.law.comm_radius),
-            pair_idx: Vec::new(),
         }
     }
 
@@ -312,14 +311,17 @@ impl Simulation {
         } else {
             // pairs within R_s through a grid of R_s cells: O(N · neighbours)
             self.pair_grid.rebuild(self.positions.iter().copied());
-            for i in 0..n {
-                self.pair_grid.query(self.positions[i], &mut self.pair_idx);
-                for &j in self.pair_idx.iter().filter(|&&j| j as usize > i) {
-                    let d2 = self.positions[i].distance_squared(self.positions[j as usize]);
-                    if d2 <= rs2 {
-                        potential += pair_potential(p.k_r, d2);
+            let positions = &self.positions;
+            for (i, &x) in positions.iter().enumerate() {
+                // in the grid's cell order: deterministic, no sort needed
+                self.pair_grid.for_each_near(x, |j| {
+                    if j as usize > i {
+                        let d2 = x.distance_squared(positions[j as usize]);
+                        if d2 <= rs2 {
+                            potential += pair_potential(p.k_r, d2);
+                        }
                     }
-                }
+                });
             }
         }
         if p.connectivity && n >= 2 {

@@ -81,15 +81,14 @@ pub struct Metrics {
 struct BigSwarm {
     obstacles: robot_process::grid::ObstacleGrid,
     robots: robot_process::grid::PointGrid,
-    idx: Vec<u32>,
 }
 
 /// Above this many robot–obstacle (or robot–robot) pairs, distances are
-/// taken over each robot's neighbourhood (cells of [`NEIGHBOURHOOD_CELL`]):
-/// exact for contacts and for any minimum below the cell size.
+/// taken over each robot's neighbourhood (within [`NEIGHBOURHOOD_CELL`]):
+/// exact for contacts and for any minimum below it.
 pub const ALL_PAIRS_LIMIT: usize = 1_000_000;
-/// Cell size of the large-swarm distance grids, m.
-pub const NEIGHBOURHOOD_CELL: f64 = 2.0;
+/// Reach of the large-swarm distance grids, m.
+pub const NEIGHBOURHOOD_CELL: f64 = 0.5;
 
 impl Default for Metrics {
     fn default() -> Self {
@@ -159,28 +158,29 @@ impl Metrics {
                         NEIGHBOURHOOD_CELL.max(max_r + r_robot),
                     ),
                     robots: robot_process::grid::PointGrid::with_cell(NEIGHBOURHOOD_CELL.max(2.0 * r_robot)),
-                    idx: Vec::new(),
                 })
             });
             big.robots.rebuild(states.iter().map(|s| s.x));
+            // a minimum is order-independent: visit, no sorting
+            let contacts = &mut self.contacts_next;
             for (i, s) in states.iter().enumerate() {
-                big.obstacles.query(s.x, &mut big.idx);
-                for &k in &big.idx {
+                big.obstacles.for_each_near(s.x, |k| {
                     let o = &obstacles[k as usize];
                     let c = DVec3::from_array(o.center).distance(s.x) - o.radius - r_robot;
                     ro = ro.min(c);
                     if c < 0.0 {
-                        self.contacts_next.push((i as u32, k));
+                        contacts.push((i as u32, k));
                     }
-                }
-                big.robots.query(s.x, &mut big.idx);
-                for &j in big.idx.iter().filter(|&&j| j as usize > i) {
-                    let c = s.x.distance(states[j as usize].x) - 2.0 * r_robot;
-                    rr = rr.min(c);
-                    if c < 0.0 {
-                        self.contacts_next.push((i as u32, u32::MAX - j));
+                });
+                big.robots.for_each_near(s.x, |j| {
+                    if j as usize > i {
+                        let c = s.x.distance(states[j as usize].x) - 2.0 * r_robot;
+                        rr = rr.min(c);
+                        if c < 0.0 {
+                            contacts.push((i as u32, u32::MAX - j));
+                        }
                     }
-                }
+                });
             }
         }
         self.contacts_next.sort_unstable();
