@@ -1,13 +1,21 @@
-//! What λ₂ costs with a dense eigen-decomposition (nalgebra), against N:
-//! `cargo run --release --example lambda2_cost`. Prints the median of a few
-//! calls per N, for positions uniform in a cube at constant density.
+//! What λ₂ costs against N: the dense eigen-decomposition (nalgebra) and
+//! the Lanczos solver on the sparse Laplacian, cold and warm-started from
+//! the previous tick's Fiedler vector after the robots moved 1 mm:
+//! `cargo run --release --example lambda2_cost`. Medians of a few calls,
+//! positions uniform in a cube at constant density (R_s = 3 m, about 17
+//! neighbours each, so the graph is connected and λ₂ > 0).
 
 use glam::DVec3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use robot_process::connectivity::fiedler;
+use robot_process::connectivity::{fiedler, FiedlerSolver, DENSE_MAX};
 use robot_process::LawParams;
 use std::time::Instant;
+
+fn median(mut t: Vec<f64>) -> f64 {
+    t.sort_by(f64::total_cmp);
+    t[t.len() / 2]
+}
 
 fn main() {
     let p = LawParams {
@@ -15,23 +23,65 @@ fn main() {
         ..LawParams::default()
     };
     let mut rng = ChaCha8Rng::seed_from_u64(1);
-    println!("{:>6} {:>12}", "N", "median (ms)");
-    for n in [16usize, 64, 256, 512, 1024] {
-        // constant density: 4 robots per 10 m cube
-        let side = 10.0 * (n as f64 / 4.0).cbrt();
+    println!(
+        "{:>6} {:>12} {:>14} {:>14} {:>12} {:>12}",
+        "N", "dense (ms)", "lanczos cold", "lanczos warm", "warm steps", "λ₂ rel err"
+    );
+    for n in [64usize, 256, 512, 1024, 4096] {
+        // constant density, a connected graph: 150 robots per 10 m cube
+        // (about 17 neighbours within R_s)
+        let side = 10.0 * (n as f64 / 150.0).cbrt();
         let xs: Vec<DVec3> = (0..n)
             .map(|_| DVec3::new(rng.random::<f64>(), rng.random::<f64>(), rng.random::<f64>()) * side)
             .collect();
+        let moved: Vec<DVec3> = xs.iter().map(|x| *x + DVec3::splat(1e-3)).collect();
         let mut v = vec![0.0; n];
-        let reps = if n >= 512 { 3 } else { 15 };
-        let mut times: Vec<f64> = (0..reps)
+        let reps = if n >= 512 { 3 } else { 11 };
+        let (dense_ms, exact) = if n <= 1024 {
+            let t: Vec<f64> = (0..reps)
+                .map(|_| {
+                    let t = Instant::now();
+                    std::hint::black_box(fiedler(&moved, &p, &mut v));
+                    t.elapsed().as_secs_f64() * 1e3
+                })
+                .collect();
+            (format!("{:.3}", median(t)), Some(fiedler(&moved, &p, &mut v)))
+        } else {
+            ("–".to_string(), None)
+        };
+        if n <= DENSE_MAX {
+            println!(
+                "{n:>6} {dense_ms:>12} {:>14} {:>14} {:>12} {:>12}",
+                "(dense)", "(dense)", "–", "–"
+            );
+            continue;
+        }
+        let mut solver = FiedlerSolver::default();
+        let cold: Vec<f64> = (0..reps)
             .map(|_| {
+                let mut z = vec![0.0; n];
                 let t = Instant::now();
-                std::hint::black_box(fiedler(&xs, &p, &mut v));
+                std::hint::black_box(solver.solve(&xs, &p, &mut z));
                 t.elapsed().as_secs_f64() * 1e3
             })
             .collect();
-        times.sort_by(f64::total_cmp);
-        println!("{n:>6} {:>12.3}", times[times.len() / 2]);
+        let mut prev = vec![0.0; n];
+        solver.solve(&xs, &p, &mut prev);
+        let mut lambda = 0.0;
+        let warm: Vec<f64> = (0..reps)
+            .map(|_| {
+                let mut z = prev.clone();
+                let t = Instant::now();
+                lambda = solver.solve(&moved, &p, &mut z);
+                t.elapsed().as_secs_f64() * 1e3
+            })
+            .collect();
+        let err = exact.map_or("–".to_string(), |e| format!("{:.1e}", ((lambda - e) / e).abs()));
+        println!(
+            "{n:>6} {dense_ms:>12} {:>11.3} ms {:>11.3} ms {:>12} {err:>12}",
+            median(cold),
+            median(warm),
+            solver.steps
+        );
     }
 }

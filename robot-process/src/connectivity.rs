@@ -5,10 +5,14 @@
 //! with v the unit-norm Fiedler vector; u_c,i = −∂U_c/∂x_i
 //! = K_c csch²(λ₂ − ε) ∂λ₂/∂x_i.
 //!
-//! λ₂ and v are global: [`fiedler`] computes them from the whole graph with
-//! nalgebra's symmetric eigen-decomposition (the sim publishes them with the
-//! state). The paper points to a decentralized estimator; that is a later step.
+//! λ₂ and v are global: the sim computes them from the whole graph and
+//! publishes them with the state. [`fiedler`] is the dense symmetric
+//! eigen-decomposition (O(N³)); [`FiedlerSolver`] switches above
+//! [`DENSE_MAX`] robots to Lanczos iterations on the sparse Laplacian,
+//! warm-started from the last Fiedler vector (O(edges · steps)). The paper
+//! points to a decentralized estimator; that is a later step.
 
+use crate::grid::PointGrid;
 use crate::params::LawParams;
 use glam::DVec3;
 use nalgebra::{DMatrix, SymmetricEigen};
@@ -97,6 +101,201 @@ pub fn fiedler(positions: &[DVec3], p: &LawParams, fiedler_out: &mut [f64]) -> f
     ev[order[1]]
 }
 
+/// Up to this many robots [`FiedlerSolver`] uses the dense [`fiedler`].
+pub const DENSE_MAX: usize = 128;
+
+/// Most Lanczos steps per solve.
+pub const LANCZOS_MAX_STEPS: usize = 120;
+
+/// A solve stops when the Ritz pair's residual ‖L v − λ v‖ is below this
+/// fraction of λ: λ₂ is then good to about its square (1e-10), the vector to
+/// about 1e-5 over the relative gap.
+pub const RESIDUAL_TOL: f64 = 1e-5;
+
+/// ... or when λ changed by less than this fraction over the last 5 steps.
+pub const VALUE_TOL: f64 = 1e-10;
+
+/// λ₂ and the Fiedler vector, tick after tick: dense for small swarms,
+/// Lanczos with full reorthogonalisation on the sparse weighted Laplacian
+/// for large ones, started from the previous tick's vector (the graph moves
+/// little between ticks, so few steps are needed). Deterministic; its
+/// buffers are kept between calls.
+#[derive(Debug, Clone, Default)]
+pub struct FiedlerSolver {
+    grid: PointGrid,
+    row: Vec<u32>,
+    col: Vec<u32>,
+    weight: Vec<f64>,
+    degree: Vec<f64>,
+    basis: Vec<f64>,
+    w: Vec<f64>,
+    alpha: Vec<f64>,
+    beta: Vec<f64>,
+    /// Lanczos steps of the last solve (0 when dense).
+    pub steps: usize,
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+/// y = L x for the Laplacian in compressed rows.
+fn apply(row: &[u32], col: &[u32], weight: &[f64], degree: &[f64], x: &[f64], y: &mut [f64]) {
+    for (i, yi) in y.iter_mut().enumerate() {
+        let (s, e) = (row[i] as usize, row[i + 1] as usize);
+        let mut acc = degree[i] * x[i];
+        for k in s..e {
+            acc -= weight[k] * x[col[k] as usize];
+        }
+        *yi = acc;
+    }
+}
+
+impl FiedlerSolver {
+    /// λ₂ of the swarm at `positions`; `fiedler_io` holds the previous unit
+    /// Fiedler vector (or zeros) on entry and the new one on return.
+    pub fn solve(&mut self, positions: &[DVec3], p: &LawParams, fiedler_io: &mut [f64]) -> f64 {
+        let n = positions.len();
+        if n <= DENSE_MAX {
+            self.steps = 0;
+            return fiedler(positions, p, fiedler_io);
+        }
+        self.laplacian(positions, p);
+        self.lanczos(fiedler_io)
+    }
+
+    /// The weighted graph in compressed rows (edges within R_s, via a grid).
+    fn laplacian(&mut self, positions: &[DVec3], p: &LawParams) {
+        let n = positions.len();
+        if self.grid.reach() != p.comm_radius {
+            self.grid = PointGrid::with_cell(p.comm_radius);
+        }
+        self.grid.rebuild(positions.iter().copied());
+        self.row.clear();
+        self.col.clear();
+        self.weight.clear();
+        self.degree.clear();
+        self.degree.resize(n, 0.0);
+        self.row.push(0);
+        for (i, &x) in positions.iter().enumerate() {
+            let (col, weight, degree) = (&mut self.col, &mut self.weight, &mut self.degree);
+            self.grid.for_each_near(x, |j| {
+                if j as usize != i {
+                    let a = edge_weight(x.distance_squared(positions[j as usize]), p);
+                    if a > 0.0 {
+                        col.push(j);
+                        weight.push(a);
+                        degree[i] += a;
+                    }
+                }
+            });
+            self.row.push(self.col.len() as u32);
+        }
+    }
+
+    fn lanczos(&mut self, v: &mut [f64]) -> f64 {
+        let n = v.len();
+        let m_max = LANCZOS_MAX_STEPS.min(n - 1);
+        self.basis.clear();
+        self.basis.resize((m_max + 1) * n, 0.0);
+        self.w.clear();
+        self.w.resize(n, 0.0);
+        self.alpha.clear();
+        self.beta.clear();
+        // start: the previous vector, or a fixed non-constant one
+        let mean = v.iter().sum::<f64>() / n as f64;
+        let mut q0: Vec<f64> = v.iter().map(|x| x - mean).collect();
+        if dot(&q0, &q0) < 1e-20 {
+            q0 = (0..n).map(|i| ((i as f64) * 0.7548776662).sin()).collect();
+            let m = q0.iter().sum::<f64>() / n as f64;
+            q0.iter_mut().for_each(|x| *x -= m);
+        }
+        let norm = dot(&q0, &q0).sqrt();
+        self.basis[..n].iter_mut().zip(&q0).for_each(|(b, x)| *b = x / norm);
+        let mut best = (f64::INFINITY, 0usize);
+        let mut steps = 0;
+        for j in 0..m_max {
+            steps = j + 1;
+            let (head, tail) = self.basis.split_at_mut((j + 1) * n);
+            let qj = &head[j * n..];
+            let mut w = std::mem::take(&mut self.w);
+            apply(&self.row, &self.col, &self.weight, &self.degree, qj, &mut w);
+            let a = dot(qj, &w);
+            self.alpha.push(a);
+            // full reorthogonalisation (twice is enough), and against 1
+            for _ in 0..2 {
+                for i in 0..=j {
+                    let qi = &head[i * n..(i + 1) * n];
+                    let c = dot(qi, &w);
+                    w.iter_mut().zip(qi).for_each(|(x, q)| *x -= c * q);
+                }
+                let m = w.iter().sum::<f64>() / n as f64;
+                w.iter_mut().for_each(|x| *x -= m);
+            }
+            let b = dot(&w, &w).sqrt();
+            let next = &mut tail[..n];
+            if b > 1e-14 {
+                next.iter_mut().zip(&w).for_each(|(q, x)| *q = x / b);
+            }
+            self.w = w;
+            // converged when the Ritz pair's residual is small: every 5 steps
+            let done = b <= 1e-14;
+            if done || (j + 1) % 5 == 0 || j + 1 == m_max {
+                let (theta, s_last) = self.ritz(j + 1, None);
+                let scale = theta.abs().max(1e-6);
+                // converged: a small residual, or (for a cluster of nearly
+                // equal eigenvalues, where the vector is any of the
+                // cluster's) a value that no longer moves
+                let settled = (theta - best.0).abs() <= VALUE_TOL * scale;
+                best = (theta, j + 1);
+                if done || (b * s_last).abs() <= RESIDUAL_TOL * scale || settled {
+                    break;
+                }
+            }
+            self.beta.push(b);
+        }
+        self.steps = steps;
+        let k = best.1;
+        let mut y = vec![0.0; k];
+        let (theta, _) = self.ritz(k, Some(&mut y));
+        v.iter_mut().for_each(|x| *x = 0.0);
+        for (i, yi) in y.iter().enumerate() {
+            let qi = &self.basis[i * n..(i + 1) * n];
+            v.iter_mut().zip(qi).for_each(|(x, q)| *x += yi * q);
+        }
+        let norm = dot(v, v).sqrt();
+        if norm > 0.0 {
+            v.iter_mut().for_each(|x| *x /= norm);
+        }
+        theta
+    }
+
+    /// The smallest eigenvalue of the k × k tridiagonal matrix and the last
+    /// component of its eigenvector (its coefficients into `y` if given).
+    fn ritz(&self, k: usize, y: Option<&mut [f64]>) -> (f64, f64) {
+        let mut t = DMatrix::<f64>::zeros(k, k);
+        for i in 0..k {
+            t[(i, i)] = self.alpha[i];
+            if i + 1 < k {
+                t[(i, i + 1)] = self.beta[i];
+                t[(i + 1, i)] = self.beta[i];
+            }
+        }
+        let e = SymmetricEigen::new(t);
+        let mut at = 0;
+        for i in 1..k {
+            if e.eigenvalues[i] < e.eigenvalues[at] {
+                at = i;
+            }
+        }
+        let s = e.eigenvectors.column(at);
+        if let Some(y) = y {
+            y.iter_mut().zip(s.iter()).for_each(|(a, b)| *a = *b);
+        }
+        (e.eigenvalues[at], s[k - 1])
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -154,5 +353,67 @@ mod tests {
             );
         }
         assert!(l2 > 0.0);
+    }
+
+    /// A connected geometric graph of `n` robots (constant density).
+    fn swarm(n: usize, seed: u64) -> Vec<DVec3> {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let side = 10.0 * (n as f64 / 150.0).cbrt();
+        (0..n)
+            .map(|_| DVec3::new(rng.random::<f64>(), rng.random::<f64>(), rng.random::<f64>()) * side)
+            .collect()
+    }
+
+    #[test]
+    fn lanczos_gives_the_dense_lambda2_and_fiedler_vector() {
+        let p = LawParams {
+            comm_radius: 3.0,
+            ..LawParams::default()
+        };
+        let xs = swarm(300, 4);
+        let mut dense = vec![0.0; xs.len()];
+        let want = fiedler(&xs, &p, &mut dense);
+        assert!(want > 1e-3, "connected: λ₂ = {want}");
+        let mut solver = FiedlerSolver::default();
+        let mut v = vec![0.0; xs.len()];
+        let got = solver.solve(&xs, &p, &mut v);
+        assert!(
+            (got - want).abs() <= 1e-9 * want,
+            "cold start: {got} vs {want} in {} steps",
+            solver.steps
+        );
+        let align = dot(&v, &dense).abs();
+        assert!(align > 1.0 - 1e-6, "cold start: |v·v_dense| = {align}");
+        let cold = solver.steps;
+        // the robots move a little; warm-started from the last vector
+        let moved: Vec<DVec3> = xs
+            .iter()
+            .enumerate()
+            .map(|(i, x)| *x + DVec3::new((i as f64).sin(), (i as f64).cos(), 0.5) * 1e-3)
+            .collect();
+        let want = fiedler(&moved, &p, &mut dense);
+        let got = solver.solve(&moved, &p, &mut v);
+        assert!((got - want).abs() <= 1e-9 * want, "warm start: {got} vs {want}");
+        assert!(dot(&v, &dense).abs() > 1.0 - 1e-6);
+        assert!(solver.steps < cold, "warm start {} steps, cold {cold}", solver.steps);
+    }
+
+    #[test]
+    fn small_swarms_stay_dense_and_exact() {
+        let p = LawParams {
+            comm_radius: 3.0,
+            ..LawParams::default()
+        };
+        let xs = swarm(DENSE_MAX, 2);
+        let mut a = vec![0.0; xs.len()];
+        let mut b = vec![0.0; xs.len()];
+        let mut solver = FiedlerSolver::default();
+        assert_eq!(
+            solver.solve(&xs, &p, &mut a).to_bits(),
+            fiedler(&xs, &p, &mut b).to_bits()
+        );
+        assert_eq!(solver.steps, 0);
+        assert_eq!(a, b);
     }
 }

@@ -46,6 +46,11 @@ impl ObstacleGrid {
         g
     }
 
+    /// The reach the grid was made for, m.
+    pub fn reach(&self) -> f64 {
+        self.reach
+    }
+
     /// An empty grid with cells at least `reach` wide.
     pub fn with_cell(reach: f64) -> Self {
         ObstacleGrid {

@@ -9,7 +9,7 @@ use crate::summary::Faults;
 use crate::summary::RunSummary;
 use crate::world::{build, World, WorldError};
 use glam::DVec3;
-use robot_process::connectivity::{connectivity_potential, fiedler};
+use robot_process::connectivity::{connectivity_potential, FiedlerSolver};
 use robot_process::faults::{plan, FaultRates};
 use robot_process::group::{GroupConfig, RobotGroup};
 use robot_process::rendezvous::pair_potential;
@@ -179,6 +179,7 @@ pub struct Simulation {
     states: Vec<State>,
     positions: Vec<DVec3>,
     fiedler: Vec<f64>,
+    lambda2: FiedlerSolver,
     samples: Vec<RobotSample>,
     source: Box<dyn CommandSource>,
     error: Option<RunError>,
@@ -220,6 +221,7 @@ impl Simulation {
             positions: initial.iter().map(|s| s.x).collect(),
             states: initial,
             fiedler: vec![0.0; n],
+            lambda2: FiedlerSolver::default(),
             samples: Vec::with_capacity(n),
             source,
             error: None,
@@ -291,9 +293,10 @@ impl Simulation {
             *x = s.x;
         }
         let n = self.positions.len();
-        // λ₂ needs a dense eigen-decomposition, O(N³): only when the law uses it.
+        // λ₂ only when the law uses it: dense O(N³) up to 128 robots, then
+        // Lanczos on the sparse Laplacian, warm-started from the last vector
         let lambda2 = if p.connectivity {
-            fiedler(&self.positions, p, &mut self.fiedler)
+            self.lambda2.solve(&self.positions, p, &mut self.fiedler)
         } else {
             0.0
         };
