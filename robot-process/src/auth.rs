@@ -5,8 +5,9 @@
 //! read: not the command line or the environment, which any process of the
 //! same user can read in /proc). The child makes itself non-dumpable, so
 //! another process of the same user cannot ptrace it or read its memory.
-//! Every command carries a keyed BLAKE3 tag of all its fields; the sim
-//! checks it with the key of the process that serves that robot. A process
+//! Every command sample (a process's commands of one tick) carries a keyed
+//! BLAKE3 tag of all the fields of all its commands; the sim checks it with
+//! the key of the process that serves those robots. A process
 //! the launcher did not start has no key: whatever it publishes on the
 //! command service (it can open it: same user, same files) is rejected, and
 //! a replayed command answers an old sequence number.
@@ -65,29 +66,33 @@ impl Key {
         Ok(Key(k))
     }
 
-    fn tag(&self, c: &CommandSample) -> [u64; 2] {
-        // every field but the tag, in declaration order
-        let mut buf = [0u8; 200];
-        let mut at = 0;
-        let mut put = |bytes: &[u8]| {
-            buf[at..at + bytes.len()].copy_from_slice(bytes);
-            at += bytes.len();
-        };
-        put(&c.seq.to_le_bytes());
-        put(&c.robot.to_le_bytes());
-        put(&c.flags.to_le_bytes());
+    /// Every field but the tag, in declaration order, little endian.
+    fn put(c: &CommandSample, buf: &mut Vec<u8>) {
+        buf.extend_from_slice(&c.seq.to_le_bytes());
+        buf.extend_from_slice(&c.robot.to_le_bytes());
+        buf.extend_from_slice(&c.flags.to_le_bytes());
         for v in [c.u, c.ud, c.ua, c.b, c.uo, c.gravity] {
             for x in v {
-                put(&x.to_bits().to_le_bytes());
+                buf.extend_from_slice(&x.to_bits().to_le_bytes());
             }
         }
-        put(&c.delta.to_bits().to_le_bytes());
-        put(&c.compute_ns.to_le_bytes());
-        put(&c.delivery_ns.to_le_bytes());
-        put(&c.active.to_le_bytes());
-        put(&c.gyro_case.to_le_bytes());
-        put(&c.state_tick.to_le_bytes());
-        let h = blake3::keyed_hash(&self.0, &buf);
+        buf.extend_from_slice(&c.delta.to_bits().to_le_bytes());
+        buf.extend_from_slice(&c.compute_ns.to_le_bytes());
+        buf.extend_from_slice(&c.delivery_ns.to_le_bytes());
+        buf.extend_from_slice(&c.active.to_le_bytes());
+        buf.extend_from_slice(&c.gyro_case.to_le_bytes());
+        buf.extend_from_slice(&c.state_tick.to_le_bytes());
+    }
+
+    /// The tag of a batch: one keyed hash over all its commands (BLAKE3
+    /// hashes the chunks of a long input in parallel, so one tag for a
+    /// process's 64 commands costs a fraction of 64 tags).
+    fn tag(&self, cmds: &[CommandSample], buf: &mut Vec<u8>) -> [u64; 2] {
+        buf.clear();
+        for c in cmds {
+            Self::put(c, buf);
+        }
+        let h = blake3::keyed_hash(&self.0, buf);
         let b = h.as_bytes();
         let word = |i: usize| {
             let mut w = [0u8; 8];
@@ -97,16 +102,24 @@ impl Key {
         [word(0), word(1)]
     }
 
-    /// Writes `c`'s tag.
-    pub fn sign(&self, c: &mut CommandSample) {
-        c.mac = self.tag(c);
+    /// Tags the commands one sample carries (`buf` is scratch space, kept
+    /// between calls so signing allocates nothing once it has grown).
+    pub fn sign_all(&self, cmds: &mut [CommandSample], buf: &mut Vec<u8>) {
+        let t = self.tag(cmds, buf);
+        for c in cmds {
+            c.mac = t;
+        }
     }
 
-    /// Whether `c`'s tag is the one this key gives (compared without an
-    /// early exit).
-    pub fn verify(&self, c: &CommandSample) -> bool {
-        let t = self.tag(c);
-        ((t[0] ^ c.mac[0]) | (t[1] ^ c.mac[1])) == 0
+    /// Whether a sample's commands carry the tag this key gives them, all of
+    /// them the same (compared without an early exit).
+    pub fn verify_all(&self, cmds: &[CommandSample], buf: &mut Vec<u8>) -> bool {
+        let t = self.tag(cmds, buf);
+        let mut diff = 0u64;
+        for c in cmds {
+            diff |= (t[0] ^ c.mac[0]) | (t[1] ^ c.mac[1]);
+        }
+        diff == 0 && !cmds.is_empty()
     }
 }
 
@@ -146,20 +159,26 @@ mod tests {
         let k = Key::random().unwrap();
         let other = Key::random().unwrap();
         assert_ne!(k, other);
-        let mut c = sample();
-        k.sign(&mut c);
-        assert!(k.verify(&c));
-        assert!(!other.verify(&c), "another process's key");
-        let mut forged = c;
-        forged.u[0] = 5.0;
-        assert!(!k.verify(&forged), "a changed input");
-        let mut moved = c;
-        moved.robot = 4;
-        assert!(!k.verify(&moved), "another robot");
-        let mut replay = c;
-        replay.seq = 10;
-        assert!(!k.verify(&replay), "another tick");
-        assert!(!k.verify(&sample()), "no tag");
+        let mut buf = Vec::new();
+        let mut batch = [sample(), sample()];
+        batch[1].robot = 4;
+        k.sign_all(&mut batch, &mut buf);
+        assert!(k.verify_all(&batch, &mut buf));
+        assert!(!other.verify_all(&batch, &mut buf), "another process's key");
+        let mut forged = batch;
+        forged[1].u[0] = 5.0;
+        assert!(!k.verify_all(&forged, &mut buf), "a changed input");
+        let mut moved = batch;
+        moved[0].robot = 5;
+        assert!(!k.verify_all(&moved, &mut buf), "another robot");
+        let mut replay = batch;
+        replay[0].seq = 10;
+        assert!(!k.verify_all(&replay, &mut buf), "another tick");
+        assert!(!k.verify_all(&batch[..1], &mut buf), "a part of the batch");
+        let swapped = [batch[1], batch[0]];
+        assert!(!k.verify_all(&swapped, &mut buf), "reordered");
+        assert!(!k.verify_all(&[sample()], &mut buf), "no tag");
+        assert!(!k.verify_all(&[], &mut buf), "nothing");
     }
 
     #[test]

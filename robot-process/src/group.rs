@@ -67,6 +67,7 @@ pub struct RobotGroup {
     last_sent: Vec<DVec3>,
     scratch: Vec<RobotSample>,
     detected: Detected,
+    mac_buf: Vec<u8>,
 }
 
 impl RobotGroup {
@@ -99,6 +100,7 @@ impl RobotGroup {
             last_sent: vec![DVec3::ZERO; count],
             scratch: Vec::with_capacity(if h > 0 { cfg.robots } else { 0 }),
             detected: Detected::default(),
+            mac_buf: Vec::with_capacity(256 * cfg.count as usize),
             cfg,
         }
     }
@@ -133,6 +135,7 @@ impl RobotGroup {
                 let s = to_sample(id, header.seq, &c, compute_ns, delivery_ns, header.tick);
                 out.push(self.finish(s, header.tick));
             }
+            self.sign(out);
             return;
         }
         let h = self.slots.len() as u64;
@@ -217,6 +220,7 @@ impl RobotGroup {
             }
             out.push(self.finish(sample, k));
         }
+        self.sign(out);
     }
 
     fn now(&self) -> u64 {
@@ -255,17 +259,22 @@ impl RobotGroup {
         st
     }
 
-    /// Corrupts (when the plan says so) and signs a command of tick `k`.
+    /// Corrupts a command of tick `k` when the plan says so.
     fn finish(&self, mut s: CommandSample, k: u64) -> CommandSample {
         if self.cfg.faults.corrupt_commands > 0.0 {
             if let Some(c) = plan(&self.cfg.faults, self.cfg.seed, s.robot, k).corrupt {
                 c.apply(&mut s.u);
             }
         }
-        if let Some(key) = &self.key {
-            key.sign(&mut s);
-        }
         s
+    }
+
+    /// Tags the tick's commands (one tag for the sample) when the group has
+    /// a key.
+    fn sign(&mut self, out: &mut [CommandSample]) {
+        if let Some(key) = &self.key {
+            key.sign_all(out, &mut self.mac_buf);
+        }
     }
 }
 

@@ -206,13 +206,16 @@ pub fn run_with(
     let cmd_notifier = Services::notifier(&services.commands_ready)?;
 
     let hello = |pubr: &transport::CommandPublisher| -> Result<(), TransportError> {
+        let mut batch: Vec<CommandSample> = (0..cfg.count)
+            .map(|j| {
+                let mut c = to_sample(cfg.first + j, 0, &Command::zero(), 0, 0, 0);
+                c.flags = CMD_HELLO;
+                c
+            })
+            .collect();
+        key.sign_all(&mut batch, &mut Vec::new());
         let s = pubr.loan_slice_uninit(cfg.count as usize).map_err(err("loan hello"))?;
-        let s = s.write_from_fn(|j| {
-            let mut c = to_sample(cfg.first + j as u32, 0, &Command::zero(), 0, 0, 0);
-            c.flags = CMD_HELLO;
-            key.sign(&mut c);
-            c
-        });
+        let s = s.write_from_fn(|j| batch[j]);
         s.send().map_err(err("send hello"))?;
         cmd_notifier.notify().map_err(err("notify hello"))?;
         Ok(())

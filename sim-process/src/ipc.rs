@@ -239,6 +239,7 @@ pub struct IpcSource {
     seq: u64,
     answered: Vec<bool>,
     lost: Vec<bool>,
+    mac_buf: Vec<u8>,
     last_child_check: Instant,
     hist: Histograms,
     missed: u64,
@@ -347,6 +348,7 @@ impl IpcSource {
             seq: 0,
             answered: vec![false; n],
             lost: vec![false; n],
+            mac_buf: Vec::with_capacity(256 * g),
             last_child_check: Instant::now(),
             hist: Histograms::default(),
             missed: 0,
@@ -461,6 +463,16 @@ impl IpcSource {
         robot as usize / self.group
     }
 
+    /// The one process serving every robot of a command sample, if there is
+    /// one (a sample mixing processes' robots, or naming none, is forged).
+    fn owner_of(&self, cmds: &[shared_types::CommandSample]) -> Option<usize> {
+        let first = cmds.first()?;
+        let k = self.owner(first.robot);
+        let p = self.procs.get(k)?;
+        let range = p.first..p.first + p.count;
+        cmds.iter().all(|c| range.contains(&c.robot)).then_some(k)
+    }
+
     /// SIGKILLs (and reaps) the process of each robot due at `tick`; SIGSTOPs
     /// those due to stall, SIGCONTs those whose stall is over.
     fn inject(&mut self, tick: u64) -> Result<(), RunError> {
@@ -518,13 +530,18 @@ impl IpcSource {
             // deliver the obstacle history to subscribers that joined
             let _ = p.obstacle_pub.update_connections();
             while let Some(s) = p.cmd_sub.receive().map_err(|e| run_err(err::<_>("receive hello")(e)))? {
-                for c in s.payload() {
+                let cmds = s.payload();
+                let Some(owner) = self.owner_of(cmds) else {
+                    self.unauthenticated += cmds.len() as u64;
+                    continue;
+                };
+                if !self.procs[owner].key.verify_all(cmds, &mut self.mac_buf) {
+                    self.unauthenticated += cmds.len() as u64;
+                    continue;
+                }
+                for c in cmds {
                     let i = c.robot as usize;
-                    if c.flags & CMD_HELLO == 0 || i >= self.robots {
-                        continue;
-                    }
-                    if !self.procs[i / self.group].key.verify(c) {
-                        self.unauthenticated += 1;
+                    if c.flags & CMD_HELLO == 0 {
                         continue;
                     }
                     if !seen[i] {
@@ -684,18 +701,19 @@ impl CommandSource for IpcSource {
                 .receive()
                 .map_err(|e| run_err(err::<_>("receive commands")(e)))?
             {
-                for c in s.payload() {
+                // only the process launched for robot i commands robot i
+                let cmds = s.payload();
+                let Some(k) = self.owner_of(cmds) else {
+                    self.unauthenticated += cmds.len() as u64;
+                    continue;
+                };
+                if !self.procs[k].key.verify_all(cmds, &mut self.mac_buf) {
+                    self.unauthenticated += cmds.len() as u64;
+                    continue;
+                }
+                for c in cmds {
                     let i = c.robot as usize;
-                    if i >= n {
-                        self.unauthenticated += 1;
-                        continue;
-                    }
-                    // only the process launched for robot i commands robot i
-                    let owner = &mut self.procs[i / self.group];
-                    if !owner.key.verify(c) {
-                        self.unauthenticated += 1;
-                        continue;
-                    }
+                    let owner = &mut self.procs[k];
                     if c.flags & CMD_HELLO != 0 {
                         // a restarted process rejoins
                         if let Some(t) = owner.started.take() {

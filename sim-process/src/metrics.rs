@@ -86,7 +86,7 @@ struct BigSwarm {
 /// Above this many robot–obstacle (or robot–robot) pairs, distances are
 /// taken over each robot's neighbourhood (within [`NEIGHBOURHOOD_CELL`]):
 /// exact for contacts and for any minimum below it.
-pub const ALL_PAIRS_LIMIT: usize = 1_000_000;
+pub const ALL_PAIRS_LIMIT: usize = 50_000;
 /// Reach of the large-swarm distance grids, m.
 pub const NEIGHBOURHOOD_CELL: f64 = 0.5;
 
