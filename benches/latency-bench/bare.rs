@@ -188,6 +188,7 @@ pub fn child(json: &str) -> ExitCode {
 }
 
 fn child_loop(json: &str) -> Result<()> {
+    robot_process::transport::quiet_logs();
     let cfg: ChildConfig = serde_json::from_str(json)?;
     let parent = std::os::unix::process::parent_id();
     let config = transport::config(&cfg.prefix)?;

@@ -9,6 +9,7 @@ use anyhow::{anyhow, Context, Result};
 use robot_process::group::RobotGroup;
 use robot_process::runtime::{from_sample, RobotConfig};
 use robot_process::Command;
+use rustix::event::{poll, PollFd, PollFlags, Timespec};
 use shared_types::{CommandSample, Obstacle, RobotSample, StateHeader, CMD_NO_INPUT};
 use sim_process::engine::{CommandSource, ControlInput, RunError};
 use sim_process::ipc::Pacer;
@@ -56,6 +57,8 @@ pub struct UdsSource {
     answered: Vec<bool>,
     frame: Vec<u8>,
     chunk: Vec<u8>,
+    peer_got: Vec<u32>,
+    processes: usize,
     seq: u64,
     missed: u64,
     ticks: u64,
@@ -85,6 +88,8 @@ impl UdsSource {
             answered: vec![false; robots],
             frame: Vec::new(),
             chunk: vec![0; 1 << 16],
+            peer_got: vec![0; cfgs.len()],
+            processes: cfgs.len(),
             seq: 0,
             missed: 0,
             ticks: 0,
@@ -177,12 +182,47 @@ impl CommandSource for UdsSource {
         }
         let deadline = Instant::now() + Duration::from_nanos(period);
         self.answered.fill(false);
+        self.peer_got.iter_mut().for_each(|g| *g = 0);
         let mut answers = 0usize;
         let mut last_in = write_ns;
-        for p in &mut self.peers {
-            let mut mine = 0u32;
-            while mine < p.count {
-                // whole frames first; an old tick's late answer is dropped
+        loop {
+            // wait on every socket still owing answers at once, with an
+            // hrtimer timeout (a socket receive timeout would be rounded up
+            // to the kernel's tick); at the deadline one last look
+            let now = Instant::now();
+            let left = deadline.saturating_duration_since(now);
+            let owing: Vec<usize> = (0..self.peers.len())
+                .filter(|&pi| self.peer_got[pi] < self.peers[pi].count)
+                .collect();
+            let mut fds: Vec<PollFd> = owing
+                .iter()
+                .map(|&pi| PollFd::new(&self.peers[pi].stream, PollFlags::IN))
+                .collect();
+            let ts = Timespec {
+                tv_sec: left.as_secs() as _,
+                tv_nsec: left.subsec_nanos() as _,
+            };
+            match poll(&mut fds, Some(&ts)) {
+                Ok(_) => {}
+                Err(x) if x == rustix::io::Errno::INTR => {}
+                Err(x) => return Err(e(&x)),
+            }
+            let ready: Vec<usize> = owing
+                .iter()
+                .zip(&fds)
+                .filter(|(_, f)| !f.revents().is_empty())
+                .map(|(&pi, _)| pi)
+                .collect();
+            drop(fds);
+            for pi in ready {
+                let p = &mut self.peers[pi];
+                match p.stream.read(&mut self.chunk) {
+                    Ok(0) => return Err(e(&format!("robot process for {}.. hung up", p.first))),
+                    Ok(k) => p.inbox.extend_from_slice(&self.chunk[..k]),
+                    Err(x) if matches!(x.kind(), ErrorKind::WouldBlock | ErrorKind::Interrupted) => {}
+                    Err(x) => return Err(e(&x)),
+                }
+                // whole frames; an old tick's late answer is dropped
                 while p.inbox.len() >= 4 {
                     let len = u32::from_le_bytes([p.inbox[0], p.inbox[1], p.inbox[2], p.inbox[3]]) as usize;
                     if p.inbox.len() < 4 + len {
@@ -197,7 +237,7 @@ impl CommandSource for UdsSource {
                         }
                         self.answered[i] = true;
                         answers += 1;
-                        mine += 1;
+                        self.peer_got[pi] += 1;
                         last_in = robot_process::transport::monotonic_ns();
                         if c.flags & CMD_NO_INPUT == 0 {
                             out[i] = from_sample(c);
@@ -207,20 +247,9 @@ impl CommandSource for UdsSource {
                         let _ = self.hist.state_delivery.record(c.delivery_ns.max(1));
                     }
                 }
-                if mine >= p.count {
-                    break;
-                }
-                let now = Instant::now();
-                if now >= deadline {
-                    break;
-                }
-                p.stream.set_read_timeout(Some(deadline - now)).map_err(|x| e(&x))?;
-                match p.stream.read(&mut self.chunk) {
-                    Ok(0) => return Err(e(&format!("robot process for {}.. hung up", p.first))),
-                    Ok(k) => p.inbox.extend_from_slice(&self.chunk[..k]),
-                    Err(x) if matches!(x.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut) => break,
-                    Err(x) => return Err(e(&x)),
-                }
+            }
+            if answers >= n || left.is_zero() {
+                break;
             }
         }
         let end = if answers < n {
@@ -242,7 +271,7 @@ impl CommandSource for UdsSource {
         let n = self.answered.len() as u64;
         Some(IpcReport {
             clock: "realtime".into(),
-            processes: self.peers.len(),
+            processes: self.processes,
             deadline: DeadlineReport {
                 period_us: self.pacer.period_ns() as f64 / 1e3,
                 deadline_us: self.pacer.period_ns() as f64 / 1e3,
@@ -278,6 +307,7 @@ pub fn child(path: &str, json: &str) -> ExitCode {
 }
 
 fn child_loop(path: &str, json: &str) -> Result<()> {
+    robot_process::transport::quiet_logs();
     let cfg: RobotConfig = serde_json::from_str(json)?;
     let mut s = UnixStream::connect(path).with_context(|| format!("connect {path}"))?;
     write_frame(&mut s, &postcard::to_stdvec(&cfg.first)?)?;

@@ -56,7 +56,7 @@ impl Key {
     /// Parses [`Key::to_hex`]'s form.
     pub fn from_hex(s: &str) -> Result<Key, KeyError> {
         let s = s.trim();
-        if s.len() != 64 || !s.is_ascii() {
+        if s.len() != 64 || !s.bytes().all(|b| b.is_ascii_hexdigit()) {
             return Err(KeyError::Malformed);
         }
         let mut k = [0u8; 32];
@@ -187,5 +187,6 @@ mod tests {
         assert_eq!(Key::from_hex(&k.to_hex()).unwrap(), k);
         assert!(Key::from_hex("abc").is_err());
         assert!(Key::from_hex(&"zz".repeat(32)).is_err());
+        assert!(Key::from_hex(&format!("+1{}", "0".repeat(62))).is_err());
     }
 }

@@ -131,6 +131,7 @@ pub struct FiedlerSolver {
     w: Vec<f64>,
     alpha: Vec<f64>,
     beta: Vec<f64>,
+    ritz_y: Vec<f64>,
     /// Lanczos steps of the last solve (0 when dense).
     pub steps: usize,
 }
@@ -204,14 +205,17 @@ impl FiedlerSolver {
         self.beta.clear();
         // start: the previous vector, or a fixed non-constant one
         let mean = v.iter().sum::<f64>() / n as f64;
-        let mut q0: Vec<f64> = v.iter().map(|x| x - mean).collect();
-        if dot(&q0, &q0) < 1e-20 {
-            q0 = (0..n).map(|i| ((i as f64) * 0.7548776662).sin()).collect();
+        let q0 = &mut self.basis[..n];
+        q0.iter_mut().zip(v.iter()).for_each(|(q, x)| *q = x - mean);
+        if dot(q0, q0) < 1e-20 {
+            q0.iter_mut()
+                .enumerate()
+                .for_each(|(i, q)| *q = ((i as f64) * 0.7548776662).sin());
             let m = q0.iter().sum::<f64>() / n as f64;
             q0.iter_mut().for_each(|x| *x -= m);
         }
-        let norm = dot(&q0, &q0).sqrt();
-        self.basis[..n].iter_mut().zip(&q0).for_each(|(b, x)| *b = x / norm);
+        let norm = dot(q0, q0).sqrt();
+        q0.iter_mut().for_each(|q| *q /= norm);
         let mut best = (f64::INFINITY, 0usize);
         let mut steps = 0;
         for j in 0..m_max {
@@ -256,13 +260,16 @@ impl FiedlerSolver {
         }
         self.steps = steps;
         let k = best.1;
-        let mut y = vec![0.0; k];
+        let mut y = std::mem::take(&mut self.ritz_y);
+        y.clear();
+        y.resize(k, 0.0);
         let (theta, _) = self.ritz(k, Some(&mut y));
         v.iter_mut().for_each(|x| *x = 0.0);
         for (i, yi) in y.iter().enumerate() {
             let qi = &self.basis[i * n..(i + 1) * n];
             v.iter_mut().zip(qi).for_each(|(x, q)| *x += yi * q);
         }
+        self.ritz_y = y;
         let norm = dot(v, v).sqrt();
         if norm > 0.0 {
             v.iter_mut().for_each(|x| *x /= norm);

@@ -152,8 +152,9 @@ impl RobotGroup {
             let id = self.cfg.first + j as u32;
             let f = plan(&faults, self.cfg.seed, id, k);
             if !f.drop_state {
+                // before tick D the oldest sample there is, tick 0's, aged k
                 let cand = k.saturating_sub(u64::from(f.delay));
-                if self.slots[(cand % h) as usize].tick == Some(cand) {
+                if self.slots[(cand % h) as usize].tick == Some(cand) && !(cand == 0 && self.accepted[j] == Some(0)) {
                     match classify(self.accepted[j], cand) {
                         Arrival::Fresh => self.accepted[j] = Some(cand),
                         Arrival::Duplicate => self.detected.duplicates += 1,
@@ -161,17 +162,18 @@ impl RobotGroup {
                     }
                 }
             }
-            let usable = self.accepted[j].filter(|&s| k - s <= u64::from(faults.max_state_age));
+            let usable = self.accepted[j].filter(|&s| k.saturating_sub(s) <= u64::from(faults.max_state_age));
             let Some(s) = usable else {
                 self.detected.stale += 1;
                 let mut c = Command::zero();
                 c.u = DVec3::ZERO;
-                let mut sample = to_sample(id, header.seq, &c, 0, delivery_ns, k);
+                // the tick of the stale state it has, if any
+                let mut sample = to_sample(id, header.seq, &c, 0, delivery_ns, self.accepted[j].unwrap_or(k));
                 sample.flags |= CMD_NO_INPUT;
                 out.push(self.finish(sample, k));
                 continue;
             };
-            let age = k - s;
+            let age = k.saturating_sub(s);
             let si = (s % h) as usize;
             let predict = age > 0 && faults.delay_compensation;
             let t0 = self.now();
@@ -241,12 +243,15 @@ impl RobotGroup {
             x: DVec3::from_array(r.position),
             v: DVec3::from_array(r.velocity),
         };
+        // the command in force before tick s: the newest one sent before it
+        // that is still in the ring
         let mut u = self.last_sent[j];
-        // the command before tick s, if it is still in the ring
-        if s > 0 {
-            let e = self.sent[j * h + ((s - 1) % h as u64) as usize];
-            if e.0 == s - 1 {
+        for back in 1..=(h as u64).min(s) {
+            let t = s - back;
+            let e = self.sent[j * h + (t % h as u64) as usize];
+            if e.0 == t {
                 u = e.1;
+                break;
             }
         }
         for t in s..k {

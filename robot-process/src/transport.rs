@@ -128,7 +128,9 @@ impl Services {
             node.service_builder(&service_name("gyroswarm/state")?)
                 .publish_subscribe::<[RobotSample]>()
                 .user_header::<StateHeader>()
-                .max_publishers(2)
+                // the sim's publisher is the only one: no other process can
+                // publish a state (it is created before any robot process)
+                .max_publishers(1)
                 .max_subscribers(procs + 2)
                 .max_nodes(nodes)
                 .history_size(0)
@@ -140,7 +142,7 @@ impl Services {
         let obstacles = finish!(
             node.service_builder(&service_name("gyroswarm/obstacles")?)
                 .publish_subscribe::<[Obstacle]>()
-                .max_publishers(2)
+                .max_publishers(1)
                 .max_subscribers(procs + 2)
                 .max_nodes(nodes)
                 .history_size(1)

@@ -364,7 +364,17 @@ impl Simulation {
             } else {
                 let policy = if is_lost { MissPolicy::Brake } else { rt.miss_policy };
                 let last = self.have_last[i].then_some(&self.last[i]);
-                self.commands[i] = fallback(policy, &self.scn.dynamics, self.params.k_d, &self.states[i], last);
+                let mut c = fallback(policy, &self.scn.dynamics, self.params.k_d, &self.states[i], last);
+                // the actuator limit holds for the sim's own inputs too
+                let norm = c.u.length();
+                if norm.is_nan() || norm > rt.u_max {
+                    c.u = if norm.is_finite() {
+                        c.u * (rt.u_max / norm)
+                    } else {
+                        DVec3::ZERO
+                    };
+                }
+                self.commands[i] = c;
                 self.faults.fallback += 1;
             }
         }

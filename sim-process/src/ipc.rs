@@ -213,6 +213,10 @@ fn gone() -> RunError {
     RunError("the multi-process runtime is already shut down".into())
 }
 
+/// A robot process that keeps dying is restarted at most this many times;
+/// its robots then stay lost.
+pub const MAX_RESTARTS: u32 = 3;
+
 /// One robot process as the launcher sees it.
 struct Proc {
     first: u32,
@@ -220,6 +224,10 @@ struct Proc {
     /// None once it died (and was reaped).
     child: Option<Child>,
     key: Key,
+    /// The key of the process it replaced (its last samples may still arrive).
+    old_key: Option<Key>,
+    /// Restarts so far.
+    restarts: u32,
     /// When this process was (re)started; cleared at its hello.
     started: Option<Instant>,
     /// SIGCONT due at this time (stalled).
@@ -240,6 +248,7 @@ pub struct IpcSource {
     answered: Vec<bool>,
     lost: Vec<bool>,
     mac_buf: Vec<u8>,
+    rejoined: Vec<usize>,
     last_child_check: Instant,
     hist: Histograms,
     missed: u64,
@@ -289,6 +298,10 @@ impl IpcSource {
     /// processes and waits until every robot has said hello.
     pub fn launch(scn: &Scenario, seed: u64, obstacles: &[Obstacle], opts: IpcOptions) -> Result<Self, RunError> {
         transport::quiet_logs();
+        // the sim holds every robot process's key: no ptrace, no /proc/PID/mem
+        if let Err(e) = robot_process::auth::protect_process() {
+            return Err(RunError(format!("cannot make the sim non-dumpable: {e}")));
+        }
         if !opts.robot_exe.is_file() {
             return Err(RunError(format!(
                 "{} not found: build both binaries with `cargo build --release` (or run with --controllers inproc)",
@@ -349,6 +362,7 @@ impl IpcSource {
             answered: vec![false; n],
             lost: vec![false; n],
             mac_buf: Vec::with_capacity(256 * g),
+            rejoined: Vec::with_capacity(procs),
             last_child_check: Instant::now(),
             hist: Histograms::default(),
             missed: 0,
@@ -391,6 +405,8 @@ impl IpcSource {
                 count,
                 child: Some(child),
                 key,
+                old_key: None,
+                restarts: 0,
                 started: None,
                 stalled_until: None,
             });
@@ -446,13 +462,14 @@ impl IpcSource {
             }
         }
         transport::remove_dead_nodes(&self.config);
-        if self.opts.restart == Restart::OnFailure {
+        if self.opts.restart == Restart::OnFailure && self.procs[k].restarts < MAX_RESTARTS {
             let key = Key::random().map_err(run_err)?;
             let child = spawn(&self.opts.robot_exe, &self.json[k], &key)?;
             let p = &mut self.procs[k];
-            p.key = key;
+            p.old_key = Some(std::mem::replace(&mut p.key, key));
             p.child = Some(child);
             p.started = Some(Instant::now());
+            p.restarts += 1;
             self.restarted += 1;
         }
         Ok(())
@@ -464,13 +481,14 @@ impl IpcSource {
     }
 
     /// The one process serving every robot of a command sample, if there is
-    /// one (a sample mixing processes' robots, or naming none, is forged).
+    /// one and the sample has one command for each of its robots (anything
+    /// else is forged, and is rejected before its tag is hashed).
     fn owner_of(&self, cmds: &[shared_types::CommandSample]) -> Option<usize> {
         let first = cmds.first()?;
         let k = self.owner(first.robot);
         let p = self.procs.get(k)?;
         let range = p.first..p.first + p.count;
-        cmds.iter().all(|c| range.contains(&c.robot)).then_some(k)
+        (cmds.len() == p.count as usize && cmds.iter().all(|c| range.contains(&c.robot))).then_some(k)
     }
 
     /// SIGKILLs (and reaps) the process of each robot due at `tick`; SIGSTOPs
@@ -701,26 +719,35 @@ impl CommandSource for IpcSource {
                 .receive()
                 .map_err(|e| run_err(err::<_>("receive commands")(e)))?
             {
-                // only the process launched for robot i commands robot i
+                // only the process launched for robot i commands robot i:
+                // one sample, one process's robots, all of them, its tag
                 let cmds = s.payload();
                 let Some(k) = self.owner_of(cmds) else {
                     self.unauthenticated += cmds.len() as u64;
                     continue;
                 };
                 if !self.procs[k].key.verify_all(cmds, &mut self.mac_buf) {
-                    self.unauthenticated += cmds.len() as u64;
+                    // the last words of a process that died and was replaced
+                    let stale = self.procs[k]
+                        .old_key
+                        .as_ref()
+                        .is_some_and(|o| o.verify_all(cmds, &mut self.mac_buf));
+                    if stale {
+                        self.late += cmds.len() as u64;
+                    } else {
+                        self.unauthenticated += cmds.len() as u64;
+                    }
                     continue;
                 }
                 for c in cmds {
                     let i = c.robot as usize;
-                    let owner = &mut self.procs[k];
                     if c.flags & CMD_HELLO != 0 {
-                        // a restarted process rejoins
+                        // a restarted process rejoins from the next tick on
+                        let owner = &mut self.procs[k];
                         if let Some(t) = owner.started.take() {
                             let ms = t.elapsed().as_secs_f64() * 1e3;
                             self.rejoin_ms_max = Some(self.rejoin_ms_max.map_or(ms, |m: f64| m.max(ms)));
-                            let range = owner.first as usize..(owner.first + owner.count) as usize;
-                            self.lost[range].fill(false);
+                            self.rejoined.push(k);
                         }
                         continue;
                     }
@@ -739,6 +766,10 @@ impl CommandSource for IpcSource {
                         let _ = self.hist.robot_compute.record(c.compute_ns.max(1));
                         let _ = self.hist.state_delivery.record(c.delivery_ns.max(1));
                     }
+                }
+                // a flood of samples does not hold the tick past its deadline
+                if realtime && Instant::now() >= deadline {
+                    break;
                 }
             }
             if answers >= expected {
@@ -787,6 +818,11 @@ impl CommandSource for IpcSource {
             if !*a && !*l {
                 self.missed += 1;
             }
+        }
+        // rejoined processes are commanded from the next tick on
+        for k in self.rejoined.drain(..) {
+            let p = &self.procs[k];
+            self.lost[p.first as usize..(p.first + p.count) as usize].fill(false);
         }
         if realtime && self.last_child_check.elapsed() > Duration::from_millis(100) {
             self.last_child_check = Instant::now();

@@ -346,8 +346,9 @@ impl Scenario {
                 ),
             ));
         }
-        if f.max_state_age > 10_000 {
-            return Err(bad("faults.max_state_age", "must be at most 10000 ticks"));
+        // a robot keeps max_state_age + 1 copies of the state
+        if f.max_state_age > 1000 {
+            return Err(bad("faults.max_state_age", "must be at most 1000 ticks"));
         }
         let c = &self.convergence;
         positive("convergence.converge_radius", c.converge_radius)?;
