@@ -330,6 +330,15 @@ pub fn process_main(
         eprintln!("{name}: error: cannot make the process non-dumpable: {e}");
         return (ExitCode::from(1), None);
     }
+    // only now may the launcher send the key (see sim_process::ipc::hand_key)
+    {
+        use std::io::Write;
+        let mut out = std::io::stdout();
+        if writeln!(out, "ready").and_then(|_| out.flush()).is_err() {
+            eprintln!("{name}: error: cannot tell the launcher it is ready");
+            return (ExitCode::from(1), None);
+        }
+    }
     let mut line = String::new();
     let key = match std::io::stdin()
         .read_line(&mut line)

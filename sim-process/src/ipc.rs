@@ -228,6 +228,8 @@ struct Proc {
     old_key: Option<Key>,
     /// Restarts so far.
     restarts: u32,
+    /// Its key is handed over (it said it is non-dumpable).
+    key_sent: bool,
     /// When this process was (re)started; cleared at its hello.
     started: Option<Instant>,
     /// SIGCONT due at this time (stalled).
@@ -269,22 +271,46 @@ fn run_err(e: impl std::fmt::Display) -> RunError {
 
 /// Starts `robot-process --config JSON` in its own process group and hands
 /// it `key` over its stdin.
-fn spawn(exe: &std::path::Path, json: &str, key: &Key) -> Result<Child, RunError> {
+fn spawn(exe: &std::path::Path, json: &str) -> Result<Child, RunError> {
     // Its own process group: a terminal's Ctrl-C reaches the sim only, and
-    // the sim stops the robot processes in order.
-    let mut child = std::process::Command::new(exe)
+    // the sim stops the robot processes in order. Its key goes down stdin
+    // once it has said (on stdout) that it is non-dumpable: before that,
+    // another process of the user could open /proc/PID/fd/0 and read it.
+    std::process::Command::new(exe)
         .arg("--config")
         .arg(json)
         .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
         .process_group(0)
         .spawn()
-        .map_err(|e| RunError(format!("cannot start {}: {e}", exe.display())))?;
+        .map_err(|e| RunError(format!("cannot start {}: {e}", exe.display())))
+}
+
+/// Hands `key` to a child that has written `ready` on its stdout (checked
+/// without blocking). Returns whether the key went.
+fn hand_key(child: &mut Child, key: &Key) -> Result<bool, RunError> {
+    use rustix::event::{poll, PollFd, PollFlags, Timespec};
+    use std::io::Read;
+    let Some(out) = child.stdout.as_mut() else {
+        return Ok(false);
+    };
+    let zero = Timespec { tv_sec: 0, tv_nsec: 0 };
+    let mut fds = [PollFd::new(&*out, PollFlags::IN)];
+    if poll(&mut fds, Some(&zero)).unwrap_or(0) == 0 {
+        return Ok(false);
+    }
+    let mut line = [0u8; 16];
+    let k = out.read(&mut line).unwrap_or(0);
+    if !line[..k].starts_with(b"ready") {
+        // exited before it was ready; reaping will tell
+        return Ok(false);
+    }
     if let Some(mut stdin) = child.stdin.take() {
         // the pipe is private to the two processes; closed when dropped
         writeln!(stdin, "{}", key.to_hex())
             .map_err(|e| RunError(format!("cannot hand a key to robot-process: {e}")))?;
     }
-    Ok(child)
+    Ok(true)
 }
 
 fn signal(child: &Child, sig: rustix::process::Signal) {
@@ -398,7 +424,7 @@ impl IpcSource {
             };
             let json = serde_json::to_string(&cfg).map_err(run_err)?;
             let key = Key::random().map_err(run_err)?;
-            let child = spawn(&me.opts.robot_exe, &json, &key)?;
+            let child = spawn(&me.opts.robot_exe, &json)?;
             me.json.push(json);
             me.procs.push(Proc {
                 first,
@@ -407,12 +433,25 @@ impl IpcSource {
                 key,
                 old_key: None,
                 restarts: 0,
+                key_sent: false,
                 started: None,
                 stalled_until: None,
             });
         }
         me.wait_for_hellos()?;
         Ok(me)
+    }
+
+    /// Hands each new process its key once it is ready for it.
+    fn deliver_keys(&mut self) -> Result<(), RunError> {
+        for p in &mut self.procs {
+            if !p.key_sent {
+                if let Some(child) = &mut p.child {
+                    p.key_sent = hand_key(child, &p.key)?;
+                }
+            }
+        }
+        Ok(())
     }
 
     /// Before tick 0: a robot process that exits is an error.
@@ -464,10 +503,11 @@ impl IpcSource {
         transport::remove_dead_nodes(&self.config);
         if self.opts.restart == Restart::OnFailure && self.procs[k].restarts < MAX_RESTARTS {
             let key = Key::random().map_err(run_err)?;
-            let child = spawn(&self.opts.robot_exe, &self.json[k], &key)?;
+            let child = spawn(&self.opts.robot_exe, &self.json[k])?;
             let p = &mut self.procs[k];
             p.old_key = Some(std::mem::replace(&mut p.key, key));
             p.child = Some(child);
+            p.key_sent = false;
             p.started = Some(Instant::now());
             p.restarts += 1;
             self.restarted += 1;
@@ -544,6 +584,7 @@ impl IpcSource {
                 )));
             }
             self.check_children()?;
+            self.deliver_keys()?;
             let p = self.ports.as_ref().ok_or_else(gone)?;
             // deliver the obstacle history to subscribers that joined
             let _ = p.obstacle_pub.update_connections();
@@ -669,6 +710,9 @@ impl CommandSource for IpcSource {
     fn commands(&mut self, input: &ControlInput, out: &mut [Command], got: &mut [bool]) -> Result<(), RunError> {
         let realtime = self.opts.clock == Clock::Realtime;
         self.inject(input.tick)?;
+        if self.procs.iter().any(|p| !p.key_sent) {
+            self.deliver_keys()?;
+        }
         if realtime {
             let late = self.pacer.pace();
             let _ = self.hist.tick_jitter.record_correct(late.max(1), self.period_ns);
