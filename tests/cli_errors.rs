@@ -80,3 +80,26 @@ fn check_prints_the_resolved_scenario() {
     assert_eq!(back.robots, 7);
     assert_eq!(back.ticks, Some(10));
 }
+
+#[test]
+fn bad_fault_options_name_the_key() {
+    let p = scenario_path("paper.toml").display().to_string();
+    assert_bad_input(
+        &["run", &p, "--robots", "8", "--kill-robot", "99@10"],
+        &["runtime.kill_robot", "robot 99 of 8"],
+    );
+    assert_bad_input(&["run", &p, "--drop-state", "2"], &["faults.drop_state", "probability"]);
+    assert_bad_input(
+        &["run", &p, "--controllers", "inproc", "--stall-robot", "1@5:10"],
+        &["--controllers ipc"],
+    );
+    assert_bad_input(
+        &["run", &p, "--delay-compensation", "maybe"],
+        &["--delay-compensation", "maybe"],
+    );
+    assert_bad_input(&["run", &p, "--restart", "always"], &["--restart", "always"]);
+    assert_bad_input(&["faults", &p, "--runs", "0"], &["--runs"]);
+    let bad_toml = tempfile::tempdir().unwrap();
+    let f = bad_file(&bad_toml, "max_state_age = 50", "max_state_age = 5000");
+    assert_bad_input(&["check", &f], &["bad.toml", "faults.max_state_age"]);
+}

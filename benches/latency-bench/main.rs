@@ -283,7 +283,15 @@ fn main() -> ExitCode {
         _ => {}
     }
     let args = Args::parse();
-    match bench(args) {
+    // bad input: exit 2 with one line, as sim-process does
+    let base = match check(&args) {
+        Ok(b) => b,
+        Err(e) => {
+            eprintln!("latency-bench: error: {e:#}");
+            return ExitCode::from(2);
+        }
+    };
+    match bench(args, base) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("latency-bench: error: {e:#}");
@@ -292,14 +300,17 @@ fn main() -> ExitCode {
     }
 }
 
-fn bench(a: Args) -> Result<()> {
-    robot_process::transport::quiet_logs();
+/// The options and the scenario, checked before anything runs.
+fn check(a: &Args) -> Result<Scenario> {
     if a.rounds == 0 || a.ticks < a.rounds {
         return Err(anyhow!(
             "--ticks must be at least --rounds (got {} and {})",
             a.ticks,
             a.rounds
         ));
+    }
+    if !(a.rate_hz.is_finite() && a.rate_hz > 0.0 && a.rate_hz <= 100_000.0) {
+        return Err(anyhow!("--rate-hz: must be in (0, 100000] (got {})", a.rate_hz));
     }
     for t in &a.transports {
         if !["gyroswarm", "bare", "uds"].contains(&t.as_str()) {
@@ -308,7 +319,14 @@ fn bench(a: Args) -> Result<()> {
             ));
         }
     }
-    let base = load(&a.scenario, &[]).map_err(|e| anyhow!("{e}"))?;
+    if a.robots.contains(&0) || a.robots_per_process.contains(&0) {
+        return Err(anyhow!("--robots and --robots-per-process: at least 1"));
+    }
+    load(&a.scenario, &[]).map_err(|e| anyhow!("{e}"))
+}
+
+fn bench(a: Args, base: Scenario) -> Result<()> {
+    robot_process::transport::quiet_logs();
     let exe = std::env::current_exe().context("where is this executable")?;
     std::fs::create_dir_all(&a.out).with_context(|| format!("create {}", a.out.display()))?;
     let mut configs: Vec<(usize, usize)> = Vec::new();
