@@ -252,3 +252,33 @@ fn two_runs_at_once_do_not_interfere() {
         );
     }
 }
+
+#[test]
+fn a_large_swarm_reads_the_sims_neighbourhood_index_and_keeps_the_bits() {
+    // above 128 robots the sim publishes the robots' grid with each state
+    // and the robot processes query it instead of bucketing the swarm
+    let d = tempfile::tempdir().unwrap();
+    let p = scenario_path("swarm-1024.toml").display().to_string();
+    let run = |dir: &std::path::Path, extra: &[&str]| -> Vec<u8> {
+        let o = dir.display().to_string();
+        let mut args = vec!["run", &p, "--robots", "200", "--ticks", "300", "--trace", "--out", &o];
+        args.extend_from_slice(extra);
+        let out = sim_process(&args, T);
+        assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+        std::fs::read(dir.join("trace.csv")).unwrap()
+    };
+    let inproc = run(&d.path().join("inproc"), &["--controllers", "inproc"]);
+    let ipc = run(
+        &d.path().join("ipc"),
+        &[
+            "--controllers",
+            "ipc",
+            "--clock",
+            "lockstep",
+            "--robots-per-process",
+            "100",
+        ],
+    );
+    assert!(inproc.len() > 1_000_000);
+    assert!(ipc == inproc, "lockstep with the sim's index = in-process, bit for bit");
+}

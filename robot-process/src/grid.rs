@@ -109,17 +109,7 @@ impl ObstacleGrid {
     }
 
     fn coords(&self, x: DVec3) -> [i64; 3] {
-        // floor by truncation (f64::floor is a libm call on baseline x86-64)
-        let floor = |v: f64| {
-            let t = v as i64;
-            if (t as f64) > v {
-                t - 1
-            } else {
-                t
-            }
-        };
-        let c = (x - self.origin) / self.cell;
-        [floor(c.x), floor(c.y), floor(c.z)]
+        cell_coords(self.origin, self.cell, x)
     }
 
     fn index(&self, c: [i64; 3]) -> Option<usize> {
@@ -130,6 +120,106 @@ impl ObstacleGrid {
         Some(((c[0] * dy + c[1]) * dz + c[2]) as usize)
     }
 
+    /// The grid as plain data, to query or to publish.
+    pub fn view(&self) -> GridView<'_> {
+        GridView {
+            reach: self.reach,
+            cell: self.cell,
+            origin: self.origin,
+            dims: self.dims,
+            start: &self.start,
+            items: &self.items,
+        }
+    }
+
+    /// Writes into `out` (cleared first), in ascending order, the indices of
+    /// the points in the cells around `x`: every point within `reach` of
+    /// `x`, and some beyond.
+    pub fn query(&self, x: DVec3, out: &mut Vec<u32>) {
+        self.view().query(x, out);
+    }
+
+    /// Calls `f` with the index of each point of [`ObstacleGrid::query`],
+    /// in the grid's cell order (deterministic; no sort, no buffer).
+    pub fn for_each_near(&self, x: DVec3, f: impl FnMut(u32)) {
+        self.view().for_each_near(x, f);
+    }
+}
+
+fn cell_coords(origin: DVec3, cell: f64, x: DVec3) -> [i64; 3] {
+    // floor by truncation (f64::floor is a libm call on baseline x86-64)
+    let floor = |v: f64| {
+        let t = v as i64;
+        if (t as f64) > v {
+            t - 1
+        } else {
+            t
+        }
+    };
+    let c = (x - origin) / cell;
+    [floor(c.x), floor(c.y), floor(c.z)]
+}
+
+/// A grid's cells, borrowed: the grid a process built itself, or the
+/// neighbourhood index the sim publishes with each state sample.
+#[derive(Debug, Clone, Copy)]
+pub struct GridView<'a> {
+    reach: f64,
+    cell: f64,
+    origin: DVec3,
+    dims: [i64; 3],
+    /// `start[c] .. start[c + 1]` indexes `items` for cell c.
+    start: &'a [u32],
+    items: &'a [u32],
+}
+
+impl<'a> GridView<'a> {
+    /// The index as the sim publishes it: the header and `start ++ items`.
+    /// None if the two do not fit together.
+    pub fn from_index(h: &shared_types::IndexHeader, payload: &'a [u32]) -> Option<Self> {
+        let cells = h.cells as usize;
+        let dims_ok = h.dims.iter().all(|&d| d >= 1) && h.dims.iter().product::<i64>() == cells as i64;
+        if !dims_ok || payload.len() != cells + 1 + h.robots as usize || !(h.cell >= h.reach && h.reach > 0.0) {
+            return None;
+        }
+        let (start, items) = payload.split_at(cells + 1);
+        Some(GridView {
+            reach: h.reach,
+            cell: h.cell,
+            origin: DVec3::from_array(h.origin),
+            dims: h.dims,
+            start,
+            items,
+        })
+    }
+
+    /// The header describing this grid (for publishing), with `seq`.
+    pub fn header(&self, seq: u64) -> shared_types::IndexHeader {
+        shared_types::IndexHeader {
+            seq,
+            origin: self.origin.to_array(),
+            reach: self.reach,
+            cell: self.cell,
+            dims: self.dims,
+            cells: (self.start.len().saturating_sub(1)) as u32,
+            robots: self.items.len() as u32,
+        }
+    }
+
+    /// `start ++ items`, element `k` (for publishing).
+    pub fn word(&self, k: usize) -> u32 {
+        if k < self.start.len() {
+            self.start[k]
+        } else {
+            self.items.get(k - self.start.len()).copied().unwrap_or(0)
+        }
+    }
+
+    /// Length of `start ++ items`.
+    pub fn words(&self) -> usize {
+        self.start.len() + self.items.len()
+    }
+
     /// Calls `f` with the range of `items` of each run of cells that the
     /// box [x − reach, x + reach] overlaps (at most 3 × 3 × 3 cells, since
     /// cells are at least `reach` wide; fewer where cells are wider): one
@@ -138,8 +228,8 @@ impl ObstacleGrid {
         if self.start.len() < 2 {
             return;
         }
-        let lo = self.coords(x - DVec3::splat(self.reach));
-        let hi = self.coords(x + DVec3::splat(self.reach));
+        let lo = cell_coords(self.origin, self.cell, x - DVec3::splat(self.reach));
+        let hi = cell_coords(self.origin, self.cell, x + DVec3::splat(self.reach));
         let [dx_n, dy_n, dz_n] = self.dims;
         let z0 = lo[2].max(0);
         let z1 = hi[2].min(dz_n - 1);
@@ -149,26 +239,25 @@ impl ObstacleGrid {
         for ix in lo[0].max(0)..=hi[0].min(dx_n - 1) {
             for iy in lo[1].max(0)..=hi[1].min(dy_n - 1) {
                 let row = (ix * dy_n + iy) * dz_n;
-                let (s, e) = (
-                    self.start[(row + z0) as usize] as usize,
-                    self.start[(row + z1 + 1) as usize] as usize,
-                );
-                f(&self.items[s..e]);
+                let s = self.start.get((row + z0) as usize);
+                let e = self.start.get((row + z1 + 1) as usize);
+                if let (Some(&s), Some(&e)) = (s, e) {
+                    if let Some(run) = self.items.get(s as usize..e as usize) {
+                        f(run);
+                    }
+                }
             }
         }
     }
 
-    /// Writes into `out` (cleared first), in ascending order, the indices of
-    /// the points in the cells around `x`: every point within `reach` of
-    /// `x`, and some beyond.
+    /// [`ObstacleGrid::query`] on this view.
     pub fn query(&self, x: DVec3, out: &mut Vec<u32>) {
         out.clear();
         self.for_each_run(x, |run| out.extend_from_slice(run));
         out.sort_unstable();
     }
 
-    /// Calls `f` with the index of each point of [`ObstacleGrid::query`],
-    /// in the grid's cell order (deterministic; no sort, no buffer).
+    /// [`ObstacleGrid::for_each_near`] on this view.
     pub fn for_each_near(&self, x: DVec3, mut f: impl FnMut(u32)) {
         self.for_each_run(x, |run| run.iter().for_each(|&i| f(i)));
     }
@@ -242,6 +331,12 @@ impl Neighbourhood {
         }
     }
 
+    /// The grid robots are bucketed in (the sim builds the same one to
+    /// publish as the neighbourhood index).
+    pub fn grid(&self) -> &PointGrid {
+        &self.grid
+    }
+
     /// Buckets this tick's robots (index = id); small swarms are not
     /// bucketed: scanning them is cheaper than a grid query.
     pub fn rebuild(&mut self, robots: &[shared_types::RobotSample]) {
@@ -258,10 +353,24 @@ impl Neighbourhood {
         x: DVec3,
         robots: &'a [shared_types::RobotSample],
     ) -> &'a [shared_types::RobotSample] {
+        self.gather_in(None, x, robots)
+    }
+
+    /// [`Neighbourhood::gather`] through `index` (the sim's, for this very
+    /// state sample) instead of this tick's own bucketing when given.
+    pub fn gather_in<'a>(
+        &'a mut self,
+        index: Option<&GridView>,
+        x: DVec3,
+        robots: &'a [shared_types::RobotSample],
+    ) -> &'a [shared_types::RobotSample] {
         if robots.len() <= SMALL_SWARM {
             return robots;
         }
-        self.grid.query(x, &mut self.idx);
+        match index {
+            Some(v) => v.query(x, &mut self.idx),
+            None => self.grid.query(x, &mut self.idx),
+        }
         if self.idx.len() == robots.len() {
             return robots;
         }

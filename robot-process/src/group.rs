@@ -9,6 +9,7 @@
 use crate::auth::Key;
 use crate::dynamics::{step_zoh, State};
 use crate::faults::{classify, plan, Arrival, Detected, FaultRates};
+use crate::grid::GridView;
 use crate::law::{Command, ControllerState};
 use crate::params::{Avoidance, LawParams};
 use crate::runtime::to_sample;
@@ -121,15 +122,31 @@ impl RobotGroup {
         delivery_ns: u64,
         out: &mut Vec<CommandSample>,
     ) {
+        self.serve_in(None, header, robots, delivery_ns, out);
+    }
+
+    /// [`RobotGroup::serve`] with the sim's neighbourhood index of this
+    /// state sample, when there is one (used only when the robots act on
+    /// this sample: without state faults).
+    pub fn serve_in(
+        &mut self,
+        index: Option<&GridView>,
+        header: &StateHeader,
+        robots: &[RobotSample],
+        delivery_ns: u64,
+        out: &mut Vec<CommandSample>,
+    ) {
         out.clear();
         if self.slots.is_empty() {
-            self.server.begin_tick(robots);
+            if index.is_none() {
+                self.server.begin_tick(robots);
+            }
             for j in 0..self.cfg.count as usize {
                 let id = self.cfg.first + j as u32;
                 let t0 = self.now();
                 let c = self
                     .server
-                    .command(id, robots, header.globals, &mut self.controllers[j]);
+                    .command_in(index, id, robots, header.globals, &mut self.controllers[j]);
                 let compute_ns = self.now().saturating_sub(t0);
                 self.last_sent[j] = c.u;
                 let s = to_sample(id, header.seq, &c, compute_ns, delivery_ns, header.tick);

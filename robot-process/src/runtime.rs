@@ -201,6 +201,11 @@ pub fn run_with(
         .subscriber_builder()
         .create()
         .map_err(err("obstacle subscriber"))?;
+    let index_sub = services
+        .index
+        .subscriber_builder()
+        .create()
+        .map_err(err("index subscriber"))?;
     let cmd_pub = services.command_publisher(cfg.count as usize)?;
     let state_listener = Services::listener(&services.state_ready)?;
     let cmd_notifier = Services::notifier(&services.commands_ready)?;
@@ -289,7 +294,19 @@ pub fn run_with(
             });
         }
         let delivery_ns = rx_ns.saturating_sub(h.write_ns);
-        group.serve(&h, robots, delivery_ns, &mut out);
+        // the sim's neighbourhood index of this very sample, if it sent one
+        // (it sends it before the state)
+        let mut index = None;
+        while let Some(s) = index_sub.receive().map_err(err("receive index"))? {
+            if s.user_header().seq == h.seq && s.user_header().robots as usize == robots.len() {
+                index = Some(s);
+            }
+        }
+        let view = index
+            .as_ref()
+            .and_then(|s| crate::grid::GridView::from_index(s.user_header(), s.payload()));
+        group.serve_in(view.as_ref(), &h, robots, delivery_ns, &mut out);
+        drop(index);
         drop(sample);
         let s = cmd_pub.loan_slice_uninit(out.len()).map_err(err("loan command"))?;
         let s = s.write_from_fn(|j| out[j]);

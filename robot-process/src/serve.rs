@@ -3,7 +3,7 @@
 //! so the robot process and the sim's in-process controllers cannot compute
 //! different things.
 
-use crate::grid::{Neighbourhood, ObstacleGrid};
+use crate::grid::{GridView, Neighbourhood, ObstacleGrid};
 use crate::law::{control, Command, ControllerState, Observation};
 use crate::params::{Avoidance, LawParams};
 use crate::runtime::grid_reach;
@@ -52,6 +52,20 @@ impl Server {
         globals: SwarmGlobals,
         ctrl: &mut ControllerState,
     ) -> Command {
+        self.command_in(None, id, robots, globals, ctrl)
+    }
+
+    /// [`Server::command`] with the neighbours found through `index` (the
+    /// sim's neighbourhood index of this state sample; then no
+    /// [`Server::begin_tick`] is needed).
+    pub fn command_in(
+        &mut self,
+        index: Option<&GridView>,
+        id: u32,
+        robots: &[RobotSample],
+        globals: SwarmGlobals,
+        ctrl: &mut ControllerState,
+    ) -> Command {
         let me = &robots[id as usize];
         let x = DVec3::from_array(me.position);
         self.grid.query(x, &mut self.nearby);
@@ -62,7 +76,7 @@ impl Server {
             fiedler: me.fiedler,
             globals,
             swarm_size: robots.len(),
-            robots: self.hood.gather(x, robots),
+            robots: self.hood.gather_in(index, x, robots),
             obstacles: &self.obstacles,
             nearby: &self.nearby,
         };

@@ -5,6 +5,7 @@
 //! |---|---|---|---|
 //! | `gyroswarm/state` | publish–subscribe | [`StateHeader`] + `[RobotSample]` | the sim, every tick |
 //! | `gyroswarm/obstacles` | publish–subscribe, history 1 | `[Obstacle]` | the sim, once (late joiners get it) |
+//! | `gyroswarm/index` | publish–subscribe | [`IndexHeader`] + `[u32]` | the sim, every tick of a swarm above 128 robots: the robots' grid |
 //! | `gyroswarm/commands` | publish–subscribe | `[CommandSample]` | each robot process, every tick |
 //! | `gyroswarm/state-ready` | event | – | the sim wakes the robot processes |
 //! | `gyroswarm/commands-ready` | event | – | a robot process wakes the sim |
@@ -17,7 +18,7 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
-use shared_types::{CommandSample, Obstacle, RobotSample, StateHeader};
+use shared_types::{CommandSample, IndexHeader, Obstacle, RobotSample, StateHeader};
 
 /// The iceoryx2 service variant we use: inter-process.
 pub type Ipc = ipc::Service;
@@ -29,6 +30,10 @@ pub type StateSubscriber = Subscriber<Ipc, [RobotSample], StateHeader>;
 pub type ObstaclePublisher = Publisher<Ipc, [Obstacle], ()>;
 /// The obstacle subscriber's type.
 pub type ObstacleSubscriber = Subscriber<Ipc, [Obstacle], ()>;
+/// The neighbourhood index publisher's type.
+pub type IndexPublisher = Publisher<Ipc, [u32], IndexHeader>;
+/// The neighbourhood index subscriber's type.
+pub type IndexSubscriber = Subscriber<Ipc, [u32], IndexHeader>;
 /// The command publisher's type.
 pub type CommandPublisher = Publisher<Ipc, [CommandSample], ()>;
 /// The command subscriber's type.
@@ -102,6 +107,8 @@ pub struct Services {
     pub state: iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, [RobotSample], StateHeader>,
     /// `gyroswarm/obstacles`.
     pub obstacles: iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, [Obstacle], ()>,
+    /// `gyroswarm/index`.
+    pub index: iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, [u32], IndexHeader>,
     /// `gyroswarm/commands`.
     pub commands: iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, [CommandSample], ()>,
     /// `gyroswarm/state-ready`.
@@ -150,6 +157,19 @@ impl Services {
                 .enable_safe_overflow(true),
             "obstacle service"
         );
+        let index = finish!(
+            node.service_builder(&service_name("gyroswarm/index")?)
+                .publish_subscribe::<[u32]>()
+                .user_header::<IndexHeader>()
+                .max_publishers(1)
+                .max_subscribers(procs + 2)
+                .max_nodes(nodes)
+                .history_size(0)
+                .subscriber_max_buffer_size(4)
+                .subscriber_max_borrowed_samples(2)
+                .enable_safe_overflow(true),
+            "index service"
+        );
         let commands = finish!(
             node.service_builder(&service_name("gyroswarm/commands")?)
                 .publish_subscribe::<[CommandSample]>()
@@ -180,6 +200,7 @@ impl Services {
         Ok(Services {
             state,
             obstacles,
+            index,
             commands,
             state_ready,
             commands_ready,
@@ -194,6 +215,17 @@ impl Services {
             .max_loaned_samples(2)
             .create()
             .map_err(err("state publisher"))
+    }
+
+    /// The sim's index publisher for `robots` robots (cells are capped at
+    /// 8 per robot + 4096, see `grid`).
+    pub fn index_publisher(&self, robots: usize) -> Result<IndexPublisher, TransportError> {
+        self.index
+            .publisher_builder()
+            .initial_max_slice_len(9 * robots + 4097)
+            .max_loaned_samples(2)
+            .create()
+            .map_err(err("index publisher"))
     }
 
     /// A robot process's command publisher, for `robots` robots.

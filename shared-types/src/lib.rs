@@ -105,6 +105,34 @@ const _: () = assert!(core::mem::align_of::<StateHeader>() == 8);
 /// [`StateHeader::flags`]: the run is over; robot processes exit.
 pub const STATE_STOP: u32 = 1;
 
+/// Header of the neighbourhood index the sim writes with each state sample
+/// of a large swarm: a uniform grid over the robots' positions. The
+/// payload is `start ++ items` (`u32`): `start[c] .. start[c + 1]` indexes
+/// `items` (robot ids, ascending within a cell) for cell c, cells in
+/// row-major order of `dims`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, ZeroCopySend)]
+#[type_name("gyroswarm::IndexHeader")]
+pub struct IndexHeader {
+    /// The state sample's sequence number this index belongs to.
+    pub seq: u64,
+    /// Corner of cell (0, 0, 0), m.
+    pub origin: [f64; 3],
+    /// The radius a query must cover, m (≤ `cell`).
+    pub reach: f64,
+    /// Cell side, m.
+    pub cell: f64,
+    /// Cells along x, y, z.
+    pub dims: [i64; 3],
+    /// Number of cells (the product of `dims`).
+    pub cells: u32,
+    /// Robots indexed (N).
+    pub robots: u32,
+}
+
+const _: () = assert!(core::mem::size_of::<IndexHeader>() == 80);
+const _: () = assert!(core::mem::align_of::<IndexHeader>() == 8);
+
 /// One robot's answer to a state sample: the applied input and every term
 /// of the law (so the sim can trace and check it), with timing.
 #[repr(C)]

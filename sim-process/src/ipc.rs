@@ -199,6 +199,8 @@ pub fn wait_until(listener: &iceoryx2::port::listener::Listener<Ipc>, waiter: &F
 /// The sim's iceoryx2 ports (dropped before the run's files are removed).
 struct Ports {
     state_pub: StatePublisher,
+    /// The neighbourhood index (swarms above `grid::SMALL_SWARM` robots).
+    index_pub: Option<robot_process::transport::IndexPublisher>,
     obstacle_pub: ObstaclePublisher,
     cmd_sub: CommandSubscriber,
     state_notifier: iceoryx2::port::notifier::Notifier<Ipc>,
@@ -251,6 +253,8 @@ pub struct IpcSource {
     lost: Vec<bool>,
     mac_buf: Vec<u8>,
     rejoined: Vec<usize>,
+    /// The robots' grid, as every robot process would build it.
+    hood: robot_process::grid::Neighbourhood,
     last_child_check: Instant,
     hist: Histograms,
     missed: u64,
@@ -347,6 +351,11 @@ impl IpcSource {
         };
         let services = Services::open_or_create(&node, limits, true).map_err(run_err)?;
         let state_pub = services.state_publisher(n).map_err(run_err)?;
+        let index_pub = if n > robot_process::grid::SMALL_SWARM {
+            Some(services.index_publisher(n).map_err(run_err)?)
+        } else {
+            None
+        };
         let obstacle_pub = services
             .obstacles
             .publisher_builder()
@@ -376,6 +385,7 @@ impl IpcSource {
             json: Vec::with_capacity(procs),
             ports: Some(Ports {
                 state_pub,
+                index_pub,
                 obstacle_pub,
                 cmd_sub,
                 state_notifier,
@@ -389,6 +399,7 @@ impl IpcSource {
             lost: vec![false; n],
             mac_buf: Vec::with_capacity(256 * g),
             rejoined: Vec::with_capacity(procs),
+            hood: robot_process::grid::Neighbourhood::new(&scn.law_params()),
             last_child_check: Instant::now(),
             hist: Histograms::default(),
             missed: 0,
@@ -726,6 +737,21 @@ impl CommandSource for IpcSource {
         if self.procs.iter().any(|q| q.started.is_some()) {
             // a restarted process gets the obstacle table from the history
             let _ = p.obstacle_pub.update_connections();
+        }
+        if let Some(ip) = &p.index_pub {
+            // the neighbourhood index of this state, before the state: built
+            // once here instead of once in every robot process
+            self.hood.rebuild(input.samples);
+            let v = self.hood.grid().view();
+            if v.words() <= 9 * n + 4097 {
+                let s = ip
+                    .loan_slice_uninit(v.words())
+                    .map_err(|e| run_err(err::<_>("loan index")(e)))?;
+                let mut s = s;
+                *s.user_header_mut() = v.header(seq);
+                let s = s.write_from_fn(|k| v.word(k));
+                s.send().map_err(|e| run_err(err::<_>("send index")(e)))?;
+            }
         }
         let sample = p
             .state_pub
