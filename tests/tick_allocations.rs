@@ -84,23 +84,17 @@ fn multi_process_tick_allocates_nothing_of_its_own_in_the_sim() {
     );
 }
 
-#[test]
-fn robot_process_loop_allocates_nothing_of_its_own() {
-    let _turn = one_at_a_time();
+/// Runs `sim-process run SCENARIO ARGS` in lockstep for 3000 ticks with
+/// the robot processes counting, and checks each report.
+fn robot_allocations(scenario: &str, args: &[&str], firsts: &[u32]) {
     let d = tempfile::tempdir().unwrap();
     let reports = d.path().join("allocs");
     std::fs::create_dir_all(&reports).unwrap();
-    let paper = common::scenario_path("paper.toml");
+    let path = common::scenario_path(scenario);
     let out = d.path().join("run");
     let status = std::process::Command::new(common::bin("sim-process"))
-        .args([
-            "run",
-            paper.to_str().unwrap(),
-            "--robots",
-            "4",
-            "--robots-per-process",
-            "2",
-        ])
+        .args(["run", path.to_str().unwrap()])
+        .args(args)
         .args(["--ticks", "3000", "--clock", "lockstep", "--out", out.to_str().unwrap()])
         .env("GYROSWARM_ALLOC_REPORT", &reports)
         .stdout(std::process::Stdio::null())
@@ -108,7 +102,7 @@ fn robot_process_loop_allocates_nothing_of_its_own() {
         .map(|mut c| common::wait_with_timeout(&mut c, Duration::from_secs(120)))
         .unwrap();
     assert!(status.success());
-    for first in [0, 2] {
+    for first in firsts {
         let text = std::fs::read_to_string(reports.join(format!("robot-{first}.allocs"))).unwrap();
         let v: Vec<u64> = text.split_whitespace().map(|x| x.parse().unwrap()).collect();
         let (ticks, allocs) = (v[0], v[1]);
@@ -118,4 +112,22 @@ fn robot_process_loop_allocates_nothing_of_its_own() {
             "robot process {first}: {allocs} allocations in {ticks} ticks (iceoryx2's loans: at most {ticks})"
         );
     }
+}
+
+#[test]
+fn robot_process_loop_allocates_nothing_of_its_own() {
+    let _turn = one_at_a_time();
+    robot_allocations("paper.toml", &["--robots", "4", "--robots-per-process", "2"], &[0, 2]);
+}
+
+#[test]
+fn robot_process_loop_with_the_sims_index_allocates_nothing_of_its_own() {
+    let _turn = one_at_a_time();
+    // 200 robots: the sim publishes the neighbourhood index, the robot
+    // processes read it
+    robot_allocations(
+        "swarm-1024.toml",
+        &["--robots", "200", "--robots-per-process", "100"],
+        &[0, 100],
+    );
 }
