@@ -177,7 +177,6 @@ fn a_stalled_robot_misses_its_deadlines_then_recovers() {
 
 fn fault_trace(dir: &std::path::Path, extra: &[&str]) -> Vec<u8> {
     let p = paper_path();
-    let d = dir.display().to_string();
     let mut args = vec![
         "run",
         &p,
@@ -194,14 +193,9 @@ fn fault_trace(dir: &std::path::Path, extra: &[&str]) -> Vec<u8> {
         "0.1",
         "--corrupt-commands",
         "0.1",
-        "--trace",
-        "--out",
-        &d,
     ];
     args.extend_from_slice(extra);
-    let out = sim_process(&args, T);
-    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
-    std::fs::read(dir.join("trace.csv")).unwrap()
+    trace_of(&args, dir, T)
 }
 
 #[test]

@@ -16,12 +16,9 @@ fn paper_path() -> String {
 
 fn trace_run(dir: &std::path::Path, extra: &[&str]) -> Vec<u8> {
     let p = paper_path();
-    let d = dir.display().to_string();
-    let mut args = vec!["run", &p, "--robots", "5", "--ticks", "1500", "--trace", "--out", &d];
+    let mut args = vec!["run", &p, "--robots", "5", "--ticks", "1500"];
     args.extend_from_slice(extra);
-    let out = sim_process(&args, T);
-    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
-    std::fs::read(dir.join("trace.csv")).unwrap()
+    trace_of(&args, dir, T)
 }
 
 #[test]
@@ -260,12 +257,9 @@ fn a_large_swarm_reads_the_sims_neighbourhood_index_and_keeps_the_bits() {
     let d = tempfile::tempdir().unwrap();
     let p = scenario_path("swarm-1024.toml").display().to_string();
     let run = |dir: &std::path::Path, extra: &[&str]| -> Vec<u8> {
-        let o = dir.display().to_string();
-        let mut args = vec!["run", &p, "--robots", "200", "--ticks", "300", "--trace", "--out", &o];
+        let mut args = vec!["run", &p, "--robots", "200", "--ticks", "300"];
         args.extend_from_slice(extra);
-        let out = sim_process(&args, T);
-        assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
-        std::fs::read(dir.join("trace.csv")).unwrap()
+        trace_of(&args, dir, T)
     };
     let inproc = run(&d.path().join("inproc"), &["--controllers", "inproc"]);
     let ipc = run(

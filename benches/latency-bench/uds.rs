@@ -161,15 +161,7 @@ impl CommandSource for UdsSource {
         let seq = self.seq;
         let n = input.samples.len();
         let write_ns = robot_process::transport::monotonic_ns();
-        let header = StateHeader {
-            seq,
-            tick: input.tick,
-            sim_time: input.t,
-            write_ns,
-            globals: input.globals,
-            robots: n as u32,
-            flags: 0,
-        };
+        let header = input.header(seq, write_ns);
         // a serialized copy of the state, the same bytes to every process
         self.frame.clear();
         self.frame.extend_from_slice(&[0; 4]);

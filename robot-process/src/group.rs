@@ -8,7 +8,7 @@
 
 use crate::auth::Key;
 use crate::dynamics::{step_zoh, State};
-use crate::faults::{classify, plan, Arrival, Detected, FaultRates};
+use crate::faults::{classify, plan, Arrival, Detected, FaultRates, TickFaults};
 use crate::grid::GridView;
 use crate::law::{Command, ControllerState};
 use crate::params::{Avoidance, LawParams};
@@ -137,6 +137,7 @@ impl RobotGroup {
         out: &mut Vec<CommandSample>,
     ) {
         out.clear();
+        let faults_any = self.cfg.faults.corrupt_commands > 0.0;
         if self.slots.is_empty() {
             if index.is_none() {
                 self.server.begin_tick(robots);
@@ -149,8 +150,11 @@ impl RobotGroup {
                     .command_in(index, id, robots, header.globals, &mut self.controllers[j]);
                 let compute_ns = self.now().saturating_sub(t0);
                 self.last_sent[j] = c.u;
-                let s = to_sample(id, header.seq, &c, compute_ns, delivery_ns, header.tick);
-                out.push(self.finish(s, header.tick));
+                let mut s = to_sample(id, header.seq, &c, compute_ns, delivery_ns, header.tick);
+                if faults_any {
+                    corrupt(plan(&self.cfg.faults, self.cfg.seed, id, header.tick), &mut s);
+                }
+                out.push(s);
             }
             self.sign(out);
             return;
@@ -182,12 +186,12 @@ impl RobotGroup {
             let usable = self.accepted[j].filter(|&s| k.saturating_sub(s) <= u64::from(faults.max_state_age));
             let Some(s) = usable else {
                 self.detected.stale += 1;
-                let mut c = Command::zero();
-                c.u = DVec3::ZERO;
                 // the tick of the stale state it has, if any
-                let mut sample = to_sample(id, header.seq, &c, 0, delivery_ns, self.accepted[j].unwrap_or(k));
+                let stale = self.accepted[j].unwrap_or(k);
+                let mut sample = to_sample(id, header.seq, &Command::zero(), 0, delivery_ns, stale);
                 sample.flags |= CMD_NO_INPUT;
-                out.push(self.finish(sample, k));
+                corrupt(f, &mut sample);
+                out.push(sample);
                 continue;
             };
             let age = k.saturating_sub(s);
@@ -237,7 +241,8 @@ impl RobotGroup {
             if predict {
                 sample.flags |= CMD_PREDICTED;
             }
-            out.push(self.finish(sample, k));
+            corrupt(f, &mut sample);
+            out.push(sample);
         }
         self.sign(out);
     }
@@ -281,22 +286,19 @@ impl RobotGroup {
         st
     }
 
-    /// Corrupts a command of tick `k` when the plan says so.
-    fn finish(&self, mut s: CommandSample, k: u64) -> CommandSample {
-        if self.cfg.faults.corrupt_commands > 0.0 {
-            if let Some(c) = plan(&self.cfg.faults, self.cfg.seed, s.robot, k).corrupt {
-                c.apply(&mut s.u);
-            }
-        }
-        s
-    }
-
     /// Tags the tick's commands (one tag for the sample) when the group has
     /// a key.
     fn sign(&mut self, out: &mut [CommandSample]) {
         if let Some(key) = &self.key {
             key.sign_all(out, &mut self.mac_buf);
         }
+    }
+}
+
+/// Corrupts a command's input when its tick's plan says so.
+fn corrupt(f: TickFaults, s: &mut CommandSample) {
+    if let Some(c) = f.corrupt {
+        c.apply(&mut s.u);
     }
 }
 

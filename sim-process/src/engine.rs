@@ -72,6 +72,22 @@ pub struct ControlInput<'a> {
     pub obstacles: &'a [Obstacle],
 }
 
+impl ControlInput<'_> {
+    /// The state sample's header for this tick: sequence number `seq`,
+    /// written at `write_ns`.
+    pub fn header(&self, seq: u64, write_ns: u64) -> StateHeader {
+        StateHeader {
+            seq,
+            tick: self.tick,
+            sim_time: self.t,
+            write_ns,
+            globals: self.globals,
+            robots: self.samples.len() as u32,
+            flags: 0,
+        }
+    }
+}
+
 /// Where a tick's commands come from: the law in this process, or robot
 /// processes over shared memory.
 pub trait CommandSource {
@@ -128,15 +144,7 @@ impl InProc {
 
 impl CommandSource for InProc {
     fn commands(&mut self, input: &ControlInput, out: &mut [Command], got: &mut [bool]) -> Result<(), RunError> {
-        let header = StateHeader {
-            seq: input.tick + 1,
-            tick: input.tick,
-            sim_time: input.t,
-            write_ns: 0,
-            globals: input.globals,
-            robots: input.samples.len() as u32,
-            flags: 0,
-        };
+        let header = input.header(input.tick + 1, 0);
         self.group.serve(&header, input.samples, 0, &mut self.answers);
         for a in &self.answers {
             let i = a.robot as usize;

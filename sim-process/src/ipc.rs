@@ -265,7 +265,6 @@ pub struct IpcSource {
     rejoin_ms_max: Option<f64>,
     pacer: Pacer,
     ticks: u64,
-    period_ns: u64,
     stopped: bool,
 }
 
@@ -410,7 +409,6 @@ impl IpcSource {
             rejoin_ms_max: None,
             pacer: Pacer::new(opts.rate_hz),
             ticks: 0,
-            period_ns: (1e9 / opts.rate_hz).round() as u64,
             stopped: false,
             opts,
         };
@@ -558,7 +556,8 @@ impl IpcSource {
         }
         for i in 0..self.opts.stall.len() {
             let StallAt { robot, tick: at, ms } = self.opts.stall[i];
-            let p = &mut self.procs[robot as usize / self.group];
+            let k = self.owner(robot);
+            let p = &mut self.procs[k];
             if at == tick {
                 if let Some(child) = &p.child {
                     signal(child, rustix::process::Signal::STOP);
@@ -691,7 +690,7 @@ impl IpcSource {
             clock: self.opts.clock.name().to_string(),
             processes: self.procs.len(),
             deadline: DeadlineReport {
-                period_us: self.period_ns as f64 / 1000.0,
+                period_us: self.pacer.period_ns() as f64 / 1000.0,
                 deadline_us: self.opts.deadline.as_nanos() as f64 / 1000.0,
                 missed: self.missed,
                 missed_ratio: self.missed as f64 / total as f64,
@@ -726,7 +725,10 @@ impl CommandSource for IpcSource {
         }
         if realtime {
             let late = self.pacer.pace();
-            let _ = self.hist.tick_jitter.record_correct(late.max(1), self.period_ns);
+            let _ = self
+                .hist
+                .tick_jitter
+                .record_correct(late.max(1), self.pacer.period_ns());
         }
         self.seq += 1;
         let seq = self.seq;
@@ -759,15 +761,7 @@ impl CommandSource for IpcSource {
             .map_err(|e| run_err(err::<_>("loan state")(e)))?;
         let mut sample = sample;
         let write_ns = transport::monotonic_ns();
-        *sample.user_header_mut() = StateHeader {
-            seq,
-            tick: input.tick,
-            sim_time: input.t,
-            write_ns,
-            globals: input.globals,
-            robots: n as u32,
-            flags: 0,
-        };
+        *sample.user_header_mut() = input.header(seq, write_ns);
         let sample = sample.write_from_slice(input.samples);
         sample.send().map_err(|e| run_err(err::<_>("send state")(e)))?;
         let published = Instant::now();
@@ -880,7 +874,7 @@ impl CommandSource for IpcSource {
         };
         let rt = end_ns.saturating_sub(write_ns).max(1);
         if realtime {
-            let _ = self.hist.round_trip.record_correct(rt, self.period_ns);
+            let _ = self.hist.round_trip.record_correct(rt, self.pacer.period_ns());
         } else {
             let _ = self.hist.round_trip.record(rt);
         }

@@ -84,6 +84,17 @@ pub fn sim_process(args: &[&str], timeout: Duration) -> Output {
     }
 }
 
+/// `sim-process ARGS --trace --out DIR` to its end (exit 0 required);
+/// returns DIR/trace.csv.
+pub fn trace_of(args: &[&str], dir: &Path, timeout: Duration) -> Vec<u8> {
+    let d = dir.display().to_string();
+    let mut all = args.to_vec();
+    all.extend_from_slice(&["--trace", "--out", &d]);
+    let out = sim_process(&all, timeout);
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    std::fs::read(dir.join("trace.csv")).unwrap()
+}
+
 /// Starts `sim-process` in the background (stdout/stderr to files in `dir`),
 /// in a process group of its own, as a shell starts a foreground job.
 pub fn spawn_sim(args: &[&str], dir: &Path) -> std::process::Child {
