@@ -10,7 +10,7 @@ use robot_process::transport::{self, err, Limits, Services};
 use robot_process::Command;
 use serde::{Deserialize, Serialize};
 use shared_types::{RobotSample, StateHeader, CMD_HELLO, STATE_STOP};
-use sim_process::ipc::{unique_prefix, wait_until, FileDescriptorSet, Pacer};
+use sim_process::ipc::{unique_prefix, unreachable_sample, wait_until, FileDescriptorSet, Pacer};
 use std::os::unix::process::CommandExt;
 use std::path::Path;
 use std::process::{ExitCode, Stdio};
@@ -147,7 +147,7 @@ pub fn run(n: usize, g: usize, rate_hz: f64, ticks: u64, exe: &Path) -> Result<M
             flags: STATE_STOP,
             ..StateHeader::default()
         };
-        let s = s.write_from_fn(|_| unreachable_robot());
+        let s = s.write_from_fn(|_| unreachable_sample());
         let _ = s.send();
         let _ = notifier.notify();
     }
@@ -163,16 +163,6 @@ pub fn run(n: usize, g: usize, rate_hz: f64, ticks: u64, exe: &Path) -> Result<M
     drop((state_pub, cmd_sub, notifier, listener, services, node));
     transport::remove_run_files(&prefix);
     result
-}
-
-fn unreachable_robot() -> RobotSample {
-    RobotSample {
-        position: [0.0; 3],
-        velocity: [0.0; 3],
-        fiedler: 0.0,
-        id: u32::MAX,
-        status: 0,
-    }
 }
 
 /// `latency-bench --bare-child JSON`: answers every state sample with a

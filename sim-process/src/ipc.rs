@@ -706,7 +706,8 @@ impl IpcSource {
     }
 }
 
-fn unreachable_sample() -> shared_types::RobotSample {
+/// The placeholder robot of an empty stop sample (never read).
+pub fn unreachable_sample() -> shared_types::RobotSample {
     shared_types::RobotSample {
         position: [0.0; 3],
         velocity: [0.0; 3],
