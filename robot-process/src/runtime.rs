@@ -208,6 +208,7 @@ pub fn run_with(
         .map_err(err("index subscriber"))?;
     let cmd_pub = services.command_publisher(cfg.count as usize)?;
     let state_listener = Services::listener(&services.state_ready)?;
+    let waiter = transport::FileDescriptorSet::new();
     let cmd_notifier = Services::notifier(&services.commands_ready)?;
 
     let hello = |pubr: &transport::CommandPublisher| -> Result<(), TransportError> {
@@ -258,7 +259,7 @@ pub fn run_with(
             return Ok(End::Interrupted);
         }
         // A signal interrupts the wait; the loop then sees `stop`.
-        let _ = state_listener.timed_wait(|_| {}, Duration::from_millis(50));
+        transport::wait_until(&state_listener, &waiter, Instant::now() + Duration::from_millis(50));
         let mut latest = None;
         while let Some(s) = state_sub.receive().map_err(err("receive state"))? {
             latest = Some(s);

@@ -20,6 +20,10 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use shared_types::{CommandSample, IndexHeader, Obstacle, RobotSample, StateHeader};
 
+pub use iceoryx2_bb_posix::file_descriptor_set::FileDescriptorSet;
+use iceoryx2_bb_posix::file_descriptor_set::FileEvent;
+use std::time::Instant;
+
 /// The iceoryx2 service variant we use: inter-process.
 pub type Ipc = ipc::Service;
 /// The state publisher's type.
@@ -250,6 +254,30 @@ impl Services {
         f: &iceoryx2::service::port_factory::event::PortFactory<Ipc>,
     ) -> Result<Listener<Ipc>, TransportError> {
         f.listener_builder().create().map_err(err("listener"))
+    }
+}
+
+/// Blocks until `listener` has an event or `deadline` passes, then consumes
+/// its pending wake-ups (so the notifiers' socket never fills). Waits in
+/// select(2) on `waiter`: the listener's own timed wait is a socket
+/// timeout, rounded up to the kernel's tick (4–8 ms here), far past a 1 ms
+/// deadline; select's timeout is an hrtimer. It also costs fewer system
+/// calls than `timed_wait`, which sets the socket's timeout and blocking
+/// mode on every call.
+pub fn wait_until(listener: &Listener<Ipc>, waiter: &FileDescriptorSet, deadline: Instant) {
+    let now = Instant::now();
+    if now >= deadline {
+        return;
+    }
+    match waiter.add(listener) {
+        Ok(guard) => {
+            let _ = waiter.timed_wait(deadline - now, FileEvent::Read, |_| {});
+            drop(guard);
+            let _ = listener.try_wait(|_| {});
+        }
+        Err(_) => {
+            let _ = listener.timed_wait(|_| {}, deadline - now);
+        }
     }
 }
 

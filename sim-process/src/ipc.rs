@@ -13,13 +13,12 @@ use crate::latency::{DeadlineReport, Histograms, IpcReport};
 use crate::scenario::Scenario;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
-pub use iceoryx2_bb_posix::file_descriptor_set::FileDescriptorSet;
-use iceoryx2_bb_posix::file_descriptor_set::FileEvent;
 use robot_process::auth::Key;
 use robot_process::runtime::{from_sample, RobotConfig};
 use robot_process::transport::{
     self, err, CommandSubscriber, Ipc, Limits, ObstaclePublisher, Services, StatePublisher,
 };
+pub use robot_process::transport::{wait_until, FileDescriptorSet};
 use robot_process::Command;
 use serde::{Deserialize, Serialize};
 use shared_types::{Obstacle, StateHeader, CMD_HELLO, CMD_NO_INPUT, STATE_STOP};
@@ -171,28 +170,6 @@ impl Pacer {
         }
         self.next_slot += 1;
         Instant::now().saturating_duration_since(target).as_nanos() as u64
-    }
-}
-
-/// Blocks until `listener` has an event or `deadline` passes, then consumes
-/// its pending wake-ups (so the notifiers' socket never fills). Waits in
-/// select(2) on `waiter`: the listener's own timed wait is a socket
-/// timeout, rounded up to the kernel's tick (4–8 ms here), far past a 1 ms
-/// deadline; select's timeout is an hrtimer.
-pub fn wait_until(listener: &iceoryx2::port::listener::Listener<Ipc>, waiter: &FileDescriptorSet, deadline: Instant) {
-    let now = Instant::now();
-    if now >= deadline {
-        return;
-    }
-    match waiter.add(listener) {
-        Ok(guard) => {
-            let _ = waiter.timed_wait(deadline - now, FileEvent::Read, |_| {});
-            drop(guard);
-            let _ = listener.try_wait(|_| {});
-        }
-        Err(_) => {
-            let _ = listener.timed_wait(|_| {}, deadline - now);
-        }
     }
 }
 
