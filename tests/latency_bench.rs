@@ -22,6 +22,8 @@ fn one_invocation_measures_all_transports_and_writes_its_files() {
             "2",
             "--rate-hz",
             "500",
+            "--probe-s",
+            "0.2",
             "--out",
         ])
         .arg(d.path())
@@ -68,6 +70,15 @@ fn one_invocation_measures_all_transports_and_writes_its_files() {
             r["max_us"].as_f64().unwrap(),
         );
         assert!(p50 > 0.0 && p50 <= p99 && p99 <= max, "{r}");
+        // skipped periods only add to what was lost
+        let (missed, lost) = (
+            r["missed_ratio"].as_f64().unwrap(),
+            r["lost_period_ratio"].as_f64().unwrap(),
+        );
+        assert!((0.0..=1.0).contains(&lost) && lost >= missed, "{r}");
+        if r["skipped_periods"] == 0 {
+            assert_eq!(lost, missed, "{r}");
+        }
     }
     for t in ["gyroswarm", "bare", "uds"] {
         assert_eq!(rows.iter().filter(|r| r["transport"] == t).count(), 3, "{t}");
@@ -77,6 +88,19 @@ fn one_invocation_measures_all_transports_and_writes_its_files() {
         md.contains("p50 / gyroswarm") && md.contains("| 4 | 4 | 1 | uds |"),
         "{md}"
     );
+    // the machine's floor: a spinner per CPU, 0.2 s before each of 2 rounds
+    let m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.path().join("machine.json")).unwrap()).unwrap();
+    let cpus = m["cpu_gaps"].as_array().unwrap();
+    assert!(!cpus.is_empty(), "{m}");
+    for c in cpus {
+        assert!((c["seconds"].as_f64().unwrap() - 0.4).abs() < 1e-9, "{c}");
+        assert!(
+            c["over_1ms"].as_u64().unwrap() <= c["over_100us"].as_u64().unwrap(),
+            "{c}"
+        );
+    }
+    assert!(md.contains("The machine's floor") && md.contains("> 1 ms /s"), "{md}");
     for f in ["latency.svg", "latency-1x1.svg", "latency-4x1.svg", "latency-4x4.svg"] {
         let svg = std::fs::read_to_string(d.path().join(f)).unwrap();
         assert!(svg.contains("<svg") && svg.contains("bare"), "{f}");

@@ -15,6 +15,7 @@
 //! `DIR/latency.svg` and one percentile plot per configuration.
 
 mod bare;
+mod probe;
 mod uds;
 
 use anyhow::{anyhow, Context, Result};
@@ -59,6 +60,11 @@ struct Args {
     /// The world and law (N is overridden).
     #[arg(long, default_value = concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/swarm-1024.toml"))]
     scenario: PathBuf,
+    /// Seconds before each round that a thread pinned to each CPU spins
+    /// on the clock, counting how often the machine takes the CPU away
+    /// (`machine.json`, latency.md); 0: no probe.
+    #[arg(long, default_value_t = 1.0)]
+    probe_s: f64,
     /// Output folder.
     #[arg(long)]
     out: PathBuf,
@@ -124,6 +130,11 @@ struct Row {
     max_us: f64,
     missed_ratio: f64,
     skipped_periods: u64,
+    /// Robot-periods without an on-time command: the missed commands and
+    /// every robot of every skipped period, over all periods × N. A
+    /// transport that stalls skips periods instead of missing deadlines;
+    /// this counts both.
+    lost_period_ratio: f64,
     /// Samples above p99.9 (at least 100 for a p99.9 to trust).
     samples_beyond_p999: u64,
 }
@@ -233,6 +244,8 @@ fn row(transport: &str, n: usize, g: usize, rate_hz: f64, m: &Measured) -> Row {
         max_us: m.hist.max() as f64 / 1e3,
         missed_ratio: m.missed as f64 / m.robot_ticks.max(1) as f64,
         skipped_periods: m.skipped,
+        lost_period_ratio: (m.missed + m.skipped * n as u64) as f64
+            / (m.robot_ticks + m.skipped * n as u64).max(1) as f64,
         samples_beyond_p999: beyond,
     }
 }
@@ -240,8 +253,8 @@ fn row(transport: &str, n: usize, g: usize, rate_hz: f64, m: &Measured) -> Row {
 fn markdown(rows: &[Row], rounds: u64) -> String {
     let mut s = String::from(
         "# Round-trip latency: state written → last command in (µs)\n\n\
-         | N | G | processes | transport | ticks | p50 | p90 | p99 | p99.9 | max | missed ratio | p50 / gyroswarm | p99 / gyroswarm |\n\
-         |---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+         | N | G | processes | transport | ticks | p50 | p90 | p99 | p99.9 | max | missed ratio | skipped periods | lost-period ratio | p50 / gyroswarm | p99 / gyroswarm |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in rows {
         let base = rows.iter().find(|b| {
@@ -249,7 +262,7 @@ fn markdown(rows: &[Row], rounds: u64) -> String {
         });
         let ratio = |f: fn(&Row) -> f64| base.map_or("–".to_string(), |b| format!("{:.2}", f(r) / f(b)));
         s.push_str(&format!(
-            "| {} | {} | {} | {} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.2e} | {} | {} |\n",
+            "| {} | {} | {} | {} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.2e} | {} | {:.2e} | {} | {} |\n",
             r.robots,
             r.robots_per_process,
             r.processes,
@@ -261,6 +274,8 @@ fn markdown(rows: &[Row], rounds: u64) -> String {
             r.p999_us,
             r.max_us,
             r.missed_ratio,
+            r.skipped_periods,
+            r.lost_period_ratio,
             ratio(|r| r.p50_us),
             ratio(|r| r.p99_us),
         ));
@@ -268,7 +283,8 @@ fn markdown(rows: &[Row], rounds: u64) -> String {
     s.push_str(&format!(
         "\nEach configuration ran in {rounds} rounds, interleaved with the others; round trips are corrected for \
          coordinated omission at the period (HdrHistogram `record_correct`). The deadline is one period; \
-         missed ratio = robot commands not in by it / (ticks × N).\n"
+         missed ratio = robot commands not in by it / (ticks × N); a tick that overran makes the loop skip the periods it ran into \
+         (no catch-up burst), and the lost-period ratio counts those too: (missed + skipped × N) / ((ticks + skipped) × N).\n"
     ));
     s
 }
@@ -308,6 +324,9 @@ fn check(a: &Args) -> Result<Scenario> {
             a.ticks,
             a.rounds
         ));
+    }
+    if !(a.probe_s.is_finite() && (0.0..=600.0).contains(&a.probe_s)) {
+        return Err(anyhow!("--probe-s: must be in [0, 600] (got {})", a.probe_s));
     }
     if !(a.rate_hz.is_finite() && a.rate_hz > 0.0 && a.rate_hz <= 100_000.0) {
         return Err(anyhow!("--rate-hz: must be in (0, 100000] (got {})", a.rate_hz));
@@ -350,7 +369,24 @@ fn bench(a: Args, base: Scenario) -> Result<()> {
     let started = Instant::now();
     let steps = a.rounds as usize * configs.len() * a.transports.len();
     let mut step = 0;
+    let cpus = probe::cpus();
+    let mut machine: Vec<probe::CpuGaps> = Vec::new();
     for round in 0..a.rounds {
+        if a.probe_s > 0.0 {
+            let g = probe::probe(&cpus, a.probe_s);
+            if machine.is_empty() {
+                machine = g;
+            } else {
+                machine.iter_mut().zip(&g).for_each(|(m, g)| m.add(g));
+            }
+            let over: u64 = machine.iter().map(|g| g.over_1ms).sum();
+            eprintln!(
+                "[{:.0} s] probe before round {}: {over} gaps > 1 ms on {} CPUs so far",
+                started.elapsed().as_secs_f64(),
+                round + 1,
+                cpus.len()
+            );
+        }
         for (ci, &(n, g)) in configs.iter().enumerate() {
             let scn = scenario_for(&base, n, g, a.rate_hz, per_round)?;
             for (ti, t) in a.transports.iter().enumerate() {
@@ -375,7 +411,14 @@ fn bench(a: Args, base: Scenario) -> Result<()> {
         }
     }
     std::fs::write(a.out.join("latency.json"), serde_json::to_string_pretty(&rows)? + "\n")?;
-    let md = markdown(&rows, a.rounds);
+    let mut md = markdown(&rows, a.rounds);
+    if !machine.is_empty() {
+        std::fs::write(
+            a.out.join("machine.json"),
+            serde_json::to_string_pretty(&serde_json::json!({ "cpu_gaps": machine }))? + "\n",
+        )?;
+        md.push_str(&probe::markdown(&machine));
+    }
     std::fs::write(a.out.join("latency.md"), &md)?;
     let mut all = Vec::new();
     for (ci, &(n, g)) in configs.iter().enumerate() {

@@ -169,10 +169,12 @@ impl CommandSource for UdsSource {
         self.frame = body;
         let len = (self.frame.len() - 4) as u32;
         self.frame[..4].copy_from_slice(&len.to_le_bytes());
+        // the deadline runs from the state's publication, as for the other
+        // transports: the writes are this transport's wake-ups
+        let deadline = Instant::now() + Duration::from_nanos(period);
         for p in &mut self.peers {
             p.stream.write_all(&self.frame).map_err(|x| e(&x))?;
         }
-        let deadline = Instant::now() + Duration::from_nanos(period);
         self.answered.fill(false);
         self.peer_got.iter_mut().for_each(|g| *g = 0);
         let mut answers = 0usize;

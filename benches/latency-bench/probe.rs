@@ -1,0 +1,146 @@
+//! How often this machine takes a CPU away from a thread that never
+//! yields: one thread pinned to each CPU reads the clock in a loop and
+//! counts the gaps between two reads. Nothing of ours runs meanwhile, so a
+//! gap is the kernel or, in a virtual machine, the host. A tick whose robots
+//! are stranded on a CPU that is gone for more than the deadline misses it
+//! whatever the transport; these counts are that floor.
+
+use serde::Serialize;
+use std::time::{Duration, Instant};
+
+/// The gaps seen on one CPU.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct CpuGaps {
+    pub cpu: usize,
+    /// Whether the thread was pinned to `cpu` (else it ran anywhere).
+    pub pinned: bool,
+    pub seconds: f64,
+    pub over_100us: u64,
+    pub over_500us: u64,
+    pub over_1ms: u64,
+    pub max_us: f64,
+}
+
+impl CpuGaps {
+    /// Adds another probe of the same CPU.
+    pub fn add(&mut self, o: &CpuGaps) {
+        self.pinned &= o.pinned;
+        self.seconds += o.seconds;
+        self.over_100us += o.over_100us;
+        self.over_500us += o.over_500us;
+        self.over_1ms += o.over_1ms;
+        self.max_us = self.max_us.max(o.max_us);
+    }
+}
+
+/// The CPUs this process may run on.
+pub fn cpus() -> Vec<usize> {
+    match rustix::thread::sched_getaffinity(None) {
+        Ok(set) => (0..rustix::thread::CpuSet::MAX_CPU)
+            .filter(|&c| set.is_set(c))
+            .collect(),
+        Err(_) => (0..std::thread::available_parallelism().map_or(1, |n| n.get())).collect(),
+    }
+}
+
+/// Spins on every CPU of `on` at once for `seconds`.
+pub fn probe(on: &[usize], seconds: f64) -> Vec<CpuGaps> {
+    std::thread::scope(|s| {
+        let spinners: Vec<_> = on.iter().map(|&cpu| s.spawn(move || spin(cpu, seconds))).collect();
+        spinners
+            .into_iter()
+            .zip(on)
+            .map(|(h, &cpu)| {
+                h.join().unwrap_or(CpuGaps {
+                    cpu,
+                    ..CpuGaps::default()
+                })
+            })
+            .collect()
+    })
+}
+
+fn spin(cpu: usize, seconds: f64) -> CpuGaps {
+    let mut set = rustix::thread::CpuSet::new();
+    set.set(cpu);
+    let pinned = rustix::thread::sched_setaffinity(None, &set).is_ok();
+    let mut g = CpuGaps {
+        cpu,
+        pinned,
+        seconds,
+        ..CpuGaps::default()
+    };
+    let start = Instant::now();
+    let end = start + Duration::from_secs_f64(seconds);
+    let mut last = start;
+    let mut max = Duration::ZERO;
+    loop {
+        let now = Instant::now();
+        let gap = now - last;
+        last = now;
+        if gap > Duration::from_micros(100) {
+            g.over_100us += 1;
+            g.over_500us += u64::from(gap > Duration::from_micros(500));
+            g.over_1ms += u64::from(gap > Duration::from_millis(1));
+            max = max.max(gap);
+        }
+        if now >= end {
+            break;
+        }
+    }
+    g.max_us = max.as_secs_f64() * 1e6;
+    g
+}
+
+/// The paragraph of `latency.md`.
+pub fn markdown(gaps: &[CpuGaps]) -> String {
+    let mut s = String::from(
+        "\n## The machine's floor\n\n\
+         A thread pinned to each CPU, spinning on the clock between the rounds (nothing else of this harness \
+         running), lost its CPU this often:\n\n\
+         | CPU | seconds | gaps > 100 µs /s | > 500 µs /s | > 1 ms /s | longest (µs) |\n|---|---|---|---|---|---|\n",
+    );
+    for g in gaps {
+        let rate = |k: u64| k as f64 / g.seconds.max(1e-9);
+        s.push_str(&format!(
+            "| {}{} | {:.1} | {:.1} | {:.2} | {:.2} | {:.0} |\n",
+            g.cpu,
+            if g.pinned { "" } else { " (not pinned)" },
+            g.seconds,
+            rate(g.over_100us),
+            rate(g.over_500us),
+            rate(g.over_1ms),
+            g.max_us
+        ));
+    }
+    s.push_str(
+        "\nA robot process queued on a CPU that is gone for longer than the deadline misses it, whatever the \
+         transport.\n",
+    );
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_probe_spins_for_its_time_on_every_cpu() {
+        let on = cpus();
+        assert!(!on.is_empty());
+        let t = Instant::now();
+        let g = probe(&on, 0.05);
+        assert!(t.elapsed() >= Duration::from_millis(50));
+        assert_eq!(g.len(), on.len());
+        let whole_us = t.elapsed().as_secs_f64() * 1e6;
+        for (c, x) in g.iter().zip(&on) {
+            assert_eq!(c.cpu, *x);
+            assert!(c.pinned, "cpu {x} from sched_getaffinity could not be pinned to");
+            assert!(c.over_1ms <= c.over_500us && c.over_500us <= c.over_100us);
+            // no gap is longer than the whole probe
+            assert!(c.max_us <= whole_us, "{} µs > {whole_us} µs", c.max_us);
+        }
+        let md = markdown(&g);
+        assert_eq!(md.matches("\n| ").count(), on.len() + 1, "{md}");
+    }
+}
