@@ -1,4 +1,5 @@
-//! What λ₂ costs against N: the dense eigen-decomposition (nalgebra) and
+//! What λ₂ costs against N: the dense eigen-decomposition (robot_process::eigen,
+//! beside nalgebra's `SymmetricEigen` of the same Laplacian) and
 //! the Lanczos solver on the sparse Laplacian, cold and warm-started from
 //! the previous tick's Fiedler vector after the robots moved 1 mm:
 //! `cargo run --release --example lambda2_cost`. Medians of a few calls,
@@ -8,7 +9,7 @@
 use glam::DVec3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use robot_process::connectivity::{fiedler, FiedlerSolver, DENSE_MAX};
+use robot_process::connectivity::{edge_weight, fiedler, FiedlerSolver, DENSE_MAX};
 use robot_process::LawParams;
 use std::time::Instant;
 
@@ -22,15 +23,15 @@ fn main() {
         comm_radius: 3.0,
         ..LawParams::default()
     };
-    let mut rng = ChaCha8Rng::seed_from_u64(1);
     println!(
-        "{:>6} {:>12} {:>14} {:>14} {:>12} {:>12}",
-        "N", "dense (ms)", "lanczos cold", "lanczos warm", "warm steps", "λ₂ rel err"
+        "{:>6} {:>12} {:>14} {:>14} {:>14} {:>12} {:>12}",
+        "N", "dense (ms)", "nalgebra (ms)", "lanczos cold", "lanczos warm", "warm steps", "λ₂ rel err"
     );
-    for n in [64usize, 256, 512, 1024, 4096] {
+    for n in [16usize, 64, 128, 256, 512, 1024, 4096] {
         // constant density, a connected graph: 150 robots per 10 m cube
         // (about 17 neighbours within R_s)
         let side = 10.0 * (n as f64 / 150.0).cbrt();
+        let mut rng = ChaCha8Rng::seed_from_u64(n as u64);
         let xs: Vec<DVec3> = (0..n)
             .map(|_| DVec3::new(rng.random::<f64>(), rng.random::<f64>(), rng.random::<f64>()) * side)
             .collect();
@@ -49,9 +50,31 @@ fn main() {
         } else {
             ("–".to_string(), None)
         };
+        let nalgebra_ms = if n <= 1024 {
+            let t: Vec<f64> = (0..reps)
+                .map(|_| {
+                    let t = Instant::now();
+                    let mut l = nalgebra::DMatrix::<f64>::zeros(n, n);
+                    for i in 0..n {
+                        for j in (i + 1)..n {
+                            let a = edge_weight(moved[i].distance_squared(moved[j]), &p);
+                            l[(i, j)] = -a;
+                            l[(j, i)] = -a;
+                            l[(i, i)] += a;
+                            l[(j, j)] += a;
+                        }
+                    }
+                    std::hint::black_box(nalgebra::SymmetricEigen::new(l));
+                    t.elapsed().as_secs_f64() * 1e3
+                })
+                .collect();
+            format!("{:.3}", median(t))
+        } else {
+            "–".to_string()
+        };
         if n <= DENSE_MAX {
             println!(
-                "{n:>6} {dense_ms:>12} {:>14} {:>14} {:>12} {:>12}",
+                "{n:>6} {dense_ms:>12} {nalgebra_ms:>14} {:>14} {:>14} {:>12} {:>12}",
                 "(dense)", "(dense)", "–", "–"
             );
             continue;
@@ -76,9 +99,14 @@ fn main() {
                 t.elapsed().as_secs_f64() * 1e3
             })
             .collect();
-        let err = exact.map_or("–".to_string(), |e| format!("{:.1e}", ((lambda - e) / e).abs()));
+        let err = match exact {
+            // a disconnected draw: both are 0 to rounding
+            Some(e) if e.abs() < 1e-9 => format!("abs {:.0e}", (lambda - e).abs()),
+            Some(e) => format!("{:.1e}", ((lambda - e) / e).abs()),
+            None => "–".to_string(),
+        };
         println!(
-            "{n:>6} {dense_ms:>12} {:>11.3} ms {:>11.3} ms {:>12} {err:>12}",
+            "{n:>6} {dense_ms:>12} {nalgebra_ms:>14} {:>11.3} ms {:>11.3} ms {:>12} {err:>12}",
             median(cold),
             median(warm),
             solver.steps

@@ -8,8 +8,8 @@
 //! a backtrace from this allocator: the sim loans one state sample a tick
 //! and a robot process one command sample, so at most one allocation a tick
 //! is iceoryx2's and none is ours.
-//! Connectivity maintenance is off here: its λ₂ comes from nalgebra's dense
-//! eigen-decomposition, which allocates every tick (a known gap, see README).
+//! Connectivity maintenance is on: λ₂ and the Fiedler vector are computed
+//! every tick on the solver's kept buffers (robot_process::eigen).
 
 mod common;
 use robot_process::alloc_count::{allocations, CountingAllocator};
@@ -31,7 +31,7 @@ fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
 
 fn scenario() -> sim_process::scenario::Scenario {
     let mut s = common::paper();
-    s.law.connectivity = false;
+    assert!(s.law.connectivity, "the paper's scenario maintains connectivity");
     s.avoidance = Avoidance::Gyroscopic;
     s.robots = 6;
     s.ticks = Some(100_000);

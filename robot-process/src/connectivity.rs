@@ -12,10 +12,10 @@
 //! warm-started from the last Fiedler vector (O(edges · steps)). The paper
 //! points to a decentralized estimator; that is a later step.
 
+use crate::eigen::SymEigen;
 use crate::grid::PointGrid;
 use crate::params::LawParams;
 use glam::DVec3;
-use nalgebra::{DMatrix, SymmetricEigen};
 
 /// Edge weight a_ij of eq (75) for squared distance `d2`.
 pub fn edge_weight(d2: f64, p: &LawParams) -> f64 {
@@ -62,43 +62,39 @@ pub fn connectivity_force(
 
 /// λ₂ and the unit-norm Fiedler vector of the weighted Laplacian of the
 /// swarm at `positions`, written into `fiedler_out` (same length). Returns
-/// λ₂ (0 for a single robot).
+/// λ₂ (0 for a single robot). Dense: O(N³), for small swarms; allocates
+/// its workspace (a [`FiedlerSolver`] keeps it).
 pub fn fiedler(positions: &[DVec3], p: &LawParams, fiedler_out: &mut [f64]) -> f64 {
+    dense_fiedler(&mut SymEigen::default(), positions, p, fiedler_out)
+}
+
+/// [`fiedler`] on a kept workspace.
+fn dense_fiedler(eig: &mut SymEigen, positions: &[DVec3], p: &LawParams, fiedler_out: &mut [f64]) -> f64 {
     let n = positions.len();
     if n < 2 {
         fiedler_out.iter_mut().for_each(|v| *v = 0.0);
         return 0.0;
     }
-    let mut l = DMatrix::<f64>::zeros(n, n);
+    let l = eig.matrix(n);
     for i in 0..n {
         for j in (i + 1)..n {
             let a = edge_weight(positions[i].distance_squared(positions[j]), p);
-            l[(i, j)] = -a;
-            l[(j, i)] = -a;
-            l[(i, i)] += a;
-            l[(j, j)] += a;
+            l[i * n + j] = -a;
+            l[j * n + i] = -a;
+            l[i * n + i] += a;
+            l[j * n + j] += a;
         }
     }
-    let eig = SymmetricEigen::new(l);
-    let mut order: [usize; 2] = [0, 1];
-    // indices of the two smallest eigenvalues, first occurrence on ties
-    let ev = &eig.eigenvalues;
-    if ev[1] < ev[0] {
-        order = [1, 0];
+    if !eig.decompose() {
+        fiedler_out.iter_mut().for_each(|v| *v = f64::NAN);
+        return f64::NAN;
     }
-    for k in 2..n {
-        if ev[k] < ev[order[0]] {
-            order = [k, order[0]];
-        } else if ev[k] < ev[order[1]] {
-            order[1] = k;
-        }
+    let k = eig.two_smallest()[1];
+    let norm = (0..n).map(|r| eig.vector(k, r).powi(2)).sum::<f64>().sqrt();
+    for (r, o) in fiedler_out.iter_mut().enumerate() {
+        *o = if norm > 0.0 { eig.vector(k, r) / norm } else { 0.0 };
     }
-    let col = eig.eigenvectors.column(order[1]);
-    let norm = col.norm();
-    for (o, c) in fiedler_out.iter_mut().zip(col.iter()) {
-        *o = if norm > 0.0 { c / norm } else { 0.0 };
-    }
-    ev[order[1]]
+    eig.value(k)
 }
 
 /// Up to this many robots [`FiedlerSolver`] uses the dense [`fiedler`].
@@ -132,6 +128,7 @@ pub struct FiedlerSolver {
     alpha: Vec<f64>,
     beta: Vec<f64>,
     ritz_y: Vec<f64>,
+    eig: SymEigen,
     /// Lanczos steps of the last solve (0 when dense).
     pub steps: usize,
 }
@@ -159,7 +156,7 @@ impl FiedlerSolver {
         let n = positions.len();
         if n <= DENSE_MAX {
             self.steps = 0;
-            return fiedler(positions, p, fiedler_io);
+            return dense_fiedler(&mut self.eig, positions, p, fiedler_io);
         }
         self.laplacian(positions, p);
         self.lanczos(fiedler_io)
@@ -279,27 +276,18 @@ impl FiedlerSolver {
 
     /// The smallest eigenvalue of the k × k tridiagonal matrix and the last
     /// component of its eigenvector (its coefficients into `y` if given).
-    fn ritz(&self, k: usize, y: Option<&mut [f64]>) -> (f64, f64) {
-        let mut t = DMatrix::<f64>::zeros(k, k);
-        for i in 0..k {
-            t[(i, i)] = self.alpha[i];
-            if i + 1 < k {
-                t[(i, i + 1)] = self.beta[i];
-                t[(i + 1, i)] = self.beta[i];
-            }
+    fn ritz(&mut self, k: usize, y: Option<&mut [f64]>) -> (f64, f64) {
+        if !self
+            .eig
+            .tridiagonal(&self.alpha[..k], &self.beta[..k.saturating_sub(1)])
+        {
+            return (f64::NAN, f64::NAN);
         }
-        let e = SymmetricEigen::new(t);
-        let mut at = 0;
-        for i in 1..k {
-            if e.eigenvalues[i] < e.eigenvalues[at] {
-                at = i;
-            }
-        }
-        let s = e.eigenvectors.column(at);
+        let at = self.eig.smallest();
         if let Some(y) = y {
-            y.iter_mut().zip(s.iter()).for_each(|(a, b)| *a = *b);
+            y.iter_mut().enumerate().for_each(|(i, a)| *a = self.eig.vector(at, i));
         }
-        (e.eigenvalues[at], s[k - 1])
+        (self.eig.value(at), self.eig.vector(at, k - 1))
     }
 }
 

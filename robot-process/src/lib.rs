@@ -9,7 +9,7 @@
 //! | [`gyroscopic`] | gyroscopic force (24)–(33) |
 //! | [`apf`] | artificial potential field baseline (78) |
 //! | [`rendezvous`] | rendezvous potential (77) |
-//! | [`connectivity`] | connectivity maintenance (75)–(76), λ₂ and the Fiedler vector |
+//! | [`connectivity`] | connectivity maintenance (75)–(76), λ₂ and the Fiedler vector ([`eigen`]: the symmetric eigenproblem without allocating) |
 //! | [`dynamics`] | the Lagrangian models (1), (72)–(74) |
 //! | [`law`] | the whole input (9), (14) and the distortion index (79) |
 //!
@@ -27,6 +27,7 @@ pub mod auth;
 pub mod braking;
 pub mod connectivity;
 pub mod dynamics;
+pub mod eigen;
 pub mod faults;
 pub mod geometry;
 pub mod grid;
