@@ -226,9 +226,14 @@ fn faults_are_seeded_and_the_same_in_processes_and_in_process() {
         "state_delayed",
         "commands_dropped",
         "commands_rejected",
+        "commands_predicted",
     ] {
         assert!(f[key].as_u64().unwrap() > 0, "{key} counted: {f}");
     }
+    // the robots predict forward only what came late or not at all (a
+    // dropped tick's command comes from the last state, predicted)
+    let late = f["state_dropped"].as_u64().unwrap() + f["state_delayed"].as_u64().unwrap();
+    assert!(f["commands_predicted"].as_u64().unwrap() <= late, "{f}");
     // 5 robots × 1500 ticks × 30 %: the drop counter is the plan's
     let dropped = f["state_dropped"].as_u64().unwrap() as f64;
     assert!((dropped / 7500.0 - 0.3).abs() < 0.03, "{dropped}");
@@ -286,6 +291,16 @@ fn no_fault_at_any_rate_makes_a_run_fail() {
             assert!(!err.contains("panicked"), "{err}");
             let s = summary(&dir);
             assert_eq!(s["ticks"], 600);
+            if extra.contains(&"off") {
+                // without compensation nothing is predicted; with 99.9 %
+                // of the states lost, robots soon have none young enough
+                assert_eq!(s["faults"]["commands_predicted"], 0, "{controllers}");
+                assert!(
+                    s["faults"]["robot_no_input"].as_u64().unwrap() > 1000,
+                    "{controllers}: {}",
+                    s["faults"]
+                );
+            }
         }
     }
 }

@@ -524,9 +524,11 @@ fn print_summary(s: &RunSummary, dir: &Path) {
     let f = &s.faults;
     if f.fallback > 0 || f.robots_lost > 0 || f.commands_unauthenticated > 0 {
         println!(
-            "  faults: state dropped {} delayed {}, commands dropped {} rejected {} unauthenticated {}, robots lost {} restarted {}, miss policy applied {} ({:.2e})",
+            "  faults: state dropped {} delayed {} (commands from predicted states {}, no usable state {}), commands dropped {} rejected {} unauthenticated {}, robots lost {} restarted {}, miss policy applied {} ({:.2e})",
             f.state_dropped,
             f.state_delayed,
+            f.commands_predicted,
+            f.robot_no_input,
             f.commands_dropped,
             f.commands_rejected,
             f.commands_unauthenticated,

@@ -15,7 +15,9 @@ use robot_process::group::{GroupConfig, RobotGroup};
 use robot_process::rendezvous::pair_potential;
 use robot_process::runtime::from_sample;
 use robot_process::{Command, Dynamics, DynamicsModel, LawParams};
-use shared_types::{CommandSample, Obstacle, RobotSample, RobotStatus, StateHeader, SwarmGlobals, CMD_NO_INPUT};
+use shared_types::{
+    CommandSample, Obstacle, RobotSample, RobotStatus, StateHeader, SwarmGlobals, CMD_NO_INPUT, CMD_PREDICTED,
+};
 
 /// What a sink sees of one tick.
 #[derive(Debug, Clone, Copy)]
@@ -96,6 +98,13 @@ pub trait CommandSource {
     /// policy. `got` arrives all false.
     fn commands(&mut self, input: &ControlInput, out: &mut [Command], got: &mut [bool]) -> Result<(), RunError>;
 
+    /// What the robots said of their own commands so far (from the flags of
+    /// the commands accepted): answered from a predicted state, or "no
+    /// input".
+    fn robot_flags(&self) -> RobotFlags {
+        RobotFlags::default()
+    }
+
     /// Robots whose controller is gone (empty: none).
     fn lost(&self) -> &[bool] {
         &[]
@@ -107,12 +116,30 @@ pub trait CommandSource {
     }
 }
 
+/// Counts of command flags, robot-ticks.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct RobotFlags {
+    /// Commands computed from a state predicted forward by its age.
+    pub predicted: u64,
+    /// "No input": no usable state (none yet, or older than max_state_age).
+    pub no_input: u64,
+}
+
+impl RobotFlags {
+    /// Counts one accepted command's flags.
+    pub fn count(&mut self, flags: u32) {
+        self.predicted += u64::from(flags & CMD_PREDICTED != 0);
+        self.no_input += u64::from(flags & CMD_NO_INPUT != 0);
+    }
+}
+
 /// The law in the sim's own process: the same [`RobotGroup`] as a robot
 /// process runs (faults and delay compensation included), serving every
 /// robot, so lockstep runs give the same bits.
 pub struct InProc {
     group: RobotGroup,
     answers: Vec<CommandSample>,
+    flags: RobotFlags,
 }
 
 /// The group serving robots `first .. first + count` of a run of `scn`.
@@ -138,6 +165,7 @@ impl InProc {
         InProc {
             group: RobotGroup::new(group_config(scn, seed, 0, scn.robots as u32), obstacles.to_vec(), None),
             answers: Vec::with_capacity(scn.robots),
+            flags: RobotFlags::default(),
         }
     }
 }
@@ -148,12 +176,17 @@ impl CommandSource for InProc {
         self.group.serve(&header, input.samples, 0, &mut self.answers);
         for a in &self.answers {
             let i = a.robot as usize;
+            self.flags.count(a.flags);
             if a.flags & CMD_NO_INPUT == 0 {
                 out[i] = from_sample(a);
                 got[i] = true;
             }
         }
         Ok(())
+    }
+
+    fn robot_flags(&self) -> RobotFlags {
+        self.flags
     }
 }
 
@@ -483,6 +516,9 @@ impl Simulation {
         summary.interrupted = self.interrupted;
         summary.max_input_n = self.max_input;
         summary.faults = self.faults;
+        let flags = self.source.robot_flags();
+        summary.faults.commands_predicted = flags.predicted;
+        summary.faults.robot_no_input = flags.no_input;
         let robot_ticks = (self.tick * self.states.len() as u64).max(1);
         summary.faults.fallback_ratio = self.faults.fallback as f64 / robot_ticks as f64;
         summary.error = self.error.as_ref().map(|e| e.0.clone());

@@ -7,7 +7,7 @@
 //! does) and enforces the deadline; `lockstep` waits for every command and
 //! is deterministic (its trace equals the in-process run's, bit for bit).
 
-use crate::engine::{CommandSource, ControlInput, RunError};
+use crate::engine::{CommandSource, ControlInput, RobotFlags, RunError};
 use crate::faults::{KillAt, Restart, StallAt};
 use crate::latency::{DeadlineReport, Histograms, IpcReport};
 use crate::scenario::Scenario;
@@ -217,6 +217,8 @@ struct Proc {
 
 /// The multi-process command source: owns the ports and the children.
 pub struct IpcSource {
+    /// The flags of the commands accepted.
+    flags: RobotFlags,
     prefix: String,
     config: Config,
     opts: IpcOptions,
@@ -353,6 +355,7 @@ impl IpcSource {
         s.send().map_err(|e| run_err(err::<_>("send obstacles")(e)))?;
 
         let mut me = IpcSource {
+            flags: RobotFlags::default(),
             prefix: prefix.clone(),
             config,
             robots: n,
@@ -801,6 +804,7 @@ impl CommandSource for IpcSource {
                         self.answered[i] = true;
                         answers += 1;
                         last_in_ns = transport::monotonic_ns();
+                        self.flags.count(c.flags);
                         if c.flags & CMD_NO_INPUT == 0 {
                             out[i] = from_sample(c);
                             got[i] = true;
@@ -876,6 +880,10 @@ impl CommandSource for IpcSource {
 
     fn lost(&self) -> &[bool] {
         &self.lost
+    }
+
+    fn robot_flags(&self) -> RobotFlags {
+        self.flags
     }
 
     fn finish(&mut self) -> Option<IpcReport> {

@@ -47,6 +47,12 @@ pub struct Faults {
     /// Commands whose tag did not verify under the key of the process
     /// serving that robot (not from the process launched for it).
     pub commands_unauthenticated: u64,
+    /// Robot-ticks whose command a robot computed from a delayed state
+    /// predicted forward by its age (delay compensation).
+    pub commands_predicted: u64,
+    /// Robot-ticks a robot answered "no input": no usable state (none yet,
+    /// or older than max_state_age). They get the miss policy.
+    pub robot_no_input: u64,
     /// Robot-ticks that got the miss policy (late, dropped, rejected, no
     /// usable state, lost), not the robot's own command.
     pub fallback: u64,
