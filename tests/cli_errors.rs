@@ -98,6 +98,7 @@ fn bad_fault_options_name_the_key() {
         &["--delay-compensation", "maybe"],
     );
     assert_bad_input(&["run", &p, "--restart", "always"], &["--restart", "always"]);
+    assert_bad_input(&["run", &p, "--rt-priority", "120"], &["runtime.rt_priority", "1..=99"]);
     assert_bad_input(&["faults", &p, "--runs", "0"], &["--runs"]);
     let bad_toml = tempfile::tempdir().unwrap();
     let f = bad_file(&bad_toml, "max_state_age = 50", "max_state_age = 5000");

@@ -276,3 +276,67 @@ fn a_large_swarm_reads_the_sims_neighbourhood_index_and_keeps_the_bits() {
     assert!(inproc.len() > 1_000_000);
     assert!(ipc == inproc, "lockstep with the sim's index = in-process, bit for bit");
 }
+
+/// (policy, rt_priority) of a process, from /proc/PID/stat (fields 41, 40).
+fn sched_of(pid: u32) -> Option<(u32, u32)> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // fields after the command name, which may hold spaces: ") S ppid ..."
+    let rest = &stat[stat.rfind(')')? + 2..];
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    // rest[0] is field 3 (state): field k is rest[k - 3]
+    Some((f.get(38)?.parse().ok()?, f.get(37)?.parse().ok()?))
+}
+
+#[test]
+fn rt_priority_puts_the_sim_and_its_robot_processes_under_sched_fifo() {
+    let d = tempfile::tempdir().unwrap();
+    let p = scenario_path("paper.toml");
+    let out_dir = d.path().join("run").display().to_string();
+    let mut sim = spawn_sim(
+        &[
+            "run",
+            p.to_str().unwrap(),
+            "--controllers",
+            "ipc",
+            "--robots",
+            "3",
+            "--ticks",
+            "4000",
+            "--rate-hz",
+            "1000",
+            "--deadline-us",
+            "1000",
+            "--rt-priority",
+            "7",
+            "--out",
+            &out_dir,
+        ],
+        d.path(),
+    );
+    let pid = sim.id();
+    let started = wait_until(Duration::from_secs(30), || {
+        children_of(pid).len() == 3 || sim.try_wait().ok().flatten().is_some()
+    });
+    assert!(started, "robot processes started, or the sim ended");
+    let kids = children_of(pid);
+    let policies: Vec<Option<(u32, u32)>> = std::iter::once(pid).chain(kids.iter().copied()).map(sched_of).collect();
+    let status = wait_with_timeout(&mut sim, Duration::from_secs(60));
+    let stderr = std::fs::read_to_string(d.path().join("stderr.txt")).unwrap();
+    if status.code() == Some(1) && stderr.contains("SCHED_FIFO was refused") {
+        // an unprivileged machine: a clear error, before any robot process
+        assert!(kids.is_empty(), "no robot process started: {kids:?}");
+        assert!(stderr.contains("CAP_SYS_NICE"), "{stderr}");
+        return;
+    }
+    assert!(status.success(), "{stderr}");
+    assert_eq!(kids.len(), 3);
+    for (who, s) in policies.iter().enumerate() {
+        // SCHED_FIFO = 1, at the priority asked for
+        assert_eq!(*s, Some((1, 7)), "process {who} of [sim, robots…]: {policies:?}");
+    }
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.path().join("run/summary.json")).unwrap()).unwrap();
+    assert_eq!(s["scheduling"], "SCHED_FIFO 7");
+    assert_eq!(s["ticks"], 4000);
+    assert!(run_files_of(pid).is_empty(), "no iceoryx2 file left");
+}

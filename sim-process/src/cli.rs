@@ -84,6 +84,10 @@ struct RunArgs {
     /// Robots served by one robot-process.
     #[arg(long)]
     robots_per_process: Option<usize>,
+    /// Run the sim and its robot processes under SCHED_FIFO at this
+    /// priority (1–99; needs root, CAP_SYS_NICE or `ulimit -r`).
+    #[arg(long, value_name = "P")]
+    rt_priority: Option<u8>,
     /// Output folder (default runs/<timestamp>).
     #[arg(long)]
     out: Option<PathBuf>,
@@ -403,6 +407,9 @@ fn run(r: RunArgs) -> Result<ExitCode, Failure> {
     if let Some(v) = r.robots_per_process {
         scn.runtime.robots_per_process = v;
     }
+    if let Some(v) = r.rt_priority {
+        scn.runtime.rt_priority = v;
+    }
     apply_faults(&mut scn, &r.faults)?;
     if scn.controllers == Controllers::Inproc
         && (!scn.runtime.kill_robot.is_empty() || !scn.runtime.stall_robot.is_empty())
@@ -415,6 +422,10 @@ fn run(r: RunArgs) -> Result<ExitCode, Failure> {
         .map_err(|e| bad(anyhow!("{}: command line: {e}", r.common.scenario.display())))?;
     install_ctrlc()?;
     let dir = out_dir(r.out)?;
+    if scn.runtime.rt_priority > 0 {
+        // before the robot processes start: they inherit it
+        crate::sched::set_fifo(scn.runtime.rt_priority).map_err(|e| Failure::Failed(anyhow!("{e}")))?;
+    }
     let pb = bar(scn.total_ticks(), "run");
     let (summary, series, obstacles) = if r.trace {
         let path = dir.join("trace.csv");
@@ -428,6 +439,8 @@ fn run(r: RunArgs) -> Result<ExitCode, Failure> {
         run_recorded(&scn, scn.seed, &mut NoSink, r.fail_on_collision, Some(&pb))?
     };
     pb.finish_and_clear();
+    let mut summary = summary;
+    summary.scheduling = Some(crate::sched::current());
     write_json(&dir.join("summary.json"), &summary)?;
     figures(
         &dir,
@@ -539,7 +552,12 @@ fn print_summary(s: &RunSummary, dir: &Path) {
         );
     }
     if let Some(ipc) = &s.ipc {
-        println!("  {} clock, {} robot processes", ipc.clock, ipc.processes);
+        println!(
+            "  {} clock, {} robot processes, {}",
+            ipc.clock,
+            ipc.processes,
+            s.scheduling.as_deref().unwrap_or("default scheduling")
+        );
         print!("{}", ipc.table());
     }
     println!("  wrote {}", dir.display());

@@ -15,6 +15,7 @@ pub mod montecarlo;
 pub mod physics;
 pub mod plots;
 pub mod scenario;
+pub mod sched;
 pub mod series;
 pub mod summary;
 pub mod trace;

@@ -90,6 +90,10 @@ pub struct Runtime {
     /// Whether the launcher restarts a robot process that died.
     #[serde(default)]
     pub restart: crate::faults::Restart,
+    /// SCHED_FIFO priority (1–99) of the sim and its robot processes in
+    /// `run`; 0: the default scheduling. See [`crate::sched`].
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub rt_priority: u8,
     /// SIGKILL the process serving robot ID at tick TICK: `"ID@TICK"`.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub kill_robot: Vec<crate::faults::KillAt>,
@@ -97,6 +101,10 @@ pub struct Runtime {
     /// `"ID@TICK:MS"`.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub stall_robot: Vec<crate::faults::StallAt>,
+}
+
+fn is_zero(v: &u8) -> bool {
+    *v == 0
 }
 
 /// One scenario: the world, the swarm, the law and the run length.
@@ -311,6 +319,12 @@ impl Scenario {
             return Err(bad("runtime.robots_per_process", "must be at least 1"));
         }
         positive("runtime.u_max", r.u_max)?;
+        if r.rt_priority > 99 {
+            return Err(bad(
+                "runtime.rt_priority",
+                format!("must be 0 (default scheduling) or 1..=99 (got {})", r.rt_priority),
+            ));
+        }
         for k in &r.kill_robot {
             if k.robot as usize >= self.robots {
                 return Err(bad(

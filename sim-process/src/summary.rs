@@ -127,6 +127,10 @@ pub struct RunSummary {
     /// Robot processes (ipc runs).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub processes: Option<usize>,
+    /// The sim's scheduling policy (`run`): `SCHED_OTHER`, `SCHED_FIFO 50`;
+    /// robot processes started by it have the same.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub scheduling: Option<String>,
     /// Deadline figures (ipc runs).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub deadline: Option<crate::latency::DeadlineReport>,
@@ -192,6 +196,7 @@ impl RunSummary {
             error: None,
             clock: None,
             processes: None,
+            scheduling: None,
             deadline: None,
             latency_us: None,
             ipc: None,
