@@ -70,15 +70,22 @@ fn one_invocation_measures_all_transports_and_writes_its_files() {
             r["max_us"].as_f64().unwrap(),
         );
         assert!(p50 > 0.0 && p50 <= p99 && p99 <= max, "{r}");
-        // skipped periods only add to what was lost
+        // the lost-period ratio from the row's own counts: the missed
+        // commands and every robot of every skipped period
         let (missed, lost) = (
             r["missed_ratio"].as_f64().unwrap(),
             r["lost_period_ratio"].as_f64().unwrap(),
         );
-        assert!((0.0..=1.0).contains(&lost) && lost >= missed, "{r}");
-        if r["skipped_periods"] == 0 {
-            assert_eq!(lost, missed, "{r}");
-        }
+        let (t, skipped, n) = (
+            r["ticks"].as_f64().unwrap(),
+            r["skipped_periods"].as_f64().unwrap(),
+            r["robots"].as_f64().unwrap(),
+        );
+        let want = (missed * t * n + skipped * n) / ((t + skipped) * n);
+        assert!(
+            (lost - want).abs() <= 1e-12,
+            "lost-period ratio {lost}, from the counts {want}: {r}"
+        );
     }
     for t in ["gyroswarm", "bare", "uds"] {
         assert_eq!(rows.iter().filter(|r| r["transport"] == t).count(), 3, "{t}");

@@ -22,6 +22,16 @@ pub struct CpuGaps {
 }
 
 impl CpuGaps {
+    /// Counts the time between two reads of the clock.
+    fn observe(&mut self, gap: Duration) {
+        if gap > Duration::from_micros(100) {
+            self.over_100us += 1;
+            self.over_500us += u64::from(gap > Duration::from_micros(500));
+            self.over_1ms += u64::from(gap > Duration::from_millis(1));
+            self.max_us = self.max_us.max(gap.as_secs_f64() * 1e6);
+        }
+    }
+
     /// Adds another probe of the same CPU.
     pub fn add(&mut self, o: &CpuGaps) {
         self.pinned &= o.pinned;
@@ -73,22 +83,14 @@ fn spin(cpu: usize, seconds: f64) -> CpuGaps {
     let start = Instant::now();
     let end = start + Duration::from_secs_f64(seconds);
     let mut last = start;
-    let mut max = Duration::ZERO;
     loop {
         let now = Instant::now();
-        let gap = now - last;
+        g.observe(now - last);
         last = now;
-        if gap > Duration::from_micros(100) {
-            g.over_100us += 1;
-            g.over_500us += u64::from(gap > Duration::from_micros(500));
-            g.over_1ms += u64::from(gap > Duration::from_millis(1));
-            max = max.max(gap);
-        }
         if now >= end {
             break;
         }
     }
-    g.max_us = max.as_secs_f64() * 1e6;
     g
 }
 
@@ -123,6 +125,25 @@ pub fn markdown(gaps: &[CpuGaps]) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn gaps_are_counted_by_length() {
+        let mut g = CpuGaps::default();
+        for us in [1, 99, 100, 101, 400, 501, 999, 1001, 4000] {
+            g.observe(Duration::from_micros(us));
+        }
+        assert_eq!((g.over_100us, g.over_500us, g.over_1ms), (6, 4, 2));
+        assert_eq!(g.max_us, 4000.0);
+        let mut h = CpuGaps {
+            pinned: true,
+            seconds: 1.0,
+            ..CpuGaps::default()
+        };
+        h.observe(Duration::from_millis(7));
+        h.add(&g);
+        assert_eq!((h.over_100us, h.over_1ms, h.max_us), (7, 3, 7000.0));
+        assert!(!h.pinned, "an unpinned probe makes the sum unpinned");
+    }
 
     #[test]
     fn a_probe_spins_for_its_time_on_every_cpu() {

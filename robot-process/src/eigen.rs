@@ -51,6 +51,10 @@ impl SymEigen {
     pub fn tridiagonal(&mut self, diag: &[f64], off: &[f64]) -> bool {
         let n = diag.len();
         self.matrix(n);
+        // the QL iteration would take a NaN off-diagonal for a split
+        if !diag.iter().chain(&off[..n.saturating_sub(1)]).all(|x| x.is_finite()) {
+            return false;
+        }
         for i in 0..n {
             self.v[i * n + i] = 1.0;
             self.d[i] = diag[i];
@@ -403,5 +407,11 @@ mod tests {
         let a = eig.matrix(3);
         a.copy_from_slice(&[1.0, f64::NAN, 0.0, f64::NAN, 2.0, 1.0, 0.0, 1.0, 3.0]);
         assert!(!eig.decompose());
+        assert!(!eig.tridiagonal(&[1.0, 2.0], &[f64::NAN]));
+        assert!(!eig.tridiagonal(&[1.0, f64::INFINITY], &[0.5]));
+        assert!(
+            eig.tridiagonal(&[1.0, 2.0], &[0.5, f64::NAN]),
+            "off[n-1] is not part of the matrix"
+        );
     }
 }

@@ -261,10 +261,18 @@ impl Services {
 /// its pending wake-ups (so the notifiers' socket never fills). Waits in
 /// select(2) on `waiter`: the listener's own timed wait is a socket
 /// timeout, rounded up to the kernel's tick (4–8 ms here), far past a 1 ms
-/// deadline; select's timeout is an hrtimer. It also costs fewer system
-/// calls than `timed_wait`, which sets the socket's timeout and blocking
-/// mode on every call.
+/// deadline; select's timeout is an hrtimer.
+///
+/// iceoryx2 sends no datagram while the listener's state says "notified"
+/// (it has not drained since), and a notification landing between a drain's
+/// reset of that state and its read of the socket leaves "notified" over an
+/// empty socket: select alone would then sleep through every later
+/// notification. So pending activations are drained first, and a wait with
+/// any returns at once (iceoryx2's own waits check the state the same way).
 pub fn wait_until(listener: &Listener<Ipc>, waiter: &FileDescriptorSet, deadline: Instant) {
+    if listener.try_wait(|_| {}).is_ok_and(|n| n > 0) {
+        return;
+    }
     let now = Instant::now();
     if now >= deadline {
         return;

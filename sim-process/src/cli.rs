@@ -421,11 +421,11 @@ fn run(r: RunArgs) -> Result<ExitCode, Failure> {
     scn.validate()
         .map_err(|e| bad(anyhow!("{}: command line: {e}", r.common.scenario.display())))?;
     install_ctrlc()?;
-    let dir = out_dir(r.out)?;
     if scn.runtime.rt_priority > 0 {
         // before the robot processes start: they inherit it
         crate::sched::set_fifo(scn.runtime.rt_priority).map_err(|e| Failure::Failed(anyhow!("{e}")))?;
     }
+    let dir = out_dir(r.out)?;
     let pb = bar(scn.total_ticks(), "run");
     let (summary, series, obstacles) = if r.trace {
         let path = dir.join("trace.csv");

@@ -90,8 +90,9 @@ pub struct Runtime {
     /// Whether the launcher restarts a robot process that died.
     #[serde(default)]
     pub restart: crate::faults::Restart,
-    /// SCHED_FIFO priority (1–99) of the sim and its robot processes in
-    /// `run`; 0: the default scheduling. See [`crate::sched`].
+    /// SCHED_FIFO priority (1–99) of the sim and its robot processes; 0:
+    /// the default scheduling. Applies to `run` only (`montecarlo` and
+    /// `faults` run in-process on all cores). See [`crate::sched`].
     #[serde(default, skip_serializing_if = "is_zero")]
     pub rt_priority: u8,
     /// SIGKILL the process serving robot ID at tick TICK: `"ID@TICK"`.
