@@ -114,6 +114,7 @@ pub fn run(n: usize, g: usize, rate_hz: f64, ticks: u64, exe: &Path) -> Result<M
             let s = s.write_from_slice(&robots);
             s.send().map_err(err("send state"))?;
             let deadline = Instant::now() + Duration::from_nanos(period);
+            let deadline_ns = transport::monotonic_ns() + period;
             notifier.notify().map_err(err("notify"))?;
             seen.fill(false);
             let mut got = 0;
@@ -122,7 +123,8 @@ pub fn run(n: usize, g: usize, rate_hz: f64, ticks: u64, exe: &Path) -> Result<M
                 while let Some(s) = cmd_sub.receive().map_err(err("receive"))? {
                     for c in s.payload() {
                         let i = c.robot as usize;
-                        if c.seq == seq && i < n && !seen[i] {
+                        // on time: sent within the deadline (as the sim counts)
+                        if c.seq == seq && i < n && !seen[i] && c.sent_ns <= deadline_ns {
                             seen[i] = true;
                             got += 1;
                             last_in = transport::monotonic_ns();
@@ -232,8 +234,12 @@ fn child_loop(json: &str) -> Result<()> {
         let s = cmd_pub
             .loan_slice_uninit(cfg.count as usize)
             .map_err(err("loan command"))?;
-        let s =
-            s.write_from_fn(|j| robot_process::runtime::to_sample(cfg.first + j as u32, h.seq, &zero, 0, 0, h.tick));
+        let sent_ns = transport::monotonic_ns();
+        let s = s.write_from_fn(|j| {
+            let mut c = robot_process::runtime::to_sample(cfg.first + j as u32, h.seq, &zero, 0, 0, h.tick);
+            c.sent_ns = sent_ns;
+            c
+        });
         s.send().map_err(err("send command"))?;
         notifier.notify().map_err(err("notify command"))?;
     }

@@ -172,6 +172,7 @@ impl CommandSource for UdsSource {
         // the deadline runs from the state's publication, as for the other
         // transports: the writes are this transport's wake-ups
         let deadline = Instant::now() + Duration::from_nanos(period);
+        let deadline_ns = robot_process::transport::monotonic_ns() + period;
         for p in &mut self.peers {
             p.stream.write_all(&self.frame).map_err(|x| e(&x))?;
         }
@@ -226,7 +227,8 @@ impl CommandSource for UdsSource {
                     p.inbox.drain(..4 + len);
                     for c in &cmds {
                         let i = c.robot as usize;
-                        if c.seq != seq || i >= n || self.answered[i] {
+                        // on time: sent within the deadline (as the sim counts)
+                        if c.seq != seq || i >= n || self.answered[i] || c.sent_ns > deadline_ns {
                             continue;
                         }
                         self.answered[i] = true;

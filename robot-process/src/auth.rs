@@ -82,6 +82,7 @@ impl Key {
         buf.extend_from_slice(&c.active.to_le_bytes());
         buf.extend_from_slice(&c.gyro_case.to_le_bytes());
         buf.extend_from_slice(&c.state_tick.to_le_bytes());
+        buf.extend_from_slice(&c.sent_ns.to_le_bytes());
     }
 
     /// The tag of a batch: one keyed hash over all its commands (BLAKE3
@@ -150,6 +151,7 @@ mod tests {
             active: 0,
             gyro_case: 0,
             state_tick: 8,
+            sent_ns: 9,
             mac: [0; 2],
         }
     }
@@ -171,6 +173,9 @@ mod tests {
         let mut moved = batch;
         moved[0].robot = 5;
         assert!(!k.verify_all(&moved, &mut buf), "another robot");
+        let mut backdated = batch;
+        backdated[1].sent_ns -= 1;
+        assert!(!k.verify_all(&backdated, &mut buf), "another send time");
         let mut replay = batch;
         replay[0].seq = 10;
         assert!(!k.verify_all(&replay, &mut buf), "another tick");

@@ -289,6 +289,8 @@ impl RobotGroup {
     /// Tags the tick's commands (one tag for the sample) when the group has
     /// a key.
     fn sign(&mut self, out: &mut [CommandSample]) {
+        let sent = self.now();
+        out.iter_mut().for_each(|c| c.sent_ns = sent);
         if let Some(key) = &self.key {
             key.sign_all(out, &mut self.mac_buf);
         }

@@ -135,6 +135,7 @@ pub fn to_sample(id: u32, seq: u64, c: &Command, compute_ns: u64, delivery_ns: u
             Some(GyroCase::Unconstrained) => 5,
         },
         state_tick,
+        sent_ns: 0,
         mac: [0; 2],
     }
 }

@@ -170,13 +170,17 @@ pub struct CommandSample {
     /// Tick of the state sample the law acted on (older than the tick
     /// answered when samples were dropped or delayed).
     pub state_tick: u64,
+    /// CLOCK_MONOTONIC when the robot process handed its commands to the
+    /// transport, ns (0 in process): a realtime sim takes a command as on
+    /// time when this is within the deadline, however late it looks.
+    pub sent_ns: u64,
     /// Keyed BLAKE3 of every other field under the key the launcher gave
     /// this robot's process (first 16 bytes, little endian): the sim drops
     /// a command whose tag does not verify.
     pub mac: [u64; 2],
 }
 
-const _: () = assert!(core::mem::size_of::<CommandSample>() == 216);
+const _: () = assert!(core::mem::size_of::<CommandSample>() == 224);
 const _: () = assert!(core::mem::align_of::<CommandSample>() == 8);
 
 /// [`CommandSample::flags`]: a robot process announcing itself (no command).

@@ -746,6 +746,7 @@ impl CommandSource for IpcSource {
         let sample = sample.write_from_slice(input.samples);
         sample.send().map_err(|e| run_err(err::<_>("send state")(e)))?;
         let published = Instant::now();
+        let published_ns = transport::monotonic_ns();
         p.state_notifier
             .notify()
             .map_err(|e| run_err(err::<_>("notify state")(e)))?;
@@ -754,6 +755,12 @@ impl CommandSource for IpcSource {
         let mut answers = 0usize;
         let mut last_in_ns = write_ns;
         let deadline = published + self.opts.deadline;
+        // on time: sent by the robot process within the deadline (its
+        // CLOCK_MONOTONIC stamp), however late the sim gets to look
+        let deadline_ns = published_ns + self.opts.deadline.as_nanos() as u64;
+        // after the deadline, at most one more sample per process is read:
+        // a flood does not hold the tick
+        let mut after_deadline = 0usize;
         let mut last_check = Instant::now();
         loop {
             let Some(p) = self.ports.as_ref() else {
@@ -796,7 +803,13 @@ impl CommandSource for IpcSource {
                         }
                         continue;
                     }
-                    if c.seq != seq || self.lost[i] {
+                    let sent_late = realtime
+                        && if c.sent_ns > 0 {
+                            c.sent_ns > deadline_ns
+                        } else {
+                            Instant::now() > deadline
+                        };
+                    if c.seq != seq || self.lost[i] || sent_late {
                         self.late += 1;
                         continue;
                     }
@@ -813,9 +826,11 @@ impl CommandSource for IpcSource {
                         let _ = self.hist.state_delivery.record(c.delivery_ns.max(1));
                     }
                 }
-                // a flood of samples does not hold the tick past its deadline
                 if realtime && Instant::now() >= deadline {
-                    break;
+                    after_deadline += 1;
+                    if after_deadline > self.procs.len() {
+                        break;
+                    }
                 }
             }
             if answers >= expected {
