@@ -22,10 +22,6 @@ fn paper_path() -> String {
     scenario_path("paper.toml").display().to_string()
 }
 
-fn summary(dir: &std::path::Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
-}
-
 /// Processes whose command line names a run of sim `pid` (its robot
 /// processes carry the run's iceoryx2 prefix in their configuration).
 fn robot_processes_of(pid: u32) -> Vec<u32> {
@@ -202,17 +198,7 @@ fn fault_trace(dir: &std::path::Path, extra: &[&str]) -> Vec<u8> {
 fn faults_are_seeded_and_the_same_in_processes_and_in_process() {
     let d = tempfile::tempdir().unwrap();
     let inproc = fault_trace(&d.path().join("inproc"), &["--controllers", "inproc"]);
-    let ipc = fault_trace(
-        &d.path().join("ipc"),
-        &[
-            "--controllers",
-            "ipc",
-            "--clock",
-            "lockstep",
-            "--robots-per-process",
-            "2",
-        ],
-    );
+    let ipc = fault_trace(&d.path().join("ipc"), &lockstep_ipc("2"));
     assert!(
         ipc == inproc,
         "lockstep multi-process run with faults = in-process run, bit for bit"

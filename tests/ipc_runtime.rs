@@ -26,22 +26,11 @@ fn lockstep_multiprocess_trace_equals_inprocess_bit_for_bit() {
     let d = tempfile::tempdir().unwrap();
     let inproc = trace_run(&d.path().join("inproc"), &["--controllers", "inproc"]);
     let one = trace_run(&d.path().join("g1"), &["--controllers", "ipc", "--clock", "lockstep"]);
-    let two = trace_run(
-        &d.path().join("g2"),
-        &[
-            "--controllers",
-            "ipc",
-            "--clock",
-            "lockstep",
-            "--robots-per-process",
-            "2",
-        ],
-    );
+    let two = trace_run(&d.path().join("g2"), &lockstep_ipc("2"));
     assert!(inproc.len() > 100_000);
     assert!(one == inproc, "lockstep, one robot per process");
     assert!(two == inproc, "lockstep, two robots per process");
-    let s: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(d.path().join("g2/summary.json")).unwrap()).unwrap();
+    let s: serde_json::Value = summary(&d.path().join("g2"));
     assert_eq!(s["processes"], 3);
     assert_eq!(s["clock"], "lockstep");
     assert_eq!(s["deadline"]["missed"], 0);
@@ -75,8 +64,7 @@ fn realtime_run_of_8_robots_writes_its_latency() {
         stdout.contains("round_trip") && stdout.contains("p99.9"),
         "table printed: {stdout}"
     );
-    let s: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(d.path().join("summary.json")).unwrap()).unwrap();
+    let s: serde_json::Value = summary(d.path());
     assert_eq!(s["controllers"], "ipc");
     assert_eq!(s["processes"], 8);
     assert_eq!(s["ticks"], 1000);
@@ -157,8 +145,7 @@ fn ctrl_c_leaves_no_process_and_no_file() {
         Vec::<std::path::PathBuf>::new(),
         "no iceoryx2 file left"
     );
-    let s: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(d.path().join("run/summary.json")).unwrap()).unwrap();
+    let s: serde_json::Value = summary(&d.path().join("run"));
     assert_eq!(s["interrupted"], true);
     assert!(s["ticks"].as_u64().unwrap() > 0);
 }
@@ -262,17 +249,7 @@ fn a_large_swarm_reads_the_sims_neighbourhood_index_and_keeps_the_bits() {
         trace_of(&args, dir, T)
     };
     let inproc = run(&d.path().join("inproc"), &["--controllers", "inproc"]);
-    let ipc = run(
-        &d.path().join("ipc"),
-        &[
-            "--controllers",
-            "ipc",
-            "--clock",
-            "lockstep",
-            "--robots-per-process",
-            "100",
-        ],
-    );
+    let ipc = run(&d.path().join("ipc"), &lockstep_ipc("100"));
     assert!(inproc.len() > 1_000_000);
     assert!(ipc == inproc, "lockstep with the sim's index = in-process, bit for bit");
 }
@@ -334,8 +311,7 @@ fn rt_priority_puts_the_sim_and_its_robot_processes_under_sched_fifo() {
         // SCHED_FIFO = 1, at the priority asked for
         assert_eq!(*s, Some((1, 7)), "process {who} of [sim, robots…]: {policies:?}");
     }
-    let s: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(d.path().join("run/summary.json")).unwrap()).unwrap();
+    let s: serde_json::Value = summary(&d.path().join("run"));
     assert_eq!(s["scheduling"], "SCHED_FIFO 7");
     assert_eq!(s["ticks"], 4000);
     assert!(run_files_of(pid).is_empty(), "no iceoryx2 file left");

@@ -90,9 +90,10 @@ fn dense_fiedler(eig: &mut SymEigen, positions: &[DVec3], p: &LawParams, fiedler
         return f64::NAN;
     }
     let k = eig.two_smallest()[1];
-    let norm = (0..n).map(|r| eig.vector(k, r).powi(2)).sum::<f64>().sqrt();
-    for (r, o) in fiedler_out.iter_mut().enumerate() {
-        *o = if norm > 0.0 { eig.vector(k, r) / norm } else { 0.0 };
+    let v = eig.vector(k);
+    let norm = dot(v, v).sqrt();
+    for (o, x) in fiedler_out.iter_mut().zip(v) {
+        *o = if norm > 0.0 { x / norm } else { 0.0 };
     }
     eig.value(k)
 }
@@ -284,10 +285,11 @@ impl FiedlerSolver {
             return (f64::NAN, f64::NAN);
         }
         let at = self.eig.smallest();
+        let s = self.eig.vector(at);
         if let Some(y) = y {
-            y.iter_mut().enumerate().for_each(|(i, a)| *a = self.eig.vector(at, i));
+            y.copy_from_slice(s);
         }
-        (self.eig.value(at), self.eig.vector(at, k - 1))
+        (self.eig.value(at), s[k - 1])
     }
 }
 

@@ -83,9 +83,9 @@ impl SymEigen {
         self.d[k]
     }
 
-    /// Component `row` of the k-th eigenvector (unit norm).
-    pub fn vector(&self, k: usize, row: usize) -> f64 {
-        self.v[k * self.n + row]
+    /// The k-th eigenvector (unit norm).
+    pub fn vector(&self, k: usize) -> &[f64] {
+        &self.v[k * self.n..(k + 1) * self.n]
     }
 
     /// The indices of the two smallest eigenvalues, the first occurrence on
@@ -323,14 +323,14 @@ mod tests {
         for k in 0..n {
             let lambda = eig.value(k);
             for r in 0..n {
-                let av: f64 = (0..n).map(|c| m[(r, c)] * eig.vector(k, c)).sum();
+                let av: f64 = (0..n).map(|c| m[(r, c)] * eig.vector(k)[c]).sum();
                 assert!(
-                    (av - lambda * eig.vector(k, r)).abs() < 1e-12 * scale,
+                    (av - lambda * eig.vector(k)[r]).abs() < 1e-12 * scale,
                     "n {n}, pair {k}, row {r}"
                 );
             }
             for j in 0..n {
-                let dot: f64 = (0..n).map(|r| eig.vector(k, r) * eig.vector(j, r)).sum();
+                let dot: f64 = eig.vector(k).iter().zip(eig.vector(j)).map(|(a, b)| a * b).sum();
                 let want = if j == k { 1.0 } else { 0.0 };
                 assert!((dot - want).abs() < 1e-12, "n {n}: v{k}·v{j} = {dot}");
             }

@@ -35,6 +35,15 @@ fn max_cells(points: usize) -> f64 {
     (8.0 * points as f64 + 4096.0).min(2_000_000.0)
 }
 
+/// The [`GridView::words`] the neighbourhood index is sized for, `points`
+/// points: the starts of [`max_cells`] cells and one more, and the points.
+/// Rounding the dimensions up can give a grid a little larger; the sim does
+/// not publish that one, and the robot processes bucket the swarm
+/// themselves.
+pub fn index_words_max(points: usize) -> usize {
+    max_cells(points) as usize + 1 + points
+}
+
 impl ObstacleGrid {
     /// A grid whose cells are at least `reach` wide: a query finds every
     /// obstacle whose centre is within `reach` of a point (in at most the

@@ -135,21 +135,27 @@ impl Services {
                 }
             };
         }
-        let state = finish!(
-            node.service_builder(&service_name("gyroswarm/state")?)
-                .publish_subscribe::<[RobotSample]>()
-                .user_header::<StateHeader>()
-                // the sim's publisher is the only one: no other process can
-                // publish a state (it is created before any robot process)
-                .max_publishers(1)
-                .max_subscribers(procs + 2)
-                .max_nodes(nodes)
-                .history_size(0)
-                .subscriber_max_buffer_size(4)
-                .subscriber_max_borrowed_samples(2)
-                .enable_safe_overflow(true),
-            "state service"
-        );
+        // what the sim writes every tick for every robot process: one
+        // publisher (the sim's, created before any robot process, so no
+        // other process can publish), no history, the newest few kept
+        macro_rules! per_tick {
+            ($name:expr, $payload:ty, $header:ty, $what:expr) => {
+                finish!(
+                    node.service_builder(&service_name($name)?)
+                        .publish_subscribe::<$payload>()
+                        .user_header::<$header>()
+                        .max_publishers(1)
+                        .max_subscribers(procs + 2)
+                        .max_nodes(nodes)
+                        .history_size(0)
+                        .subscriber_max_buffer_size(4)
+                        .subscriber_max_borrowed_samples(2)
+                        .enable_safe_overflow(true),
+                    $what
+                )
+            };
+        }
+        let state = per_tick!("gyroswarm/state", [RobotSample], StateHeader, "state service");
         let obstacles = finish!(
             node.service_builder(&service_name("gyroswarm/obstacles")?)
                 .publish_subscribe::<[Obstacle]>()
@@ -161,19 +167,7 @@ impl Services {
                 .enable_safe_overflow(true),
             "obstacle service"
         );
-        let index = finish!(
-            node.service_builder(&service_name("gyroswarm/index")?)
-                .publish_subscribe::<[u32]>()
-                .user_header::<IndexHeader>()
-                .max_publishers(1)
-                .max_subscribers(procs + 2)
-                .max_nodes(nodes)
-                .history_size(0)
-                .subscriber_max_buffer_size(4)
-                .subscriber_max_borrowed_samples(2)
-                .enable_safe_overflow(true),
-            "index service"
-        );
+        let index = per_tick!("gyroswarm/index", [u32], IndexHeader, "index service");
         let commands = finish!(
             node.service_builder(&service_name("gyroswarm/commands")?)
                 .publish_subscribe::<[CommandSample]>()
@@ -221,12 +215,11 @@ impl Services {
             .map_err(err("state publisher"))
     }
 
-    /// The sim's index publisher for `robots` robots (cells are capped at
-    /// 8 per robot + 4096, see `grid`).
+    /// The sim's index publisher for `robots` robots.
     pub fn index_publisher(&self, robots: usize) -> Result<IndexPublisher, TransportError> {
         self.index
             .publisher_builder()
-            .initial_max_slice_len(9 * robots + 4097)
+            .initial_max_slice_len(crate::grid::index_words_max(robots))
             .max_loaned_samples(2)
             .create()
             .map_err(err("index publisher"))

@@ -251,6 +251,39 @@ fn run_err(e: impl std::fmt::Display) -> RunError {
     RunError(e.to_string())
 }
 
+/// Whose a command sample is.
+enum Verdict {
+    /// Process k's, under its key.
+    Owner(usize),
+    /// Under the key of the process that process k replaced: its last words.
+    Stale,
+    /// Anyone else's.
+    Forged,
+}
+
+/// Only the process launched for robot i commands robot i: one sample, one
+/// process's robots, all of them (anything else is rejected before its tag
+/// is hashed), and that process's tag.
+fn authenticate(procs: &[Proc], group: usize, mac_buf: &mut Vec<u8>, cmds: &[shared_types::CommandSample]) -> Verdict {
+    let Some(k) = cmds.first().map(|c| c.robot as usize / group) else {
+        return Verdict::Forged;
+    };
+    let Some(p) = procs.get(k) else {
+        return Verdict::Forged;
+    };
+    let range = p.first..p.first + p.count;
+    if cmds.len() != p.count as usize || !cmds.iter().all(|c| range.contains(&c.robot)) {
+        return Verdict::Forged;
+    }
+    if p.key.verify_all(cmds, mac_buf) {
+        Verdict::Owner(k)
+    } else if p.old_key.as_ref().is_some_and(|o| o.verify_all(cmds, mac_buf)) {
+        Verdict::Stale
+    } else {
+        Verdict::Forged
+    }
+}
+
 /// Starts `robot-process --config JSON` in its own process group and hands
 /// it `key` over its stdin.
 fn spawn(exe: &std::path::Path, json: &str) -> Result<Child, RunError> {
@@ -509,17 +542,6 @@ impl IpcSource {
         robot as usize / self.group
     }
 
-    /// The one process serving every robot of a command sample, if there is
-    /// one and the sample has one command for each of its robots (anything
-    /// else is forged, and is rejected before its tag is hashed).
-    fn owner_of(&self, cmds: &[shared_types::CommandSample]) -> Option<usize> {
-        let first = cmds.first()?;
-        let k = self.owner(first.robot);
-        let p = self.procs.get(k)?;
-        let range = p.first..p.first + p.count;
-        (cmds.len() == p.count as usize && cmds.iter().all(|c| range.contains(&c.robot))).then_some(k)
-    }
-
     /// SIGKILLs (and reaps) the process of each robot due at `tick`; SIGSTOPs
     /// those due to stall, SIGCONTs those whose stall is over.
     fn inject(&mut self, tick: u64) -> Result<(), RunError> {
@@ -580,14 +602,10 @@ impl IpcSource {
             let _ = p.obstacle_pub.update_connections();
             while let Some(s) = p.cmd_sub.receive().map_err(|e| run_err(err::<_>("receive hello")(e)))? {
                 let cmds = s.payload();
-                let Some(owner) = self.owner_of(cmds) else {
+                let Verdict::Owner(_) = authenticate(&self.procs, self.group, &mut self.mac_buf, cmds) else {
                     self.unauthenticated += cmds.len() as u64;
                     continue;
                 };
-                if !self.procs[owner].key.verify_all(cmds, &mut self.mac_buf) {
-                    self.unauthenticated += cmds.len() as u64;
-                    continue;
-                }
                 for c in cmds {
                     let i = c.robot as usize;
                     if c.flags & CMD_HELLO == 0 {
@@ -726,7 +744,7 @@ impl CommandSource for IpcSource {
             // once here instead of once in every robot process
             self.hood.rebuild(input.samples);
             let v = self.hood.grid().view();
-            if v.words() <= 9 * n + 4097 {
+            if v.words() <= robot_process::grid::index_words_max(n) {
                 let s = ip
                     .loan_slice_uninit(v.words())
                     .map_err(|e| run_err(err::<_>("loan index")(e)))?;
@@ -771,26 +789,24 @@ impl CommandSource for IpcSource {
                 .receive()
                 .map_err(|e| run_err(err::<_>("receive commands")(e)))?
             {
-                // only the process launched for robot i commands robot i:
-                // one sample, one process's robots, all of them, its tag
                 let cmds = s.payload();
-                let Some(k) = self.owner_of(cmds) else {
-                    self.unauthenticated += cmds.len() as u64;
-                    continue;
-                };
-                if !self.procs[k].key.verify_all(cmds, &mut self.mac_buf) {
-                    // the last words of a process that died and was replaced
-                    let stale = self.procs[k]
-                        .old_key
-                        .as_ref()
-                        .is_some_and(|o| o.verify_all(cmds, &mut self.mac_buf));
-                    if stale {
+                let k = match authenticate(&self.procs, self.group, &mut self.mac_buf, cmds) {
+                    Verdict::Owner(k) => k,
+                    Verdict::Stale => {
                         self.late += cmds.len() as u64;
-                    } else {
-                        self.unauthenticated += cmds.len() as u64;
+                        continue;
                     }
-                    continue;
-                }
+                    Verdict::Forged => {
+                        self.unauthenticated += cmds.len() as u64;
+                        continue;
+                    }
+                };
+                // one send time per sample (0: unknown, then when it is read)
+                let sent_late = realtime
+                    && match cmds[0].sent_ns {
+                        0 => Instant::now() > deadline,
+                        t => t > deadline_ns,
+                    };
                 for c in cmds {
                     let i = c.robot as usize;
                     if c.flags & CMD_HELLO != 0 {
@@ -803,12 +819,6 @@ impl CommandSource for IpcSource {
                         }
                         continue;
                     }
-                    let sent_late = realtime
-                        && if c.sent_ns > 0 {
-                            c.sent_ns > deadline_ns
-                        } else {
-                            Instant::now() > deadline
-                        };
                     if c.seq != seq || self.lost[i] || sent_late {
                         self.late += 1;
                         continue;

@@ -95,6 +95,19 @@ pub fn trace_of(args: &[&str], dir: &Path, timeout: Duration) -> Vec<u8> {
     std::fs::read(dir.join("trace.csv")).unwrap()
 }
 
+/// The `summary.json` a run wrote into `dir`.
+#[allow(dead_code)] // not every test file reads one
+pub fn summary(dir: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
+}
+
+/// The options of a lockstep run over robot processes of `g` robots each
+/// (its trace is the in-process trace, bit for bit).
+#[allow(dead_code)]
+pub fn lockstep_ipc(g: &str) -> [&str; 6] {
+    ["--controllers", "ipc", "--clock", "lockstep", "--robots-per-process", g]
+}
+
 /// Starts `sim-process` in the background (stdout/stderr to files in `dir`),
 /// in a process group of its own, as a shell starts a foreground job.
 pub fn spawn_sim(args: &[&str], dir: &Path) -> std::process::Child {
