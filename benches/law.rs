@@ -4,7 +4,7 @@
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use glam::DVec3;
-use robot_process::{control, Avoidance, ControllerState, DynamicsModel, LawParams};
+use gyroswarm_law::{control, Avoidance, ControllerState, DynamicsModel, LawParams};
 use std::hint::black_box;
 
 #[path = "support/world.rs"]

@@ -8,10 +8,10 @@
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use glam::DVec3;
+use gyroswarm_law::grid::{Grid, Neighbourhood};
+use gyroswarm_law::{DynamicsModel, LawParams};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use robot_process::grid::{Neighbourhood, ObstacleGrid};
-use robot_process::{DynamicsModel, LawParams};
 use shared_types::{Obstacle, RobotSample};
 use sim_process::engine::{NoSink, Simulation};
 use sim_process::physics::{step_zoh, State};
@@ -65,7 +65,7 @@ fn bench_neighbourhood(c: &mut Criterion) {
         assert_eq!(probe.len(), 256);
         let mut hood = Neighbourhood::new(&p);
         hood.rebuild(&robots);
-        let grid = ObstacleGrid::new(&obstacles, p.sensing_radius + p.robot_radius);
+        let grid = Grid::new(&obstacles, p.sensing_radius + p.robot_radius);
         let mut nearby = Vec::new();
         g.throughput(Throughput::Elements(probe.len() as u64));
         // 256 robots' two queries (robots near, obstacles near), at the same

@@ -1,4 +1,4 @@
-//! What λ₂ costs against N: the dense eigen-decomposition (robot_process::eigen,
+//! What λ₂ costs against N: the dense eigen-decomposition (gyroswarm_law::eigen,
 //! beside nalgebra's `SymmetricEigen` of the same Laplacian) and
 //! the Lanczos solver on the sparse Laplacian, cold and warm-started from
 //! the previous tick's Fiedler vector after the robots moved 1 mm:
@@ -7,10 +7,10 @@
 //! neighbours each, so the graph is connected and λ₂ > 0).
 
 use glam::DVec3;
+use gyroswarm_law::connectivity::{edge_weight, fiedler, FiedlerSolver, DENSE_MAX};
+use gyroswarm_law::LawParams;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use robot_process::connectivity::{edge_weight, fiedler, FiedlerSolver, DENSE_MAX};
-use robot_process::LawParams;
 use std::time::Instant;
 
 fn median(mut t: Vec<f64>) -> f64 {

@@ -7,7 +7,7 @@
 mod world;
 
 use glam::DVec3;
-use robot_process::{control, Avoidance, ControllerState, DynamicsModel, LawParams};
+use gyroswarm_law::{control, Avoidance, ControllerState, DynamicsModel, LawParams};
 use std::hint::black_box;
 
 fn main() {

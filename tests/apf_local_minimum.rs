@@ -3,7 +3,7 @@
 //! u nearly cancelling u_d, while the gyroscopic law reaches rendezvous.
 
 mod common;
-use robot_process::Avoidance;
+use gyroswarm_law::Avoidance;
 use sim_process::engine::{NoSink, Simulation};
 use sim_process::scenario::load;
 

@@ -3,7 +3,7 @@
 //! (zero-order-hold) law can cause shrinks as dt shrinks.
 
 mod common;
-use robot_process::{Avoidance, DynamicsModel};
+use gyroswarm_law::{Avoidance, DynamicsModel};
 use sim_process::engine::{NoSink, Simulation};
 use sim_process::summary::RunSummary;
 

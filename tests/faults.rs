@@ -366,8 +366,14 @@ fn a_rogue_publisher_cannot_command_any_robot() {
         // tag made up (the rogue has no key)
         let s = commands.loan_slice_uninit(4).unwrap();
         let s = s.write_from_fn(|j| {
-            let mut c =
-                robot_process::runtime::to_sample(j as u32, seq, &robot_process::Command::zero(), 0, 0, seq - 1);
+            let mut c = robot_process::controller::codec::to_sample(
+                j as u32,
+                seq,
+                &gyroswarm_law::Command::zero(),
+                0,
+                0,
+                seq - 1,
+            );
             c.u = [0.5, -0.5, 0.5];
             c.mac = [seq, j as u64];
             c

@@ -4,8 +4,8 @@
 
 mod common;
 use glam::DVec3;
-use robot_process::gyroscopic::GyroCase;
-use robot_process::{Avoidance, DynamicsModel};
+use gyroswarm_law::gyroscopic::GyroCase;
+use gyroswarm_law::{Avoidance, DynamicsModel};
 use sim_process::engine::{Simulation, Sink, TickView};
 use sim_process::physics::State;
 

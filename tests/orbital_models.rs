@@ -3,8 +3,8 @@
 //! against two Kepler orbits propagated in the inertial frame.
 
 use glam::DVec3;
-use robot_process::dynamics::MU_EARTH;
-use robot_process::DynamicsModel;
+use gyroswarm_law::dynamics::MU_EARTH;
+use gyroswarm_law::DynamicsModel;
 use sim_process::physics::{rk4, step_zoh, State};
 
 const R_ORBIT: f64 = 6.778e6;

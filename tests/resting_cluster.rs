@@ -5,7 +5,7 @@
 
 mod common;
 use glam::DVec3;
-use robot_process::{Avoidance, DynamicsModel};
+use gyroswarm_law::{Avoidance, DynamicsModel};
 use sim_process::engine::{Simulation, Sink, TickView};
 use sim_process::physics::State;
 

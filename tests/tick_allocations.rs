@@ -9,11 +9,11 @@
 //! and a robot process one command sample, so at most one allocation a tick
 //! is iceoryx2's and none is ours.
 //! Connectivity maintenance is on: λ₂ and the Fiedler vector are computed
-//! every tick on the solver's kept buffers (robot_process::eigen).
+//! every tick on the solver's kept buffers (gyroswarm_law::eigen).
 
 mod common;
+use gyroswarm_law::Avoidance;
 use robot_process::alloc_count::{allocations, CountingAllocator};
-use robot_process::Avoidance;
 use sim_process::cli::ipc_options;
 use sim_process::engine::{NoSink, Simulation};
 use sim_process::ipc::{Clock, IpcOptions, IpcSource};

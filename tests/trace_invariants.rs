@@ -6,7 +6,7 @@
 mod common;
 use common::{scenario_path, sim_process};
 use glam::DVec3;
-use robot_process::Dynamics;
+use gyroswarm_law::Dynamics;
 use std::time::Duration;
 
 struct Row {

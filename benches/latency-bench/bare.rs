@@ -5,9 +5,9 @@
 
 use crate::Measured;
 use anyhow::{anyhow, Context, Result};
+use gyroswarm_law::Command;
 use iceoryx2::port::update_connections::UpdateConnections;
 use robot_process::transport::{self, err, Limits, Services};
-use robot_process::Command;
 use serde::{Deserialize, Serialize};
 use shared_types::{RobotSample, StateHeader, CMD_HELLO, STATE_STOP};
 use sim_process::ipc::{unique_prefix, unreachable_sample, wait_until, FileDescriptorSet, Pacer};
@@ -206,7 +206,7 @@ fn child_loop(json: &str) -> Result<()> {
         .loan_slice_uninit(cfg.count as usize)
         .map_err(err("loan hello"))?;
     let s = s.write_from_fn(|j| {
-        let mut c = robot_process::runtime::to_sample(cfg.first + j as u32, 0, &zero, 0, 0, 0);
+        let mut c = robot_process::controller::codec::to_sample(cfg.first + j as u32, 0, &zero, 0, 0, 0);
         c.flags = CMD_HELLO;
         c
     });
@@ -236,7 +236,7 @@ fn child_loop(json: &str) -> Result<()> {
             .map_err(err("loan command"))?;
         let sent_ns = transport::monotonic_ns();
         let s = s.write_from_fn(|j| {
-            let mut c = robot_process::runtime::to_sample(cfg.first + j as u32, h.seq, &zero, 0, 0, h.tick);
+            let mut c = robot_process::controller::codec::to_sample(cfg.first + j as u32, h.seq, &zero, 0, 0, h.tick);
             c.sent_ns = sent_ns;
             c
         });

@@ -4,7 +4,7 @@
 //! machine's drift hits all of them alike:
 //!
 //! - `gyroswarm`: the real sim/robot loop (sim-process's simulation and
-//!   IPC runtime; the robot side is `robot_process::runtime::process_main`,
+//!   IPC runtime; the robot side is `robot_process::process::process_main`,
 //!   the very body of the `robot-process` binary, run from this executable);
 //! - `bare`: the same fan-out/fan-in over the same iceoryx2 services with no
 //!   law, validation, physics or logging — the transport's floor;
@@ -184,7 +184,7 @@ fn run_one(transport: &str, scn: &Scenario, exe: &Path) -> Result<Measured> {
                         let first = (p * g) as u32;
                         let count = g.min(n - p * g) as u32;
                         let gc = group_config(scn, scn.seed, first, count);
-                        robot_process::runtime::RobotConfig {
+                        robot_process::process::RobotConfig {
                             prefix: String::new(),
                             first,
                             count,
@@ -293,7 +293,7 @@ fn main() -> ExitCode {
     let argv: Vec<String> = std::env::args().collect();
     match argv.get(1).map(String::as_str) {
         // the robot side of `gyroswarm`: exactly the robot-process binary's body
-        Some("--config") => return robot_process::runtime::process_main("latency-bench", &argv, &mut |_| {}).0,
+        Some("--config") => return robot_process::process::process_main("latency-bench", &argv, &mut |_| {}).0,
         Some("--bare-child") if argv.len() == 3 => return bare::child(&argv[2]),
         Some("--uds-child") if argv.len() == 4 => return uds::child(&argv[2], &argv[3]),
         _ => {}

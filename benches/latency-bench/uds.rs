@@ -2,13 +2,14 @@
 //! serialized (postcard, a compact serde binary format) and written to every
 //! robot process over a Unix domain socket, the commands serialized back
 //! the same way. The robot side runs the same controllers as `gyroswarm`
-//! (`robot_process::group::RobotGroup`), the sim side the same simulation;
+//! (`robot_process::controller::group::RobotGroup`), the sim side the same simulation;
 //! only the transport differs.
 
 use anyhow::{anyhow, Context, Result};
-use robot_process::group::RobotGroup;
-use robot_process::runtime::{from_sample, RobotConfig};
-use robot_process::Command;
+use gyroswarm_law::Command;
+use robot_process::controller::codec::from_sample;
+use robot_process::controller::group::RobotGroup;
+use robot_process::process::RobotConfig;
 use rustix::event::{poll, PollFd, PollFlags, Timespec};
 use shared_types::{CommandSample, Obstacle, RobotSample, StateHeader, CMD_NO_INPUT};
 use sim_process::engine::{CommandSource, ControlInput, RunError};

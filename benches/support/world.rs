@@ -3,9 +3,9 @@
 //! and `examples/law_calls.rs`.
 
 use glam::DVec3;
+use gyroswarm_law::{LawParams, Observation};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use robot_process::{LawParams, Observation};
 use shared_types::{Obstacle, RobotSample, SwarmGlobals};
 
 /// `k` obstacles in range and four robots.

@@ -3,8 +3,8 @@
 //! projection of u^t onto the plane ⊥ x' (25).
 
 use glam::DVec3;
+use gyroswarm_law::{control, Avoidance, ControllerState, DynamicsModel, LawParams, Observation};
 use proptest::prelude::*;
-use robot_process::{control, Avoidance, ControllerState, DynamicsModel, LawParams, Observation};
 use shared_types::{Obstacle, RobotSample, SwarmGlobals};
 
 fn vec3(r: f64) -> impl Strategy<Value = DVec3> {
@@ -92,7 +92,7 @@ proptest! {
         let nh = n.normalize();
         // an active obstacle: x'ᵀ n ≥ 0
         let v = if v.dot(nh) < 0.0 { -v } else { v };
-        let b = robot_process::braking::braking_term(gamma, v, nh);
+        let b = gyroswarm_law::braking::braking_term(gamma, v, nh);
         prop_assert!(b.dot(v) <= 0.0);
     }
 }
@@ -134,6 +134,6 @@ fn active_obstacle_at_rest_brakes_with_gamma_and_steers_by_n_i() {
     let n0 = 0.3 - p.robot_radius;
     let gamma = 2.0 * (p.k_bar() + 2.0) / n0;
     assert!((c.b - DVec3::new(-gamma, 0.0, 0.0)).length() < 1e-12, "{}", c.b);
-    assert_eq!(c.gyro_case, Some(robot_process::gyroscopic::GyroCase::AtRest));
+    assert_eq!(c.gyro_case, Some(gyroswarm_law::gyroscopic::GyroCase::AtRest));
     assert!(c.ua.x.abs() < 1e-15, "u^g ⊥ n_i = x̂: {}", c.ua);
 }

@@ -3,10 +3,10 @@
 //! every tick of the paper's scenarios) and Lanczos (above it).
 
 use glam::DVec3;
+use gyroswarm_law::connectivity::{FiedlerSolver, DENSE_MAX};
+use gyroswarm_law::LawParams;
 use rand::{Rng, SeedableRng};
 use robot_process::alloc_count::{allocations, CountingAllocator};
-use robot_process::connectivity::{FiedlerSolver, DENSE_MAX};
-use robot_process::LawParams;
 
 #[global_allocator]
 static GLOBAL: CountingAllocator = CountingAllocator;

@@ -3,8 +3,8 @@
 //! obstacles entering and leaving the active set make no allocation.
 
 use glam::DVec3;
+use gyroswarm_law::{control, Avoidance, ControllerState, DynamicsModel, LawParams, Observation};
 use robot_process::alloc_count::{allocations, CountingAllocator};
-use robot_process::{control, Avoidance, ControllerState, DynamicsModel, LawParams, Observation};
 use shared_types::{Obstacle, RobotSample, SwarmGlobals};
 
 #[global_allocator]

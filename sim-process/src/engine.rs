@@ -9,12 +9,12 @@ use crate::summary::Faults;
 use crate::summary::RunSummary;
 use crate::world::{build, World, WorldError};
 use glam::DVec3;
-use robot_process::connectivity::{connectivity_potential, FiedlerSolver};
-use robot_process::faults::{plan, FaultRates};
-use robot_process::group::{GroupConfig, RobotGroup};
-use robot_process::rendezvous::pair_potential;
-use robot_process::runtime::from_sample;
-use robot_process::{Command, Dynamics, DynamicsModel, LawParams};
+use gyroswarm_law::connectivity::{connectivity_potential, FiedlerSolver};
+use gyroswarm_law::rendezvous::pair_potential;
+use gyroswarm_law::{Command, Dynamics, DynamicsModel, LawParams};
+use robot_process::controller::codec::from_sample;
+use robot_process::controller::faults::{plan, FaultRates};
+use robot_process::controller::group::{GroupConfig, RobotGroup};
 use shared_types::{
     CommandSample, Obstacle, RobotSample, RobotStatus, StateHeader, SwarmGlobals, CMD_NO_INPUT, CMD_PREDICTED,
 };
@@ -236,7 +236,7 @@ pub struct Simulation {
     stopped_on_collision: bool,
     fail_on_collision: bool,
     interrupted: bool,
-    pair_grid: robot_process::grid::PointGrid,
+    pair_grid: gyroswarm_law::grid::Grid,
 }
 
 /// Above this many robots U_r is summed through a grid instead of all pairs.
@@ -278,7 +278,7 @@ impl Simulation {
             stopped_on_collision: false,
             fail_on_collision: false,
             interrupted: false,
-            pair_grid: robot_process::grid::PointGrid::with_cell(scn.law.comm_radius),
+            pair_grid: gyroswarm_law::grid::Grid::with_cell(scn.law.comm_radius),
         }
     }
 

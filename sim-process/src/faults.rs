@@ -5,7 +5,7 @@ use crate::montecarlo::stats;
 use crate::scenario::Scenario;
 use crate::summary::RunSummary;
 use rayon::prelude::*;
-use robot_process::faults::FaultRates;
+use robot_process::controller::faults::FaultRates;
 use serde::{Deserialize, Serialize};
 use std::str::FromStr;
 

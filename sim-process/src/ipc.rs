@@ -11,15 +11,16 @@ use crate::engine::{CommandSource, ControlInput, RobotFlags, RunError};
 use crate::faults::{KillAt, Restart, StallAt};
 use crate::latency::{DeadlineReport, Histograms, IpcReport};
 use crate::scenario::Scenario;
+use gyroswarm_law::Command;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
-use robot_process::auth::Key;
-use robot_process::runtime::{from_sample, RobotConfig};
+use robot_process::controller::codec::from_sample;
+use robot_process::process::RobotConfig;
+use robot_process::transport::auth::Key;
 use robot_process::transport::{
     self, err, CommandSubscriber, Ipc, Limits, ObstaclePublisher, Services, StatePublisher,
 };
 pub use robot_process::transport::{wait_until, FileDescriptorSet};
-use robot_process::Command;
 use serde::{Deserialize, Serialize};
 use shared_types::{Obstacle, StateHeader, CMD_HELLO, CMD_NO_INPUT, STATE_STOP};
 use std::io::Write;
@@ -233,7 +234,7 @@ pub struct IpcSource {
     mac_buf: Vec<u8>,
     rejoined: Vec<usize>,
     /// The robots' grid, as every robot process would build it.
-    hood: robot_process::grid::Neighbourhood,
+    hood: gyroswarm_law::grid::Neighbourhood,
     last_child_check: Instant,
     hist: Histograms,
     missed: u64,
@@ -340,7 +341,7 @@ impl IpcSource {
     pub fn launch(scn: &Scenario, seed: u64, obstacles: &[Obstacle], opts: IpcOptions) -> Result<Self, RunError> {
         transport::quiet_logs();
         // the sim holds every robot process's key: no ptrace, no /proc/PID/mem
-        if let Err(e) = robot_process::auth::protect_process() {
+        if let Err(e) = robot_process::transport::auth::protect_process() {
             return Err(RunError(format!("cannot make the sim non-dumpable: {e}")));
         }
         if !opts.robot_exe.is_file() {
@@ -362,7 +363,7 @@ impl IpcSource {
         };
         let services = Services::open_or_create(&node, limits, true).map_err(run_err)?;
         let state_pub = services.state_publisher(n).map_err(run_err)?;
-        let index_pub = if n > robot_process::grid::SMALL_SWARM {
+        let index_pub = if n > gyroswarm_law::grid::SMALL_SWARM {
             Some(services.index_publisher(n).map_err(run_err)?)
         } else {
             None
@@ -411,7 +412,7 @@ impl IpcSource {
             lost: vec![false; n],
             mac_buf: Vec::with_capacity(256 * g),
             rejoined: Vec::with_capacity(procs),
-            hood: robot_process::grid::Neighbourhood::new(&scn.law_params()),
+            hood: gyroswarm_law::grid::Neighbourhood::new(&scn.law_params()),
             last_child_check: Instant::now(),
             hist: Histograms::default(),
             missed: 0,
@@ -744,7 +745,7 @@ impl CommandSource for IpcSource {
             // once here instead of once in every robot process
             self.hood.rebuild(input.samples);
             let v = self.hood.grid().view();
-            if v.words() <= robot_process::grid::index_words_max(n) {
+            if v.words() <= gyroswarm_law::grid::index_words_max(n) {
                 let s = ip
                     .loan_slice_uninit(v.words())
                     .map_err(|e| run_err(err::<_>("loan index")(e)))?;

@@ -1,7 +1,7 @@
 //! gyroswarm's physics process: dynamics integration, the world, scenario
 //! files, metrics, the in-process run loop, Monte-Carlo studies and plots.
 //!
-//! The dynamics models themselves live in `robot_process::dynamics`
+//! The dynamics models themselves live in `gyroswarm_law::dynamics`
 //! (re-exported here), because the controller needs the same model for
 //! gravity compensation.
 
@@ -21,4 +21,4 @@ pub mod summary;
 pub mod trace;
 pub mod world;
 
-pub use robot_process::dynamics;
+pub use gyroswarm_law::dynamics;

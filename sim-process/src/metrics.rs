@@ -3,7 +3,7 @@
 
 use crate::physics::State;
 use glam::DVec3;
-use robot_process::Command;
+use gyroswarm_law::Command;
 use serde::Serialize;
 
 /// Running mean and standard deviation.
@@ -79,8 +79,8 @@ pub struct Metrics {
 /// Grids for swarms too large for an all-pairs scan each tick.
 #[derive(Debug, Clone)]
 struct BigSwarm {
-    obstacles: robot_process::grid::ObstacleGrid,
-    robots: robot_process::grid::PointGrid,
+    obstacles: gyroswarm_law::grid::Grid,
+    robots: gyroswarm_law::grid::Grid,
 }
 
 /// Above this many robot–obstacle (or robot–robot) pairs, distances are
@@ -153,11 +153,8 @@ impl Metrics {
             let max_r = obstacles.iter().map(|o| o.radius).fold(0.0, f64::max);
             let big = self.big.get_or_insert_with(|| {
                 Box::new(BigSwarm {
-                    obstacles: robot_process::grid::ObstacleGrid::new(
-                        obstacles,
-                        NEIGHBOURHOOD_CELL.max(max_r + r_robot),
-                    ),
-                    robots: robot_process::grid::PointGrid::with_cell(NEIGHBOURHOOD_CELL.max(2.0 * r_robot)),
+                    obstacles: gyroswarm_law::grid::Grid::new(obstacles, NEIGHBOURHOOD_CELL.max(max_r + r_robot)),
+                    robots: gyroswarm_law::grid::Grid::with_cell(NEIGHBOURHOOD_CELL.max(2.0 * r_robot)),
                 })
             });
             big.robots.rebuild(states.iter().map(|s| s.x));

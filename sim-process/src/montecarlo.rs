@@ -4,8 +4,8 @@ use crate::engine::{NoSink, Simulation};
 use crate::scenario::Scenario;
 use crate::summary::RunSummary;
 use crate::world::WorldError;
+use gyroswarm_law::Avoidance;
 use rayon::prelude::*;
-use robot_process::Avoidance;
 use serde::Serialize;
 
 /// The paper's Table 1: (strategy, δ mean, δ std).

@@ -2,13 +2,13 @@
 //! [t_k, t_k + dt) (zero-order hold, as on a digital controller) and the
 //! interval is integrated with classical RK4, in `substeps` equal steps.
 
-pub use robot_process::dynamics::{rk4, step_zoh, State};
+pub use gyroswarm_law::dynamics::{rk4, step_zoh, State};
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use glam::DVec3;
-    use robot_process::DynamicsModel;
+    use gyroswarm_law::DynamicsModel;
 
     #[test]
     fn constant_force_is_integrated_exactly() {

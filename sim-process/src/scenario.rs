@@ -1,8 +1,8 @@
 //! Scenario files: TOML, parsed with `deny_unknown_fields`, then
 //! [`Scenario::validate`]d into a typed error that names the key.
 
-use robot_process::dynamics::EARTH_RADIUS;
-use robot_process::{Avoidance, DynamicsModel, LawParams};
+use gyroswarm_law::dynamics::EARTH_RADIUS;
+use gyroswarm_law::{Avoidance, DynamicsModel, LawParams};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -151,7 +151,7 @@ pub struct Scenario {
     pub runtime: Runtime,
     /// Injected faults of state samples and commands (absent: none).
     #[serde(default)]
-    pub faults: robot_process::faults::FaultRates,
+    pub faults: robot_process::controller::faults::FaultRates,
     /// Spherical obstacles placed by hand.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub spheres: Vec<SphereSpec>,
@@ -391,7 +391,7 @@ impl Scenario {
 
     /// The law's parameters with the mass taken from the dynamics model.
     pub fn law_params(&self) -> LawParams {
-        use robot_process::Dynamics;
+        use gyroswarm_law::Dynamics;
         LawParams {
             mass: self.dynamics.mass(),
             ..self.law

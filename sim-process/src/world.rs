@@ -4,9 +4,9 @@
 use crate::physics::State;
 use crate::scenario::Scenario;
 use glam::DVec3;
+use gyroswarm_law::connectivity::fiedler;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use robot_process::connectivity::fiedler;
 use shared_types::Obstacle;
 
 /// A world ready to run.

@@ -1,10 +1,10 @@
 //! The robot-controller process, started by `sim-process run --controllers
 //! ipc` with its configuration as JSON: `robot-process --config JSON`, and
 //! its command key as one line of 64 hex digits on stdin (see
-//! `robot_process::auth`). The body is `robot_process::runtime::process_main`.
+//! `robot_process::transport::auth`). The body is `robot_process::process::process_main`.
 
 use robot_process::alloc_count::{allocations, CountingAllocator};
-use robot_process::runtime::process_main;
+use robot_process::process::process_main;
 use std::process::ExitCode;
 
 /// Counts heap allocations (one relaxed atomic add each), so that a test

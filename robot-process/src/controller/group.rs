@@ -1,22 +1,22 @@
 //! A group of robots served together — one robot process, or the sim's
 //! in-process controllers — with the robot side of fault injection: state
-//! samples dropped or delayed per robot ([`crate::faults::plan`]), stale,
+//! samples dropped or delayed per robot ([`crate::controller::faults::plan`]), stale,
 //! duplicated and out-of-order samples recognised by their tick, delay
 //! compensation, corrupted commands. The in-process run and the robot
 //! processes run this same code, so a lockstep multi-process run with
 //! faults gives the in-process run's bits.
 
-use crate::auth::Key;
-use crate::dynamics::{step_zoh, State};
-use crate::faults::{classify, plan, Arrival, Detected, FaultRates, TickFaults};
-use crate::grid::GridView;
-use crate::law::{Command, ControllerState};
-use crate::params::{Avoidance, LawParams};
-use crate::runtime::to_sample;
-use crate::serve::Server;
+use crate::controller::codec::to_sample;
+use crate::controller::faults::{classify, plan, Arrival, Detected, FaultRates, TickFaults};
+use crate::controller::local::LocalController;
+use crate::transport::auth::Key;
 use crate::transport::monotonic_ns;
-use crate::DynamicsModel;
 use glam::DVec3;
+use gyroswarm_law::control::{Command, ControllerState};
+use gyroswarm_law::dynamics::{step_zoh, State};
+use gyroswarm_law::grid::GridView;
+use gyroswarm_law::params::{Avoidance, LawParams};
+use gyroswarm_law::DynamicsModel;
 use shared_types::{CommandSample, Obstacle, RobotSample, StateHeader, CMD_NO_INPUT, CMD_PREDICTED};
 
 /// What a group serves and how.
@@ -59,7 +59,7 @@ struct Slot {
 #[derive(Debug)]
 pub struct RobotGroup {
     cfg: GroupConfig,
-    server: Server,
+    local: LocalController,
     controllers: Vec<ControllerState>,
     key: Option<Key>,
     slots: Vec<Slot>,
@@ -90,7 +90,7 @@ impl RobotGroup {
             })
             .collect();
         RobotGroup {
-            server: Server::new(cfg.params, cfg.avoidance, cfg.model, obstacles),
+            local: LocalController::new(cfg.params, cfg.avoidance, cfg.model, obstacles),
             controllers: (0..cfg.count)
                 .map(|j| ControllerState::new(cfg.seed, cfg.first + j))
                 .collect(),
@@ -140,13 +140,13 @@ impl RobotGroup {
         let faults_any = self.cfg.faults.corrupt_commands > 0.0;
         if self.slots.is_empty() {
             if index.is_none() {
-                self.server.begin_tick(robots);
+                self.local.begin_tick(robots);
             }
             for j in 0..self.cfg.count as usize {
                 let id = self.cfg.first + j as u32;
                 let t0 = self.now();
                 let c = self
-                    .server
+                    .local
                     .command_in(index, id, robots, header.globals, &mut self.controllers[j]);
                 let compute_ns = self.now().saturating_sub(t0);
                 self.last_sent[j] = c.u;
@@ -167,7 +167,7 @@ impl RobotGroup {
         slot.robots.clear();
         slot.robots.extend_from_slice(robots);
         let faults = self.cfg.faults;
-        // what the server's neighbourhood was last built from: (tick, predicted)
+        // what the local's neighbourhood was last built from: (tick, predicted)
         let mut begun: Option<(u64, bool)> = None;
         for j in 0..self.cfg.count as usize {
             let id = self.cfg.first + j as u32;
@@ -210,7 +210,7 @@ impl RobotGroup {
                         }
                         r
                     }));
-                    self.server.begin_tick(&self.scratch);
+                    self.local.begin_tick(&self.scratch);
                     begun = Some((s, true));
                 }
                 // this robot with the model and its own commands since
@@ -219,19 +219,17 @@ impl RobotGroup {
                 self.scratch[id as usize].position = own.x.to_array();
                 self.scratch[id as usize].velocity = own.v.to_array();
                 let globals = self.slots[si].header.globals;
-                let c = self
-                    .server
-                    .command(id, &self.scratch, globals, &mut self.controllers[j]);
+                let c = self.local.command(id, &self.scratch, globals, &mut self.controllers[j]);
                 self.scratch[id as usize] = saved;
                 self.detected.predicted += 1;
                 c
             } else {
                 let slot = &self.slots[si];
                 if begun != Some((s, false)) {
-                    self.server.begin_tick(&slot.robots);
+                    self.local.begin_tick(&slot.robots);
                     begun = Some((s, false));
                 }
-                self.server
+                self.local
                     .command(id, &slot.robots, slot.header.globals, &mut self.controllers[j])
             };
             let compute_ns = self.now().saturating_sub(t0);
@@ -307,7 +305,7 @@ fn corrupt(f: TickFaults, s: &mut CommandSample) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::dynamics::Dynamics;
+    use gyroswarm_law::dynamics::Dynamics;
     use shared_types::{RobotStatus, SwarmGlobals};
 
     fn config(faults: FaultRates) -> GroupConfig {

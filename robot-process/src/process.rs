@@ -1,19 +1,18 @@
 //! The robot-controller process: reads the state from shared memory, runs
 //! the law for the robots it serves, returns their commands. The law itself
-//! stays pure ([`crate::law::control`]); this is the I/O around it.
+//! stays pure ([`gyroswarm_law::control::control`]); this is the I/O around it.
 
-use crate::auth::Key;
-use crate::faults::{classify, Arrival};
-use crate::group::{GroupConfig, RobotGroup};
-use crate::gyroscopic::GyroCase;
-use crate::law::Command;
-use crate::params::{Avoidance, LawParams};
+use crate::controller::codec::to_sample;
+use crate::controller::faults::{classify, Arrival};
+use crate::controller::group::{GroupConfig, RobotGroup};
+use crate::transport::auth::Key;
 use crate::transport::{self, err, Limits, Services, TransportError};
-use crate::DynamicsModel;
-use glam::DVec3;
+use gyroswarm_law::control::Command;
+use gyroswarm_law::params::{Avoidance, LawParams};
+use gyroswarm_law::DynamicsModel;
 use iceoryx2::prelude::PortFactory;
 use serde::{Deserialize, Serialize};
-use shared_types::{CommandSample, Obstacle, CMD_HAS_DELTA, CMD_HELLO, CMD_SIGMA, STATE_STOP};
+use shared_types::{CommandSample, Obstacle, CMD_HELLO, STATE_STOP};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
@@ -46,7 +45,7 @@ pub struct RobotConfig {
     /// RK4 substeps per period.
     pub substeps: u32,
     /// Robot-side fault injection and delay compensation.
-    pub faults: crate::faults::FaultRates,
+    pub faults: crate::controller::faults::FaultRates,
 }
 
 impl RobotConfig {
@@ -101,73 +100,6 @@ pub enum RuntimeError {
         /// One past the last id served.
         last: u32,
     },
-}
-
-/// The [`CommandSample`] of a [`Command`].
-pub fn to_sample(id: u32, seq: u64, c: &Command, compute_ns: u64, delivery_ns: u64, state_tick: u64) -> CommandSample {
-    let mut flags = 0;
-    if c.sigma {
-        flags |= CMD_SIGMA;
-    }
-    if c.delta.is_some() {
-        flags |= CMD_HAS_DELTA;
-    }
-    CommandSample {
-        seq,
-        robot: id,
-        flags,
-        u: c.u.to_array(),
-        ud: c.ud.to_array(),
-        ua: c.ua.to_array(),
-        b: c.b.to_array(),
-        uo: c.uo.to_array(),
-        gravity: c.gravity.to_array(),
-        delta: c.delta.unwrap_or(f64::NAN),
-        compute_ns,
-        delivery_ns,
-        active: c.active,
-        gyro_case: match c.gyro_case {
-            None => 0,
-            Some(GyroCase::NoDesire) => 1,
-            Some(GyroCase::Velocity) => 2,
-            Some(GyroCase::AtRest) => 3,
-            Some(GyroCase::Perturbed) => 4,
-            Some(GyroCase::Unconstrained) => 5,
-        },
-        state_tick,
-        sent_ns: 0,
-        mac: [0; 2],
-    }
-}
-
-/// The [`Command`] of a [`CommandSample`] (exact: every f64 is copied).
-pub fn from_sample(s: &CommandSample) -> Command {
-    Command {
-        ud: DVec3::from_array(s.ud),
-        ua: DVec3::from_array(s.ua),
-        b: DVec3::from_array(s.b),
-        uo: DVec3::from_array(s.uo),
-        gravity: DVec3::from_array(s.gravity),
-        u: DVec3::from_array(s.u),
-        sigma: s.flags & CMD_SIGMA != 0,
-        delta: (s.flags & CMD_HAS_DELTA != 0).then_some(s.delta),
-        active: s.active,
-        gyro_case: match s.gyro_case {
-            1 => Some(GyroCase::NoDesire),
-            2 => Some(GyroCase::Velocity),
-            3 => Some(GyroCase::AtRest),
-            4 => Some(GyroCase::Perturbed),
-            5 => Some(GyroCase::Unconstrained),
-            _ => None,
-        },
-    }
-}
-
-/// How far an obstacle's surface can be and still matter: R + its radius +
-/// the robot's radius.
-pub fn grid_reach(obstacles: &[Obstacle], p: &LawParams) -> f64 {
-    let max_r = obstacles.iter().map(|o| o.radius).fold(0.0, f64::max);
-    p.sensing_radius + max_r + p.robot_radius
 }
 
 /// Serves robots `first .. first + count` until the sim stops the run, the
@@ -306,7 +238,7 @@ pub fn run_with(
         }
         let view = index
             .as_ref()
-            .and_then(|s| crate::grid::GridView::from_index(s.user_header(), s.payload()));
+            .and_then(|s| gyroswarm_law::grid::GridView::from_index(s.user_header(), s.payload()));
         group.serve_in(view.as_ref(), &h, robots, delivery_ns, &mut out);
         drop(index);
         drop(sample);
@@ -345,7 +277,7 @@ pub fn process_main(
             return (ExitCode::from(2), None);
         }
     };
-    if let Err(e) = crate::auth::protect_process() {
+    if let Err(e) = crate::transport::auth::protect_process() {
         eprintln!("{name}: error: cannot make the process non-dumpable: {e}");
         return (ExitCode::from(1), None);
     }

@@ -1,7 +1,7 @@
-//! A uniform grid over the static obstacles: a robot looks at the 27 cells
-//! around its own, so it reads O(its neighbours), not O(all obstacles).
+//! A uniform grid over points — the static obstacles, or the robots of a
+//! tick, rebuilt in place — so a robot reads O(its neighbours), not O(all).
 //!
-//! Built once (obstacles are static); queries allocate nothing once the
+//! Built once for the obstacles, rebuilt in place for robots; queries allocate nothing once the
 //! caller's output buffer has grown, and return indices in ascending order,
 //! so the law sums over the same obstacles in the same order as a scan of
 //! the whole table would (results are bit-identical).
@@ -13,7 +13,7 @@ use shared_types::Obstacle;
 /// in a dense 3-D array over their bounding box (compressed rows), so a
 /// cell is found in O(1).
 #[derive(Debug, Clone, Default)]
-pub struct ObstacleGrid {
+pub struct Grid {
     reach: f64,
     cell: f64,
     origin: DVec3,
@@ -23,9 +23,6 @@ pub struct ObstacleGrid {
     items: Vec<u32>,
     keys: Vec<u32>,
 }
-
-/// The same grid over moving points, rebuilt every tick in place.
-pub type PointGrid = ObstacleGrid;
 
 /// Most cells a grid allocates: 8 per point (plus a floor), at most 2
 /// million; a larger box gets larger cells (still a correct superset for
@@ -44,7 +41,7 @@ pub fn index_words_max(points: usize) -> usize {
     max_cells(points) as usize + 1 + points
 }
 
-impl ObstacleGrid {
+impl Grid {
     /// A grid whose cells are at least `reach` wide: a query finds every
     /// obstacle whose centre is within `reach` of a point (in at most the
     /// 27 cells around it), so `reach` ≥ sensing radius + obstacle radius +
@@ -62,7 +59,7 @@ impl ObstacleGrid {
 
     /// An empty grid with cells at least `reach` wide.
     pub fn with_cell(reach: f64) -> Self {
-        ObstacleGrid {
+        Grid {
             reach: reach.max(1e-6),
             cell: reach.max(1e-6),
             ..Default::default()
@@ -148,7 +145,7 @@ impl ObstacleGrid {
         self.view().query(x, out);
     }
 
-    /// Calls `f` with the index of each point of [`ObstacleGrid::query`],
+    /// Calls `f` with the index of each point of [`Grid::query`],
     /// in the grid's cell order (deterministic; no sort, no buffer).
     pub fn for_each_near(&self, x: DVec3, f: impl FnMut(u32)) {
         self.view().for_each_near(x, f);
@@ -259,17 +256,24 @@ impl<'a> GridView<'a> {
         }
     }
 
-    /// [`ObstacleGrid::query`] on this view.
+    /// [`Grid::query`] on this view.
     pub fn query(&self, x: DVec3, out: &mut Vec<u32>) {
         out.clear();
         self.for_each_run(x, |run| out.extend_from_slice(run));
         out.sort_unstable();
     }
 
-    /// [`ObstacleGrid::for_each_near`] on this view.
+    /// [`Grid::for_each_near`] on this view.
     pub fn for_each_near(&self, x: DVec3, mut f: impl FnMut(u32)) {
         self.for_each_run(x, |run| run.iter().for_each(|&i| f(i)));
     }
+}
+
+/// How far an obstacle's surface can be and still matter: R + its radius +
+/// the robot's radius.
+pub fn grid_reach(obstacles: &[Obstacle], p: &crate::LawParams) -> f64 {
+    let max_r = obstacles.iter().map(|o| o.radius).fold(0.0, f64::max);
+    p.sensing_radius + max_r + p.robot_radius
 }
 
 #[cfg(test)]
@@ -291,7 +295,7 @@ mod tests {
             });
         }
         let reach = 0.8;
-        let g = ObstacleGrid::new(&obstacles, reach);
+        let g = Grid::new(&obstacles, reach);
         let mut out = Vec::new();
         for q in [DVec3::ZERO, DVec3::new(3.3, -7.1, 9.9), DVec3::new(-9.99, 0.01, -0.4)] {
             g.query(q, &mut out);
@@ -311,7 +315,7 @@ mod tests {
 /// the law gives the same bits as with the whole swarm.
 #[derive(Debug, Clone, Default)]
 pub struct Neighbourhood {
-    grid: PointGrid,
+    grid: Grid,
     reach2: f64,
     idx: Vec<u32>,
     buf: Vec<shared_types::RobotSample>,
@@ -331,7 +335,7 @@ impl Neighbourhood {
     pub fn new(p: &crate::LawParams) -> Self {
         let reach = neighbour_reach(p);
         Neighbourhood {
-            grid: PointGrid::with_cell(reach),
+            grid: Grid::with_cell(reach),
             // a hair wider than the reach: rounding never drops a robot the
             // law would use
             reach2: reach * reach * (1.0 + 1e-9),
@@ -342,7 +346,7 @@ impl Neighbourhood {
 
     /// The grid robots are bucketed in (the sim builds the same one to
     /// publish as the neighbourhood index).
-    pub fn grid(&self) -> &PointGrid {
+    pub fn grid(&self) -> &Grid {
         &self.grid
     }
 

@@ -13,7 +13,7 @@
 //! points to a decentralized estimator; that is a later step.
 
 use crate::eigen::SymEigen;
-use crate::grid::PointGrid;
+use crate::grid::Grid;
 use crate::params::LawParams;
 use glam::DVec3;
 
@@ -119,7 +119,7 @@ pub const VALUE_TOL: f64 = 1e-10;
 /// buffers are kept between calls.
 #[derive(Debug, Clone, Default)]
 pub struct FiedlerSolver {
-    grid: PointGrid,
+    grid: Grid,
     row: Vec<u32>,
     col: Vec<u32>,
     weight: Vec<f64>,
@@ -167,7 +167,7 @@ impl FiedlerSolver {
     fn laplacian(&mut self, positions: &[DVec3], p: &LawParams) {
         let n = positions.len();
         if self.grid.reach() != p.comm_radius {
-            self.grid = PointGrid::with_cell(p.comm_radius);
+            self.grid = Grid::with_cell(p.comm_radius);
         }
         self.grid.rebuild(positions.iter().copied());
         self.row.clear();

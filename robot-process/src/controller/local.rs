@@ -1,35 +1,35 @@
-//! Serving robots: everything between a state and a robot's command — the
+//! A robot's local controller: everything between a state and its command — the
 //! obstacle grid, the tick's neighbourhoods, the observation — in one place,
 //! so the robot process and the sim's in-process controllers cannot compute
 //! different things.
 
-use crate::grid::{GridView, Neighbourhood, ObstacleGrid};
-use crate::law::{control, Command, ControllerState, Observation};
-use crate::params::{Avoidance, LawParams};
-use crate::runtime::grid_reach;
-use crate::DynamicsModel;
 use glam::DVec3;
+use gyroswarm_law::control::{control, Command, ControllerState, Observation};
+use gyroswarm_law::grid::grid_reach;
+use gyroswarm_law::grid::{Grid, GridView, Neighbourhood};
+use gyroswarm_law::params::{Avoidance, LawParams};
+use gyroswarm_law::DynamicsModel;
 use shared_types::{Obstacle, RobotSample, SwarmGlobals};
 
 /// The law with the world it runs in; reusable buffers, no allocation once
 /// they have grown.
 #[derive(Debug, Clone)]
-pub struct Server {
+pub struct LocalController {
     params: LawParams,
     avoidance: Avoidance,
     model: DynamicsModel,
     obstacles: Vec<Obstacle>,
-    grid: ObstacleGrid,
+    grid: Grid,
     hood: Neighbourhood,
     nearby: Vec<u32>,
 }
 
-impl Server {
+impl LocalController {
     /// The law `avoidance` with `params` (mass included) for robots of
     /// `model` among the static `obstacles`.
     pub fn new(params: LawParams, avoidance: Avoidance, model: DynamicsModel, obstacles: Vec<Obstacle>) -> Self {
-        Server {
-            grid: ObstacleGrid::new(&obstacles, grid_reach(&obstacles, &params)),
+        LocalController {
+            grid: Grid::new(&obstacles, grid_reach(&obstacles, &params)),
             hood: Neighbourhood::new(&params),
             nearby: Vec::with_capacity(obstacles.len().min(4096)),
             params,
@@ -55,9 +55,9 @@ impl Server {
         self.command_in(None, id, robots, globals, ctrl)
     }
 
-    /// [`Server::command`] with the neighbours found through `index` (the
+    /// [`LocalController::command`] with the neighbours found through `index` (the
     /// sim's neighbourhood index of this state sample; then no
-    /// [`Server::begin_tick`] is needed).
+    /// [`LocalController::begin_tick`] is needed).
     pub fn command_in(
         &mut self,
         index: Option<&GridView>,
@@ -87,7 +87,7 @@ impl Server {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::law::control;
+    use gyroswarm_law::control::control;
     use rand::{Rng, SeedableRng};
 
     /// The grids only narrow what the law looks at: for a swarm big enough
@@ -98,7 +98,7 @@ mod tests {
         let p = LawParams {
             comm_radius: 1.5,
             sensing_radius: 0.6,
-            braking_energy: crate::params::BrakingEnergy::OwnShare,
+            braking_energy: gyroswarm_law::params::BrakingEnergy::OwnShare,
             connectivity: false,
             ..LawParams::default()
         };
@@ -125,14 +125,14 @@ mod tests {
         };
         let globals = SwarmGlobals::default();
         for avoidance in [Avoidance::Gyroscopic, Avoidance::Apf] {
-            let mut server = Server::new(p, avoidance, model, obstacles.clone());
-            server.begin_tick(&robots);
+            let mut local = LocalController::new(p, avoidance, model, obstacles.clone());
+            local.begin_tick(&robots);
             let all: Vec<u32> = (0..obstacles.len() as u32).collect();
             let mut used = 0;
             for r in &robots {
                 let mut a = ControllerState::new(1, r.id);
                 let mut b = ControllerState::new(1, r.id);
-                let got = server.command(r.id, &robots, globals, &mut a);
+                let got = local.command(r.id, &robots, globals, &mut a);
                 let obs = Observation {
                     id: r.id,
                     position: DVec3::from_array(r.position),

@@ -20,10 +20,6 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use shared_types::{CommandSample, IndexHeader, Obstacle, RobotSample, StateHeader};
 
-pub use iceoryx2_bb_posix::file_descriptor_set::FileDescriptorSet;
-use iceoryx2_bb_posix::file_descriptor_set::FileEvent;
-use std::time::Instant;
-
 /// The iceoryx2 service variant we use: inter-process.
 pub type Ipc = ipc::Service;
 /// The state publisher's type.
@@ -219,7 +215,7 @@ impl Services {
     pub fn index_publisher(&self, robots: usize) -> Result<IndexPublisher, TransportError> {
         self.index
             .publisher_builder()
-            .initial_max_slice_len(crate::grid::index_words_max(robots))
+            .initial_max_slice_len(gyroswarm_law::grid::index_words_max(robots))
             .max_loaned_samples(2)
             .create()
             .map_err(err("index publisher"))
@@ -247,124 +243,5 @@ impl Services {
         f: &iceoryx2::service::port_factory::event::PortFactory<Ipc>,
     ) -> Result<Listener<Ipc>, TransportError> {
         f.listener_builder().create().map_err(err("listener"))
-    }
-}
-
-/// Blocks until `listener` has an event or `deadline` passes, then consumes
-/// its pending wake-ups (so the notifiers' socket never fills). Waits in
-/// select(2) on `waiter`: the listener's own timed wait is a socket
-/// timeout, rounded up to the kernel's tick (4–8 ms here), far past a 1 ms
-/// deadline; select's timeout is an hrtimer.
-///
-/// iceoryx2 sends no datagram while the listener's state says "notified"
-/// (it has not drained since), and a notification landing between a drain's
-/// reset of that state and its read of the socket leaves "notified" over an
-/// empty socket: select alone would then sleep through every later
-/// notification. So pending activations are drained first, and a wait with
-/// any returns at once (iceoryx2's own waits check the state the same way).
-pub fn wait_until(listener: &Listener<Ipc>, waiter: &FileDescriptorSet, deadline: Instant) {
-    if listener.try_wait(|_| {}).is_ok_and(|n| n > 0) {
-        return;
-    }
-    let now = Instant::now();
-    if now >= deadline {
-        return;
-    }
-    match waiter.add(listener) {
-        Ok(guard) => {
-            let _ = waiter.timed_wait(deadline - now, FileEvent::Read, |_| {});
-            drop(guard);
-            let _ = listener.try_wait(|_| {});
-        }
-        Err(_) => {
-            let _ = listener.timed_wait(|_| {}, deadline - now);
-        }
-    }
-}
-
-/// CLOCK_MONOTONIC now, ns (shared by every process on the machine).
-pub fn monotonic_ns() -> u64 {
-    let t = rustix::time::clock_gettime(rustix::time::ClockId::Monotonic);
-    (t.tv_sec as u64)
-        .wrapping_mul(1_000_000_000)
-        .wrapping_add(t.tv_nsec as u64)
-}
-
-/// Removes what dead nodes of this run's prefix left behind (a SIGKILLed
-/// process cannot clean up after itself). Returns how many were removed.
-pub fn remove_dead_nodes(config: &Config) -> usize {
-    let mut removed = 0;
-    let _ = Node::<Ipc>::list(config, |state| {
-        if let NodeState::<Ipc>::Dead(view) = state {
-            if view.try_remove_stale_resources().is_ok() {
-                removed += 1;
-            }
-        }
-        CallbackProgression::Continue
-    });
-    removed
-}
-
-/// Where iceoryx2 keeps its files (its defaults).
-pub const FILE_DIRS: [&str; 2] = ["/dev/shm", "/tmp/iceoryx2"];
-
-/// Every file under [`FILE_DIRS`] whose name starts with `prefix`.
-pub fn run_files(prefix: &str) -> Vec<std::path::PathBuf> {
-    let mut out = Vec::new();
-    let mut stack: Vec<std::path::PathBuf> = FILE_DIRS.iter().map(std::path::PathBuf::from).collect();
-    while let Some(dir) = stack.pop() {
-        let Ok(entries) = std::fs::read_dir(&dir) else {
-            continue;
-        };
-        for e in entries.flatten() {
-            let path = e.path();
-            match e.file_type() {
-                Ok(t) if t.is_dir() => stack.push(path),
-                Ok(_) if e.file_name().to_string_lossy().starts_with(prefix) => out.push(path),
-                _ => {}
-            }
-        }
-    }
-    out
-}
-
-/// Removes the files of a run whose processes are all gone (iceoryx2 keeps
-/// a global management segment per prefix; a prefix is one run's).
-pub fn remove_run_files(prefix: &str) {
-    for f in run_files(prefix) {
-        let _ = std::fs::remove_file(f);
-    }
-}
-
-/// Cleans up after earlier gyroswarm runs whose sim died (SIGKILL, crash):
-/// their dead nodes' resources, then their remaining files. A run's prefix
-/// is `gyroswarm_<sim pid>_<n>_`; a run whose sim pid is alive is left alone.
-pub fn remove_stale_runs() {
-    let mut prefixes: Vec<(String, u32)> = Vec::new();
-    for f in run_files("gyroswarm_") {
-        let name = f
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_default();
-        let mut parts = name.splitn(4, '_');
-        let (Some(_), Some(pid), Some(n)) = (parts.next(), parts.next(), parts.next()) else {
-            continue;
-        };
-        let (Ok(pid_num), true) = (pid.parse::<u32>(), n.chars().all(|c| c.is_ascii_digit())) else {
-            continue;
-        };
-        let prefix = format!("gyroswarm_{pid}_{n}_");
-        if !prefixes.iter().any(|p| p.0 == prefix) {
-            prefixes.push((prefix, pid_num));
-        }
-    }
-    for (prefix, pid) in prefixes {
-        if std::path::Path::new(&format!("/proc/{pid}")).exists() {
-            continue;
-        }
-        if let Ok(c) = config(&prefix) {
-            remove_dead_nodes(&c);
-        }
-        remove_run_files(&prefix);
     }
 }

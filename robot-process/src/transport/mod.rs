@@ -1,0 +1,12 @@
+//! How the sim and the robot processes reach each other: the iceoryx2
+//! [`services`] and their limits, the deadline [`wait`], the command tags
+//! ([`auth`]) and the run's shared-memory [`files`].
+
+pub mod auth;
+pub mod files;
+pub mod services;
+pub mod wait;
+
+pub use files::{remove_dead_nodes, remove_run_files, remove_stale_runs, run_files, FILE_DIRS};
+pub use services::*;
+pub use wait::{monotonic_ns, wait_until, FileDescriptorSet};
