@@ -13,8 +13,8 @@ use gyroswarm_law::{DynamicsModel, LawParams};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use shared_types::{Obstacle, RobotSample};
+use sim_process::engine::physics::{step_zoh, State};
 use sim_process::engine::{NoSink, Simulation};
-use sim_process::physics::{step_zoh, State};
 use std::hint::black_box;
 
 /// Robots and obstacles as dense as in `scenarios/swarm-1024.toml` (1024
@@ -126,9 +126,9 @@ fn bench_physics(c: &mut Criterion) {
 
 fn bench_tick(c: &mut Criterion) {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/swarm-1024.toml");
-    let mut scn = sim_process::scenario::load(std::path::Path::new(path), &[("obstacles".into(), 10_000.0)])
+    let mut scn = sim_process::config::scenario::load(std::path::Path::new(path), &[("obstacles".into(), 10_000.0)])
         .expect("scenarios/swarm-1024.toml loads");
-    scn.controllers = sim_process::scenario::Controllers::Inproc;
+    scn.controllers = sim_process::config::Controllers::Inproc;
     scn.ticks = Some(u64::MAX / 2);
     let mut sim = Simulation::new(&scn, scn.seed).expect("world");
     for _ in 0..200 {

@@ -4,8 +4,8 @@
 
 mod common;
 use gyroswarm_law::Avoidance;
+use sim_process::config::scenario::load;
 use sim_process::engine::{NoSink, Simulation};
-use sim_process::scenario::load;
 
 #[test]
 fn apf_stalls_where_the_gyroscopic_law_converges() {

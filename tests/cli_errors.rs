@@ -76,7 +76,7 @@ fn check_prints_the_resolved_scenario() {
     let out = sim_process(&["check", paper.to_str().unwrap(), "--robots", "7", "--ticks", "10"], T);
     assert_eq!(out.status.code(), Some(0));
     let text = String::from_utf8_lossy(&out.stdout);
-    let back: sim_process::scenario::Scenario = toml::from_str(&text).expect("check prints valid TOML");
+    let back: sim_process::config::scenario::Scenario = toml::from_str(&text).expect("check prints valid TOML");
     assert_eq!(back.robots, 7);
     assert_eq!(back.ticks, Some(10));
 }

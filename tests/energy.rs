@@ -5,7 +5,7 @@
 mod common;
 use gyroswarm_law::{Avoidance, DynamicsModel};
 use sim_process::engine::{NoSink, Simulation};
-use sim_process::summary::RunSummary;
+use sim_process::observe::summary::RunSummary;
 
 fn run(dt: f64) -> RunSummary {
     let mut s = common::paper();

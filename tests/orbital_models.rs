@@ -5,7 +5,7 @@
 use glam::DVec3;
 use gyroswarm_law::dynamics::MU_EARTH;
 use gyroswarm_law::DynamicsModel;
-use sim_process::physics::{rk4, step_zoh, State};
+use sim_process::engine::physics::{rk4, step_zoh, State};
 
 const R_ORBIT: f64 = 6.778e6;
 

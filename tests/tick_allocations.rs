@@ -15,8 +15,9 @@ mod common;
 use gyroswarm_law::Avoidance;
 use robot_process::alloc_count::{allocations, CountingAllocator};
 use sim_process::cli::ipc_options;
+use sim_process::config::Clock;
 use sim_process::engine::{NoSink, Simulation};
-use sim_process::ipc::{Clock, IpcOptions, IpcSource};
+use sim_process::sources::ipc::{IpcOptions, IpcSource};
 use std::time::Duration;
 
 #[global_allocator]
@@ -29,7 +30,7 @@ fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
     SERIAL.lock().unwrap_or_else(|e| e.into_inner())
 }
 
-fn scenario() -> sim_process::scenario::Scenario {
+fn scenario() -> sim_process::config::scenario::Scenario {
     let mut s = common::paper();
     assert!(s.law.connectivity, "the paper's scenario maintains connectivity");
     s.avoidance = Avoidance::Gyroscopic;

@@ -70,7 +70,7 @@ fn every_trace_row_satisfies_the_paper_identities() {
     for avoidance in ["gyroscopic", "apf"] {
         let text = run_trace(&d.path().join(avoidance), avoidance);
         let mut lines = text.lines();
-        assert_eq!(lines.next(), Some(sim_process::trace::HEADER));
+        assert_eq!(lines.next(), Some(sim_process::observe::trace::HEADER));
         let (mut rows, mut active, mut regular) = (0, 0, 0);
         for line in lines {
             let r = parse(line);

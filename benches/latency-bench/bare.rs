@@ -10,7 +10,7 @@ use iceoryx2::port::update_connections::UpdateConnections;
 use robot_process::transport::{self, err, Limits, Services};
 use serde::{Deserialize, Serialize};
 use shared_types::{RobotSample, StateHeader, CMD_HELLO, STATE_STOP};
-use sim_process::ipc::{unique_prefix, unreachable_sample, wait_until, FileDescriptorSet, Pacer};
+use sim_process::sources::ipc::{unique_prefix, unreachable_sample, wait_until, FileDescriptorSet, Pacer};
 use std::os::unix::process::CommandExt;
 use std::path::Path;
 use std::process::{ExitCode, Stdio};

@@ -23,9 +23,12 @@ use clap::Parser;
 use hdrhistogram::Histogram;
 use serde::Serialize;
 use sim_process::cli::ipc_options;
-use sim_process::engine::{group_config, NoSink, Simulation};
-use sim_process::ipc::{Clock, IpcOptions, IpcSource};
-use sim_process::scenario::{load, Controllers, Scenario};
+use sim_process::config::scenario::{load, Scenario};
+use sim_process::config::Clock;
+use sim_process::config::Controllers;
+use sim_process::engine::{NoSink, Simulation};
+use sim_process::sources::group_config;
+use sim_process::sources::ipc::{IpcOptions, IpcSource};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
@@ -153,7 +156,7 @@ fn scenario_for(base: &Scenario, n: usize, g: usize, rate_hz: f64, ticks: u64) -
     Ok(s)
 }
 
-fn from_report(r: &sim_process::latency::IpcReport, ticks: u64) -> Measured {
+fn from_report(r: &sim_process::observe::latency::IpcReport, ticks: u64) -> Measured {
     Measured {
         hist: r.histograms.round_trip.clone(),
         missed: r.deadline.missed,
@@ -428,7 +431,7 @@ fn bench(a: Args, base: Scenario) -> Result<()> {
             .enumerate()
             .map(|(ti, t)| (t.clone(), &total[ci][ti].hist))
             .collect();
-        sim_process::plots::percentile_plot(
+        sim_process::report::plots::percentile_plot(
             &a.out.join(format!("latency-{n}x{g}.svg")),
             &format!("Round trip by percentile (µs), N = {n}, G = {g}"),
             &series,
@@ -437,7 +440,7 @@ fn bench(a: Args, base: Scenario) -> Result<()> {
             all.push((format!("{t} {n}/{g}"), &total[ci][ti].hist));
         }
     }
-    sim_process::plots::percentile_plot(&a.out.join("latency.svg"), "Round trip by percentile (µs)", &all)?;
+    sim_process::report::plots::percentile_plot(&a.out.join("latency.svg"), "Round trip by percentile (µs)", &all)?;
     print!("{md}");
     println!("wrote {} in {:.0} s", a.out.display(), started.elapsed().as_secs_f64());
     Ok(())

@@ -1,14 +1,16 @@
 //! The command line of SPEC §3. Exit codes: 0 success, 2 bad input (one
 //! line naming the file, key and reason), 1 a run that failed.
 
+use crate::config::scenario::{load, Scenario};
+use crate::config::Controllers;
+use crate::config::{Clock, MissPolicy};
 use crate::engine::{NoSink, Simulation, Sink, TickView};
-use crate::ipc::{default_robot_exe, Clock, IpcOptions, IpcSource, MissPolicy};
-use crate::montecarlo::{study, sweep_md, table_md, SweepEntry};
-use crate::plots::{figures, xy_panels, Curve, RunPlot};
-use crate::scenario::{load, Controllers, Scenario};
-use crate::series::Series;
-use crate::summary::RunSummary;
-use crate::trace::TraceWriter;
+use crate::observe::series::Series;
+use crate::observe::summary::RunSummary;
+use crate::observe::trace::TraceWriter;
+use crate::report::plots::{figures, xy_panels, Curve, RunPlot};
+use crate::sources::ipc::{default_robot_exe, IpcOptions, IpcSource};
+use crate::studies::montecarlo::{study, sweep_md, table_md, SweepEntry};
 use anyhow::{anyhow, Context};
 use clap::{Args, Parser, Subcommand};
 use gyroswarm_law::Avoidance;
@@ -122,10 +124,10 @@ struct FaultArgs {
     corrupt_commands: Option<f64>,
     /// SIGKILL the process serving robot ID at tick TICK (repeatable).
     #[arg(long, value_name = "ID@TICK")]
-    kill_robot: Vec<crate::faults::KillAt>,
+    kill_robot: Vec<crate::config::KillAt>,
     /// SIGSTOP the process serving robot ID at TICK for MS ms (repeatable).
     #[arg(long, value_name = "ID@TICK:MS")]
-    stall_robot: Vec<crate::faults::StallAt>,
+    stall_robot: Vec<crate::config::StallAt>,
     /// on | off: predict a delayed state forward by its age.
     #[arg(long)]
     delay_compensation: Option<String>,
@@ -423,7 +425,7 @@ fn run(r: RunArgs) -> Result<ExitCode, Failure> {
     install_ctrlc()?;
     if scn.runtime.rt_priority > 0 {
         // before the robot processes start: they inherit it
-        crate::sched::set_fifo(scn.runtime.rt_priority).map_err(|e| Failure::Failed(anyhow!("{e}")))?;
+        crate::sources::ipc::sched::set_fifo(scn.runtime.rt_priority).map_err(|e| Failure::Failed(anyhow!("{e}")))?;
     }
     let dir = out_dir(r.out)?;
     let pb = bar(scn.total_ticks(), "run");
@@ -440,7 +442,7 @@ fn run(r: RunArgs) -> Result<ExitCode, Failure> {
     };
     pb.finish_and_clear();
     let mut summary = summary;
-    summary.scheduling = Some(crate::sched::current());
+    summary.scheduling = Some(crate::sources::ipc::sched::current());
     write_json(&dir.join("summary.json"), &summary)?;
     figures(
         &dir,
@@ -453,7 +455,7 @@ fn run(r: RunArgs) -> Result<ExitCode, Failure> {
     if let Some(ipc) = &summary.ipc {
         ipc.write_hlogs(&dir)
             .with_context(|| format!("cannot write .hlog files in {}", dir.display()))?;
-        crate::plots::latency_percentiles(&dir.join("latency.svg"), ipc)?;
+        crate::report::plots::latency_percentiles(&dir.join("latency.svg"), ipc)?;
     }
     print_summary(&summary, &dir);
     if let Some(e) = &summary.error {
@@ -500,8 +502,8 @@ fn apply_faults(scn: &mut Scenario, f: &FaultArgs) -> Result<(), Failure> {
             "restart",
             v,
             &[
-                ("never", crate::faults::Restart::Never),
-                ("on-failure", crate::faults::Restart::OnFailure),
+                ("never", crate::config::Restart::Never),
+                ("on-failure", crate::config::Restart::OnFailure),
             ],
         )?;
     }
@@ -652,7 +654,7 @@ fn montecarlo(m: McArgs) -> Result<ExitCode, Failure> {
 }
 
 fn faults_sweep(f: FaultsArgs) -> Result<ExitCode, Failure> {
-    use crate::faults::{faults_md, sweep};
+    use crate::studies::fault_sweep::{faults_md, sweep};
     if f.runs == 0 {
         return Err(bad(anyhow!("--runs: must be at least 1")));
     }
@@ -666,7 +668,7 @@ fn faults_sweep(f: FaultsArgs) -> Result<ExitCode, Failure> {
     scn.runtime.clock = Clock::Lockstep;
     install_ctrlc()?;
     let dir = out_dir(f.out)?;
-    let settings = crate::faults::sweep_settings();
+    let settings = crate::studies::fault_sweep::sweep_settings();
     let pb = bar((settings.len() * f.runs) as u64, "faults");
     let tick = || pb.inc(1);
     let started = std::time::Instant::now();
@@ -699,8 +701,8 @@ fn faults_sweep(f: FaultsArgs) -> Result<ExitCode, Failure> {
 
 /// Collisions, convergence, clearance and δ against one fault's value,
 /// with and without delay compensation (the no-fault row at value 0).
-fn faults_plot(path: &Path, kind: &str, rows: &[crate::faults::FaultRow]) -> Result<(), Failure> {
-    let curves = |f: fn(&crate::faults::FaultRow) -> Option<f64>| -> Vec<Curve> {
+fn faults_plot(path: &Path, kind: &str, rows: &[crate::studies::fault_sweep::FaultRow]) -> Result<(), Failure> {
+    let curves = |f: fn(&crate::studies::fault_sweep::FaultRow) -> Option<f64>| -> Vec<Curve> {
         [(false, "compensation off"), (true, "compensation on")]
             .iter()
             .map(|&(comp, label)| Curve {
@@ -730,7 +732,7 @@ fn faults_plot(path: &Path, kind: &str, rows: &[crate::faults::FaultRow]) -> Res
 
 fn sweep_plot(path: &Path, key: &str, entries: &[SweepEntry], strategies: &[Avoidance]) -> Result<(), Failure> {
     let mine: Vec<&SweepEntry> = entries.iter().filter(|e| e.key == key).collect();
-    let curves = |f: fn(&crate::montecarlo::StrategyStats) -> Option<f64>| -> Vec<Curve> {
+    let curves = |f: fn(&crate::studies::montecarlo::StrategyStats) -> Option<f64>| -> Vec<Curve> {
         strategies
             .iter()
             .map(|a| Curve {

@@ -1,24 +1,26 @@
-//! gyroswarm's physics process: dynamics integration, the world, scenario
-//! files, metrics, the in-process run loop, Monte-Carlo studies and plots.
+//! gyroswarm's physics process and launcher. The path of a state sample,
+//! top to bottom:
 //!
-//! The dynamics models themselves live in `gyroswarm_law::dynamics`
-//! (re-exported here), because the controller needs the same model for
-//! gravity compensation.
+//! | module | what it is |
+//! |---|---|
+//! | [`config`] | the scenario file and every choice it offers (a leaf) |
+//! | [`world`] | obstacles and initial states drawn from a scenario and a seed |
+//! | [`engine`] | one run's loop: the globals (λ₂, Fiedler vector, U^d), the command screen and miss policy, the physics |
+//! | [`sources`] | where commands come from: the law in process, or robot processes over iceoryx2 (launcher, collector, pacer) |
+//! | [`observe`] | metrics, series, trace, latency histograms, the run's summary |
+//! | [`studies`] | Monte-Carlo studies, sweeps, the fault sweep |
+//! | [`report`] | plots |
+//! | [`cli`] | the command line |
+//!
+//! The law, the dynamics models and λ₂ come from `gyroswarm_law`; the
+//! controller the in-process run hosts, and the transport, from
+//! `robot_process`.
 
 pub mod cli;
+pub mod config;
 pub mod engine;
-pub mod faults;
-pub mod ipc;
-pub mod latency;
-pub mod metrics;
-pub mod montecarlo;
-pub mod physics;
-pub mod plots;
-pub mod scenario;
-pub mod sched;
-pub mod series;
-pub mod summary;
-pub mod trace;
+pub mod observe;
+pub mod report;
+pub mod sources;
+pub mod studies;
 pub mod world;
-
-pub use gyroswarm_law::dynamics;

@@ -1,8 +1,8 @@
 //! The world: random point obstacles (seeded), hand-placed points and
 //! spheres, and the robots' initial states.
 
-use crate::physics::State;
-use crate::scenario::Scenario;
+use crate::config::scenario::Scenario;
+use crate::engine::physics::State;
 use glam::DVec3;
 use gyroswarm_law::connectivity::fiedler;
 use rand::{Rng, SeedableRng};

@@ -1,30 +1,11 @@
 //! Scenario files: TOML, parsed with `deny_unknown_fields`, then
 //! [`Scenario::validate`]d into a typed error that names the key.
 
+use super::choices::Controllers;
 use gyroswarm_law::dynamics::EARTH_RADIUS;
 use gyroswarm_law::{Avoidance, DynamicsModel, LawParams};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
-
-/// Where the control law runs.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Controllers {
-    /// In the sim's own process.
-    Inproc,
-    /// In spawned robot processes over iceoryx2 (not built yet).
-    Ipc,
-}
-
-impl Controllers {
-    /// The name used on the command line.
-    pub const fn name(self) -> &'static str {
-        match self {
-            Controllers::Inproc => "inproc",
-            Controllers::Ipc => "ipc",
-        }
-    }
-}
 
 /// When a run has reached rendezvous (SPEC §1).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -74,14 +55,14 @@ pub struct PointSpec {
 #[serde(deny_unknown_fields)]
 pub struct Runtime {
     /// `realtime` or `lockstep`.
-    pub clock: crate::ipc::Clock,
+    pub clock: crate::config::Clock,
     /// Control ticks per wall-clock second (realtime clock); 1/dt runs the
     /// simulation in real time.
     pub rate_hz: f64,
     /// Time after the state is published by which a command must arrive, µs.
     pub deadline_us: u64,
     /// What the sim applies for a robot whose command missed the deadline.
-    pub miss_policy: crate::ipc::MissPolicy,
+    pub miss_policy: crate::config::MissPolicy,
     /// Robots served by one robot process.
     pub robots_per_process: usize,
     /// Actuator limit ‖u‖ ≤ u_max, N: the sim rejects (and counts) a command
@@ -89,19 +70,19 @@ pub struct Runtime {
     pub u_max: f64,
     /// Whether the launcher restarts a robot process that died.
     #[serde(default)]
-    pub restart: crate::faults::Restart,
+    pub restart: crate::config::Restart,
     /// SCHED_FIFO priority (1–99) of the sim and its robot processes; 0:
     /// the default scheduling. Applies to `run` only (`montecarlo` and
-    /// `faults` run in-process on all cores). See [`crate::sched`].
+    /// `faults` run in-process on all cores). See [`crate::sources::ipc::sched`].
     #[serde(default, skip_serializing_if = "is_zero")]
     pub rt_priority: u8,
     /// SIGKILL the process serving robot ID at tick TICK: `"ID@TICK"`.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub kill_robot: Vec<crate::faults::KillAt>,
+    pub kill_robot: Vec<crate::config::KillAt>,
     /// SIGSTOP the process serving robot ID at tick TICK for MS ms:
     /// `"ID@TICK:MS"`.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub stall_robot: Vec<crate::faults::StallAt>,
+    pub stall_robot: Vec<crate::config::StallAt>,
 }
 
 fn is_zero(v: &u8) -> bool {

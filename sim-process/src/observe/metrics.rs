@@ -1,7 +1,7 @@
 //! What a run measures: distortion δ (79), distances, collisions,
 //! convergence and settling (SPEC §1), total energy U^d + K.
 
-use crate::physics::State;
+use crate::engine::physics::State;
 use glam::DVec3;
 use gyroswarm_law::Command;
 use serde::Serialize;
@@ -206,7 +206,13 @@ impl Metrics {
     /// Convergence and settling of the state at time `t`, then δ of the
     /// commands computed from it (so the δ average stops where the
     /// convergence window begins).
-    pub fn observe_tick(&mut self, t: f64, states: &[State], cmds: &[Command], c: &crate::scenario::Convergence) {
+    pub fn observe_tick(
+        &mut self,
+        t: f64,
+        states: &[State],
+        cmds: &[Command],
+        c: &crate::config::scenario::Convergence,
+    ) {
         let n = states.len().max(1) as f64;
         let centroid = states.iter().fold(DVec3::ZERO, |a, s| a + s.x) / n;
         let within = states.iter().all(|s| s.x.distance(centroid) <= c.converge_radius);

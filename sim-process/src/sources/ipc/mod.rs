@@ -7,10 +7,12 @@
 //! does) and enforces the deadline; `lockstep` waits for every command and
 //! is deterministic (its trace equals the in-process run's, bit for bit).
 
+pub mod sched;
+
+use crate::config::scenario::Scenario;
+use crate::config::{Clock, KillAt, Restart, StallAt};
 use crate::engine::{CommandSource, ControlInput, RobotFlags, RunError};
-use crate::faults::{KillAt, Restart, StallAt};
-use crate::latency::{DeadlineReport, Histograms, IpcReport};
-use crate::scenario::Scenario;
+use crate::observe::latency::{DeadlineReport, Histograms, IpcReport};
 use gyroswarm_law::Command;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
@@ -21,7 +23,6 @@ use robot_process::transport::{
     self, err, CommandSubscriber, Ipc, Limits, ObstaclePublisher, Services, StatePublisher,
 };
 pub use robot_process::transport::{wait_until, FileDescriptorSet};
-use serde::{Deserialize, Serialize};
 use shared_types::{Obstacle, StateHeader, CMD_HELLO, CMD_NO_INPUT, STATE_STOP};
 use std::io::Write;
 use std::os::unix::process::CommandExt;
@@ -29,51 +30,6 @@ use std::path::PathBuf;
 use std::process::{Child, Stdio};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
-
-/// How ticks are paced.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Clock {
-    /// Absolute wall-clock pacing with a deadline.
-    Realtime,
-    /// Wait for every command; deterministic.
-    Lockstep,
-}
-
-impl Clock {
-    /// The command-line name.
-    pub const fn name(self) -> &'static str {
-        match self {
-            Clock::Realtime => "realtime",
-            Clock::Lockstep => "lockstep",
-        }
-    }
-}
-
-/// What the sim applies for a robot whose command missed the deadline.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum MissPolicy {
-    /// Keep applying the robot's last command (a zero-order hold across the
-    /// miss: what a motor driver does when its setpoint is not refreshed).
-    Hold,
-    /// Apply u = 0: thrusters off; gravity is not compensated.
-    Zero,
-    /// Apply u = g(q) − K_d x': gravity compensation and damping only, so the
-    /// robot slows down on its own.
-    Brake,
-}
-
-impl MissPolicy {
-    /// The command-line name.
-    pub const fn name(self) -> &'static str {
-        match self {
-            MissPolicy::Hold => "hold",
-            MissPolicy::Zero => "zero",
-            MissPolicy::Brake => "brake",
-        }
-    }
-}
 
 /// Options of a multi-process run.
 #[derive(Debug, Clone)]

@@ -1,23 +1,24 @@
 //! The in-process simulation loop: globals (λ₂, Fiedler vector, U^d), the
 //! law for every robot, metrics, then the physics over one held period.
 
-use crate::ipc::MissPolicy;
-use crate::metrics::{Distances, Metrics};
-use crate::physics::{step_zoh, State};
-use crate::scenario::Scenario;
-use crate::summary::Faults;
-use crate::summary::RunSummary;
+pub mod physics;
+pub mod screen;
+
+use crate::config::scenario::Scenario;
+use crate::config::MissPolicy;
+use crate::engine::physics::{step_zoh, State};
+use crate::observe::metrics::{Distances, Metrics};
+use crate::observe::summary::Faults;
+use crate::observe::summary::RunSummary;
+use crate::sources::InProc;
 use crate::world::{build, World, WorldError};
 use glam::DVec3;
 use gyroswarm_law::connectivity::{connectivity_potential, FiedlerSolver};
 use gyroswarm_law::rendezvous::pair_potential;
-use gyroswarm_law::{Command, Dynamics, DynamicsModel, LawParams};
-use robot_process::controller::codec::from_sample;
+use gyroswarm_law::{Command, Dynamics, LawParams};
 use robot_process::controller::faults::{plan, FaultRates};
-use robot_process::controller::group::{GroupConfig, RobotGroup};
-use shared_types::{
-    CommandSample, Obstacle, RobotSample, RobotStatus, StateHeader, SwarmGlobals, CMD_NO_INPUT, CMD_PREDICTED,
-};
+use screen::{fallback, valid_input};
+use shared_types::{Obstacle, RobotSample, RobotStatus, StateHeader, SwarmGlobals, CMD_NO_INPUT, CMD_PREDICTED};
 
 /// What a sink sees of one tick.
 #[derive(Debug, Clone, Copy)]
@@ -111,7 +112,7 @@ pub trait CommandSource {
     }
 
     /// Ends the source (stops processes) and reports on it.
-    fn finish(&mut self) -> Option<crate::latency::IpcReport> {
+    fn finish(&mut self) -> Option<crate::observe::latency::IpcReport> {
         None
     }
 }
@@ -131,84 +132,6 @@ impl RobotFlags {
         self.predicted += u64::from(flags & CMD_PREDICTED != 0);
         self.no_input += u64::from(flags & CMD_NO_INPUT != 0);
     }
-}
-
-/// The law in the sim's own process: the same [`RobotGroup`] as a robot
-/// process runs (faults and delay compensation included), serving every
-/// robot, so lockstep runs give the same bits.
-pub struct InProc {
-    group: RobotGroup,
-    answers: Vec<CommandSample>,
-    flags: RobotFlags,
-}
-
-/// The group serving robots `first .. first + count` of a run of `scn`.
-pub fn group_config(scn: &Scenario, seed: u64, first: u32, count: u32) -> GroupConfig {
-    GroupConfig {
-        first,
-        count,
-        robots: scn.robots,
-        seed,
-        params: scn.law_params(),
-        avoidance: scn.avoidance,
-        model: scn.dynamics,
-        dt: scn.dt,
-        substeps: scn.substeps,
-        faults: scn.faults,
-        time_compute: false,
-    }
-}
-
-impl InProc {
-    /// Controllers for the robots of a run seeded with `seed`.
-    pub fn new(scn: &Scenario, seed: u64, obstacles: &[Obstacle]) -> Self {
-        InProc {
-            group: RobotGroup::new(group_config(scn, seed, 0, scn.robots as u32), obstacles.to_vec(), None),
-            answers: Vec::with_capacity(scn.robots),
-            flags: RobotFlags::default(),
-        }
-    }
-}
-
-impl CommandSource for InProc {
-    fn commands(&mut self, input: &ControlInput, out: &mut [Command], got: &mut [bool]) -> Result<(), RunError> {
-        let header = input.header(input.tick + 1, 0);
-        self.group.serve(&header, input.samples, 0, &mut self.answers);
-        for a in &self.answers {
-            let i = a.robot as usize;
-            self.flags.count(a.flags);
-            if a.flags & CMD_NO_INPUT == 0 {
-                out[i] = from_sample(a);
-                got[i] = true;
-            }
-        }
-        Ok(())
-    }
-
-    fn robot_flags(&self) -> RobotFlags {
-        self.flags
-    }
-}
-
-/// What the sim applies for robot `i` without a valid command this tick.
-pub fn fallback(policy: MissPolicy, model: &DynamicsModel, k_d: f64, s: &State, last: Option<&Command>) -> Command {
-    match (policy, last) {
-        (MissPolicy::Hold, Some(c)) => *c,
-        (MissPolicy::Zero, _) => Command::zero(),
-        // `hold` with nothing to hold yet brakes
-        (MissPolicy::Hold, None) | (MissPolicy::Brake, _) => {
-            let mut c = Command::zero();
-            c.gravity = model.gravity(s.x);
-            c.u = c.gravity - k_d * s.v;
-            c
-        }
-    }
-}
-
-/// Whether a command may reach the physics: finite and within the
-/// actuator limit.
-pub fn valid_input(c: &Command, u_max: f64) -> bool {
-    c.u.is_finite() && c.u.length() <= u_max
 }
 
 /// One run's simulation.

@@ -1,7 +1,7 @@
 //! `summary.json` of one run (SPEC §4).
 
-use crate::metrics::Metrics;
-use crate::scenario::Scenario;
+use crate::config::scenario::Scenario;
+use crate::observe::metrics::Metrics;
 use serde::Serialize;
 
 /// Mean and standard deviation of δ.
@@ -133,13 +133,13 @@ pub struct RunSummary {
     pub scheduling: Option<String>,
     /// Deadline figures (ipc runs).
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub deadline: Option<crate::latency::DeadlineReport>,
+    pub deadline: Option<crate::observe::latency::DeadlineReport>,
     /// Latency percentiles, µs (ipc runs).
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub latency_us: Option<crate::latency::LatencyReport>,
+    pub latency_us: Option<crate::observe::latency::LatencyReport>,
     /// The histograms themselves (for `.hlog` files and plots).
     #[serde(skip)]
-    pub ipc: Option<crate::latency::IpcReport>,
+    pub ipc: Option<crate::observe::latency::IpcReport>,
 }
 
 fn finite(v: f64) -> Option<f64> {

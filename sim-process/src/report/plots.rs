@@ -1,6 +1,6 @@
 //! SVG plots like the paper's Figures 1–5, plus energy and sweep plots.
 
-use crate::series::Series;
+use crate::observe::series::Series;
 use glam::DVec3;
 use plotters::coord::ranged1d::ValueFormatter;
 use plotters::coord::Shift;
@@ -346,7 +346,7 @@ pub fn figures(dir: &Path, obstacles: &[Obstacle], runs: &[RunPlot]) -> Result<(
 
 /// Latency percentile plot: x is the percentile on a logarithmic
 /// 1/(1 − p) axis (as HdrHistogram's plotter draws it), y the latency.
-pub fn latency_percentiles(path: &Path, report: &crate::latency::IpcReport) -> Result<(), PlotError> {
+pub fn latency_percentiles(path: &Path, report: &crate::observe::latency::IpcReport) -> Result<(), PlotError> {
     let series: Vec<(String, &hdrhistogram::Histogram<u64>)> =
         report.series().iter().map(|(n, h)| (n.to_string(), *h)).collect();
     percentile_plot(path, "Latency by percentile (µs)", &series)

@@ -1,8 +1,8 @@
 //! Monte-Carlo studies (Table 1) and sweeps over a scenario key.
 
+use crate::config::scenario::Scenario;
 use crate::engine::{NoSink, Simulation};
-use crate::scenario::Scenario;
-use crate::summary::RunSummary;
+use crate::observe::summary::RunSummary;
 use crate::world::WorldError;
 use gyroswarm_law::Avoidance;
 use rayon::prelude::*;
