@@ -1,6 +1,6 @@
 //! Proves the latency harness end to end: one invocation runs all three
 //! transports (real processes, real iceoryx2 shared memory, real Unix
-//! sockets) and writes latency.json with SPEC §5's keys, latency.md with
+//! sockets) and writes latency.json (keys: docs/model.md#latency-harness), latency.md with
 //! the ratios to gyroswarm, and the percentile plots; nothing is left in
 //! /dev/shm or /tmp/iceoryx2.
 

@@ -1,4 +1,4 @@
-//! Shows what the printed law does to a resting cluster (SPEC §1, "edge
+//! Shows what the printed law does to a resting cluster (docs/model.md#collision-avoidance, "edge
 //! behaviour at rest"): with x' = 0 every robot within R is active, braking
 //! pushes with magnitude γ and the gyroscopic force never switches off, so
 //! robots placed at rest closer than R do not stay at rest.

@@ -1,4 +1,4 @@
-//! `latency-bench` (SPEC §5): the round trip of a control tick — state
+//! `latency-bench` (docs/model.md#latency-harness): the round trip of a tick — state
 //! written → last command in — for three transports run by the same
 //! harness in one invocation, configurations interleaved in rounds so the
 //! machine's drift hits all of them alike:

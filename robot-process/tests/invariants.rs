@@ -1,4 +1,4 @@
-//! Proves on random states the invariants of SPEC §1: u^a·x' = 0 (26),
+//! Proves on random states the invariants of docs/model.md#invariants: u^a·x' = 0 (26),
 //! b·x' ≤ 0 (22), ‖u^a‖ = K_g whenever σ = 1 and u^t ≠ 0, and u^a along the
 //! projection of u^t onto the plane ⊥ x' (25).
 
@@ -99,7 +99,7 @@ proptest! {
 
 #[test]
 fn active_obstacle_at_rest_brakes_with_gamma_and_steers_by_n_i() {
-    // Edge behaviour at rest (SPEC §1): x' = 0 makes every obstacle within R
+    // At rest (docs/model.md#collision-avoidance): x' = 0 makes every obstacle within R
     // active, braking pushes with magnitude γ and u^g uses φ = n_i.
     let p = LawParams::default();
     let model = DynamicsModel::DoubleIntegrator {

@@ -1,4 +1,4 @@
-//! The command line of SPEC §3. Exit codes: 0 success, 2 bad input (one
+//! The command line (see `--help` and README.md). Exit codes: 0 success, 2 bad input (one
 //! line naming the file, key and reason), 1 a run that failed.
 
 use crate::config::scenario::{load, Scenario};
@@ -33,7 +33,7 @@ enum Command {
     Run(Box<RunArgs>),
     /// K seeded runs per strategy: montecarlo.json, table.md, figures.
     Montecarlo(McArgs),
-    /// The fault sweep (SPEC §4): faults.json, faults.md and plots of how
+    /// The fault sweep (docs/model.md#run-files): faults.json, faults.md and plots of how
     /// the law copes with dropped and delayed samples.
     Faults(FaultsArgs),
     /// Validate only and print the resolved scenario.
@@ -103,7 +103,7 @@ struct RunArgs {
     faults: FaultArgs,
 }
 
-/// Fault injection (SPEC §3); each overrides the scenario's `[faults]` or
+/// Fault injection (README.md, "Faults"); each overrides the scenario's `[faults]` or
 /// `[runtime]` key of the same name.
 #[derive(Debug, Args)]
 struct FaultArgs {

@@ -1,4 +1,4 @@
-//! `sim-process`: see `sim-process --help` and SPEC §3.
+//! `sim-process`: see `sim-process --help` and README.md ("Two commands").
 
 fn main() -> std::process::ExitCode {
     sim_process::cli::main()

@@ -3,7 +3,7 @@
 //! Q_i = Σ_{k∈S_i} K_p(⅓ d³ − R₀ ln d), d = ‖q_i − z_k‖, R₀ = 0.1 R, S_i the
 //! obstacles within R. u^o_i = −∇Q_i. Note that ∂Q/∂d = K_p(d² − R₀/d)
 //! vanishes at d = R₀^{1/3}: the printed field repels inside that distance
-//! and *attracts* between it and R. We keep it so, as SPEC §1 asks.
+//! and *attracts* between it and R. We keep it so (docs/model.md#apf-baseline).
 
 use glam::DVec3;
 

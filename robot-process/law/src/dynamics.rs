@@ -34,7 +34,7 @@ pub trait Dynamics {
     }
 }
 
-/// The models a scenario can name (SPEC §1).
+/// The models a scenario can name (docs/model.md#dynamics).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "model", rename_all = "kebab-case", deny_unknown_fields)]
 pub enum DynamicsModel {

@@ -3,7 +3,7 @@
 //! Robots are spheres of radius `r_robot`; we grow every obstacle by it
 //! (configuration space), so ‖n_ij‖ is the clearance between the robot's
 //! surface and the obstacle, and a collision is ‖n_ij‖ ≤ 0. With
-//! `r_robot = 0` this is exactly SPEC §1: a point obstacle's point, a
+//! `r_robot = 0` this is the paper's n_ij (docs/model.md#model): a point obstacle's point, a
 //! sphere's surface, another robot's bounding sphere.
 
 use glam::DVec3;

@@ -1,7 +1,7 @@
 //! Rendezvous, eq (77).
 //!
 //! The paper prints U = Σ_i Σ_{j∈N_i} K_r (x_i − x_j); we read it as the
-//! squared norm (SPEC §1). Each pair appears twice in the double sum, so the
+//! squared norm (docs/model.md#desired-control). Each pair appears twice in the sum, so the
 //! potential whose gradient is the decentralized u_i of (13) is
 //! U_r = ½ Σ_i Σ_{j∈N_i} K_r ‖x_i − x_j‖² = Σ_{pairs} K_r ‖x_i − x_j‖²,
 //! u_r,i = −∂U_r/∂x_i = −2 K_r Σ_{j∈N_i} (x_i − x_j).

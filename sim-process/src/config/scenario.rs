@@ -7,7 +7,7 @@ use gyroswarm_law::{Avoidance, DynamicsModel, LawParams};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
-/// When a run has reached rendezvous (SPEC §1).
+/// When a run has reached rendezvous (docs/model.md#convergence).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Convergence {
@@ -48,7 +48,7 @@ pub struct PointSpec {
     pub position: [f64; 3],
 }
 
-/// How a multi-process run is paced (SPEC §3); `--clock`, `--rate-hz`,
+/// How a multi-process run is paced (docs/model.md#deadlines); `--clock`, `--rate-hz`,
 /// `--deadline-us`, `--miss-policy`, `--robots-per-process`, `--restart`,
 /// `--kill-robot` and `--stall-robot` override it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

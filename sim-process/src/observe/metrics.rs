@@ -1,5 +1,5 @@
 //! What a run measures: distortion δ (79), distances, collisions,
-//! convergence and settling (SPEC §1), total energy U^d + K.
+//! convergence and settling (docs/model.md#convergence), total energy U^d + K.
 
 use crate::engine::physics::State;
 use glam::DVec3;

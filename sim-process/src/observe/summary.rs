@@ -1,4 +1,4 @@
-//! `summary.json` of one run (SPEC §4).
+//! `summary.json` of one run (docs/model.md#run-files).
 
 use crate::config::scenario::Scenario;
 use crate::observe::metrics::Metrics;
@@ -29,7 +29,7 @@ pub struct Energy {
     pub rise_max_j: f64,
 }
 
-/// Fault counters (SPEC §4), counted by the sim.
+/// Fault counters (docs/model.md#run-files), counted by the sim.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
 pub struct Faults {
     /// State samples dropped.
@@ -84,7 +84,7 @@ pub struct RunSummary {
     pub ticks: u64,
     /// Simulated time, s.
     pub sim_time_s: f64,
-    /// Rendezvous reached (SPEC §1).
+    /// Rendezvous reached (docs/model.md#convergence).
     pub converged: bool,
     /// Start of the convergence window, s.
     pub convergence_time_s: Option<f64>,

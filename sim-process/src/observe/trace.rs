@@ -1,4 +1,4 @@
-//! `trace.csv` (SPEC §4): one row per robot per tick, full f64 precision.
+//! `trace.csv` (docs/model.md#run-files): one row per robot per tick, full f64 precision.
 
 use crate::engine::{Sink, TickView};
 use std::io::Write;

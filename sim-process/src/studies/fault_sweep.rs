@@ -1,5 +1,5 @@
 //! Process faults (kill, stall, restart) as the launcher injects them, and
-//! the fault sweep of SPEC §4 (`sim-process faults`).
+//! the fault sweep (`sim-process faults`, docs/model.md#run-files).
 
 use crate::config::scenario::Scenario;
 use crate::observe::summary::RunSummary;
@@ -52,7 +52,7 @@ impl FaultSetting {
     }
 }
 
-/// SPEC §4's settings — state drop 0/10/30/50 %, state delay 0/1/3/10
+/// The sweep's settings (docs/model.md#run-files): state drop 0/10/30/50 %, state delay 0/1/3/10
 /// ticks, command drop 10/30/50 % — and harsher ones (90 and 99 % drops,
 /// 30 and 100 ticks of delay) to find where the law stops coping, each with
 /// delay compensation off and on.
