@@ -7,13 +7,13 @@
 
 use anyhow::{anyhow, Context, Result};
 use gyroswarm_law::Command;
-use robot_process::controller::codec::from_sample;
 use robot_process::controller::group::RobotGroup;
 use robot_process::process::RobotConfig;
 use rustix::event::{poll, PollFd, PollFlags, Timespec};
-use shared_types::{CommandSample, Obstacle, RobotSample, StateHeader, CMD_NO_INPUT};
+use shared_types::{CommandSample, Obstacle, RobotSample, StateHeader};
 use sim_process::engine::{CommandSource, ControlInput, RunError};
 use sim_process::observe::latency::{DeadlineReport, Histograms, IpcReport};
+use sim_process::sources::ipc::collect::{Collect, Offer};
 use sim_process::sources::ipc::Pacer;
 use std::io::{ErrorKind, Read, Write};
 use std::os::unix::net::{UnixListener, UnixStream};
@@ -55,7 +55,7 @@ pub struct UdsSource {
     path: PathBuf,
     pacer: Pacer,
     hist: Histograms,
-    answered: Vec<bool>,
+    collect: Collect,
     frame: Vec<u8>,
     chunk: Vec<u8>,
     peer_got: Vec<u32>,
@@ -86,7 +86,7 @@ impl UdsSource {
             path: path.clone(),
             pacer: Pacer::new(rate_hz),
             hist: Histograms::default(),
-            answered: vec![false; robots],
+            collect: Collect::new(robots, cfgs.len()),
             frame: Vec::new(),
             chunk: vec![0; 1 << 16],
             peer_got: vec![0; cfgs.len()],
@@ -172,15 +172,19 @@ impl CommandSource for UdsSource {
         self.frame[..4].copy_from_slice(&len.to_le_bytes());
         // the deadline runs from the state's publication, as for the other
         // transports: the writes are this transport's wake-ups
-        let deadline = Instant::now() + Duration::from_nanos(period);
-        let deadline_ns = robot_process::transport::monotonic_ns() + period;
+        self.collect.begin(
+            seq,
+            true,
+            write_ns,
+            Instant::now(),
+            robot_process::transport::monotonic_ns(),
+            Duration::from_nanos(period),
+        );
+        let deadline = self.collect.deadline();
         for p in &mut self.peers {
             p.stream.write_all(&self.frame).map_err(|x| e(&x))?;
         }
-        self.answered.fill(false);
         self.peer_got.iter_mut().for_each(|g| *g = 0);
-        let mut answers = 0usize;
-        let mut last_in = write_ns;
         loop {
             // wait on every socket still owing answers at once, with an
             // hrtimer timeout (a socket receive timeout would be rounded up
@@ -227,45 +231,30 @@ impl CommandSource for UdsSource {
                     let cmds: Vec<CommandSample> = postcard::from_bytes(&p.inbox[4..4 + len]).map_err(|x| e(&x))?;
                     p.inbox.drain(..4 + len);
                     for c in &cmds {
-                        let i = c.robot as usize;
-                        // on time: sent within the deadline (as the sim counts)
-                        if c.seq != seq || i >= n || self.answered[i] || c.sent_ns > deadline_ns {
-                            continue;
+                        // the sim's rules: sent within the deadline, first answer
+                        let late = self.collect.sent_late(c.sent_ns);
+                        if self.collect.offer(c, late, false, out, got, &mut self.hist) == Offer::Taken {
+                            self.peer_got[pi] += 1;
                         }
-                        self.answered[i] = true;
-                        answers += 1;
-                        self.peer_got[pi] += 1;
-                        last_in = robot_process::transport::monotonic_ns();
-                        if c.flags & CMD_NO_INPUT == 0 {
-                            out[i] = from_sample(c);
-                            got[i] = true;
-                        }
-                        let _ = self.hist.robot_compute.record(c.compute_ns.max(1));
-                        let _ = self.hist.state_delivery.record(c.delivery_ns.max(1));
                     }
                 }
             }
-            if answers >= n || left.is_zero() {
+            if self.collect.answers() >= n || left.is_zero() {
                 break;
             }
         }
-        let end = if answers < n {
-            robot_process::transport::monotonic_ns()
-        } else {
-            last_in
-        };
         let _ = self
             .hist
             .round_trip
-            .record_correct(end.saturating_sub(write_ns).max(1), period);
-        self.missed += (n - answers) as u64;
+            .record_correct(self.collect.round_trip_ns(n), period);
+        self.missed += (n - self.collect.answers()) as u64;
         self.ticks += 1;
         Ok(())
     }
 
     fn finish(&mut self) -> Option<IpcReport> {
         self.shutdown();
-        let n = self.answered.len() as u64;
+        let n = self.collect.answered().len() as u64;
         Some(IpcReport {
             clock: "realtime".into(),
             processes: self.processes,

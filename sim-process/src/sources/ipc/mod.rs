@@ -7,29 +7,27 @@
 //! does) and enforces the deadline; `lockstep` waits for every command and
 //! is deterministic (its trace equals the in-process run's, bit for bit).
 
+pub mod collect;
+pub mod launcher;
+pub mod pacer;
 pub mod sched;
 
-use crate::config::scenario::Scenario;
 use crate::config::{Clock, KillAt, Restart, StallAt};
 use crate::engine::{CommandSource, ControlInput, RobotFlags, RunError};
 use crate::observe::latency::{DeadlineReport, Histograms, IpcReport};
 use gyroswarm_law::Command;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
-use robot_process::controller::codec::from_sample;
-use robot_process::process::RobotConfig;
-use robot_process::transport::auth::Key;
-use robot_process::transport::{
-    self, err, CommandSubscriber, Ipc, Limits, ObstaclePublisher, Services, StatePublisher,
-};
+use robot_process::transport::{self, err, CommandSubscriber, Ipc, ObstaclePublisher, Services, StatePublisher};
 pub use robot_process::transport::{wait_until, FileDescriptorSet};
-use shared_types::{Obstacle, StateHeader, CMD_HELLO, CMD_NO_INPUT, STATE_STOP};
-use std::io::Write;
-use std::os::unix::process::CommandExt;
+use shared_types::CMD_HELLO;
 use std::path::PathBuf;
-use std::process::{Child, Stdio};
-use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
+
+use collect::{Collect, Offer};
+use launcher::{authenticate, Proc, Verdict};
+pub use launcher::{default_robot_exe, unique_prefix, MAX_RESTARTS};
+pub use pacer::Pacer;
 
 /// Options of a multi-process run.
 #[derive(Debug, Clone)]
@@ -56,80 +54,6 @@ pub struct IpcOptions {
     pub stall: Vec<StallAt>,
 }
 
-/// The `robot-process` next to this executable.
-pub fn default_robot_exe() -> PathBuf {
-    std::env::current_exe()
-        .ok()
-        .and_then(|p| p.parent().map(|d| d.join("robot-process")))
-        .unwrap_or_else(|| PathBuf::from("robot-process"))
-}
-
-static RUN_COUNTER: AtomicU64 = AtomicU64::new(0);
-
-/// A file prefix no other run on this machine uses: `gyroswarm_<pid>_<n>_`.
-pub fn unique_prefix() -> String {
-    format!(
-        "gyroswarm_{}_{}_",
-        std::process::id(),
-        RUN_COUNTER.fetch_add(1, Ordering::Relaxed)
-    )
-}
-
-/// Absolute-time pacing of a realtime loop: tick k starts at epoch + k·T;
-/// an overrun skips the periods it missed (counted), no catch-up burst.
-#[derive(Debug, Clone)]
-pub struct Pacer {
-    epoch: Option<Instant>,
-    period_ns: u64,
-    next_slot: u64,
-    /// Periods skipped because a tick overran.
-    pub skipped: u64,
-}
-
-impl Pacer {
-    /// Pacing at `rate_hz` from the first [`Pacer::pace`].
-    pub fn new(rate_hz: f64) -> Self {
-        Pacer {
-            epoch: None,
-            period_ns: (1e9 / rate_hz).round().max(1.0) as u64,
-            next_slot: 0,
-            skipped: 0,
-        }
-    }
-
-    /// The period, ns.
-    pub fn period_ns(&self) -> u64 {
-        self.period_ns
-    }
-
-    /// Sleeps until this tick's slot; returns how late it starts, ns.
-    pub fn pace(&mut self) -> u64 {
-        let epoch = *self.epoch.get_or_insert_with(Instant::now);
-        let period = self.period_ns;
-        let mut target = epoch + Duration::from_nanos(self.next_slot * period);
-        let now = Instant::now();
-        if now > target + Duration::from_nanos(period) {
-            // overran: skip the missed periods, no catch-up burst
-            let behind = (now - target).as_nanos() as u64 / period;
-            self.skipped += behind;
-            self.next_slot += behind;
-            target = epoch + Duration::from_nanos(self.next_slot * period);
-        }
-        let now = Instant::now();
-        if target > now {
-            let wait = target - now;
-            if wait > Duration::from_micros(200) {
-                std::thread::sleep(wait - Duration::from_micros(100));
-            }
-            while Instant::now() < target {
-                std::hint::spin_loop();
-            }
-        }
-        self.next_slot += 1;
-        Instant::now().saturating_duration_since(target).as_nanos() as u64
-    }
-}
-
 /// The sim's iceoryx2 ports (dropped before the run's files are removed).
 struct Ports {
     state_pub: StatePublisher,
@@ -149,29 +73,6 @@ fn gone() -> RunError {
     RunError("the multi-process runtime is already shut down".into())
 }
 
-/// A robot process that keeps dying is restarted at most this many times;
-/// its robots then stay lost.
-pub const MAX_RESTARTS: u32 = 3;
-
-/// One robot process as the launcher sees it.
-struct Proc {
-    first: u32,
-    count: u32,
-    /// None once it died (and was reaped).
-    child: Option<Child>,
-    key: Key,
-    /// The key of the process it replaced (its last samples may still arrive).
-    old_key: Option<Key>,
-    /// Restarts so far.
-    restarts: u32,
-    /// Its key is handed over (it said it is non-dumpable).
-    key_sent: bool,
-    /// When this process was (re)started; cleared at its hello.
-    started: Option<Instant>,
-    /// SIGCONT due at this time (stalled).
-    stalled_until: Option<Instant>,
-}
-
 /// The multi-process command source: owns the ports and the children.
 pub struct IpcSource {
     /// The flags of the commands accepted.
@@ -185,7 +86,7 @@ pub struct IpcSource {
     json: Vec<String>,
     ports: Option<Ports>,
     seq: u64,
-    answered: Vec<bool>,
+    collect: Collect,
     lost: Vec<bool>,
     mac_buf: Vec<u8>,
     rejoined: Vec<usize>,
@@ -208,436 +109,7 @@ fn run_err(e: impl std::fmt::Display) -> RunError {
     RunError(e.to_string())
 }
 
-/// Whose a command sample is.
-enum Verdict {
-    /// Process k's, under its key.
-    Owner(usize),
-    /// Under the key of the process that process k replaced: its last words.
-    Stale,
-    /// Anyone else's.
-    Forged,
-}
-
-/// Only the process launched for robot i commands robot i: one sample, one
-/// process's robots, all of them (anything else is rejected before its tag
-/// is hashed), and that process's tag.
-fn authenticate(procs: &[Proc], group: usize, mac_buf: &mut Vec<u8>, cmds: &[shared_types::CommandSample]) -> Verdict {
-    let Some(k) = cmds.first().map(|c| c.robot as usize / group) else {
-        return Verdict::Forged;
-    };
-    let Some(p) = procs.get(k) else {
-        return Verdict::Forged;
-    };
-    let range = p.first..p.first + p.count;
-    if cmds.len() != p.count as usize || !cmds.iter().all(|c| range.contains(&c.robot)) {
-        return Verdict::Forged;
-    }
-    if p.key.verify_all(cmds, mac_buf) {
-        Verdict::Owner(k)
-    } else if p.old_key.as_ref().is_some_and(|o| o.verify_all(cmds, mac_buf)) {
-        Verdict::Stale
-    } else {
-        Verdict::Forged
-    }
-}
-
-/// Starts `robot-process --config JSON` in its own process group and hands
-/// it `key` over its stdin.
-fn spawn(exe: &std::path::Path, json: &str) -> Result<Child, RunError> {
-    // Its own process group: a terminal's Ctrl-C reaches the sim only, and
-    // the sim stops the robot processes in order. Its key goes down stdin
-    // once it has said (on stdout) that it is non-dumpable: before that,
-    // another process of the user could open /proc/PID/fd/0 and read it.
-    std::process::Command::new(exe)
-        .arg("--config")
-        .arg(json)
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .process_group(0)
-        .spawn()
-        .map_err(|e| RunError(format!("cannot start {}: {e}", exe.display())))
-}
-
-/// Hands `key` to a child that has written `ready` on its stdout (checked
-/// without blocking). Returns whether the key went.
-fn hand_key(child: &mut Child, key: &Key) -> Result<bool, RunError> {
-    use rustix::event::{poll, PollFd, PollFlags, Timespec};
-    use std::io::Read;
-    let Some(out) = child.stdout.as_mut() else {
-        return Ok(false);
-    };
-    let zero = Timespec { tv_sec: 0, tv_nsec: 0 };
-    let mut fds = [PollFd::new(&*out, PollFlags::IN)];
-    if poll(&mut fds, Some(&zero)).unwrap_or(0) == 0 {
-        return Ok(false);
-    }
-    let mut line = [0u8; 16];
-    let k = out.read(&mut line).unwrap_or(0);
-    if !line[..k].starts_with(b"ready") {
-        // exited before it was ready; reaping will tell
-        return Ok(false);
-    }
-    if let Some(mut stdin) = child.stdin.take() {
-        // the pipe is private to the two processes; closed when dropped
-        writeln!(stdin, "{}", key.to_hex())
-            .map_err(|e| RunError(format!("cannot hand a key to robot-process: {e}")))?;
-    }
-    Ok(true)
-}
-
-fn signal(child: &Child, sig: rustix::process::Signal) {
-    if let Some(pid) = rustix::process::Pid::from_raw(child.id() as i32) {
-        let _ = rustix::process::kill_process(pid, sig);
-    }
-}
-
 impl IpcSource {
-    /// Creates the services, publishes the obstacles, starts ceil(N/G) robot
-    /// processes and waits until every robot has said hello.
-    pub fn launch(scn: &Scenario, seed: u64, obstacles: &[Obstacle], opts: IpcOptions) -> Result<Self, RunError> {
-        transport::quiet_logs();
-        // the sim holds every robot process's key: no ptrace, no /proc/PID/mem
-        if let Err(e) = robot_process::transport::auth::protect_process() {
-            return Err(RunError(format!("cannot make the sim non-dumpable: {e}")));
-        }
-        if !opts.robot_exe.is_file() {
-            return Err(RunError(format!(
-                "{} not found: build both binaries with `cargo build --release` (or run with --controllers inproc)",
-                opts.robot_exe.display()
-            )));
-        }
-        let n = scn.robots;
-        let g = opts.robots_per_process.max(1);
-        let procs = n.div_ceil(g);
-        let prefix = unique_prefix();
-        let config = transport::config(&prefix).map_err(run_err)?;
-        transport::remove_stale_runs();
-        let node = transport::node(&config, "sim").map_err(run_err)?;
-        let limits = Limits {
-            processes: procs,
-            robots: n,
-        };
-        let services = Services::open_or_create(&node, limits, true).map_err(run_err)?;
-        let state_pub = services.state_publisher(n).map_err(run_err)?;
-        let index_pub = if n > gyroswarm_law::grid::SMALL_SWARM {
-            Some(services.index_publisher(n).map_err(run_err)?)
-        } else {
-            None
-        };
-        let obstacle_pub = services
-            .obstacles
-            .publisher_builder()
-            .initial_max_slice_len(obstacles.len().max(1))
-            .create()
-            .map_err(|e| run_err(err::<_>("obstacle publisher")(e)))?;
-        let cmd_sub = services
-            .commands
-            .subscriber_builder()
-            .create()
-            .map_err(|e| run_err(err::<_>("command subscriber")(e)))?;
-        let state_notifier = Services::notifier(&services.state_ready).map_err(run_err)?;
-        let cmd_listener = Services::listener(&services.commands_ready).map_err(run_err)?;
-        // The static obstacles, once; the service keeps them as history.
-        let s = obstacle_pub
-            .loan_slice_uninit(obstacles.len())
-            .map_err(|e| run_err(err::<_>("loan obstacles")(e)))?;
-        let s = s.write_from_slice(obstacles);
-        s.send().map_err(|e| run_err(err::<_>("send obstacles")(e)))?;
-
-        let mut me = IpcSource {
-            flags: RobotFlags::default(),
-            prefix: prefix.clone(),
-            config,
-            robots: n,
-            group: g,
-            procs: Vec::with_capacity(procs),
-            json: Vec::with_capacity(procs),
-            ports: Some(Ports {
-                state_pub,
-                index_pub,
-                obstacle_pub,
-                cmd_sub,
-                state_notifier,
-                cmd_listener,
-                waiter: FileDescriptorSet::new(),
-                _services: services,
-                _node: node,
-            }),
-            seq: 0,
-            answered: vec![false; n],
-            lost: vec![false; n],
-            mac_buf: Vec::with_capacity(256 * g),
-            rejoined: Vec::with_capacity(procs),
-            hood: gyroswarm_law::grid::Neighbourhood::new(&scn.law_params()),
-            last_child_check: Instant::now(),
-            hist: Histograms::default(),
-            missed: 0,
-            late: 0,
-            unauthenticated: 0,
-            robots_lost: 0,
-            restarted: 0,
-            rejoin_ms_max: None,
-            pacer: Pacer::new(opts.rate_hz),
-            ticks: 0,
-            stopped: false,
-            opts,
-        };
-        let params = scn.law_params();
-        for p in 0..procs {
-            let first = (p * g) as u32;
-            let count = g.min(n - p * g) as u32;
-            let cfg = RobotConfig {
-                prefix: prefix.clone(),
-                first,
-                count,
-                processes: procs,
-                robots: n,
-                seed,
-                avoidance: scn.avoidance,
-                dynamics: scn.dynamics,
-                law: scn.law,
-                mass: params.mass,
-                dt: scn.dt,
-                substeps: scn.substeps,
-                faults: scn.faults,
-            };
-            let json = serde_json::to_string(&cfg).map_err(run_err)?;
-            let key = Key::random().map_err(run_err)?;
-            let child = spawn(&me.opts.robot_exe, &json)?;
-            me.json.push(json);
-            me.procs.push(Proc {
-                first,
-                count,
-                child: Some(child),
-                key,
-                old_key: None,
-                restarts: 0,
-                key_sent: false,
-                started: None,
-                stalled_until: None,
-            });
-        }
-        me.wait_for_hellos()?;
-        Ok(me)
-    }
-
-    /// Hands each new process its key once it is ready for it.
-    fn deliver_keys(&mut self) -> Result<(), RunError> {
-        for p in &mut self.procs {
-            if !p.key_sent {
-                if let Some(child) = &mut p.child {
-                    p.key_sent = hand_key(child, &p.key)?;
-                }
-            }
-        }
-        Ok(())
-    }
-
-    /// Before tick 0: a robot process that exits is an error.
-    fn check_children(&mut self) -> Result<(), RunError> {
-        for p in &mut self.procs {
-            if let Some(child) = &mut p.child {
-                if let Ok(Some(status)) = child.try_wait() {
-                    return Err(RunError(format!(
-                        "robot-process for robots {}..{} exited: {status}",
-                        p.first,
-                        p.first + p.count
-                    )));
-                }
-            }
-        }
-        Ok(())
-    }
-
-    /// During the run: a robot process that died has its robots marked lost
-    /// (they stay in the state, braked, and the others avoid them), its
-    /// iceoryx2 resources removed, and — with `restart = on-failure` — a
-    /// new process started for them.
-    fn reap_children(&mut self) -> Result<(), RunError> {
-        for k in 0..self.procs.len() {
-            let died = match &mut self.procs[k].child {
-                Some(child) => matches!(child.try_wait(), Ok(Some(_))),
-                None => false,
-            };
-            if died {
-                self.lose(k)?;
-            }
-        }
-        Ok(())
-    }
-
-    /// Process `k` is gone (reaped): its robots are lost.
-    fn lose(&mut self, k: usize) -> Result<(), RunError> {
-        let p = &mut self.procs[k];
-        p.child = None;
-        p.stalled_until = None;
-        p.started = None;
-        let range = p.first as usize..(p.first + p.count) as usize;
-        for l in &mut self.lost[range] {
-            if !*l {
-                *l = true;
-                self.robots_lost += 1;
-            }
-        }
-        transport::remove_dead_nodes(&self.config);
-        if self.opts.restart == Restart::OnFailure && self.procs[k].restarts < MAX_RESTARTS {
-            let key = Key::random().map_err(run_err)?;
-            let child = spawn(&self.opts.robot_exe, &self.json[k])?;
-            let p = &mut self.procs[k];
-            p.old_key = Some(std::mem::replace(&mut p.key, key));
-            p.child = Some(child);
-            p.key_sent = false;
-            p.started = Some(Instant::now());
-            p.restarts += 1;
-            self.restarted += 1;
-        }
-        Ok(())
-    }
-
-    /// The process serving robot `robot`.
-    fn owner(&self, robot: u32) -> usize {
-        robot as usize / self.group
-    }
-
-    /// SIGKILLs (and reaps) the process of each robot due at `tick`; SIGSTOPs
-    /// those due to stall, SIGCONTs those whose stall is over.
-    fn inject(&mut self, tick: u64) -> Result<(), RunError> {
-        for i in 0..self.opts.kill.len() {
-            let KillAt { robot, tick: at } = self.opts.kill[i];
-            let k = self.owner(robot);
-            if at == tick {
-                if let Some(mut child) = self.procs[k].child.take() {
-                    let _ = child.kill();
-                    let _ = child.wait();
-                    self.lose(k)?;
-                }
-            }
-        }
-        for i in 0..self.opts.stall.len() {
-            let StallAt { robot, tick: at, ms } = self.opts.stall[i];
-            let k = self.owner(robot);
-            let p = &mut self.procs[k];
-            if at == tick {
-                if let Some(child) = &p.child {
-                    signal(child, rustix::process::Signal::STOP);
-                    p.stalled_until = Some(Instant::now() + Duration::from_millis(ms));
-                }
-            }
-        }
-        self.resume_stalled();
-        Ok(())
-    }
-
-    fn resume_stalled(&mut self) {
-        let now = Instant::now();
-        for p in &mut self.procs {
-            if p.stalled_until.is_some_and(|t| now >= t) {
-                p.stalled_until = None;
-                if let Some(child) = &p.child {
-                    signal(child, rustix::process::Signal::CONT);
-                }
-            }
-        }
-    }
-
-    fn wait_for_hellos(&mut self) -> Result<(), RunError> {
-        let started = Instant::now();
-        let mut seen = vec![false; self.robots];
-        let mut left = self.robots;
-        while left > 0 {
-            if started.elapsed() > self.opts.startup_timeout {
-                let missing: Vec<usize> = seen.iter().enumerate().filter(|s| !*s.1).map(|s| s.0).take(8).collect();
-                return Err(RunError(format!(
-                    "robot processes did not connect within {:?} (robots {missing:?}… missing)",
-                    self.opts.startup_timeout
-                )));
-            }
-            self.check_children()?;
-            self.deliver_keys()?;
-            let p = self.ports.as_ref().ok_or_else(gone)?;
-            // deliver the obstacle history to subscribers that joined
-            let _ = p.obstacle_pub.update_connections();
-            while let Some(s) = p.cmd_sub.receive().map_err(|e| run_err(err::<_>("receive hello")(e)))? {
-                let cmds = s.payload();
-                let Verdict::Owner(_) = authenticate(&self.procs, self.group, &mut self.mac_buf, cmds) else {
-                    self.unauthenticated += cmds.len() as u64;
-                    continue;
-                };
-                for c in cmds {
-                    let i = c.robot as usize;
-                    if c.flags & CMD_HELLO == 0 {
-                        continue;
-                    }
-                    if !seen[i] {
-                        seen[i] = true;
-                        left -= 1;
-                    }
-                }
-            }
-            if left > 0 {
-                let _ = p.cmd_listener.timed_wait(|_| {}, Duration::from_millis(5));
-            }
-        }
-        if let Some(p) = &self.ports {
-            let _ = p.state_pub.update_connections();
-        }
-        Ok(())
-    }
-
-    /// Ends the run: tells the robot processes to exit, waits for them
-    /// (SIGKILL after 2 s), and removes what dead nodes left behind.
-    pub fn shutdown(&mut self) {
-        if self.stopped {
-            return;
-        }
-        self.stopped = true;
-        let Some(p) = self.ports.as_ref() else {
-            return;
-        };
-        if let Ok(s) = p.state_pub.loan_slice_uninit(0) {
-            let mut s = s;
-            *s.user_header_mut() = StateHeader {
-                seq: self.seq + 1,
-                tick: self.ticks,
-                sim_time: 0.0,
-                write_ns: transport::monotonic_ns(),
-                globals: shared_types::SwarmGlobals {
-                    lambda2: 0.0,
-                    potential: 0.0,
-                },
-                robots: 0,
-                flags: STATE_STOP,
-            };
-            let s = s.write_from_fn(|_| unreachable_sample());
-            let _ = s.send();
-            let _ = p.state_notifier.notify();
-        }
-        let deadline = Instant::now() + Duration::from_secs(2);
-        for p in &mut self.procs {
-            let Some(child) = &mut p.child else {
-                continue;
-            };
-            if p.stalled_until.take().is_some() {
-                signal(child, rustix::process::Signal::CONT);
-            }
-            loop {
-                match child.try_wait() {
-                    Ok(Some(_)) => break,
-                    Ok(None) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(5)),
-                    _ => {
-                        let _ = child.kill();
-                        let _ = child.wait();
-                        break;
-                    }
-                }
-            }
-        }
-        transport::remove_dead_nodes(&self.config);
-        // our own ports and node, then whatever files of this run remain
-        self.ports = None;
-        transport::remove_run_files(&self.prefix);
-    }
-
     /// The report for the summary.
     pub fn report(&self) -> IpcReport {
         let total = (self.ticks * self.robots as u64).max(1);
@@ -725,19 +197,12 @@ impl CommandSource for IpcSource {
         p.state_notifier
             .notify()
             .map_err(|e| run_err(err::<_>("notify state")(e)))?;
-        self.answered.fill(false);
         let expected = self.lost.iter().filter(|l| !**l).count();
-        let mut answers = 0usize;
-        let mut last_in_ns = write_ns;
-        let deadline = published + self.opts.deadline;
-        // on time: sent by the robot process within the deadline (its
-        // CLOCK_MONOTONIC stamp), however late the sim gets to look
-        let deadline_ns = published_ns + self.opts.deadline.as_nanos() as u64;
-        // after the deadline, at most one more sample per process is read:
-        // a flood does not hold the tick
-        let mut after_deadline = 0usize;
+        self.collect
+            .begin(seq, realtime, write_ns, published, published_ns, self.opts.deadline);
+        let deadline = self.collect.deadline();
         let mut last_check = Instant::now();
-        loop {
+        'tick: loop {
             let Some(p) = self.ports.as_ref() else {
                 return Err(gone());
             };
@@ -747,60 +212,36 @@ impl CommandSource for IpcSource {
                 .map_err(|e| run_err(err::<_>("receive commands")(e)))?
             {
                 let cmds = s.payload();
-                let k = match authenticate(&self.procs, self.group, &mut self.mac_buf, cmds) {
-                    Verdict::Owner(k) => k,
-                    Verdict::Stale => {
-                        self.late += cmds.len() as u64;
-                        continue;
-                    }
-                    Verdict::Forged => {
-                        self.unauthenticated += cmds.len() as u64;
-                        continue;
-                    }
-                };
-                // one send time per sample (0: unknown, then when it is read)
-                let sent_late = realtime
-                    && match cmds[0].sent_ns {
-                        0 => Instant::now() > deadline,
-                        t => t > deadline_ns,
-                    };
-                for c in cmds {
-                    let i = c.robot as usize;
-                    if c.flags & CMD_HELLO != 0 {
-                        // a restarted process rejoins from the next tick on
-                        let owner = &mut self.procs[k];
-                        if let Some(t) = owner.started.take() {
-                            let ms = t.elapsed().as_secs_f64() * 1e3;
-                            self.rejoin_ms_max = Some(self.rejoin_ms_max.map_or(ms, |m: f64| m.max(ms)));
-                            self.rejoined.push(k);
+                match authenticate(&self.procs, self.group, &mut self.mac_buf, cmds) {
+                    Verdict::Owner(k) => {
+                        // one send time per sample
+                        let sent_late = self.collect.sent_late(cmds[0].sent_ns);
+                        for c in cmds {
+                            if c.flags & CMD_HELLO != 0 {
+                                // a restarted process rejoins from the next tick on
+                                if let Some(t) = self.procs[k].started.take() {
+                                    let ms = t.elapsed().as_secs_f64() * 1e3;
+                                    self.rejoin_ms_max = Some(self.rejoin_ms_max.map_or(ms, |m: f64| m.max(ms)));
+                                    self.rejoined.push(k);
+                                }
+                                continue;
+                            }
+                            let refuse = self.lost[c.robot as usize];
+                            match self.collect.offer(c, sent_late, refuse, out, got, &mut self.hist) {
+                                Offer::Taken => self.flags.count(c.flags),
+                                Offer::Late => self.late += 1,
+                                Offer::Again => {}
+                            }
                         }
-                        continue;
-                    }
-                    if c.seq != seq || self.lost[i] || sent_late {
-                        self.late += 1;
-                        continue;
-                    }
-                    if !self.answered[i] {
-                        self.answered[i] = true;
-                        answers += 1;
-                        last_in_ns = transport::monotonic_ns();
-                        self.flags.count(c.flags);
-                        if c.flags & CMD_NO_INPUT == 0 {
-                            out[i] = from_sample(c);
-                            got[i] = true;
+                        if self.collect.flooded() {
+                            break 'tick;
                         }
-                        let _ = self.hist.robot_compute.record(c.compute_ns.max(1));
-                        let _ = self.hist.state_delivery.record(c.delivery_ns.max(1));
                     }
-                }
-                if realtime && Instant::now() >= deadline {
-                    after_deadline += 1;
-                    if after_deadline > self.procs.len() {
-                        break;
-                    }
+                    Verdict::Stale => self.late += cmds.len() as u64,
+                    Verdict::Forged => self.unauthenticated += cmds.len() as u64,
                 }
             }
-            if answers >= expected {
+            if self.collect.answers() >= expected {
                 break;
             }
             let now = Instant::now();
@@ -818,31 +259,25 @@ impl CommandSource for IpcSource {
                     if now - published > self.opts.lockstep_timeout {
                         return Err(RunError(format!(
                             "lockstep: no command from {} robot(s) within {:?}",
-                            expected.saturating_sub(answers),
+                            expected.saturating_sub(self.collect.answers()),
                             self.opts.lockstep_timeout
                         )));
                     }
                     // robots lost meanwhile are not waited for
                     let still = self.lost.iter().filter(|l| !**l).count();
-                    if answers >= still {
+                    if self.collect.answers() >= still {
                         break;
                     }
                 }
             }
         }
-        // a tick with misses lasted until the deadline
-        let end_ns = if answers < expected {
-            transport::monotonic_ns()
-        } else {
-            last_in_ns
-        };
-        let rt = end_ns.saturating_sub(write_ns).max(1);
+        let rt = self.collect.round_trip_ns(expected);
         if realtime {
             let _ = self.hist.round_trip.record_correct(rt, self.pacer.period_ns());
         } else {
             let _ = self.hist.round_trip.record(rt);
         }
-        for (a, l) in self.answered.iter().zip(&self.lost) {
+        for (a, l) in self.collect.answered().iter().zip(&self.lost) {
             if !*a && !*l {
                 self.missed += 1;
             }

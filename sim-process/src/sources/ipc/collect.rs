@@ -1,0 +1,228 @@
+//! Collecting one tick's commands against its deadline: the rules every
+//! multi-process transport shares (the sim's iceoryx2 source here, and the
+//! latency harness's Unix-socket baseline), so that they count alike.
+//!
+//! - **On time**: a command is on time when its robot process *sent* it
+//!   within the deadline (`CommandSample::sent_ns`, CLOCK_MONOTONIC), however
+//!   late the sim gets to read it (docs/model.md#deadlines).
+//! - **First answer wins**: a robot's first on-time answer to this tick's
+//!   sequence number is taken, later ones are ignored.
+//! - **Flood bound**: after the deadline, at most as many more samples as
+//!   there are robot processes are read — counting every sample read,
+//!   authentic, stale or forged — so no flood can hold the tick.
+
+use crate::observe::latency::Histograms;
+use gyroswarm_law::Command;
+use robot_process::controller::codec::from_sample;
+use robot_process::transport::monotonic_ns;
+use shared_types::{CommandSample, CMD_NO_INPUT};
+use std::time::{Duration, Instant};
+
+/// What became of a command offered to [`Collect::offer`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Offer {
+    /// Taken: the robot's first on-time answer to this tick.
+    Taken,
+    /// Not taken: sent after the deadline, answering another tick, or for
+    /// a robot the caller refused.
+    Late,
+    /// The robot had already answered this tick.
+    Again,
+}
+
+/// One tick's collection (buffers kept between ticks: no allocation once
+/// built).
+#[derive(Debug, Clone)]
+pub struct Collect {
+    answered: Vec<bool>,
+    answers: usize,
+    seq: u64,
+    realtime: bool,
+    write_ns: u64,
+    last_in_ns: u64,
+    deadline: Instant,
+    deadline_ns: u64,
+    after_deadline: usize,
+    flood_budget: usize,
+}
+
+impl Collect {
+    /// For `robots` robots whose commands come from `processes` processes
+    /// (the flood budget).
+    pub fn new(robots: usize, processes: usize) -> Self {
+        Collect {
+            answered: vec![false; robots],
+            answers: 0,
+            seq: 0,
+            realtime: false,
+            write_ns: 0,
+            last_in_ns: 0,
+            deadline: Instant::now(),
+            deadline_ns: 0,
+            after_deadline: 0,
+            flood_budget: processes,
+        }
+    }
+
+    /// Starts the tick whose state (sequence number `seq`) was written at
+    /// `write_ns` and published at `published` / `published_ns`, with
+    /// `deadline` after its publication (enforced only when `realtime`).
+    pub fn begin(
+        &mut self,
+        seq: u64,
+        realtime: bool,
+        write_ns: u64,
+        published: Instant,
+        published_ns: u64,
+        deadline: Duration,
+    ) {
+        self.answered.fill(false);
+        self.answers = 0;
+        self.seq = seq;
+        self.realtime = realtime;
+        self.write_ns = write_ns;
+        self.last_in_ns = write_ns;
+        self.deadline = published + deadline;
+        self.deadline_ns = published_ns + deadline.as_nanos() as u64;
+        self.after_deadline = 0;
+    }
+
+    /// When the tick's deadline falls.
+    pub fn deadline(&self) -> Instant {
+        self.deadline
+    }
+
+    /// Whether a sample sent at `sent_ns` (0: unknown, then judged by when
+    /// it is read) missed the deadline. Never in lockstep.
+    pub fn sent_late(&self, sent_ns: u64) -> bool {
+        self.realtime
+            && match sent_ns {
+                0 => Instant::now() > self.deadline,
+                t => t > self.deadline_ns,
+            }
+    }
+
+    /// Offers command `c`, sent late if `sent_late`, refused if `refuse`
+    /// (its robot is lost): a taken command goes into `out`/`got` (unless it
+    /// says "no input") and its compute and delivery times into `hist`.
+    pub fn offer(
+        &mut self,
+        c: &CommandSample,
+        sent_late: bool,
+        refuse: bool,
+        out: &mut [Command],
+        got: &mut [bool],
+        hist: &mut Histograms,
+    ) -> Offer {
+        let i = c.robot as usize;
+        if c.seq != self.seq || i >= self.answered.len() || refuse || sent_late {
+            return Offer::Late;
+        }
+        if self.answered[i] {
+            return Offer::Again;
+        }
+        self.answered[i] = true;
+        self.answers += 1;
+        self.last_in_ns = monotonic_ns();
+        if c.flags & CMD_NO_INPUT == 0 {
+            out[i] = from_sample(c);
+            got[i] = true;
+        }
+        let _ = hist.robot_compute.record(c.compute_ns.max(1));
+        let _ = hist.state_delivery.record(c.delivery_ns.max(1));
+        Offer::Taken
+    }
+
+    /// Counts one sample read, whatever became of it; true when the tick
+    /// must stop reading (past the deadline and the flood budget spent).
+    pub fn flooded(&mut self) -> bool {
+        if !self.realtime || Instant::now() < self.deadline {
+            return false;
+        }
+        self.after_deadline += 1;
+        self.after_deadline > self.flood_budget
+    }
+
+    /// Robots that answered this tick.
+    pub fn answers(&self) -> usize {
+        self.answers
+    }
+
+    /// Which robots answered this tick.
+    pub fn answered(&self) -> &[bool] {
+        &self.answered
+    }
+
+    /// The tick's round trip, ns: from the state's write to the last answer
+    /// taken, or to now when fewer than `expected` answered (a tick with
+    /// misses lasted until the deadline).
+    pub fn round_trip_ns(&self, expected: usize) -> u64 {
+        let end = if self.answers < expected {
+            monotonic_ns()
+        } else {
+            self.last_in_ns
+        };
+        end.saturating_sub(self.write_ns).max(1)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cmd(robot: u32, seq: u64, sent_ns: u64) -> CommandSample {
+        let mut c = robot_process::controller::codec::to_sample(robot, seq, &Command::zero(), 0, 0, 0);
+        c.sent_ns = sent_ns;
+        c
+    }
+
+    #[test]
+    fn first_on_time_answer_of_this_tick_is_taken() {
+        let mut c = Collect::new(3, 3);
+        let mut out = [Command::zero(); 3];
+        let mut got = [false; 3];
+        let mut h = Histograms::default();
+        let now = Instant::now();
+        c.begin(7, true, 100, now, 1_000, Duration::from_millis(10));
+        // 1_000 + 10 ms = 10_001_000 ns is the deadline
+        assert_eq!(
+            c.offer(&cmd(0, 7, 10_001_000), false, false, &mut out, &mut got, &mut h),
+            Offer::Taken
+        );
+        assert_eq!(
+            c.offer(&cmd(0, 7, 5_000), false, false, &mut out, &mut got, &mut h),
+            Offer::Again
+        );
+        assert_eq!(
+            c.offer(&cmd(1, 6, 5_000), false, false, &mut out, &mut got, &mut h),
+            Offer::Late
+        );
+        assert!(c.sent_late(10_001_001));
+        assert!(!c.sent_late(10_001_000));
+        assert_eq!(
+            c.offer(&cmd(2, 7, 5_000), false, true, &mut out, &mut got, &mut h),
+            Offer::Late
+        );
+        assert_eq!(c.answers(), 1);
+        assert_eq!(c.answered(), &[true, false, false]);
+        assert_eq!(got, [true, false, false]);
+    }
+
+    #[test]
+    fn the_flood_budget_counts_every_sample_after_the_deadline() {
+        let mut c = Collect::new(4, 2);
+        let past = Instant::now() - Duration::from_millis(50);
+        c.begin(1, true, 0, past, 0, Duration::from_millis(1));
+        assert!(!c.flooded());
+        assert!(!c.flooded());
+        assert!(
+            c.flooded(),
+            "the third sample past the deadline of a 2-process run stops the tick"
+        );
+        // before the deadline, and in lockstep, nothing is bounded
+        c.begin(2, true, 0, Instant::now(), 0, Duration::from_secs(60));
+        assert!((0..100).all(|_| !c.flooded()));
+        c.begin(3, false, 0, past, 0, Duration::from_millis(1));
+        assert!((0..100).all(|_| !c.flooded()));
+    }
+}
