@@ -1,5 +1,6 @@
-//! What λ₂ costs against N: the dense eigen-decomposition (gyroswarm_law::eigen,
-//! beside nalgebra's `SymmetricEigen` of the same Laplacian) and
+//! What λ₂ costs against N: the dense eigen-decomposition (faer's, on the
+//! solver's kept workspace, beside nalgebra's `SymmetricEigen` of the same
+//! Laplacian) and
 //! the Lanczos solver on the sparse Laplacian, cold and warm-started from
 //! the previous tick's Fiedler vector after the robots moved 1 mm:
 //! `cargo run --release --example lambda2_cost`. Medians of a few calls,

@@ -9,7 +9,8 @@
 //! and a robot process one command sample, so at most one allocation a tick
 //! is iceoryx2's and none is ours.
 //! Connectivity maintenance is on: λ₂ and the Fiedler vector are computed
-//! every tick on the solver's kept buffers (gyroswarm_law::eigen).
+//! every tick on the solver's kept buffers (faer's eigen-decomposition on a
+//! workspace kept by `FiedlerSolver`).
 
 mod common;
 use gyroswarm_law::Avoidance;

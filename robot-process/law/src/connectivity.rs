@@ -10,11 +10,15 @@
 //! eigen-decomposition (O(N³)); [`FiedlerSolver`] switches above
 //! [`DENSE_MAX`] robots to Lanczos iterations on the sparse Laplacian,
 //! warm-started from the last Fiedler vector (O(edges · steps)). The paper
-//! points to a decentralized estimator; that is a later step.
+//! points to a decentralized estimator; that is a later step. Both
+//! eigenproblems (the dense Laplacian, Lanczos' tridiagonal T) are faer's,
+//! sequential, on a workspace kept between calls.
 
-use crate::eigen::SymEigen;
 use crate::grid::Grid;
 use crate::params::LawParams;
+use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
+use faer::linalg::evd::{self, ComputeEigenvectors};
+use faer::{ColMut, ColRef, MatMut, MatRef, Par};
 use glam::DVec3;
 
 /// Edge weight a_ij of eq (75) for squared distance `d2`.
@@ -60,6 +64,138 @@ pub fn connectivity_force(
     p.k_c / (s * s) * dlambda
 }
 
+/// The real symmetric eigenproblem on buffers kept between calls, so λ₂
+/// can be computed every tick without allocating: faer's
+/// `self_adjoint_evd` (Householder tridiagonalisation, then implicit QR or,
+/// from 128 on, divide and conquer) and `tridiagonal_self_adjoint_evd` (a
+/// tridiagonal matrix such as Lanczos' T skips the reduction), sequential.
+/// Eigenvalues come out ascending, eigenvector k in column k. The buffers
+/// only grow: a solve of an order met before allocates nothing.
+#[derive(Debug, Clone, Default)]
+struct SymEigen {
+    n: usize,
+    /// n × n, column-major: the symmetric matrix (its lower half is read).
+    a: Vec<f64>,
+    /// n × n, column-major: the eigenvectors.
+    u: Vec<f64>,
+    /// The eigenvalues, ascending.
+    s: Vec<f64>,
+    work: Workspace,
+}
+
+/// faer's scratch memory, grown to the largest request so far.
+#[derive(Default)]
+struct Workspace(Option<MemBuffer>);
+
+impl Workspace {
+    /// A stack that holds `req`, reallocated only if the kept one is too small.
+    fn stack(&mut self, req: StackReq) -> &mut MemStack {
+        if !self.0.as_mut().is_some_and(|b| MemStack::new(b).can_hold(req)) {
+            self.0 = None;
+        }
+        MemStack::new(self.0.get_or_insert_with(|| MemBuffer::new(req)))
+    }
+}
+
+impl Clone for Workspace {
+    /// An empty workspace: scratch holds nothing between calls, so the
+    /// clone's first solve grows its own.
+    fn clone(&self) -> Self {
+        Self(None)
+    }
+}
+
+impl std::fmt::Debug for Workspace {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let bytes = self.0.as_ref().map_or(0, |b| b.len());
+        f.debug_tuple("Workspace").field(&bytes).finish()
+    }
+}
+
+impl SymEigen {
+    /// Sizes the outputs for order `n` and returns faer's scratch for it
+    /// (enough for either decomposition).
+    fn prepare(&mut self, n: usize) -> StackReq {
+        self.n = n;
+        self.u.clear();
+        self.u.resize(n * n, 0.0);
+        self.s.clear();
+        self.s.resize(n, 0.0);
+        evd::self_adjoint_evd_scratch::<f64>(n, ComputeEigenvectors::Yes, Par::Seq, Default::default())
+    }
+
+    /// The n × n matrix to decompose, zeroed: fill it symmetrically (then
+    /// row- and column-major are the same), then call
+    /// [`SymEigen::decompose`].
+    fn matrix(&mut self, n: usize) -> &mut [f64] {
+        self.n = n;
+        self.a.clear();
+        self.a.resize(n * n, 0.0);
+        &mut self.a
+    }
+
+    /// Decomposes the matrix given to [`SymEigen::matrix`]. False if it is
+    /// not finite or the iteration did not converge.
+    fn decompose(&mut self) -> bool {
+        let n = self.n;
+        // faer would iterate to its limit on a NaN before giving up
+        if !self.a.iter().all(|x| x.is_finite()) {
+            return false;
+        }
+        let req = self.prepare(n);
+        if n == 0 {
+            return true;
+        }
+        evd::self_adjoint_evd(
+            MatRef::from_column_major_slice(&self.a, n, n),
+            ColMut::from_slice_mut(&mut self.s).as_diagonal_mut(),
+            Some(MatMut::from_column_major_slice_mut(&mut self.u, n, n)),
+            Par::Seq,
+            self.work.stack(req),
+            Default::default(),
+        )
+        .is_ok()
+    }
+
+    /// Decomposes the symmetric tridiagonal matrix with diagonal `diag` and
+    /// off-diagonal `off` (`off[i]` joins i and i + 1; `diag.len() - 1` of
+    /// them are used). False if they are not finite, too few, or the
+    /// iteration did not converge.
+    fn tridiagonal(&mut self, diag: &[f64], off: &[f64]) -> bool {
+        let n = diag.len();
+        let Some(off) = off.get(..n.saturating_sub(1)) else {
+            return false;
+        };
+        if !diag.iter().chain(off).all(|x| x.is_finite()) {
+            return false;
+        }
+        let req = self.prepare(n);
+        if n == 0 {
+            return true;
+        }
+        evd::tridiagonal_self_adjoint_evd(
+            ColRef::from_slice(diag).as_diagonal(),
+            ColRef::from_slice(off).as_diagonal(),
+            ColMut::from_slice_mut(&mut self.s).as_diagonal_mut(),
+            Some(MatMut::from_column_major_slice_mut(&mut self.u, n, n)),
+            Par::Seq,
+            self.work.stack(req),
+            Default::default(),
+        )
+        .is_ok()
+    }
+
+    /// The k-th eigenvalue, ascending.
+    fn value(&self, k: usize) -> f64 {
+        self.s[k]
+    }
+
+    /// The k-th eigenvector (unit norm).
+    fn vector(&self, k: usize) -> &[f64] {
+        &self.u[k * self.n..(k + 1) * self.n]
+    }
+}
+
 /// λ₂ and the unit-norm Fiedler vector of the weighted Laplacian of the
 /// swarm at `positions`, written into `fiedler_out` (same length). Returns
 /// λ₂ (0 for a single robot). Dense: O(N³), for small swarms; allocates
@@ -89,7 +225,8 @@ fn dense_fiedler(eig: &mut SymEigen, positions: &[DVec3], p: &LawParams, fiedler
         fiedler_out.iter_mut().for_each(|v| *v = f64::NAN);
         return f64::NAN;
     }
-    let k = eig.two_smallest()[1];
+    // ascending: λ₁ = 0 (the constant vector), then λ₂
+    let k = 1;
     let v = eig.vector(k);
     let norm = dot(v, v).sqrt();
     for (o, x) in fiedler_out.iter_mut().zip(v) {
@@ -284,7 +421,8 @@ impl FiedlerSolver {
         {
             return (f64::NAN, f64::NAN);
         }
-        let at = self.eig.smallest();
+        // ascending: the smallest first
+        let at = 0;
         let s = self.eig.vector(at);
         if let Some(y) = y {
             y.copy_from_slice(s);
@@ -352,6 +490,135 @@ mod tests {
         assert!(l2 > 0.0);
     }
 
+    fn random_symmetric(n: usize, seed: u64) -> nalgebra::DMatrix<f64> {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let mut m = nalgebra::DMatrix::<f64>::zeros(n, n);
+        for i in 0..n {
+            for j in i..n {
+                let x = rng.random::<f64>() * 2.0 - 1.0;
+                m[(i, j)] = x;
+                m[(j, i)] = x;
+            }
+        }
+        m
+    }
+
+    /// A V = V Λ, VᵀV = I, Λ ascending, and the spectrum is nalgebra's.
+    fn check(m: &nalgebra::DMatrix<f64>, eig: &SymEigen) {
+        let n = m.nrows();
+        let scale = m.norm().max(1.0);
+        for k in 0..n {
+            let lambda = eig.value(k);
+            if k > 0 {
+                assert!(eig.value(k - 1) <= lambda, "n {n}: not ascending at {k}");
+            }
+            for r in 0..n {
+                let av: f64 = (0..n).map(|c| m[(r, c)] * eig.vector(k)[c]).sum();
+                assert!(
+                    (av - lambda * eig.vector(k)[r]).abs() < 1e-12 * scale,
+                    "n {n}, pair {k}, row {r}"
+                );
+            }
+            for j in 0..n {
+                let d = dot(eig.vector(k), eig.vector(j));
+                let want = if j == k { 1.0 } else { 0.0 };
+                assert!((d - want).abs() < 1e-12, "n {n}: v{k}·v{j} = {d}");
+            }
+        }
+        let mut theirs: Vec<f64> = nalgebra::SymmetricEigen::new(m.clone())
+            .eigenvalues
+            .iter()
+            .copied()
+            .collect();
+        theirs.sort_by(f64::total_cmp);
+        for (k, b) in theirs.iter().enumerate() {
+            let a = eig.value(k);
+            assert!((a - b).abs() < 1e-12 * scale, "n {n}: {a} vs nalgebra {b}");
+        }
+    }
+
+    #[test]
+    fn dense_decompositions_agree_with_nalgebra() {
+        // both sides of faer's switch to divide and conquer at 128
+        let mut eig = SymEigen::default();
+        for (n, seed) in [(1, 1), (2, 2), (3, 3), (7, 4), (40, 5), (127, 6), (128, 7), (129, 8)] {
+            let m = random_symmetric(n, seed);
+            let a = eig.matrix(n);
+            for r in 0..n {
+                for c in 0..n {
+                    a[r * n + c] = m[(r, c)];
+                }
+            }
+            assert!(eig.decompose());
+            check(&m, &eig);
+        }
+    }
+
+    #[test]
+    fn tridiagonal_decompositions_agree_with_nalgebra() {
+        use rand::{Rng, SeedableRng};
+        let mut eig = SymEigen::default();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+        for n in [1usize, 2, 5, 60, 120, 130] {
+            let diag: Vec<f64> = (0..n).map(|_| rng.random::<f64>() * 4.0).collect();
+            let off: Vec<f64> = (0..n.saturating_sub(1)).map(|_| rng.random::<f64>()).collect();
+            let mut m = nalgebra::DMatrix::<f64>::zeros(n, n);
+            for i in 0..n {
+                m[(i, i)] = diag[i];
+                if i + 1 < n {
+                    m[(i, i + 1)] = off[i];
+                    m[(i + 1, i)] = off[i];
+                }
+            }
+            assert!(eig.tridiagonal(&diag, &off));
+            check(&m, &eig);
+        }
+    }
+
+    #[test]
+    fn repeated_eigenvalues_and_a_zero_matrix() {
+        // the Laplacian of K4: 0 once, 4 three times
+        let mut eig = SymEigen::default();
+        let a = eig.matrix(4);
+        for r in 0..4 {
+            for c in 0..4 {
+                a[r * 4 + c] = if r == c { 3.0 } else { -1.0 };
+            }
+        }
+        assert!(eig.decompose());
+        assert!(eig.value(0).abs() < 1e-12);
+        assert!((1..4).all(|k| (eig.value(k) - 4.0).abs() < 1e-12));
+        eig.matrix(3);
+        assert!(eig.decompose());
+        assert!((0..3).all(|k| eig.value(k) == 0.0));
+    }
+
+    #[test]
+    fn non_finite_input_is_reported() {
+        let mut eig = SymEigen::default();
+        let a = eig.matrix(3);
+        a.copy_from_slice(&[1.0, f64::NAN, 0.0, f64::NAN, 2.0, 1.0, 0.0, 1.0, 3.0]);
+        assert!(!eig.decompose());
+        assert!(!eig.tridiagonal(&[1.0, 2.0], &[f64::NAN]));
+        assert!(!eig.tridiagonal(&[1.0, f64::INFINITY], &[0.5]));
+        assert!(!eig.tridiagonal(&[1.0, 2.0, 3.0], &[0.5]), "too few off-diagonals");
+        assert!(
+            eig.tridiagonal(&[1.0, 2.0], &[0.5, f64::NAN]),
+            "off[n-1] is not part of the matrix"
+        );
+        // a NaN edge weight (a NaN parameter) gives NaN, not a vector
+        let p = LawParams {
+            comm_radius: 3.0,
+            delta: f64::NAN,
+            ..LawParams::default()
+        };
+        let mut v = [0.0; 3];
+        let xs = [DVec3::ZERO, DVec3::X, DVec3::X * 2.0];
+        assert!(fiedler(&xs, &p, &mut v).is_nan());
+        assert!(v.iter().all(|x| x.is_nan()));
+    }
+
     /// A connected geometric graph of `n` robots (constant density).
     fn swarm(n: usize, seed: u64) -> Vec<DVec3> {
         use rand::{Rng, SeedableRng};
@@ -394,6 +661,44 @@ mod tests {
         assert!((got - want).abs() <= 1e-9 * want, "warm start: {got} vs {want}");
         assert!(dot(&v, &dense).abs() > 1.0 - 1e-6);
         assert!(solver.steps < cold, "warm start {} steps, cold {cold}", solver.steps);
+    }
+
+    #[test]
+    fn the_fiedler_vectors_sign_changes_nothing() {
+        // eigenvectors have no sign: a warm start from −v gives λ₂ to the
+        // bit and −v', and the force depends on (v_i − v_j)² only
+        let p = LawParams {
+            comm_radius: 3.0,
+            ..LawParams::default()
+        };
+        let xs = swarm(300, 4);
+        let mut solver = FiedlerSolver::default();
+        let mut v = vec![0.0; xs.len()];
+        solver.solve(&xs, &p, &mut v);
+        let moved: Vec<DVec3> = xs.iter().map(|x| *x + DVec3::splat(1e-3)).collect();
+        let mut plus = v.clone();
+        let mut minus: Vec<f64> = v.iter().map(|x| -x).collect();
+        let a = solver.solve(&moved, &p, &mut plus);
+        let b = solver.solve(&moved, &p, &mut minus);
+        assert_eq!(a.to_bits(), b.to_bits());
+        assert!(plus.iter().zip(&minus).all(|(x, y)| *x == -*y));
+        let small = swarm(12, 5);
+        let mut v = vec![0.0; small.len()];
+        let l2 = fiedler(&small, &p, &mut v);
+        assert!((dot(&v, &v) - 1.0).abs() < 1e-12, "unit norm");
+        assert!(v.iter().sum::<f64>().abs() < 1e-12, "orthogonal to 1");
+        let force = |v: &[f64]| {
+            connectivity_force(
+                small[0],
+                v[0],
+                l2,
+                small.iter().zip(v).skip(1).map(|(x, f)| (*x, *f)),
+                &p,
+            )
+        };
+        let flipped: Vec<f64> = v.iter().map(|x| -x).collect();
+        assert_eq!(force(&v), force(&flipped));
+        assert!(force(&v).length() > 0.0);
     }
 
     #[test]

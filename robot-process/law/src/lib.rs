@@ -13,12 +13,11 @@
 //! | [`gyroscopic`] | gyroscopic force (24)–(33) |
 //! | [`apf`] | artificial potential field baseline (78) |
 //! | [`rendezvous`] | rendezvous potential (77) |
-//! | [`connectivity`] | connectivity maintenance (75)–(76), λ₂ and the Fiedler vector |
+//! | [`connectivity`] | connectivity maintenance (75)–(76), λ₂ and the Fiedler vector (faer's symmetric eigenproblem on a kept workspace: no allocation) |
 //! | [`dynamics`] | the Lagrangian models (1), (72)–(74), and the zero-order-hold RK4 step |
 //!
 //! What they are built on: [`params`] (the law's parameters), [`geometry`]
-//! (the clearance n_ij), [`eigen`] (the symmetric eigenproblem without
-//! allocating) and [`grid`] (who is near whom: the uniform grid over
+//! (the clearance n_ij) and [`grid`] (who is near whom: the uniform grid over
 //! obstacles and robots that both the law's callers and the sim query).
 //!
 //! Vector math uses glam's `DVec3` (`benches/law.rs` measures glam against
@@ -30,7 +29,6 @@ pub mod braking;
 pub mod connectivity;
 pub mod control;
 pub mod dynamics;
-pub mod eigen;
 pub mod geometry;
 pub mod grid;
 pub mod gyroscopic;
