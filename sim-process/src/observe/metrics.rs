@@ -6,34 +6,50 @@ use glam::DVec3;
 use gyroswarm_law::Command;
 use serde::Serialize;
 
-/// Running mean and standard deviation.
+/// Running mean and standard deviation, by Welford's algorithm: the
+/// squared deviations are summed about the running mean, so a spread small
+/// against the mean is not lost to cancellation (as in Σx²/n − m²).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
 pub struct Moments {
     /// Number of samples.
     pub count: u64,
-    /// Sum.
-    pub sum: f64,
-    /// Sum of squares.
-    pub sum_sq: f64,
+    /// Mean of the samples so far (0 without samples).
+    mean: f64,
+    /// Sum of squared deviations from the mean.
+    m2: f64,
 }
 
 impl Moments {
     /// Adds a sample.
     pub fn add(&mut self, v: f64) {
         self.count += 1;
-        self.sum += v;
-        self.sum_sq += v * v;
+        let d = v - self.mean;
+        self.mean += d / self.count as f64;
+        // d and v − (new mean) have the same sign: m2 never decreases
+        self.m2 += d * (v - self.mean);
     }
 
     /// Mean (`None` without samples).
     pub fn mean(&self) -> Option<f64> {
-        (self.count > 0).then(|| self.sum / self.count as f64)
+        (self.count > 0).then_some(self.mean)
     }
 
     /// Population standard deviation (`None` without samples).
     pub fn std(&self) -> Option<f64> {
-        self.mean()
-            .map(|m| (self.sum_sq / self.count as f64 - m * m).max(0.0).sqrt())
+        (self.count > 0).then(|| (self.m2 / self.count as f64).sqrt())
+    }
+
+    /// Sample standard deviation, over n − 1 (`None` below two samples).
+    pub fn sample_std(&self) -> Option<f64> {
+        (self.count > 1).then(|| (self.m2 / (self.count - 1) as f64).sqrt())
+    }
+}
+
+impl FromIterator<f64> for Moments {
+    fn from_iter<I: IntoIterator<Item = f64>>(iter: I) -> Self {
+        let mut m = Self::default();
+        iter.into_iter().for_each(|v| m.add(v));
+        m
     }
 }
 
@@ -258,5 +274,39 @@ impl Metrics {
     /// δ of the run: until convergence, or over the whole run.
     pub fn distortion(&self) -> Moments {
         self.converged_at.map(|(_, m)| m).unwrap_or(self.delta)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn moments_keep_a_small_spread_on_a_large_mean() {
+        // deviations −6, −3, 3, 6 about 1e9 + 10: Σd² = 90; Σx²/n − m²
+        // loses it (−128 in doubles, shown as 0)
+        let m: Moments = [4.0, 7.0, 13.0, 16.0].iter().map(|v| 1e9 + v).collect();
+        assert_eq!(m.count, 4);
+        assert_eq!(m.mean(), Some(1e9 + 10.0));
+        let sample = m.sample_std().map(|s| s * s);
+        let population = m.std().map(|s| s * s);
+        assert!(sample.is_some_and(|v| (v - 30.0).abs() < 1e-9), "{sample:?}");
+        assert!(population.is_some_and(|v| (v - 22.5).abs() < 1e-9), "{population:?}");
+    }
+
+    #[test]
+    fn moments_of_few_samples() {
+        let mut m = Moments::default();
+        assert_eq!((m.mean(), m.std(), m.sample_std()), (None, None, None));
+        m.add(2.5);
+        assert_eq!((m.mean(), m.std(), m.sample_std()), (Some(2.5), Some(0.0), None));
+        m.add(4.5);
+        assert_eq!(
+            (m.mean(), m.std(), m.sample_std()),
+            (Some(3.5), Some(1.0), Some(2f64.sqrt()))
+        );
+        // the same value many times: no spread at all, exactly
+        let flat: Moments = std::iter::repeat_n(0.1, 1000).collect();
+        assert_eq!(flat.std(), Some(0.0));
     }
 }

@@ -2,6 +2,7 @@
 
 use crate::config::scenario::Scenario;
 use crate::engine::{NoSink, Simulation};
+use crate::observe::metrics::Moments;
 use crate::observe::summary::RunSummary;
 use crate::world::WorldError;
 use gyroswarm_law::Avoidance;
@@ -73,18 +74,12 @@ fn min_of(v: impl Iterator<Item = Option<f64>>) -> Option<f64> {
 /// Aggregates one strategy's runs.
 pub fn stats(runs: &[&RunSummary]) -> StrategyStats {
     let d: Vec<f64> = runs.iter().filter_map(|r| r.distortion.mean).collect();
-    let mean = (!d.is_empty()).then(|| d.iter().sum::<f64>() / d.len() as f64);
-    let std = mean.map(|m| {
-        if d.len() < 2 {
-            0.0
-        } else {
-            (d.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (d.len() - 1) as f64).sqrt()
-        }
-    });
+    let m: Moments = d.iter().copied().collect();
     StrategyStats {
         runs: runs.len(),
-        distortion_mean: mean,
-        distortion_std: std,
+        distortion_mean: m.mean(),
+        // sample standard deviation; 0 for a single run
+        distortion_std: m.mean().map(|_| m.sample_std().unwrap_or(0.0)),
         distortion_median: median(d.clone()),
         converged_runs: runs.iter().filter(|r| r.converged).count(),
         settled_runs: runs.iter().filter(|r| r.settled).count(),
