@@ -14,7 +14,7 @@
 
 mod common;
 use gyroswarm_law::Avoidance;
-use robot_process::alloc_count::{allocations, CountingAllocator};
+use robot_process::alloc_count::{thread_allocations, CountingAllocator};
 use sim_process::cli::ipc_options;
 use sim_process::config::Clock;
 use sim_process::engine::{NoSink, Simulation};
@@ -45,11 +45,11 @@ fn steady_state_allocations(sim: &mut Simulation) -> u64 {
     for _ in 0..1500 {
         assert!(sim.step(&mut NoSink), "{:?}", sim.error());
     }
-    let before = allocations();
+    let before = thread_allocations();
     for _ in 0..3000 {
         assert!(sim.step(&mut NoSink), "{:?}", sim.error());
     }
-    allocations() - before
+    thread_allocations() - before
 }
 
 #[test]

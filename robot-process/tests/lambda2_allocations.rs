@@ -6,7 +6,7 @@ use glam::DVec3;
 use gyroswarm_law::connectivity::{FiedlerSolver, DENSE_MAX};
 use gyroswarm_law::LawParams;
 use rand::{Rng, SeedableRng};
-use robot_process::alloc_count::{allocations, CountingAllocator};
+use robot_process::alloc_count::{thread_allocations, CountingAllocator};
 
 #[global_allocator]
 static GLOBAL: CountingAllocator = CountingAllocator;
@@ -42,12 +42,12 @@ fn lambda2_allocates_nothing_in_steady_state() {
         let cold = solver.solve(&a, &p, &mut v);
         solver.solve(&b, &p, &mut v);
         assert!(cold > 1e-3, "N = {n}: a connected swarm (λ₂ = {cold})");
-        let before = allocations();
+        let before = thread_allocations();
         let mut sum = 0.0;
         for k in 0..20 {
             sum += solver.solve(if k % 2 == 0 { &a } else { &b }, &p, &mut v);
         }
-        let made = allocations() - before;
+        let made = thread_allocations() - before;
         assert_eq!(made, 0, "N = {n}: {made} allocations in 20 solves");
         assert!(sum.is_finite() && sum > 0.0);
     }

@@ -4,7 +4,7 @@
 
 use glam::DVec3;
 use gyroswarm_law::{control, Avoidance, ControllerState, DynamicsModel, LawParams, Observation};
-use robot_process::alloc_count::{allocations, CountingAllocator};
+use robot_process::alloc_count::{thread_allocations, CountingAllocator};
 use shared_types::{Obstacle, RobotSample, SwarmGlobals};
 
 #[global_allocator]
@@ -60,13 +60,13 @@ fn steady_state_law_does_not_allocate() {
         for k in 0..700 {
             std::hint::black_box(control(&obs_at(k), &p, avoidance, &model, &mut state));
         }
-        let before = allocations();
+        let before = thread_allocations();
         let mut sigma = 0;
         for k in 0..5000 {
             let c = control(&obs_at(k), &p, avoidance, &model, &mut state);
             sigma += u32::from(c.sigma);
         }
-        let after = allocations();
+        let after = thread_allocations();
         assert_eq!(after - before, 0, "{avoidance:?} allocated in steady state");
         if avoidance == Avoidance::Gyroscopic {
             assert!(sigma > 0);
