@@ -6,11 +6,14 @@ use crate::controller::codec::to_sample;
 use crate::controller::faults::{classify, Arrival};
 use crate::controller::group::{GroupConfig, RobotGroup};
 use crate::transport::auth::Key;
+use crate::transport::Ipc;
 use crate::transport::{self, err, Limits, Services, TransportError};
 use gyroswarm_law::control::Command;
 use gyroswarm_law::params::{Avoidance, LawParams};
 use gyroswarm_law::DynamicsModel;
-use iceoryx2::prelude::PortFactory;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::prelude::{Node, PortFactory};
 use serde::{Deserialize, Serialize};
 use shared_types::{CommandSample, Obstacle, CMD_HELLO, STATE_STOP};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -108,6 +111,108 @@ pub fn run(cfg: &RobotConfig, key: &Key, stop: &AtomicBool) -> Result<End, Runti
     run_with(cfg, key, stop, &mut |_| {})
 }
 
+/// The robot process's iceoryx2 ports (the node last: dropped after them).
+struct Ports {
+    state_sub: transport::StateSubscriber,
+    obstacle_sub: transport::ObstacleSubscriber,
+    index_sub: transport::IndexSubscriber,
+    cmd_pub: transport::CommandPublisher,
+    state_listener: Listener<Ipc>,
+    waiter: transport::FileDescriptorSet,
+    cmd_notifier: Notifier<Ipc>,
+    services: Services,
+    _node: Node<Ipc>,
+}
+
+impl Ports {
+    /// Opens the run's services and this process's ports.
+    fn open(cfg: &RobotConfig) -> Result<Self, RuntimeError> {
+        let config = transport::config(&cfg.prefix)?;
+        let node = transport::node(&config, &format!("robot-{}", cfg.first))?;
+        let limits = Limits {
+            processes: cfg.processes,
+            robots: cfg.robots,
+        };
+        let services = Services::open_or_create(&node, limits, false)?;
+        Ok(Ports {
+            state_sub: services
+                .state
+                .subscriber_builder()
+                .create()
+                .map_err(err("state subscriber"))?,
+            obstacle_sub: services
+                .obstacles
+                .subscriber_builder()
+                .create()
+                .map_err(err("obstacle subscriber"))?,
+            index_sub: services
+                .index
+                .subscriber_builder()
+                .create()
+                .map_err(err("index subscriber"))?,
+            cmd_pub: services.command_publisher(cfg.count as usize)?,
+            state_listener: Services::listener(&services.state_ready)?,
+            waiter: transport::FileDescriptorSet::new(),
+            cmd_notifier: Services::notifier(&services.commands_ready)?,
+            services,
+            _node: node,
+        })
+    }
+
+    /// Sends one command sample and wakes the sim.
+    fn send(&self, batch: &[CommandSample], what: &'static str) -> Result<(), TransportError> {
+        let s = self.cmd_pub.loan_slice_uninit(batch.len()).map_err(err(what))?;
+        let s = s.write_from_fn(|j| batch[j]);
+        s.send().map_err(err(what))?;
+        self.cmd_notifier.notify().map_err(err(what))?;
+        Ok(())
+    }
+
+    /// Says hello for every robot served, signed: the sim then knows the
+    /// process is ready (or a restarted one has rejoined).
+    fn hello(&self, cfg: &RobotConfig, key: &Key) -> Result<(), TransportError> {
+        let mut batch: Vec<CommandSample> = (0..cfg.count)
+            .map(|j| {
+                let mut c = to_sample(cfg.first + j, 0, &Command::zero(), 0, 0, 0);
+                c.flags = CMD_HELLO;
+                c
+            })
+            .collect();
+        key.sign_all(&mut batch, &mut Vec::new());
+        self.send(&batch, "send hello")
+    }
+
+    /// The obstacle table, from the service's history (the sim keeps
+    /// updating its connections until every robot has said hello); or why
+    /// the process should end instead.
+    fn obstacles(&self, stop: &AtomicBool, parent: u32) -> Result<Result<Vec<Obstacle>, End>, RuntimeError> {
+        let wait = Duration::from_secs(20);
+        let started = Instant::now();
+        loop {
+            if stop.load(Ordering::Relaxed) {
+                return Ok(Err(End::Interrupted));
+            }
+            if let Some(s) = self.obstacle_sub.receive().map_err(err("receive obstacles"))? {
+                return Ok(Ok(s.payload().to_vec()));
+            }
+            if std::os::unix::process::parent_id() != parent {
+                return Ok(Err(End::SimGone));
+            }
+            if started.elapsed() > wait {
+                return Err(RuntimeError::NoObstacles(wait));
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+
+    /// Whether the sim is gone: this process was reparented, or the state
+    /// service has no publisher.
+    fn sim_gone(&self, parent: u32) -> bool {
+        std::os::unix::process::parent_id() != parent
+            || self.services.state.dynamic_config().number_of_publishers() == 0
+    }
+}
+
 /// [`run`], calling `after_tick(ticks served so far)` after each answered
 /// state sample (the binary uses it to count allocations in steady state).
 pub fn run_with(
@@ -117,70 +222,14 @@ pub fn run_with(
     after_tick: &mut dyn FnMut(u64),
 ) -> Result<End, RuntimeError> {
     let parent = std::os::unix::process::parent_id();
-    let config = transport::config(&cfg.prefix)?;
-    let node = transport::node(&config, &format!("robot-{}", cfg.first))?;
-    let limits = Limits {
-        processes: cfg.processes,
-        robots: cfg.robots,
+    let ports = Ports::open(cfg)?;
+    // a robot says hello only once it has the obstacle table, so tick 0
+    // finds it ready
+    let obstacles = match ports.obstacles(stop, parent)? {
+        Ok(o) => o,
+        Err(end) => return Ok(end),
     };
-    let services = Services::open_or_create(&node, limits, false)?;
-    let state_sub = services
-        .state
-        .subscriber_builder()
-        .create()
-        .map_err(err("state subscriber"))?;
-    let obstacle_sub = services
-        .obstacles
-        .subscriber_builder()
-        .create()
-        .map_err(err("obstacle subscriber"))?;
-    let index_sub = services
-        .index
-        .subscriber_builder()
-        .create()
-        .map_err(err("index subscriber"))?;
-    let cmd_pub = services.command_publisher(cfg.count as usize)?;
-    let state_listener = Services::listener(&services.state_ready)?;
-    let waiter = transport::FileDescriptorSet::new();
-    let cmd_notifier = Services::notifier(&services.commands_ready)?;
-
-    let hello = |pubr: &transport::CommandPublisher| -> Result<(), TransportError> {
-        let mut batch: Vec<CommandSample> = (0..cfg.count)
-            .map(|j| {
-                let mut c = to_sample(cfg.first + j, 0, &Command::zero(), 0, 0, 0);
-                c.flags = CMD_HELLO;
-                c
-            })
-            .collect();
-        key.sign_all(&mut batch, &mut Vec::new());
-        let s = pubr.loan_slice_uninit(cfg.count as usize).map_err(err("loan hello"))?;
-        let s = s.write_from_fn(|j| batch[j]);
-        s.send().map_err(err("send hello"))?;
-        cmd_notifier.notify().map_err(err("notify hello"))?;
-        Ok(())
-    };
-
-    // The obstacle table comes from the service's history (the sim keeps
-    // updating its connections until every robot has said hello). A robot
-    // says hello only once it has the table, so tick 0 finds it ready.
-    let wait = Duration::from_secs(20);
-    let started = Instant::now();
-    let obstacles: Vec<Obstacle> = loop {
-        if stop.load(Ordering::Relaxed) {
-            return Ok(End::Interrupted);
-        }
-        if let Some(s) = obstacle_sub.receive().map_err(err("receive obstacles"))? {
-            break s.payload().to_vec();
-        }
-        if std::os::unix::process::parent_id() != parent {
-            return Ok(End::SimGone);
-        }
-        if started.elapsed() > wait {
-            return Err(RuntimeError::NoObstacles(wait));
-        }
-        std::thread::sleep(Duration::from_millis(1));
-    };
-    hello(&cmd_pub)?;
+    ports.hello(cfg, key)?;
     let mut group = RobotGroup::new(cfg.group(), obstacles, Some(key.clone()));
     let mut out: Vec<CommandSample> = Vec::with_capacity(cfg.count as usize);
     let mut last_seq: Option<u64> = None;
@@ -192,18 +241,18 @@ pub fn run_with(
             return Ok(End::Interrupted);
         }
         // A signal interrupts the wait; the loop then sees `stop`.
-        transport::wait_until(&state_listener, &waiter, Instant::now() + Duration::from_millis(50));
+        transport::wait_until(
+            &ports.state_listener,
+            &ports.waiter,
+            Instant::now() + Duration::from_millis(50),
+        );
         let mut latest = None;
-        while let Some(s) = state_sub.receive().map_err(err("receive state"))? {
+        while let Some(s) = ports.state_sub.receive().map_err(err("receive state"))? {
             latest = Some(s);
         }
         let Some(sample) = latest else {
-            if last_rx.elapsed() > Duration::from_secs(1) {
-                let orphaned = std::os::unix::process::parent_id() != parent;
-                let no_sim = services.state.dynamic_config().number_of_publishers() == 0;
-                if orphaned || no_sim {
-                    return Ok(End::SimGone);
-                }
+            if last_rx.elapsed() > Duration::from_secs(1) && ports.sim_gone(parent) {
+                return Ok(End::SimGone);
             }
             continue;
         };
@@ -231,7 +280,7 @@ pub fn run_with(
         // the sim's neighbourhood index of this very sample, if it sent one
         // (it sends it before the state)
         let mut index = None;
-        while let Some(s) = index_sub.receive().map_err(err("receive index"))? {
+        while let Some(s) = ports.index_sub.receive().map_err(err("receive index"))? {
             if s.user_header().seq == h.seq && s.user_header().robots as usize == robots.len() {
                 index = Some(s);
             }
@@ -242,10 +291,7 @@ pub fn run_with(
         group.serve_in(view.as_ref(), &h, robots, delivery_ns, &mut out);
         drop(index);
         drop(sample);
-        let s = cmd_pub.loan_slice_uninit(out.len()).map_err(err("loan command"))?;
-        let s = s.write_from_fn(|j| out[j]);
-        s.send().map_err(err("send command"))?;
-        cmd_notifier.notify().map_err(err("notify command"))?;
+        ports.send(&out, "send command")?;
         served += 1;
         after_tick(served);
     }

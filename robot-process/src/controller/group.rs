@@ -137,28 +137,53 @@ impl RobotGroup {
         out: &mut Vec<CommandSample>,
     ) {
         out.clear();
-        let faults_any = self.cfg.faults.corrupt_commands > 0.0;
         if self.slots.is_empty() {
-            if index.is_none() {
-                self.local.begin_tick(robots);
-            }
-            for j in 0..self.cfg.count as usize {
-                let id = self.cfg.first + j as u32;
-                let t0 = self.now();
-                let c = self
-                    .local
-                    .command_in(index, id, robots, header.globals, &mut self.controllers[j]);
-                let compute_ns = self.now().saturating_sub(t0);
-                self.last_sent[j] = c.u;
-                let mut s = to_sample(id, header.seq, &c, compute_ns, delivery_ns, header.tick);
-                if faults_any {
-                    corrupt(plan(&self.cfg.faults, self.cfg.seed, id, header.tick), &mut s);
-                }
-                out.push(s);
-            }
-            self.sign(out);
-            return;
+            self.serve_fresh(index, header, robots, delivery_ns, out);
+        } else {
+            self.serve_through_faults(header, robots, delivery_ns, out);
         }
+        self.sign(out);
+    }
+
+    /// No state faults: every robot answers this very sample.
+    fn serve_fresh(
+        &mut self,
+        index: Option<&GridView>,
+        header: &StateHeader,
+        robots: &[RobotSample],
+        delivery_ns: u64,
+        out: &mut Vec<CommandSample>,
+    ) {
+        let faults_any = self.cfg.faults.corrupt_commands > 0.0;
+        if index.is_none() {
+            self.local.begin_tick(robots);
+        }
+        for j in 0..self.cfg.count as usize {
+            let id = self.cfg.first + j as u32;
+            let t0 = self.now();
+            let c = self
+                .local
+                .command_in(index, id, robots, header.globals, &mut self.controllers[j]);
+            let compute_ns = self.now().saturating_sub(t0);
+            self.last_sent[j] = c.u;
+            let mut s = to_sample(id, header.seq, &c, compute_ns, delivery_ns, header.tick);
+            if faults_any {
+                corrupt(plan(&self.cfg.faults, self.cfg.seed, id, header.tick), &mut s);
+            }
+            out.push(s);
+        }
+    }
+
+    /// State faults on: each robot acts on the youngest state its fault
+    /// plan let through (predicted forward by its age when compensating),
+    /// or answers "no input" when it has none young enough.
+    fn serve_through_faults(
+        &mut self,
+        header: &StateHeader,
+        robots: &[RobotSample],
+        delivery_ns: u64,
+        out: &mut Vec<CommandSample>,
+    ) {
         let h = self.slots.len() as u64;
         let k = header.tick;
         let slot = &mut self.slots[(k % h) as usize];
@@ -172,19 +197,7 @@ impl RobotGroup {
         for j in 0..self.cfg.count as usize {
             let id = self.cfg.first + j as u32;
             let f = plan(&faults, self.cfg.seed, id, k);
-            if !f.drop_state {
-                // before tick D the oldest sample there is, tick 0's, aged k
-                let cand = k.saturating_sub(u64::from(f.delay));
-                if self.slots[(cand % h) as usize].tick == Some(cand) && !(cand == 0 && self.accepted[j] == Some(0)) {
-                    match classify(self.accepted[j], cand) {
-                        Arrival::Fresh => self.accepted[j] = Some(cand),
-                        Arrival::Duplicate => self.detected.duplicates += 1,
-                        Arrival::OutOfOrder => self.detected.out_of_order += 1,
-                    }
-                }
-            }
-            let usable = self.accepted[j].filter(|&s| k.saturating_sub(s) <= u64::from(faults.max_state_age));
-            let Some(s) = usable else {
+            let Some(s) = self.accept(j, f, k) else {
                 self.detected.stale += 1;
                 // the tick of the stale state it has, if any
                 let stale = self.accepted[j].unwrap_or(k);
@@ -194,44 +207,9 @@ impl RobotGroup {
                 out.push(sample);
                 continue;
             };
-            let age = k.saturating_sub(s);
-            let si = (s % h) as usize;
-            let predict = age > 0 && faults.delay_compensation;
+            let predict = k > s && faults.delay_compensation;
             let t0 = self.now();
-            let c = if predict {
-                if begun != Some((s, true)) {
-                    // the others at constant velocity over the sample's age
-                    let tau = age as f64 * self.cfg.dt;
-                    self.scratch.clear();
-                    self.scratch.extend(self.slots[si].robots.iter().map(|r| {
-                        let mut r = *r;
-                        for a in 0..3 {
-                            r.position[a] += r.velocity[a] * tau;
-                        }
-                        r
-                    }));
-                    self.local.begin_tick(&self.scratch);
-                    begun = Some((s, true));
-                }
-                // this robot with the model and its own commands since
-                let own = self.predict_own(j, id, si, s, k);
-                let saved = self.scratch[id as usize];
-                self.scratch[id as usize].position = own.x.to_array();
-                self.scratch[id as usize].velocity = own.v.to_array();
-                let globals = self.slots[si].header.globals;
-                let c = self.local.command(id, &self.scratch, globals, &mut self.controllers[j]);
-                self.scratch[id as usize] = saved;
-                self.detected.predicted += 1;
-                c
-            } else {
-                let slot = &self.slots[si];
-                if begun != Some((s, false)) {
-                    self.local.begin_tick(&slot.robots);
-                    begun = Some((s, false));
-                }
-                self.local
-                    .command(id, &slot.robots, slot.header.globals, &mut self.controllers[j])
-            };
+            let c = self.command_from(j, id, s, k, predict, &mut begun);
             let compute_ns = self.now().saturating_sub(t0);
             self.sent[j * h as usize + (k % h) as usize] = (k, c.u);
             self.last_sent[j] = c.u;
@@ -242,7 +220,79 @@ impl RobotGroup {
             corrupt(f, &mut sample);
             out.push(sample);
         }
-        self.sign(out);
+    }
+
+    /// The state robot `j` acts on at tick `k`: the one its fault plan `f`
+    /// delivers now if it is new (duplicates and out-of-order samples are
+    /// counted and ignored), else the last one it accepted — if that is
+    /// not older than `max_state_age`.
+    fn accept(&mut self, j: usize, f: TickFaults, k: u64) -> Option<u64> {
+        let h = self.slots.len() as u64;
+        if !f.drop_state {
+            // before tick D the oldest sample there is, tick 0's, aged k
+            let cand = k.saturating_sub(u64::from(f.delay));
+            if self.slots[(cand % h) as usize].tick == Some(cand) && !(cand == 0 && self.accepted[j] == Some(0)) {
+                match classify(self.accepted[j], cand) {
+                    Arrival::Fresh => self.accepted[j] = Some(cand),
+                    Arrival::Duplicate => self.detected.duplicates += 1,
+                    Arrival::OutOfOrder => self.detected.out_of_order += 1,
+                }
+            }
+        }
+        let max_age = u64::from(self.cfg.faults.max_state_age);
+        self.accepted[j].filter(|&s| k.saturating_sub(s) <= max_age)
+    }
+
+    /// Robot `j`'s command at tick `k` from the state of tick `s`: as it is,
+    /// or (`predict`) with the others moved at constant velocity over its
+    /// age and this robot integrated with the model and its own commands
+    /// since. `begun` remembers which state the neighbourhoods were last
+    /// built from.
+    fn command_from(
+        &mut self,
+        j: usize,
+        id: u32,
+        s: u64,
+        k: u64,
+        predict: bool,
+        begun: &mut Option<(u64, bool)>,
+    ) -> Command {
+        let h = self.slots.len() as u64;
+        let si = (s % h) as usize;
+        if !predict {
+            let slot = &self.slots[si];
+            if *begun != Some((s, false)) {
+                self.local.begin_tick(&slot.robots);
+                *begun = Some((s, false));
+            }
+            return self
+                .local
+                .command(id, &slot.robots, slot.header.globals, &mut self.controllers[j]);
+        }
+        if *begun != Some((s, true)) {
+            // the others at constant velocity over the sample's age
+            let tau = k.saturating_sub(s) as f64 * self.cfg.dt;
+            self.scratch.clear();
+            self.scratch.extend(self.slots[si].robots.iter().map(|r| {
+                let mut r = *r;
+                for a in 0..3 {
+                    r.position[a] += r.velocity[a] * tau;
+                }
+                r
+            }));
+            self.local.begin_tick(&self.scratch);
+            *begun = Some((s, true));
+        }
+        // this robot with the model and its own commands since
+        let own = self.predict_own(j, id, si, s, k);
+        let saved = self.scratch[id as usize];
+        self.scratch[id as usize].position = own.x.to_array();
+        self.scratch[id as usize].velocity = own.v.to_array();
+        let globals = self.slots[si].header.globals;
+        let c = self.local.command(id, &self.scratch, globals, &mut self.controllers[j]);
+        self.scratch[id as usize] = saved;
+        self.detected.predicted += 1;
+        c
     }
 
     fn now(&self) -> u64 {

@@ -144,21 +144,11 @@ pub fn unreachable_sample() -> shared_types::RobotSample {
     }
 }
 
-impl CommandSource for IpcSource {
-    fn commands(&mut self, input: &ControlInput, out: &mut [Command], got: &mut [bool]) -> Result<(), RunError> {
-        let realtime = self.opts.clock == Clock::Realtime;
-        self.inject(input.tick)?;
-        if self.procs.iter().any(|p| !p.key_sent) {
-            self.deliver_keys()?;
-        }
-        if realtime {
-            let late = self.pacer.pace();
-            let _ = self
-                .hist
-                .tick_jitter
-                .record_correct(late.max(1), self.pacer.period_ns());
-        }
-        self.seq += 1;
+impl IpcSource {
+    /// Publishes this tick's state (and, above the small-swarm size, the
+    /// neighbourhood index before it) and wakes the robot processes;
+    /// returns when the state was written and published.
+    fn publish(&mut self, input: &ControlInput) -> Result<(u64, Instant, u64), RunError> {
         let seq = self.seq;
         let n = self.robots;
         let Some(p) = self.ports.as_ref() else {
@@ -197,53 +187,29 @@ impl CommandSource for IpcSource {
         p.state_notifier
             .notify()
             .map_err(|e| run_err(err::<_>("notify state")(e)))?;
-        let expected = self.lost.iter().filter(|l| !**l).count();
-        self.collect
-            .begin(seq, realtime, write_ns, published, published_ns, self.opts.deadline);
+        Ok((write_ns, published, published_ns))
+    }
+
+    /// Reads command samples until every live robot answered, the deadline
+    /// passed (realtime) or the flood bound was reached; in lockstep, waits
+    /// for every live robot, watching for dead processes and stalls.
+    fn collect_until_done(
+        &mut self,
+        expected: usize,
+        published: Instant,
+        out: &mut [Command],
+        got: &mut [bool],
+    ) -> Result<(), RunError> {
+        let realtime = self.opts.clock == Clock::Realtime;
         let deadline = self.collect.deadline();
         let mut last_check = Instant::now();
-        'tick: loop {
+        loop {
+            if self.read_samples(out, got)? || self.collect.answers() >= expected {
+                break;
+            }
             let Some(p) = self.ports.as_ref() else {
                 return Err(gone());
             };
-            while let Some(s) = p
-                .cmd_sub
-                .receive()
-                .map_err(|e| run_err(err::<_>("receive commands")(e)))?
-            {
-                let cmds = s.payload();
-                match authenticate(&self.procs, self.group, &mut self.mac_buf, cmds) {
-                    Verdict::Owner(k) => {
-                        // one send time per sample
-                        let sent_late = self.collect.sent_late(cmds[0].sent_ns);
-                        for c in cmds {
-                            if c.flags & CMD_HELLO != 0 {
-                                // a restarted process rejoins from the next tick on
-                                if let Some(t) = self.procs[k].started.take() {
-                                    let ms = t.elapsed().as_secs_f64() * 1e3;
-                                    self.rejoin_ms_max = Some(self.rejoin_ms_max.map_or(ms, |m: f64| m.max(ms)));
-                                    self.rejoined.push(k);
-                                }
-                                continue;
-                            }
-                            let refuse = self.lost[c.robot as usize];
-                            match self.collect.offer(c, sent_late, refuse, out, got, &mut self.hist) {
-                                Offer::Taken => self.flags.count(c.flags),
-                                Offer::Late => self.late += 1,
-                                Offer::Again => {}
-                            }
-                        }
-                        if self.collect.flooded() {
-                            break 'tick;
-                        }
-                    }
-                    Verdict::Stale => self.late += cmds.len() as u64,
-                    Verdict::Forged => self.unauthenticated += cmds.len() as u64,
-                }
-            }
-            if self.collect.answers() >= expected {
-                break;
-            }
             let now = Instant::now();
             if realtime {
                 if now >= deadline {
@@ -271,6 +237,57 @@ impl CommandSource for IpcSource {
                 }
             }
         }
+        Ok(())
+    }
+
+    /// Reads every command sample waiting; true when the flood bound says
+    /// the tick must stop reading.
+    fn read_samples(&mut self, out: &mut [Command], got: &mut [bool]) -> Result<bool, RunError> {
+        let Some(p) = self.ports.as_ref() else {
+            return Err(gone());
+        };
+        while let Some(s) = p
+            .cmd_sub
+            .receive()
+            .map_err(|e| run_err(err::<_>("receive commands")(e)))?
+        {
+            let cmds = s.payload();
+            match authenticate(&self.procs, self.group, &mut self.mac_buf, cmds) {
+                Verdict::Owner(k) => {
+                    // one send time per sample
+                    let sent_late = self.collect.sent_late(cmds[0].sent_ns);
+                    for c in cmds {
+                        if c.flags & CMD_HELLO != 0 {
+                            // a restarted process rejoins from the next tick on
+                            if let Some(t) = self.procs[k].started.take() {
+                                let ms = t.elapsed().as_secs_f64() * 1e3;
+                                self.rejoin_ms_max = Some(self.rejoin_ms_max.map_or(ms, |m: f64| m.max(ms)));
+                                self.rejoined.push(k);
+                            }
+                            continue;
+                        }
+                        let refuse = self.lost[c.robot as usize];
+                        match self.collect.offer(c, sent_late, refuse, out, got, &mut self.hist) {
+                            Offer::Taken => self.flags.count(c.flags),
+                            Offer::Late => self.late += 1,
+                            Offer::Again => {}
+                        }
+                    }
+                    if self.collect.flooded() {
+                        return Ok(true);
+                    }
+                }
+                Verdict::Stale => self.late += cmds.len() as u64,
+                Verdict::Forged => self.unauthenticated += cmds.len() as u64,
+            }
+        }
+        Ok(false)
+    }
+
+    /// Closes the tick: its round trip, its misses, the processes that
+    /// rejoined during it, and (realtime) a look at the children.
+    fn end_tick(&mut self, expected: usize) -> Result<(), RunError> {
+        let realtime = self.opts.clock == Clock::Realtime;
         let rt = self.collect.round_trip_ns(expected);
         if realtime {
             let _ = self.hist.round_trip.record_correct(rt, self.pacer.period_ns());
@@ -293,6 +310,36 @@ impl CommandSource for IpcSource {
         }
         self.ticks += 1;
         Ok(())
+    }
+}
+
+impl CommandSource for IpcSource {
+    fn commands(&mut self, input: &ControlInput, out: &mut [Command], got: &mut [bool]) -> Result<(), RunError> {
+        let realtime = self.opts.clock == Clock::Realtime;
+        self.inject(input.tick)?;
+        if self.procs.iter().any(|p| !p.key_sent) {
+            self.deliver_keys()?;
+        }
+        if realtime {
+            let late = self.pacer.pace();
+            let _ = self
+                .hist
+                .tick_jitter
+                .record_correct(late.max(1), self.pacer.period_ns());
+        }
+        self.seq += 1;
+        let (write_ns, published, published_ns) = self.publish(input)?;
+        let expected = self.lost.iter().filter(|l| !**l).count();
+        self.collect.begin(
+            self.seq,
+            realtime,
+            write_ns,
+            published,
+            published_ns,
+            self.opts.deadline,
+        );
+        self.collect_until_done(expected, published, out, got)?;
+        self.end_tick(expected)
     }
 
     fn lost(&self) -> &[bool] {
