@@ -205,3 +205,76 @@ pub fn faults_md(scn: &Scenario, rows: &[FaultRow], controllers: &str) -> String
     );
     s
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::engine::{CommandSource, ControlInput, RunError, Simulation};
+    use crate::observe::latency::{DeadlineReport, Histograms, IpcReport};
+    use crate::sources::InProc;
+    use gyroswarm_law::Command;
+
+    /// The in-process law, but robot 1's commands of ticks 0..10 come in
+    /// after the deadline: as `IpcSource` does with a late command, the
+    /// robot gets no command (`got` stays false) and the deadline report
+    /// counts a miss.
+    struct LateSource {
+        law: InProc,
+        missed: u64,
+    }
+
+    impl CommandSource for LateSource {
+        fn commands(&mut self, input: &ControlInput, out: &mut [Command], got: &mut [bool]) -> Result<(), RunError> {
+            self.law.commands(input, out, got)?;
+            if input.tick < 10 {
+                got[1] = false;
+                self.missed += 1;
+            }
+            Ok(())
+        }
+
+        fn finish(&mut self) -> Option<IpcReport> {
+            Some(IpcReport {
+                clock: "realtime".into(),
+                processes: 4,
+                deadline: DeadlineReport {
+                    period_us: 10_000.0,
+                    deadline_us: 5_000.0,
+                    missed: self.missed,
+                    missed_ratio: self.missed as f64 / 100.0,
+                    skipped_periods: 0,
+                    late_commands: self.missed,
+                },
+                histograms: Histograms::default(),
+                robots_lost: 0,
+                robots_restarted: 0,
+                unauthenticated: 0,
+                rejoin_ms_max: None,
+            })
+        }
+    }
+
+    #[test]
+    fn a_late_command_counts_once_in_the_missed_ratio() {
+        let path = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/paper.toml"));
+        let mut scn = crate::config::scenario::load(path, &[]).unwrap();
+        scn.ticks = Some(25);
+        assert_eq!(scn.robots, 4);
+        let mut sim = Simulation::new(&scn, scn.seed).unwrap();
+        let law = InProc::new(&scn, scn.seed, sim.obstacles());
+        sim.set_source(Box::new(LateSource { law, missed: 0 }));
+        let run = sim.run(&mut crate::engine::NoSink);
+        // 4 robots × 25 ticks; 10 late commands, each got the miss policy
+        assert_eq!(run.ticks * run.robots as u64, 100);
+        assert_eq!(run.faults.fallback, 10);
+        assert_eq!(run.deadline.map(|d| d.missed), Some(10));
+        let setting = FaultSetting {
+            kind: "none",
+            value: 0.0,
+            delay_compensation: false,
+        };
+        let r = row(&setting, &[&run, &run]);
+        // 20 of 200 robot-ticks went without their own command
+        assert_eq!(r.missed_ratio, 0.1, "{r:?}");
+    }
+}
