@@ -110,10 +110,10 @@ pub struct FaultRow {
 /// Aggregates one setting's runs.
 pub fn row(which: &FaultSetting, runs: &[&RunSummary]) -> FaultRow {
     let st = stats(runs);
-    let fallback: u64 = runs
-        .iter()
-        .map(|r| r.faults.fallback + r.deadline.map_or(0, |d| d.missed))
-        .sum();
+    // `fallback` counts every robot-tick without a valid command of its own,
+    // late ones included (a late robot's command is never applied): adding
+    // `deadline.missed` would count those twice
+    let fallback: u64 = runs.iter().map(|r| r.faults.fallback).sum();
     let robot_ticks: u64 = runs.iter().map(|r| r.ticks * r.robots as u64).sum();
     FaultRow {
         setting: which.name(),
