@@ -191,3 +191,81 @@ impl IpcReport {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use base64::Engine;
+    use hdrhistogram::serialization::interval_log::{IntervalLogIterator, LogEntry};
+    use hdrhistogram::serialization::Deserializer;
+
+    /// The cookie of a compressed V2 histogram (`V2DeflateSerializer`), big
+    /// endian: what the interval-log readers of HdrHistogram (Java
+    /// `HistogramLogReader`, Python `hdrhistogram`) expect.
+    const V2_COMPRESSED_COOKIE: u32 = 0x1c84_9314;
+
+    #[test]
+    fn hlogs_are_standard_interval_logs_of_compressed_v2_histograms() {
+        let mut h = Histograms::default();
+        // 1..=1000 µs, in ns; 7 µs for the other series, k + 1 times each
+        for v in 1..=1000u64 {
+            h.round_trip.record(v * 1000).unwrap();
+        }
+        for (k, s) in [&mut h.state_delivery, &mut h.robot_compute, &mut h.tick_jitter]
+            .into_iter()
+            .enumerate()
+        {
+            s.record_n(7000, k as u64 + 1).unwrap();
+        }
+        let report = IpcReport {
+            clock: "realtime".into(),
+            processes: 1,
+            deadline: DeadlineReport {
+                period_us: 1000.0,
+                deadline_us: 1000.0,
+                missed: 0,
+                missed_ratio: 0.0,
+                skipped_periods: 0,
+                late_commands: 0,
+            },
+            histograms: h,
+            robots_lost: 0,
+            robots_restarted: 0,
+            unauthenticated: 0,
+            rejoin_ms_max: None,
+        };
+        let dir = tempfile::tempdir().unwrap();
+        report.write_hlogs(dir.path()).unwrap();
+        for (name, want) in report.series() {
+            let text = std::fs::read(dir.path().join(format!("{name}.hlog"))).unwrap();
+            let mut intervals = 0;
+            for entry in IntervalLogIterator::new(&text) {
+                let LogEntry::Interval(i) = entry.unwrap() else {
+                    continue;
+                };
+                intervals += 1;
+                assert_eq!(i.tag().map(|t| t.as_str()), Some(name));
+                let bytes = base64::engine::general_purpose::STANDARD
+                    .decode(i.encoded_histogram())
+                    .unwrap();
+                let cookie = u32::from_be_bytes([bytes[0], bytes[1], bytes[2], bytes[3]]);
+                assert_eq!(
+                    cookie, V2_COMPRESSED_COOKIE,
+                    "{name}.hlog: cookie {cookie:#x}, not compressed V2 ({V2_COMPRESSED_COOKIE:#x})"
+                );
+                let got: Histogram<u64> = Deserializer::new().deserialize(&mut bytes.as_slice()).unwrap();
+                assert_eq!(got.len(), want.len(), "{name}");
+                assert_eq!(got.max(), want.max(), "{name}");
+                for q in [0.5, 0.9, 0.99, 0.999] {
+                    assert_eq!(got.value_at_quantile(q), want.value_at_quantile(q), "{name} q{q}");
+                }
+            }
+            assert_eq!(intervals, 1, "{name}.hlog holds the run as one interval");
+        }
+        // the values themselves: 1..=1000 µs, and k + 1 values of 7 µs
+        let rt = percentiles(&report.histograms.round_trip);
+        assert_eq!(rt.count, 1000);
+        assert!((rt.p50 - 500.0).abs() < 1.0 && (rt.max - 1000.0).abs() < 1.0, "{rt:?}");
+        assert_eq!(report.histograms.tick_jitter.len(), 3);
+    }
+}
