@@ -162,13 +162,14 @@ impl IpcReport {
         s
     }
 
-    /// Writes `NAME.hlog` (HdrHistogram interval log, V2) for each series.
+    /// Writes `NAME.hlog` (HdrHistogram interval log of compressed V2
+    /// histograms, as HdrHistogram's log readers expect) for each series.
     pub fn write_hlogs(&self, dir: &std::path::Path) -> std::io::Result<()> {
         use hdrhistogram::serialization::interval_log::{IntervalLogWriterBuilder, Tag};
-        use hdrhistogram::serialization::V2Serializer;
+        use hdrhistogram::serialization::V2DeflateSerializer;
         for (name, h) in self.series() {
             let mut out = Vec::new();
-            let mut ser = V2Serializer::new();
+            let mut ser = V2DeflateSerializer::new();
             let now = std::time::SystemTime::now();
             {
                 let mut w = IntervalLogWriterBuilder::new()
