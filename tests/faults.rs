@@ -4,8 +4,9 @@
 //! one misses its deadlines and then recovers; dropped, delayed and
 //! corrupted samples give the in-process run's bits in a lockstep
 //! multi-process run and no corrupted input reaches the physics; a rogue
-//! publisher on the same machine cannot command any robot; the sweep writes
-//! its table.
+//! publisher on the same machine cannot command any robot, and a flood of
+//! forged commands does not hold a realtime tick past its deadline; the
+//! sweep writes its table.
 
 mod common;
 use common::*;
@@ -291,9 +292,43 @@ fn no_fault_at_any_rate_makes_a_run_fail() {
     }
 }
 
+/// The rogue: same machine, same user; it finds the files of the run of
+/// sim `pid` (once its `processes` robot processes are up) and opens its
+/// services like a robot process would. It has no key.
+fn rogue_services(
+    pid: u32,
+    processes: usize,
+    robots: usize,
+) -> (
+    iceoryx2::prelude::Node<robot_process::transport::Ipc>,
+    robot_process::transport::Services,
+) {
+    use robot_process::transport::{self, Limits, Services};
+    assert!(
+        wait_until(Duration::from_secs(30), || children_of(pid).len() == processes),
+        "robot processes started"
+    );
+    let name = run_files_of(pid)
+        .iter()
+        .filter_map(|f| f.file_name().map(|n| n.to_string_lossy().into_owned()))
+        .next()
+        .expect("the run's files");
+    let mut parts = name.splitn(4, '_');
+    let prefix = format!(
+        "{}_{}_{}_",
+        parts.next().unwrap(),
+        parts.next().unwrap(),
+        parts.next().unwrap()
+    );
+    let config = transport::config(&prefix).unwrap();
+    let node = transport::node(&config, "rogue").unwrap();
+    let services = Services::open_or_create(&node, Limits { processes, robots }, false).unwrap();
+    (node, services)
+}
+
 #[test]
 fn a_rogue_publisher_cannot_command_any_robot() {
-    use robot_process::transport::{self, Limits, Services};
+    use robot_process::transport::{self, Services};
     transport::quiet_logs();
     let d = tempfile::tempdir().unwrap();
     let p = paper_path();
@@ -319,35 +354,7 @@ fn a_rogue_publisher_cannot_command_any_robot() {
     let aa: Vec<&str> = aa.iter().map(String::as_str).collect();
     let mut sim = spawn_sim(&aa, &attacked);
     let pid = sim.id();
-    // the rogue: same machine, same user; it finds the run's files and
-    // opens its services like a robot process would
-    assert!(
-        wait_until(Duration::from_secs(30), || children_of(pid).len() == 4),
-        "robot processes started"
-    );
-    let name = run_files_of(pid)
-        .iter()
-        .filter_map(|f| f.file_name().map(|n| n.to_string_lossy().into_owned()))
-        .next()
-        .expect("the run's files");
-    let mut parts = name.splitn(4, '_');
-    let prefix = format!(
-        "{}_{}_{}_",
-        parts.next().unwrap(),
-        parts.next().unwrap(),
-        parts.next().unwrap()
-    );
-    let config = transport::config(&prefix).unwrap();
-    let node = transport::node(&config, "rogue").unwrap();
-    let services = Services::open_or_create(
-        &node,
-        Limits {
-            processes: 4,
-            robots: 4,
-        },
-        false,
-    )
-    .unwrap();
+    let (node, services) = rogue_services(pid, 4, 4);
     let state = services.state.subscriber_builder().create().unwrap();
     let commands = services.command_publisher(4).unwrap();
     let wake = Services::notifier(&services.commands_ready).unwrap();
@@ -393,6 +400,218 @@ fn a_rogue_publisher_cannot_command_any_robot() {
     let want = std::fs::read(reference.join("trace.csv")).unwrap();
     let got = std::fs::read(attacked.join("trace.csv")).unwrap();
     assert!(got == want, "the attacked run's trace equals the reference bit for bit");
+    assert!(run_files_of(pid).is_empty());
+}
+
+/// The flood test's deadline (`--deadline-us 2000`), ns.
+const FLOOD_DEADLINE_NS: u64 = 2_000_000;
+
+/// The flood test's runs: 16 robots, 4 per robot process, at 250 Hz with
+/// the deadline half a period after the state. Robot 0's process is stopped
+/// from tick 10 on, so every tick waits until its deadline and reads on
+/// past it: where the bound on what is read after the deadline acts.
+fn flood_run_args(p: &str, out: &std::path::Path) -> Vec<String> {
+    let out = out.display().to_string();
+    [
+        "run",
+        p,
+        "--robots",
+        "16",
+        "--robots-per-process",
+        "4",
+        "--ticks",
+        "750",
+        "--rate-hz",
+        "250",
+        "--deadline-us",
+        "2000",
+        "--stall-robot",
+        "0@10:60000",
+        "--out",
+        &out,
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect()
+}
+
+/// Sleeps (then spins) until CLOCK_MONOTONIC reads `t_ns`.
+fn sleep_until_ns(t_ns: u64) {
+    let now = robot_process::transport::monotonic_ns();
+    if t_ns > now + 150_000 {
+        std::thread::sleep(Duration::from_nanos(t_ns - now - 100_000));
+    }
+    while robot_process::transport::monotonic_ns() < t_ns {
+        std::hint::spin_loop();
+    }
+}
+
+/// Whether process `pid` is running or runnable (not asleep).
+fn running(pid: u32) -> bool {
+    std::fs::read_to_string(format!("/proc/{pid}/stat"))
+        .ok()
+        .and_then(|st| st.rsplit_once(')').map(|r| r.1.trim_start().starts_with('R')))
+        .unwrap_or(false)
+}
+
+/// A rogue of the flood test (one publisher of its own): from 20 µs before
+/// each tick's deadline it sends forged samples as fast as it can, shaped
+/// like a robot process's (one process's 4 commands answering the tick,
+/// so the sim checks every tag), until the next state comes or the sim,
+/// past the deadline, is seen asleep (it has left the tick: flooding on
+/// would only take CPU from the next one). Stops at `until`; returns the
+/// samples sent.
+fn flood(pid: u32, salt: u64, until: std::time::Instant, stop: &std::sync::atomic::AtomicBool) -> u64 {
+    use robot_process::transport::{monotonic_ns, Services};
+    use std::sync::atomic::Ordering;
+    let (node, services) = rogue_services(pid, 4, 16);
+    let state = services.state.subscriber_builder().create().unwrap();
+    let commands = services.command_publisher(16).unwrap();
+    let wake = Services::notifier(&services.commands_ready).unwrap();
+    let mut sent = 0u64;
+    // the tick flooded: its seq and deadline
+    let mut tick: Option<(u64, u64)> = None;
+    let mut paused = true;
+    while !stop.load(Ordering::Relaxed) && std::time::Instant::now() < until {
+        if paused || sent.is_multiple_of(16) {
+            let mut newest = None;
+            while let Ok(Some(s)) = state.receive() {
+                newest = Some(*s.user_header());
+            }
+            if let Some(h) = newest {
+                let deadline = h.write_ns + FLOOD_DEADLINE_NS;
+                sleep_until_ns(deadline - 20_000);
+                tick = Some((h.seq, deadline));
+                paused = false;
+            }
+        }
+        let Some((seq, deadline)) = tick else {
+            std::thread::sleep(Duration::from_micros(100));
+            continue;
+        };
+        if paused {
+            std::thread::sleep(Duration::from_micros(30));
+            continue;
+        }
+        if sent.is_multiple_of(256) && monotonic_ns() > deadline + 50_000 && !running(pid) {
+            paused = true;
+            continue;
+        }
+        let first = (sent % 4) as u32 * 4;
+        let s = commands.loan_slice_uninit(4).unwrap();
+        let s = s.write_from_fn(|j| {
+            let mut c = robot_process::runtime::to_sample(
+                first + j as u32,
+                seq,
+                &robot_process::Command::zero(),
+                0,
+                0,
+                seq - 1,
+            );
+            c.mac = [seq, sent ^ salt];
+            c
+        });
+        s.send().unwrap();
+        if sent.is_multiple_of(8) {
+            let _ = wake.notify();
+        }
+        sent += 1;
+    }
+    drop((state, commands, wake, services, node));
+    sent
+}
+
+#[test]
+fn a_flood_of_forged_commands_does_not_hold_a_realtime_tick() {
+    use std::sync::atomic::{AtomicBool, Ordering};
+    let _one = REALTIME.lock().unwrap_or_else(|e| e.into_inner());
+    robot_process::transport::quiet_logs();
+    let d = tempfile::tempdir().unwrap();
+    let p = paper_path();
+    let deadline = |dir: &std::path::Path| {
+        let s = summary(dir);
+        let d = &s["deadline"];
+        (
+            d["skipped_periods"].as_u64().unwrap(),
+            d["missed_ratio"].as_f64().unwrap(),
+            s["faults"]["commands_unauthenticated"].as_u64().unwrap(),
+        )
+    };
+    // the reference: the same run with nobody else on the machine
+    let reference = d.path().join("reference");
+    let (code, _) = run_sim(
+        &flood_run_args(&p, &reference)
+            .iter()
+            .map(String::as_str)
+            .collect::<Vec<_>>(),
+        &reference,
+    );
+    assert_eq!(code, Some(0), "{}", stderr_of(&reference));
+    let (ref_skipped, ref_missed, _) = deadline(&reference);
+
+    // the same run flooded by two rogues (the command service has room for
+    // two publishers besides the robot processes'), for at most 10 s
+    let flooded = d.path().join("flooded");
+    let mut sim = spawn_sim(
+        &flood_run_args(&p, &flooded)
+            .iter()
+            .map(String::as_str)
+            .collect::<Vec<_>>(),
+        &flooded,
+    );
+    let pid = sim.id();
+    let stop = AtomicBool::new(false);
+    let until = std::time::Instant::now() + Duration::from_secs(10);
+    let (status, sent) = std::thread::scope(|scope| {
+        let rogues: Vec<_> = (0..2u64)
+            .map(|salt| {
+                let stop = &stop;
+                scope.spawn(move || flood(pid, salt << 63, until, stop))
+            })
+            .collect();
+        let status = wait_with_timeout(&mut sim, T);
+        stop.store(true, Ordering::Relaxed);
+        let sent: u64 = rogues.into_iter().map(|r| r.join().unwrap()).sum();
+        (status, sent)
+    });
+    assert_eq!(status.code(), Some(0), "{}", stderr_of(&flooded));
+    let (skipped, missed, rejected) = deadline(&flooded);
+    let ticks = summary(&flooded)["ticks"].as_u64().unwrap();
+    assert_eq!(ticks, 750);
+    let seen = format!(
+        "reference: {ref_skipped} periods skipped, missed ratio {ref_missed:.4}; flooded: {skipped} skipped, \
+         missed ratio {missed:.4}, {sent} forged samples sent, {rejected} forged commands rejected"
+    );
+    eprintln!("{seen}");
+    assert!(sent > 100_000 && rejected > 10_000, "the flood reached the sim: {seen}");
+    // Measured on a shared 2-core machine at load averages 4–9 (other
+    // builds running), 750 ticks a run:
+    // - undisturbed (54 runs): 0–10 periods skipped, missed ratio
+    //   0.2467–0.274 (robots 0–3 stopped from tick 10 on: 0.2467 is the floor);
+    // - flooded, with the bound (33 runs): 0–94 periods skipped (all but one
+    //   ≤ 43), missed ratio 0.2467–0.289; 114–209 forged commands read a
+    //   tick with the rogues starting 20 µs before the deadline as here (9
+    //   runs; 115–237 in 24 runs starting 50 µs before);
+    // - flooded, without it (forged samples not counted after the deadline;
+    //   23 runs): 81–315 periods skipped, missed ratio 0.247–0.418;
+    //   1448–2292 forged commands read a tick at 20 µs (6 runs; 1028–2651
+    //   at 50 µs).
+    // The rogues take CPU the sim and its robots would have had, so a
+    // flooded run may skip more periods than an undisturbed one even when
+    // nothing holds a tick: the bounds leave room for that.
+    assert!(skipped <= 150.max(4 * ref_skipped), "the flood held the sim: {seen}");
+    assert!(
+        missed <= ref_missed.max(0.26) + 0.05,
+        "the flood cost robots their commands: {seen}"
+    );
+    // What the sim read of the flood: per tick, the two rogues' queues
+    // (2 × 24 samples of 4 commands) left over from the last tick, the
+    // 20 µs before the deadline, and 4 + 1 samples after it. A held tick
+    // reads on for as long as the flood lasts.
+    assert!(
+        rejected <= 600 * ticks,
+        "the sim read the flood past its deadline: {seen}"
+    );
     assert!(run_files_of(pid).is_empty());
 }
 
