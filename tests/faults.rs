@@ -500,10 +500,10 @@ fn flood(pid: u32, salt: u64, until: std::time::Instant, stop: &std::sync::atomi
         let first = (sent % 4) as u32 * 4;
         let s = commands.loan_slice_uninit(4).unwrap();
         let s = s.write_from_fn(|j| {
-            let mut c = robot_process::runtime::to_sample(
+            let mut c = robot_process::controller::codec::to_sample(
                 first + j as u32,
                 seq,
-                &robot_process::Command::zero(),
+                &gyroswarm_law::Command::zero(),
                 0,
                 0,
                 seq - 1,
