@@ -7,9 +7,9 @@
 //!   late the sim gets to read it (docs/model.md#deadlines).
 //! - **First answer wins**: a robot's first on-time answer to this tick's
 //!   sequence number is taken, later ones are ignored.
-//! - **Flood bound**: after the deadline, at most as many more samples as
-//!   there are robot processes are read — counting every sample read,
-//!   authentic, stale or forged — so no flood can hold the tick.
+//! - **Flood bound**: after the deadline, at most P + 1 more samples are read
+//!   in all (P robot processes) — counting every sample read, authentic,
+//!   stale or forged — so no flood can hold the tick.
 
 use crate::observe::latency::Histograms;
 use gyroswarm_law::Command;

@@ -273,12 +273,14 @@ impl IpcSource {
                             Offer::Again => {}
                         }
                     }
-                    if self.collect.flooded() {
-                        return Ok(true);
-                    }
                 }
                 Verdict::Stale => self.late += cmds.len() as u64,
                 Verdict::Forged => self.unauthenticated += cmds.len() as u64,
+            }
+            // every sample read counts against the flood bound, forged and
+            // stale ones too: a flood cannot hold the tick past its deadline
+            if self.collect.flooded() {
+                return Ok(true);
             }
         }
         Ok(false)
