@@ -15,7 +15,7 @@ fn main() {
     let k: usize = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(150);
     let avoidance = args
         .get(2)
-        .and_then(|s| Avoidance::from_name(s))
+        .and_then(|s| <Avoidance as clap::ValueEnum>::from_str(s, false).ok())
         .unwrap_or(Avoidance::Gyroscopic);
     let calls: u64 = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(10_000);
     let p = LawParams::default();

@@ -1,9 +1,10 @@
 //! The command line (see `--help` and README.md). Exit codes: 0 success, 2 bad input (one
-//! line naming the file, key and reason), 1 a run that failed.
+//! line naming the file, key and reason, or the option and its value; a usage error gets
+//! clap's usage text), 1 a run that failed. Every enumerated option is a `clap::ValueEnum`
+//! under the names the scenario file uses.
 
 use crate::config::scenario::{load, Scenario};
-use crate::config::Controllers;
-use crate::config::{Clock, MissPolicy};
+use crate::config::{Clock, Controllers, MissPolicy, Restart};
 use crate::engine::{NoSink, Simulation, Sink, TickView};
 use crate::observe::series::Series;
 use crate::observe::summary::RunSummary;
@@ -12,7 +13,7 @@ use crate::report::plots::{figures, xy_panels, Curve, RunPlot};
 use crate::sources::ipc::{default_robot_exe, IpcOptions, IpcSource};
 use crate::studies::montecarlo::{study, sweep_md, table_md, SweepEntry};
 use anyhow::{anyhow, Context};
-use clap::{Args, Parser, Subcommand};
+use clap::{Args, Parser, Subcommand, ValueEnum};
 use gyroswarm_law::Avoidance;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
@@ -65,24 +66,33 @@ struct CommonArgs {
 struct RunArgs {
     #[command(flatten)]
     common: CommonArgs,
-    /// Collision-avoidance law: gyroscopic | apf | none.
+    /// Collision-avoidance law (default: the scenario's `avoidance`).
     #[arg(long)]
-    avoidance: Option<String>,
-    /// Where the law runs: ipc | inproc (default: the scenario's `controllers`).
+    avoidance: Option<Avoidance>,
+    /// Where the law runs (default: the scenario's `controllers`).
     #[arg(long)]
-    controllers: Option<String>,
-    /// realtime | lockstep (ipc).
+    controllers: Option<Controllers>,
+    /// How ticks are paced (ipc).
     #[arg(long)]
-    clock: Option<String>,
+    clock: Option<Clock>,
     /// Control ticks per wall-clock second (realtime clock).
     #[arg(long)]
     rate_hz: Option<f64>,
-    /// Time after the state is published by which a command must arrive, µs.
+    /// Deadline after the state is published, µs: a robot process must send
+    /// its command within it.
+    ///
+    /// A command is on time when the CLOCK_MONOTONIC `sent_ns` its robot
+    /// process stamps on it is within the deadline, however late the sim
+    /// reads it (docs/model.md#deadlines).
     #[arg(long)]
     deadline_us: Option<u64>,
-    /// hold | zero | brake: what a robot whose command missed the deadline gets.
+    /// What a robot without a valid command this tick gets.
+    ///
+    /// That is every robot whose command missed the deadline, was dropped or
+    /// rejected, or that answered "no input"; a lost robot is braked whatever
+    /// the policy.
     #[arg(long)]
-    miss_policy: Option<String>,
+    miss_policy: Option<MissPolicy>,
     /// Robots served by one robot-process.
     #[arg(long)]
     robots_per_process: Option<usize>,
@@ -128,12 +138,25 @@ struct FaultArgs {
     /// SIGSTOP the process serving robot ID at TICK for MS ms (repeatable).
     #[arg(long, value_name = "ID@TICK:MS")]
     stall_robot: Vec<crate::config::StallAt>,
-    /// on | off: predict a delayed state forward by its age.
+    /// Predict a delayed state forward by its age.
     #[arg(long)]
-    delay_compensation: Option<String>,
-    /// never | on-failure: restart a robot process that died.
+    delay_compensation: Option<Switch>,
+    /// Whether to restart a robot process that died.
     #[arg(long)]
-    restart: Option<String>,
+    restart: Option<Restart>,
+}
+
+/// A setting that is on or off.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum Switch {
+    On,
+    Off,
+}
+
+impl From<Switch> for bool {
+    fn from(s: Switch) -> bool {
+        s == Switch::On
+    }
 }
 
 #[derive(Debug, Args)]
@@ -143,10 +166,10 @@ struct FaultsArgs {
     /// Runs per setting.
     #[arg(long, default_value_t = 100)]
     runs: usize,
-    /// Where the law runs: inproc (all cores, the same code as a robot
-    /// process) | ipc (lockstep robot processes, one run at a time).
-    #[arg(long, default_value = "inproc")]
-    controllers: String,
+    /// Where the law runs: inproc on all cores (the same code as a robot
+    /// process), or ipc in lockstep robot processes, one run at a time.
+    #[arg(long, value_enum, default_value_t = Controllers::Inproc)]
+    controllers: Controllers,
     /// Output folder (default runs/<timestamp>).
     #[arg(long)]
     out: Option<PathBuf>,
@@ -160,8 +183,8 @@ struct McArgs {
     #[arg(long, default_value_t = 100)]
     runs: usize,
     /// Comma list of laws.
-    #[arg(long, default_value = "gyroscopic,apf")]
-    avoidance: String,
+    #[arg(long, value_delimiter = ',', default_value = "gyroscopic,apf")]
+    avoidance: Vec<Avoidance>,
     /// Repeat the study for each value of a numeric scenario key:
     /// KEY=V1,V2,… (may be given more than once).
     #[arg(long)]
@@ -189,7 +212,10 @@ fn bad(e: impl Into<anyhow::Error>) -> Failure {
 
 /// Entry point of the binary.
 pub fn main() -> ExitCode {
-    let cli = Cli::parse();
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => return clap_error(e),
+    };
     match dispatch(cli) {
         Ok(code) => code,
         Err(Failure::BadInput(e)) => {
@@ -201,6 +227,25 @@ pub fn main() -> ExitCode {
             ExitCode::from(1)
         }
     }
+}
+
+/// clap's own errors: a bad option value in one line (exit 2) like any bad
+/// input; help and version (exit 0) and usage errors (exit 2, with the usage)
+/// as clap prints them.
+fn clap_error(e: clap::Error) -> ExitCode {
+    use clap::error::ErrorKind;
+    if !matches!(e.kind(), ErrorKind::InvalidValue | ErrorKind::ValueValidation) {
+        e.exit()
+    }
+    let text = e.render().to_string();
+    let line: Vec<&str> = text
+        .lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty() && !l.starts_with("For more information"))
+        .collect();
+    // clap's text begins with "error: "
+    eprintln!("sim-process: {}", line.join(" "));
+    ExitCode::from(2)
 }
 
 fn one_line(e: &anyhow::Error) -> String {
@@ -246,14 +291,6 @@ fn resolve(c: &CommonArgs, extra: &[(String, f64)]) -> Result<Scenario, Failure>
     scn.validate()
         .map_err(|e| bad(anyhow!("{}: command line: {e}", c.scenario.display())))?;
     Ok(scn)
-}
-
-fn parse_avoidance(s: &str) -> Result<Avoidance, Failure> {
-    Avoidance::from_name(s.trim()).ok_or_else(|| {
-        bad(anyhow!(
-            "--avoidance: unknown law `{s}` (expected gyroscopic, apf or none)"
-        ))
-    })
 }
 
 fn out_dir(out: Option<PathBuf>) -> Result<PathBuf, Failure> {
@@ -360,45 +397,19 @@ fn run_recorded(
     Ok((sim.finish(), series, obstacles))
 }
 
-fn parse_choice<T>(what: &str, v: &str, options: &[(&str, T)]) -> Result<T, Failure>
-where
-    T: Copy,
-{
-    options.iter().find(|o| o.0 == v).map(|o| o.1).ok_or_else(|| {
-        let names: Vec<&str> = options.iter().map(|o| o.0).collect();
-        bad(anyhow!("--{what}: unknown value `{v}` (expected {})", names.join(", ")))
-    })
-}
-
 fn run(r: RunArgs) -> Result<ExitCode, Failure> {
     let mut scn = resolve(&r.common, &[])?;
-    if let Some(a) = &r.avoidance {
-        scn.avoidance = parse_avoidance(a)?;
+    if let Some(a) = r.avoidance {
+        scn.avoidance = a;
     }
-    if let Some(c) = &r.controllers {
-        scn.controllers = parse_choice(
-            "controllers",
-            c,
-            &[("inproc", Controllers::Inproc), ("ipc", Controllers::Ipc)],
-        )?;
+    if let Some(c) = r.controllers {
+        scn.controllers = c;
     }
-    if let Some(c) = &r.clock {
-        scn.runtime.clock = parse_choice(
-            "clock",
-            c,
-            &[("realtime", Clock::Realtime), ("lockstep", Clock::Lockstep)],
-        )?;
+    if let Some(c) = r.clock {
+        scn.runtime.clock = c;
     }
-    if let Some(m) = &r.miss_policy {
-        scn.runtime.miss_policy = parse_choice(
-            "miss-policy",
-            m,
-            &[
-                ("hold", MissPolicy::Hold),
-                ("zero", MissPolicy::Zero),
-                ("brake", MissPolicy::Brake),
-            ],
-        )?;
+    if let Some(m) = r.miss_policy {
+        scn.runtime.miss_policy = m;
     }
     if let Some(v) = r.rate_hz {
         scn.runtime.rate_hz = v;
@@ -494,18 +505,11 @@ fn apply_faults(scn: &mut Scenario, f: &FaultArgs) -> Result<(), Failure> {
     if let Some(v) = f.corrupt_commands {
         r.corrupt_commands = v;
     }
-    if let Some(v) = &f.delay_compensation {
-        r.delay_compensation = parse_choice("delay-compensation", v, &[("on", true), ("off", false)])?;
+    if let Some(v) = f.delay_compensation {
+        r.delay_compensation = v.into();
     }
-    if let Some(v) = &f.restart {
-        scn.runtime.restart = parse_choice(
-            "restart",
-            v,
-            &[
-                ("never", crate::config::Restart::Never),
-                ("on-failure", crate::config::Restart::OnFailure),
-            ],
-        )?;
+    if let Some(v) = f.restart {
+        scn.runtime.restart = v;
     }
     scn.runtime.kill_robot.extend_from_slice(&f.kill_robot);
     scn.runtime.stall_robot.extend_from_slice(&f.stall_robot);
@@ -581,7 +585,7 @@ fn montecarlo(m: McArgs) -> Result<ExitCode, Failure> {
     if m.runs == 0 {
         return Err(bad(anyhow!("--runs: must be at least 1")));
     }
-    let strategies: Vec<Avoidance> = m.avoidance.split(',').map(parse_avoidance).collect::<Result<_, _>>()?;
+    let strategies = &m.avoidance;
     let sweeps: Vec<(String, Vec<f64>)> = m.sweep.iter().map(|s| parse_sweep(s)).collect::<Result<_, _>>()?;
     let mut scn = resolve(&m.common, &[])?;
     scn.controllers = Controllers::Inproc;
@@ -595,7 +599,7 @@ fn montecarlo(m: McArgs) -> Result<ExitCode, Failure> {
     let pb = bar(total, "montecarlo");
     let tick = || pb.inc(1);
     let started = std::time::Instant::now();
-    let main_study = study(&scn, &strategies, m.runs, &tick).map_err(bad)?;
+    let main_study = study(&scn, strategies, m.runs, &tick).map_err(bad)?;
     let elapsed = started.elapsed();
     write_json(&dir.join("montecarlo.json"), &main_study)?;
     let table = table_md(&main_study);
@@ -605,7 +609,7 @@ fn montecarlo(m: McArgs) -> Result<ExitCode, Failure> {
         for v in vs {
             let mut s = resolve(&m.common, &[(k.clone(), *v)])?;
             s.controllers = Controllers::Inproc;
-            let st = study(&s, &strategies, m.runs, &tick).map_err(bad)?;
+            let st = study(&s, strategies, m.runs, &tick).map_err(bad)?;
             entries.push(SweepEntry {
                 key: k.clone(),
                 value: *v,
@@ -619,7 +623,7 @@ fn montecarlo(m: McArgs) -> Result<ExitCode, Failure> {
         std::fs::write(dir.join("sweep.md"), sweep_md(&entries, m.runs))
             .with_context(|| format!("cannot write {}", dir.display()))?;
         for (k, _) in &sweeps {
-            sweep_plot(&dir.join(format!("sweep-{k}.svg")), k, &entries, &strategies)?;
+            sweep_plot(&dir.join(format!("sweep-{k}.svg")), k, &entries, strategies)?;
         }
     }
     // Figures 1–5 from run 0's seed, both laws in the same world.
@@ -627,7 +631,7 @@ fn montecarlo(m: McArgs) -> Result<ExitCode, Failure> {
     std::fs::create_dir_all(&fig_dir).with_context(|| format!("cannot create {}", fig_dir.display()))?;
     let mut recorded = Vec::new();
     let mut obstacles = Vec::new();
-    for &a in &strategies {
+    for &a in strategies {
         let mut s = scn.clone();
         s.avoidance = a;
         let (_, series, obs) = run_recorded(&s, s.seed, &mut NoSink, false, None)?;
@@ -659,11 +663,7 @@ fn faults_sweep(f: FaultsArgs) -> Result<ExitCode, Failure> {
         return Err(bad(anyhow!("--runs: must be at least 1")));
     }
     let mut scn = resolve(&f.common, &[])?;
-    scn.controllers = parse_choice(
-        "controllers",
-        &f.controllers,
-        &[("inproc", Controllers::Inproc), ("ipc", Controllers::Ipc)],
-    )?;
+    scn.controllers = f.controllers;
     // lockstep: the faults, not the machine's load, decide what is late
     scn.runtime.clock = Clock::Lockstep;
     install_ctrlc()?;
@@ -684,7 +684,7 @@ fn faults_sweep(f: FaultsArgs) -> Result<ExitCode, Failure> {
     let rows = sweep(&scn, f.runs, scn.controllers == Controllers::Inproc, &run_one, &tick)?;
     pb.finish_and_clear();
     write_json(&dir.join("faults.json"), &rows)?;
-    let md = faults_md(&scn, &rows, scn.controllers.name());
+    let md = faults_md(&scn, &rows, &scn.controllers.to_string());
     std::fs::write(dir.join("faults.md"), &md).with_context(|| format!("cannot write {}", dir.display()))?;
     for kind in ["drop_state", "delay_state", "drop_commands"] {
         faults_plot(&dir.join(format!("faults-{kind}.svg")), kind, &rows)?;

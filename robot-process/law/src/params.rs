@@ -2,8 +2,11 @@
 
 use serde::{Deserialize, Serialize};
 
-/// Which collision-avoidance action is added to the desired control.
+/// Which collision-avoidance action is added to the desired control. With
+/// the `clap` feature it is a `clap::ValueEnum`, under the same kebab-case
+/// names as serde's.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "kebab-case")]
 pub enum Avoidance {
     /// Gyroscopic force plus braking force, eqs (14)–(33).
@@ -15,22 +18,13 @@ pub enum Avoidance {
 }
 
 impl Avoidance {
-    /// The name used on the command line and in output files.
+    /// The name used in output files (summary.json, the tables, plot legends),
+    /// the same as in scenario files and on the command line.
     pub const fn name(self) -> &'static str {
         match self {
             Avoidance::Gyroscopic => "gyroscopic",
             Avoidance::Apf => "apf",
             Avoidance::None => "none",
-        }
-    }
-
-    /// Parses a command-line name.
-    pub fn from_name(s: &str) -> Option<Self> {
-        match s {
-            "gyroscopic" => Some(Avoidance::Gyroscopic),
-            "apf" => Some(Avoidance::Apf),
-            "none" => Some(Avoidance::None),
-            _ => None,
         }
     }
 }

@@ -3,31 +3,30 @@
 //! configure, defined here so that the modules that use them depend on the
 //! configuration and not the other way round.
 
+use clap::ValueEnum;
 use serde::{Deserialize, Serialize};
+use std::fmt;
 use std::str::FromStr;
 
+// Each choice has one set of names: the kebab-case of its variants, which
+// both serde's `rename_all` and clap's `ValueEnum` derive (a test holds them
+// equal). `Display` writes it, for the outputs.
+
 /// Where the control law runs.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum Controllers {
-    /// In the sim's own process.
+    /// In the sim's own process: the same controller code, no transport.
     Inproc,
-    /// In spawned robot processes over iceoryx2.
+    /// In robot processes the sim launches, over iceoryx2 shared memory.
+    ///
+    /// `robot-process` executables of `runtime.robots_per_process` robots
+    /// each get the state and send their commands, paced by `runtime.clock`.
     Ipc,
 }
 
-impl Controllers {
-    /// The name used on the command line.
-    pub const fn name(self) -> &'static str {
-        match self {
-            Controllers::Inproc => "inproc",
-            Controllers::Ipc => "ipc",
-        }
-    }
-}
-
 /// How ticks are paced.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum Clock {
     /// Absolute wall-clock pacing with a deadline.
@@ -37,21 +36,22 @@ pub enum Clock {
 }
 
 impl Clock {
-    /// The command-line name.
-    pub const fn name(self) -> &'static str {
-        match self {
-            Clock::Realtime => "realtime",
-            Clock::Lockstep => "lockstep",
-        }
+    /// The name, as [`Display`](fmt::Display) writes it.
+    pub fn name(self) -> String {
+        self.to_string()
     }
 }
 
-/// What the sim applies for a robot whose command missed the deadline.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+/// What the sim applies to a robot without a valid command this tick: its
+/// command missed the deadline, was dropped or rejected, or the robot
+/// answered "no input". A lost robot is braked whatever the policy.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum MissPolicy {
-    /// Keep applying the robot's last command (a zero-order hold across the
-    /// miss: what a motor driver does when its setpoint is not refreshed).
+    /// Keep applying the robot's last valid command (`brake` while it has none).
+    ///
+    /// A zero-order hold across the miss: what a motor driver does when its
+    /// setpoint is not refreshed.
     Hold,
     /// Apply u = 0: thrusters off; gravity is not compensated.
     Zero,
@@ -60,19 +60,8 @@ pub enum MissPolicy {
     Brake,
 }
 
-impl MissPolicy {
-    /// The command-line name.
-    pub const fn name(self) -> &'static str {
-        match self {
-            MissPolicy::Hold => "hold",
-            MissPolicy::Zero => "zero",
-            MissPolicy::Brake => "brake",
-        }
-    }
-}
-
 /// Whether the launcher restarts a robot process that died.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum Restart {
     /// A dead process's robots stay lost (braked to rest) for the rest of the run.
@@ -82,15 +71,25 @@ pub enum Restart {
     OnFailure,
 }
 
-impl Restart {
-    /// The command-line name.
-    pub const fn name(self) -> &'static str {
-        match self {
-            Restart::Never => "never",
-            Restart::OnFailure => "on-failure",
-        }
+/// Writes `v`'s `ValueEnum` name.
+fn write_name<T: ValueEnum>(v: &T, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+    match v.to_possible_value() {
+        Some(p) => f.write_str(p.get_name()),
+        None => Ok(()),
     }
 }
+
+macro_rules! display_by_name {
+    ($($t:ty),+) => {$(
+        impl fmt::Display for $t {
+            fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                write_name(self, f)
+            }
+        }
+    )+};
+}
+
+display_by_name!(Controllers, Clock, MissPolicy, Restart);
 
 /// `ID@TICK`: SIGKILL the process serving robot ID at tick TICK.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -174,6 +173,46 @@ impl From<StallAt> for String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// serde's name, clap's and Display's are one.
+    fn same_names<T: ValueEnum + Serialize + fmt::Display>() {
+        for v in T::value_variants() {
+            let clap_name = v.to_possible_value().map(|p| p.get_name().to_string());
+            let serde_name = serde_json::to_value(v)
+                .ok()
+                .and_then(|j| j.as_str().map(str::to_string));
+            assert_eq!(clap_name, serde_name);
+            assert_eq!(clap_name, Some(v.to_string()));
+        }
+    }
+
+    #[test]
+    fn choices_have_one_name_each() {
+        same_names::<Controllers>();
+        same_names::<Clock>();
+        same_names::<MissPolicy>();
+        same_names::<Restart>();
+        assert_eq!(Restart::OnFailure.to_string(), "on-failure");
+        assert_eq!(Clock::Lockstep.name(), "lockstep");
+    }
+
+    #[test]
+    fn avoidance_names_agree() {
+        use gyroswarm_law::Avoidance;
+        for a in Avoidance::value_variants() {
+            assert_eq!(
+                a.to_possible_value().map(|p| p.get_name().to_string()).as_deref(),
+                Some(a.name())
+            );
+            assert_eq!(
+                serde_json::to_value(a)
+                    .ok()
+                    .and_then(|j| j.as_str().map(str::to_string))
+                    .as_deref(),
+                Some(a.name())
+            );
+        }
+    }
 
     #[test]
     fn process_faults_parse_and_print() {

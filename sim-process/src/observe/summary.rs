@@ -161,7 +161,7 @@ impl RunSummary {
             scenario: scn.name.clone(),
             seed,
             avoidance: scn.avoidance.name().to_string(),
-            controllers: scn.controllers.name().to_string(),
+            controllers: scn.controllers.to_string(),
             dynamics: scn.dynamics.name().to_string(),
             robots: scn.robots,
             obstacles: scn.obstacles + scn.points.len() + scn.spheres.len(),

@@ -174,7 +174,7 @@ pub fn faults_md(scn: &Scenario, rows: &[FaultRow], controllers: &str) -> String
         "# Fault sweep — scenario `{}`, {} runs per setting ({controllers}, miss policy `{}`)\n\n",
         scn.name,
         rows.first().map_or(0, |r| r.runs),
-        scn.runtime.miss_policy.name()
+        scn.runtime.miss_policy
     );
     s.push_str("| setting | compensation | collision runs | converged | min distance (m) | δ mean | δ median | missed ratio | median convergence (s) |\n");
     s.push_str("|---|---|---|---|---|---|---|---|---|\n");
