@@ -126,8 +126,11 @@ fn bench_physics(c: &mut Criterion) {
 
 fn bench_tick(c: &mut Criterion) {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/swarm-1024.toml");
-    let mut scn = sim_process::config::scenario::load(std::path::Path::new(path), &[("obstacles".into(), 10_000.0)])
-        .expect("scenarios/swarm-1024.toml loads");
+    let mut scn = sim_process::config::scenario::load(
+        std::path::Path::new(path),
+        &[sim_process::config::Override::new("obstacles", 10_000_u64)],
+    )
+    .expect("scenarios/swarm-1024.toml loads");
     scn.controllers = sim_process::config::Controllers::Inproc;
     scn.ticks = Some(u64::MAX / 2);
     let mut sim = Simulation::new(&scn, scn.seed).expect("world");

@@ -4,6 +4,7 @@
 
 mod common;
 use gyroswarm_law::{Avoidance, DynamicsModel};
+use sim_process::config::Positive;
 use sim_process::engine::{NoSink, Simulation};
 use sim_process::observe::summary::RunSummary;
 
@@ -16,8 +17,8 @@ fn run(dt: f64) -> RunSummary {
     s.avoidance = Avoidance::Gyroscopic;
     s.robots = 4;
     s.obstacles = 60;
-    s.world_size = 6.0;
-    s.init_size = 6.0;
+    s.world_size = Positive::try_from(6.0).unwrap();
+    s.init_size = s.world_size;
     // every pair inside R_s all along, so U_r has no jumps from edges
     // entering the communication radius
     s.law.comm_radius = 50.0;

@@ -4,7 +4,7 @@
 //! under the names the scenario file uses.
 
 use crate::config::scenario::{load, Scenario};
-use crate::config::{Clock, Controllers, MissPolicy, Restart};
+use crate::config::{Clock, Controllers, MissPolicy, Number, Override, Restart};
 use crate::engine::{NoSink, Simulation, Sink, TickView};
 use crate::observe::series::Series;
 use crate::observe::summary::RunSummary;
@@ -187,11 +187,37 @@ struct McArgs {
     avoidance: Vec<Avoidance>,
     /// Repeat the study for each value of a numeric scenario key:
     /// KEY=V1,V2,… (may be given more than once).
-    #[arg(long)]
-    sweep: Vec<String>,
+    ///
+    /// KEY is dotted (`law.k_p`) or a bare key found in one table only; each
+    /// value takes the key's type: integer keys take integers, float keys any
+    /// number.
+    #[arg(long, value_name = "KEY=V1,V2,…")]
+    sweep: Vec<Sweep>,
     /// Output folder (default runs/<timestamp>).
     #[arg(long)]
     out: Option<PathBuf>,
+}
+
+/// `--sweep KEY=V1,V2,…`.
+#[derive(Debug, Clone)]
+struct Sweep {
+    key: String,
+    values: Vec<Number>,
+}
+
+impl std::str::FromStr for Sweep {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        let (key, values) = s
+            .split_once('=')
+            .filter(|(k, _)| !k.trim().is_empty())
+            .ok_or("expected KEY=V1,V2,…")?;
+        let values = values.split(',').map(str::parse).collect::<Result<_, _>>()?;
+        Ok(Sweep {
+            key: key.trim().to_string(),
+            values,
+        })
+    }
 }
 
 /// A failure and the exit code it maps to.
@@ -255,7 +281,7 @@ fn one_line(e: &anyhow::Error) -> String {
 fn dispatch(cli: Cli) -> Result<ExitCode, Failure> {
     match cli.command {
         Command::Check(c) => {
-            let scn = resolve(&c, &[])?;
+            let scn = resolve(&c, None)?;
             print!("{}", scn.to_toml());
             Ok(ExitCode::SUCCESS)
         }
@@ -265,25 +291,18 @@ fn dispatch(cli: Cli) -> Result<ExitCode, Failure> {
     }
 }
 
-/// Loads the scenario with the command line's overrides and `extra` sets.
-fn resolve(c: &CommonArgs, extra: &[(String, f64)]) -> Result<Scenario, Failure> {
-    let mut sets: Vec<(String, f64)> = Vec::new();
-    if let Some(v) = c.robots {
-        sets.push(("robots".into(), v as f64));
-    }
-    if let Some(v) = c.obstacles {
-        sets.push(("obstacles".into(), v as f64));
-    }
-    if let Some(v) = c.seed {
-        if v > (1u64 << 53) {
-            return Err(bad(anyhow!("--seed: at most 2^53 (got {v})")));
-        }
-        sets.push(("seed".into(), v as f64));
-    }
-    if let Some(v) = c.duration {
-        sets.push(("duration".into(), v));
-    }
-    sets.extend_from_slice(extra);
+/// Loads the scenario with the command line's overrides, then `extra`.
+fn resolve(c: &CommonArgs, extra: Option<Override>) -> Result<Scenario, Failure> {
+    let sets: Vec<Override> = [
+        c.robots.map(|v| Override::new("robots", v)),
+        c.obstacles.map(|v| Override::new("obstacles", v)),
+        c.seed.map(|v| Override::new("seed", v)),
+        c.duration.map(|v| Override::new("duration", v)),
+        extra,
+    ]
+    .into_iter()
+    .flatten()
+    .collect();
     let mut scn = load(&c.scenario, &sets).map_err(bad)?;
     if let Some(t) = c.ticks {
         scn.ticks = Some(t);
@@ -398,7 +417,7 @@ fn run_recorded(
 }
 
 fn run(r: RunArgs) -> Result<ExitCode, Failure> {
-    let mut scn = resolve(&r.common, &[])?;
+    let mut scn = resolve(&r.common, None)?;
     if let Some(a) = r.avoidance {
         scn.avoidance = a;
     }
@@ -569,33 +588,24 @@ fn print_summary(s: &RunSummary, dir: &Path) {
     println!("  wrote {}", dir.display());
 }
 
-fn parse_sweep(s: &str) -> Result<(String, Vec<f64>), Failure> {
-    let (k, vs) = s
-        .split_once('=')
-        .ok_or_else(|| bad(anyhow!("--sweep `{s}`: expected KEY=V1,V2,…")))?;
-    let values: Result<Vec<f64>, _> = vs.split(',').map(|v| v.trim().parse::<f64>()).collect();
-    let values = values.map_err(|e| bad(anyhow!("--sweep `{s}`: {e}")))?;
-    if k.trim().is_empty() || values.is_empty() {
-        return Err(bad(anyhow!("--sweep `{s}`: expected KEY=V1,V2,…")));
-    }
-    Ok((k.trim().to_string(), values))
-}
-
 fn montecarlo(m: McArgs) -> Result<ExitCode, Failure> {
     if m.runs == 0 {
         return Err(bad(anyhow!("--runs: must be at least 1")));
     }
     let strategies = &m.avoidance;
-    let sweeps: Vec<(String, Vec<f64>)> = m.sweep.iter().map(|s| parse_sweep(s)).collect::<Result<_, _>>()?;
-    let mut scn = resolve(&m.common, &[])?;
+    let mut scn = resolve(&m.common, None)?;
     scn.controllers = Controllers::Inproc;
-    for (k, vs) in &sweeps {
-        for v in vs {
-            resolve(&m.common, &[(k.clone(), *v)])?;
+    // every swept scenario checked before the first run
+    let mut swept = Vec::new();
+    for sw in &m.sweep {
+        for &v in &sw.values {
+            let mut s = resolve(&m.common, Some(Override::new(sw.key.clone(), v)))?;
+            s.controllers = Controllers::Inproc;
+            swept.push((sw.key.clone(), v, s));
         }
     }
     let dir = out_dir(m.out)?;
-    let total = (strategies.len() * m.runs) as u64 * (1 + sweeps.iter().map(|s| s.1.len() as u64).sum::<u64>());
+    let total = (strategies.len() * m.runs) as u64 * (1 + swept.len() as u64);
     let pb = bar(total, "montecarlo");
     let tick = || pb.inc(1);
     let started = std::time::Instant::now();
@@ -605,24 +615,21 @@ fn montecarlo(m: McArgs) -> Result<ExitCode, Failure> {
     let table = table_md(&main_study);
     std::fs::write(dir.join("table.md"), &table).with_context(|| format!("cannot write {}", dir.display()))?;
     let mut entries = Vec::new();
-    for (k, vs) in &sweeps {
-        for v in vs {
-            let mut s = resolve(&m.common, &[(k.clone(), *v)])?;
-            s.controllers = Controllers::Inproc;
-            let st = study(&s, strategies, m.runs, &tick).map_err(bad)?;
-            entries.push(SweepEntry {
-                key: k.clone(),
-                value: *v,
-                strategies: st.strategies,
-            });
-        }
+    for (key, v, s) in swept {
+        let st = study(&s, strategies, m.runs, &tick).map_err(bad)?;
+        entries.push(SweepEntry {
+            key,
+            value: v.as_f64(),
+            strategies: st.strategies,
+        });
     }
     pb.finish_and_clear();
-    if !sweeps.is_empty() {
+    if !m.sweep.is_empty() {
         write_json(&dir.join("sweep.json"), &entries)?;
         std::fs::write(dir.join("sweep.md"), sweep_md(&entries, m.runs))
             .with_context(|| format!("cannot write {}", dir.display()))?;
-        for (k, _) in &sweeps {
+        for sw in &m.sweep {
+            let k = &sw.key;
             sweep_plot(&dir.join(format!("sweep-{k}.svg")), k, &entries, strategies)?;
         }
     }
@@ -662,7 +669,7 @@ fn faults_sweep(f: FaultsArgs) -> Result<ExitCode, Failure> {
     if f.runs == 0 {
         return Err(bad(anyhow!("--runs: must be at least 1")));
     }
-    let mut scn = resolve(&f.common, &[])?;
+    let mut scn = resolve(&f.common, None)?;
     scn.controllers = f.controllers;
     // lockstep: the faults, not the machine's load, decide what is late
     scn.runtime.clock = Clock::Lockstep;

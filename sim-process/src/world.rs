@@ -63,20 +63,20 @@ pub fn build(scn: &Scenario, seed: u64) -> Result<World, WorldError> {
     let mut obstacles = Vec::with_capacity(scn.obstacles + scn.points.len() + scn.spheres.len());
     for _ in 0..scn.obstacles {
         obstacles.push(Obstacle {
-            center: uniform(&mut rng, scn.world_size).to_array(),
+            center: uniform(&mut rng, scn.world_size.get()).to_array(),
             radius: 0.0,
         });
     }
     for p in &scn.points {
         obstacles.push(Obstacle {
-            center: p.position,
+            center: p.position.get(),
             radius: 0.0,
         });
     }
     for s in &scn.spheres {
         obstacles.push(Obstacle {
-            center: s.center,
-            radius: s.radius,
+            center: s.center.get(),
+            radius: s.radius.get(),
         });
     }
     if !scn.initial.is_empty() {
@@ -84,8 +84,8 @@ pub fn build(scn: &Scenario, seed: u64) -> Result<World, WorldError> {
             .initial
             .iter()
             .map(|s| State {
-                x: DVec3::from_array(s.position),
-                v: DVec3::from_array(s.velocity),
+                x: DVec3::from_array(s.position.get()),
+                v: DVec3::from_array(s.velocity.get()),
             })
             .collect();
         return Ok(World { obstacles, initial });
@@ -100,13 +100,13 @@ pub fn build(scn: &Scenario, seed: u64) -> Result<World, WorldError> {
         for _ in 0..scn.robots {
             let mut placed = false;
             for _ in 0..1000 {
-                let x = uniform(&mut rng, scn.init_size);
+                let x = uniform(&mut rng, scn.init_size.get());
                 let clear = obstacles
                     .iter()
-                    .all(|o| obstacle_clearance(x, o, rr) >= scn.init_clearance);
+                    .all(|o| obstacle_clearance(x, o, rr) >= scn.init_clearance.get());
                 let apart = xs
                     .iter()
-                    .all(|y| y.distance(x) >= scn.init_min_separation.max(2.0 * rr));
+                    .all(|y| y.distance(x) >= scn.init_min_separation.get().max(2.0 * rr));
                 if clear && apart {
                     xs.push(x);
                     placed = true;
@@ -131,8 +131,8 @@ pub fn build(scn: &Scenario, seed: u64) -> Result<World, WorldError> {
     }
     Err(WorldError::Placement {
         robots: scn.robots,
-        separation: scn.init_min_separation,
-        clearance: scn.init_clearance,
+        separation: scn.init_min_separation.get(),
+        clearance: scn.init_clearance.get(),
         attempts: PLACEMENT_ATTEMPTS,
     })
 }

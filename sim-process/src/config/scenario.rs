@@ -1,22 +1,26 @@
-//! Scenario files: TOML, parsed with `deny_unknown_fields`, then
-//! [`Scenario::validate`]d into a typed error that names the key.
+//! Scenario files: TOML, parsed with `deny_unknown_fields` into types that
+//! hold their own ranges ([`super::bounded`]), then [`Scenario::validate`]d
+//! for the rest; either way the error names the key.
 
+use super::bounded::{Finite3, NonNegative, Positive};
 use super::choices::Controllers;
 use gyroswarm_law::dynamics::EARTH_RADIUS;
 use gyroswarm_law::{Avoidance, DynamicsModel, LawParams};
 use serde::{Deserialize, Serialize};
+use std::fmt;
 use std::path::{Path, PathBuf};
+use std::str::FromStr;
 
 /// When a run has reached rendezvous (docs/model.md#convergence).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Convergence {
     /// Every robot within this distance of the centroid, m.
-    pub converge_radius: f64,
+    pub converge_radius: Positive,
     /// ... for this long, s.
-    pub converge_hold: f64,
+    pub converge_hold: NonNegative,
     /// Settled: in addition every speed below this, m/s.
-    pub converge_speed: f64,
+    pub converge_speed: Positive,
 }
 
 /// A spherical obstacle placed by hand.
@@ -24,9 +28,9 @@ pub struct Convergence {
 #[serde(deny_unknown_fields)]
 pub struct SphereSpec {
     /// Centre, m.
-    pub center: [f64; 3],
+    pub center: Finite3,
     /// Radius, m.
-    pub radius: f64,
+    pub radius: Positive,
 }
 
 /// A robot's initial state placed by hand.
@@ -34,10 +38,10 @@ pub struct SphereSpec {
 #[serde(deny_unknown_fields)]
 pub struct InitialState {
     /// Position, m.
-    pub position: [f64; 3],
+    pub position: Finite3,
     /// Velocity, m/s.
     #[serde(default)]
-    pub velocity: [f64; 3],
+    pub velocity: Finite3,
 }
 
 /// A point obstacle placed by hand (in addition to the random ones).
@@ -45,7 +49,7 @@ pub struct InitialState {
 #[serde(deny_unknown_fields)]
 pub struct PointSpec {
     /// Position, m.
-    pub position: [f64; 3],
+    pub position: Finite3,
 }
 
 /// How a multi-process run is paced (docs/model.md#deadlines); `--clock`, `--rate-hz`,
@@ -59,15 +63,19 @@ pub struct Runtime {
     /// Control ticks per wall-clock second (realtime clock); 1/dt runs the
     /// simulation in real time.
     pub rate_hz: f64,
-    /// Time after the state is published by which a command must arrive, µs.
+    /// Deadline after the state is published, µs: a robot process must send
+    /// its command within it (the CLOCK_MONOTONIC `sent_ns` it stamps on the
+    /// command is what counts, however late the sim reads it).
     pub deadline_us: u64,
-    /// What the sim applies for a robot whose command missed the deadline.
+    /// What the sim applies to every robot without a valid command this tick
+    /// (missed, dropped, rejected or "no input"); a lost robot is braked
+    /// whatever the policy.
     pub miss_policy: crate::config::MissPolicy,
     /// Robots served by one robot process.
     pub robots_per_process: usize,
     /// Actuator limit ‖u‖ ≤ u_max, N: the sim rejects (and counts) a command
     /// beyond it, or one that is not finite, and applies the miss policy.
-    pub u_max: f64,
+    pub u_max: Positive,
     /// Whether the launcher restarts a robot process that died.
     #[serde(default)]
     pub restart: crate::config::Restart,
@@ -96,19 +104,20 @@ pub struct Scenario {
     /// Name written into the outputs.
     pub name: String,
     /// Seed of the world, the initial positions and the law's perturbations.
+    /// Any u64, in a file as on the command line.
     pub seed: u64,
     /// Number of robots N.
     pub robots: usize,
     /// Number of random point obstacles, placed uniformly in the world cube.
     pub obstacles: usize,
     /// Side of the world cube centred on the origin, m.
-    pub world_size: f64,
+    pub world_size: Positive,
     /// Random initial positions: side of the cube they are drawn in, m.
-    pub init_size: f64,
+    pub init_size: Positive,
     /// Random initial positions: least distance between robot centres, m.
-    pub init_min_separation: f64,
+    pub init_min_separation: NonNegative,
     /// Random initial positions: least clearance to any obstacle, m.
-    pub init_clearance: f64,
+    pub init_clearance: NonNegative,
     /// Control period dt (the law's u is held over it), s.
     pub dt: f64,
     /// RK4 substeps inside one control period.
@@ -197,27 +206,118 @@ fn bad(key: &str, reason: impl Into<String>) -> InvalidKey {
 }
 
 fn positive(key: &str, v: f64) -> Result<(), InvalidKey> {
-    if v.is_finite() && v > 0.0 {
-        Ok(())
-    } else {
-        Err(bad(key, format!("must be a finite number > 0 (got {v})")))
-    }
+    Positive::try_from(v).map(|_| ()).map_err(|reason| bad(key, reason))
 }
 
 fn non_negative(key: &str, v: f64) -> Result<(), InvalidKey> {
-    if v.is_finite() && v >= 0.0 {
-        Ok(())
-    } else {
-        Err(bad(key, format!("must be a finite number >= 0 (got {v})")))
+    NonNegative::try_from(v).map(|_| ()).map_err(|reason| bad(key, reason))
+}
+
+fn check_dynamics(d: &DynamicsModel) -> Result<(), InvalidKey> {
+    match *d {
+        DynamicsModel::DoubleIntegrator { mass, damping } => {
+            positive("dynamics.mass", mass)?;
+            non_negative("dynamics.damping", damping)
+        }
+        DynamicsModel::Hill { mass, orbit_radius } | DynamicsModel::Kristiansen { mass, orbit_radius } => {
+            positive("dynamics.mass", mass)?;
+            positive("dynamics.orbit_radius", orbit_radius)?;
+            if orbit_radius <= EARTH_RADIUS {
+                return Err(bad(
+                    "dynamics.orbit_radius",
+                    format!("must exceed Earth's radius {EARTH_RADIUS} m (got {orbit_radius})"),
+                ));
+            }
+            Ok(())
+        }
     }
 }
 
-fn finite3(key: &str, v: [f64; 3]) -> Result<(), InvalidKey> {
-    if v.iter().all(|c| c.is_finite()) {
-        Ok(())
-    } else {
-        Err(bad(key, format!("must be three finite numbers (got {v:?})")))
+fn check_law(l: &LawParams) -> Result<(), InvalidKey> {
+    for (key, v) in [
+        ("law.k_r", l.k_r),
+        ("law.k_d", l.k_d),
+        ("law.k_c", l.k_c),
+        ("law.k_p", l.k_p),
+        ("law.robot_radius", l.robot_radius),
+        ("law.parallel_tol", l.parallel_tol),
+    ] {
+        non_negative(key, v)?;
     }
+    for (key, v) in [
+        ("law.comm_radius", l.comm_radius),
+        ("law.epsilon", l.epsilon),
+        ("law.sensing_radius", l.sensing_radius),
+        ("law.k_g", l.k_g),
+        ("law.v_max", l.v_max),
+        ("law.perturbation", l.perturbation),
+        ("law.lambda_floor", l.lambda_floor),
+    ] {
+        positive(key, v)?;
+    }
+    if !(l.delta > 0.0 && l.delta < 1.0) {
+        return Err(bad("law.delta", format!("must be in (0, 1) (got {})", l.delta)));
+    }
+    Ok(())
+}
+
+impl Runtime {
+    /// The ranges, and that the process faults name robots of the swarm.
+    fn check(&self, robots: usize) -> Result<(), InvalidKey> {
+        positive("runtime.rate_hz", self.rate_hz)?;
+        if self.rate_hz > 100_000.0 {
+            return Err(bad(
+                "runtime.rate_hz",
+                format!("must be at most 100000 (got {})", self.rate_hz),
+            ));
+        }
+        if self.deadline_us == 0 {
+            return Err(bad("runtime.deadline_us", "must be at least 1"));
+        }
+        if self.robots_per_process == 0 {
+            return Err(bad("runtime.robots_per_process", "must be at least 1"));
+        }
+        if self.rt_priority > 99 {
+            return Err(bad(
+                "runtime.rt_priority",
+                format!("must be 0 (default scheduling) or 1..=99 (got {})", self.rt_priority),
+            ));
+        }
+        let kills = self.kill_robot.iter().map(|k| ("runtime.kill_robot", k.robot));
+        let stalls = self.stall_robot.iter().map(|k| ("runtime.stall_robot", k.robot));
+        for (key, robot) in kills.chain(stalls) {
+            if robot as usize >= robots {
+                return Err(bad(key, format!("robot {robot} of {robots} robots")));
+            }
+        }
+        Ok(())
+    }
+}
+
+fn check_faults(f: &robot_process::controller::faults::FaultRates) -> Result<(), InvalidKey> {
+    for (key, p) in [
+        ("faults.drop_state", f.drop_state),
+        ("faults.drop_commands", f.drop_commands),
+        ("faults.corrupt_commands", f.corrupt_commands),
+    ] {
+        if !(0.0..=1.0).contains(&p) {
+            return Err(bad(key, format!("is a probability: 0..=1 (got {p})")));
+        }
+    }
+    if f.delay_state > f.max_state_age {
+        return Err(bad(
+            "faults.delay_state",
+            format!(
+                "{} ticks is older than faults.max_state_age = {}: no sample would be used",
+                f.delay_state, f.max_state_age
+            ),
+        ));
+    }
+    // a robot keeps max_state_age + 1 copies of the state
+    if f.max_state_age > 1000 {
+        return Err(bad("faults.max_state_age", "must be at most 1000 ticks"));
+    }
+    Ok(())
 }
 
 /// Largest swarm a scenario may ask for.
@@ -226,7 +326,9 @@ pub const MAX_ROBOTS: usize = 65_536;
 pub const MAX_OBSTACLES: usize = 10_000_000;
 
 impl Scenario {
-    /// Checks every value's range; the first problem names its key.
+    /// Checks what the types do not: the ranges of the fields that other
+    /// crates own or that code sets by hand, and the checks across fields.
+    /// The first problem names its key.
     pub fn validate(&self) -> Result<(), InvalidKey> {
         if self.name.trim().is_empty() {
             return Err(bad("name", "must not be empty"));
@@ -237,13 +339,9 @@ impl Scenario {
         if self.obstacles > MAX_OBSTACLES {
             return Err(bad("obstacles", format!("must be at most {MAX_OBSTACLES}")));
         }
-        positive("world_size", self.world_size)?;
-        positive("init_size", self.init_size)?;
         if self.init_size > self.world_size {
             return Err(bad("init_size", "must not exceed world_size"));
         }
-        non_negative("init_min_separation", self.init_min_separation)?;
-        non_negative("init_clearance", self.init_clearance)?;
         positive("dt", self.dt)?;
         if self.substeps == 0 || self.substeps > 10_000 {
             return Err(bad("substeps", format!("must be 1..=10000 (got {})", self.substeps)));
@@ -253,119 +351,15 @@ impl Scenario {
             Some(_) => {}
             None => positive("duration", self.duration)?,
         }
-        match self.dynamics {
-            DynamicsModel::DoubleIntegrator { mass, damping } => {
-                positive("dynamics.mass", mass)?;
-                non_negative("dynamics.damping", damping)?;
-            }
-            DynamicsModel::Hill { mass, orbit_radius } | DynamicsModel::Kristiansen { mass, orbit_radius } => {
-                positive("dynamics.mass", mass)?;
-                positive("dynamics.orbit_radius", orbit_radius)?;
-                if orbit_radius <= EARTH_RADIUS {
-                    return Err(bad(
-                        "dynamics.orbit_radius",
-                        format!("must exceed Earth's radius {EARTH_RADIUS} m (got {orbit_radius})"),
-                    ));
-                }
-            }
-        }
-        let l = &self.law;
-        non_negative("law.k_r", l.k_r)?;
-        non_negative("law.k_d", l.k_d)?;
-        non_negative("law.k_c", l.k_c)?;
-        positive("law.comm_radius", l.comm_radius)?;
-        if !(l.delta > 0.0 && l.delta < 1.0) {
-            return Err(bad("law.delta", format!("must be in (0, 1) (got {})", l.delta)));
-        }
-        positive("law.epsilon", l.epsilon)?;
-        positive("law.sensing_radius", l.sensing_radius)?;
-        positive("law.k_g", l.k_g)?;
-        positive("law.v_max", l.v_max)?;
-        non_negative("law.k_p", l.k_p)?;
-        non_negative("law.robot_radius", l.robot_radius)?;
-        positive("law.perturbation", l.perturbation)?;
-        non_negative("law.parallel_tol", l.parallel_tol)?;
-        positive("law.lambda_floor", l.lambda_floor)?;
-        let r = &self.runtime;
-        positive("runtime.rate_hz", r.rate_hz)?;
-        if r.rate_hz > 100_000.0 {
-            return Err(bad(
-                "runtime.rate_hz",
-                format!("must be at most 100000 (got {})", r.rate_hz),
-            ));
-        }
-        if r.deadline_us == 0 {
-            return Err(bad("runtime.deadline_us", "must be at least 1"));
-        }
-        if r.robots_per_process == 0 {
-            return Err(bad("runtime.robots_per_process", "must be at least 1"));
-        }
-        positive("runtime.u_max", r.u_max)?;
-        if r.rt_priority > 99 {
-            return Err(bad(
-                "runtime.rt_priority",
-                format!("must be 0 (default scheduling) or 1..=99 (got {})", r.rt_priority),
-            ));
-        }
-        for k in &r.kill_robot {
-            if k.robot as usize >= self.robots {
-                return Err(bad(
-                    "runtime.kill_robot",
-                    format!("robot {} of {} robots", k.robot, self.robots),
-                ));
-            }
-        }
-        for k in &r.stall_robot {
-            if k.robot as usize >= self.robots {
-                return Err(bad(
-                    "runtime.stall_robot",
-                    format!("robot {} of {} robots", k.robot, self.robots),
-                ));
-            }
-        }
-        let f = &self.faults;
-        for (key, p) in [
-            ("faults.drop_state", f.drop_state),
-            ("faults.drop_commands", f.drop_commands),
-            ("faults.corrupt_commands", f.corrupt_commands),
-        ] {
-            if !(0.0..=1.0).contains(&p) {
-                return Err(bad(key, format!("is a probability: 0..=1 (got {p})")));
-            }
-        }
-        if f.delay_state > f.max_state_age {
-            return Err(bad(
-                "faults.delay_state",
-                format!(
-                    "{} ticks is older than faults.max_state_age = {}: no sample would be used",
-                    f.delay_state, f.max_state_age
-                ),
-            ));
-        }
-        // a robot keeps max_state_age + 1 copies of the state
-        if f.max_state_age > 1000 {
-            return Err(bad("faults.max_state_age", "must be at most 1000 ticks"));
-        }
-        let c = &self.convergence;
-        positive("convergence.converge_radius", c.converge_radius)?;
-        non_negative("convergence.converge_hold", c.converge_hold)?;
-        positive("convergence.converge_speed", c.converge_speed)?;
-        for (i, s) in self.spheres.iter().enumerate() {
-            finite3(&format!("spheres[{i}].center"), s.center)?;
-            positive(&format!("spheres[{i}].radius"), s.radius)?;
-        }
-        for (i, p) in self.points.iter().enumerate() {
-            finite3(&format!("points[{i}].position"), p.position)?;
-        }
+        check_dynamics(&self.dynamics)?;
+        check_law(&self.law)?;
+        self.runtime.check(self.robots)?;
+        check_faults(&self.faults)?;
         if !self.initial.is_empty() && self.initial.len() != self.robots {
             return Err(bad(
                 "initial",
                 format!("has {} entries but robots = {}", self.initial.len(), self.robots),
             ));
-        }
-        for (i, s) in self.initial.iter().enumerate() {
-            finite3(&format!("initial[{i}].position"), s.position)?;
-            finite3(&format!("initial[{i}].velocity"), s.velocity)?;
         }
         Ok(())
     }
@@ -416,9 +410,89 @@ fn key_at(text: &str, line: usize) -> Option<String> {
     })
 }
 
-/// Reads and parses a scenario file, applies `sets` (dotted or unique bare
-/// keys with numeric values, as `--sweep` uses them), and validates it.
-pub fn load(path: &Path, sets: &[(String, f64)]) -> Result<Scenario, ScenarioError> {
+/// A number given for a scenario key on the command line, kept as it was
+/// written: an integer literal stays an exact integer.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Number {
+    /// An integer literal (`8`, `-3`, `18446744073709551615`); i128 holds
+    /// every i64 and every u64.
+    Int(i128),
+    /// Any other number (`0.5`, `1e3`, `8.0`, `inf`).
+    Float(f64),
+}
+
+impl Number {
+    /// The value as an f64 (exact for integers up to 2^53): what a float key
+    /// gets, and what `sweep.json` and the sweep plots show.
+    pub fn as_f64(self) -> f64 {
+        match self {
+            Number::Int(i) => i as f64,
+            Number::Float(f) => f,
+        }
+    }
+}
+
+impl FromStr for Number {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        let s = s.trim();
+        if let Ok(i) = s.parse::<i128>() {
+            return Ok(Number::Int(i));
+        }
+        s.parse::<f64>()
+            .map(Number::Float)
+            .map_err(|_| format!("`{s}` is not a number"))
+    }
+}
+
+impl fmt::Display for Number {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Number::Int(i) => write!(f, "{i}"),
+            Number::Float(x) => write!(f, "{x:?}"),
+        }
+    }
+}
+
+impl From<u64> for Number {
+    fn from(v: u64) -> Self {
+        Number::Int(i128::from(v))
+    }
+}
+
+impl From<f64> for Number {
+    fn from(v: f64) -> Self {
+        Number::Float(v)
+    }
+}
+
+/// `KEY = VALUE` set on a scenario before it is validated (`--robots`,
+/// `--sweep KEY=V1,…`). KEY is dotted (`law.k_p`) or a bare key found at the
+/// top level or in exactly one table. The value takes the type the key has
+/// in the file: an integer key takes an integer literal only (`1.5` and
+/// `4.0` are refused), a float key any number. `seed` takes any u64: wider
+/// than the i64 of a `toml::Value` integer, it is set on the parsed scenario
+/// instead of in the table.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Override {
+    /// The key as given.
+    pub key: String,
+    /// Its new value.
+    pub value: Number,
+}
+
+impl Override {
+    /// `key = value`.
+    pub fn new(key: impl Into<String>, value: impl Into<Number>) -> Self {
+        Override {
+            key: key.into(),
+            value: value.into(),
+        }
+    }
+}
+
+/// Reads and parses a scenario file, applies `sets`, and validates it.
+pub fn load(path: &Path, sets: &[Override]) -> Result<Scenario, ScenarioError> {
     let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Read {
         path: path.to_path_buf(),
         source,
@@ -427,37 +501,11 @@ pub fn load(path: &Path, sets: &[(String, f64)]) -> Result<Scenario, ScenarioErr
 }
 
 /// [`load`] on text already read.
-pub fn parse(path: &Path, text: &str, sets: &[(String, f64)]) -> Result<Scenario, ScenarioError> {
-    let parse_err = |e: toml::de::Error| {
-        let line = e.span().map(|s| line_of(text, s.start)).unwrap_or(0);
-        let message = e.message().replace('\n', " ").trim().to_string();
-        let message = match key_at(text, line) {
-            Some(k) if !message.contains(&k) => format!("key `{k}`: {message}"),
-            _ => message,
-        };
-        ScenarioError::Parse {
-            path: path.to_path_buf(),
-            line,
-            message,
-        }
-    };
-    let mut scn: Scenario = toml::from_str(text).map_err(parse_err)?;
+pub fn parse(path: &Path, text: &str, sets: &[Override]) -> Result<Scenario, ScenarioError> {
+    let de = toml::Deserializer::parse(text).map_err(|e| file_error(path, text, None, e))?;
+    let mut scn: Scenario = by_path(de).map_err(|(key, e)| file_error(path, text, key, e))?;
     if !sets.is_empty() {
-        let mut table: toml::Table = toml::from_str(text).map_err(parse_err)?;
-        for (key, value) in sets {
-            set_numeric(&mut table, key, *value).map_err(|reason| ScenarioError::Invalid {
-                path: path.to_path_buf(),
-                key: key.clone(),
-                reason,
-            })?;
-        }
-        scn = toml::Value::Table(table)
-            .try_into()
-            .map_err(|e: toml::de::Error| ScenarioError::Parse {
-                path: path.to_path_buf(),
-                line: 0,
-                message: e.message().replace('\n', " ").trim().to_string(),
-            })?;
+        scn = with_overrides(path, &scn, sets)?;
     }
     scn.validate().map_err(|e| ScenarioError::Invalid {
         path: path.to_path_buf(),
@@ -465,6 +513,62 @@ pub fn parse(path: &Path, text: &str, sets: &[(String, f64)]) -> Result<Scenario
         reason: e.reason,
     })?;
     Ok(scn)
+}
+
+/// Deserializes a scenario; an error comes with the dotted path of the key
+/// it is about (`law.k_g`, `spheres[1].radius`), None at the top.
+fn by_path<'de, D: serde::Deserializer<'de>>(de: D) -> Result<Scenario, (Option<String>, D::Error)> {
+    serde_path_to_error::deserialize(de).map_err(|e| {
+        let key = Some(e.path().to_string()).filter(|k| k != ".");
+        (key, e.into_inner())
+    })
+}
+
+fn message(e: &toml::de::Error) -> String {
+    e.message().replace('\n', " ").trim().to_string()
+}
+
+/// A TOML or type error in the file at its line, naming the key: the path
+/// serde took, or for a syntax error the key written on that line.
+fn file_error(path: &Path, text: &str, key: Option<String>, e: toml::de::Error) -> ScenarioError {
+    let line = e.span().map(|s| line_of(text, s.start)).unwrap_or(0);
+    let message = message(&e);
+    let message = match key.or_else(|| key_at(text, line)) {
+        Some(k) if !message.contains(&k) => format!("key `{k}`: {message}"),
+        _ => message,
+    };
+    ScenarioError::Parse {
+        path: path.to_path_buf(),
+        line,
+        message,
+    }
+}
+
+/// `scn` with `sets` applied. They are set in `scn` serialized, so that each
+/// key has its field's type whatever the file wrote (`duration = 120` is
+/// still a float key); the seed, a u64 wider than a `toml::Value` integer
+/// (i64), is kept out of the table.
+fn with_overrides(path: &Path, scn: &Scenario, sets: &[Override]) -> Result<Scenario, ScenarioError> {
+    let invalid = |key: String, reason: String| ScenarioError::Invalid {
+        path: path.to_path_buf(),
+        key,
+        reason,
+    };
+    let mut table = toml::Table::try_from(Scenario { seed: 0, ..scn.clone() }).map_err(|e| ScenarioError::Parse {
+        path: path.to_path_buf(),
+        line: 0,
+        message: format!("cannot apply the command line's keys: {e}"),
+    })?;
+    let mut seed = scn.seed;
+    for o in sets {
+        if let Some(s) = set_typed(&mut table, &o.key, o.value).map_err(|reason| invalid(o.key.clone(), reason))? {
+            seed = s;
+        }
+    }
+    let mut out = by_path(toml::Value::Table(table))
+        .map_err(|(key, e)| invalid(key.unwrap_or_else(|| ".".to_string()), message(&e)))?;
+    out.seed = seed;
+    Ok(out)
 }
 
 /// Resolves a key: `a.b` as written, or a bare key found at the top level or
@@ -487,8 +591,16 @@ pub fn resolve_key(table: &toml::Table, key: &str) -> Result<Vec<String>, String
     }
 }
 
-fn set_numeric(table: &mut toml::Table, key: &str, value: f64) -> Result<(), String> {
+/// Sets `value` at `key` in `table`, typed by the value there (see
+/// [`Override`]); a seed is returned instead, to be set on the scenario.
+fn set_typed(table: &mut toml::Table, key: &str, value: Number) -> Result<Option<u64>, String> {
     let path = resolve_key(table, key)?;
+    if path == ["seed"] {
+        return match value {
+            Number::Int(i) => u64::try_from(i).map(Some).map_err(|_| format!("is a u64; {i} is not")),
+            Number::Float(_) => Err(format!("is an integer; {value} is not")),
+        };
+    }
     let (last, parents) = path.split_last().ok_or("empty key")?;
     let mut t = table;
     for p in parents {
@@ -498,17 +610,15 @@ fn set_numeric(table: &mut toml::Table, key: &str, value: f64) -> Result<(), Str
             .ok_or_else(|| format!("`{p}` is not a table"))?;
     }
     let slot = t.get_mut(last).ok_or("no such key in the scenario")?;
-    *slot = match slot {
-        toml::Value::Integer(_) => {
-            if value.fract() != 0.0 || !value.is_finite() {
-                return Err(format!("is an integer; {value} is not"));
-            }
-            toml::Value::Integer(value as i64)
+    *slot = match (&slot, value) {
+        (toml::Value::Integer(_), Number::Int(i)) => {
+            toml::Value::Integer(i64::try_from(i).map_err(|_| format!("{i} is out of range (at most {})", i64::MAX))?)
         }
-        toml::Value::Float(_) => toml::Value::Float(value),
+        (toml::Value::Integer(_), Number::Float(_)) => return Err(format!("is an integer; {value} is not")),
+        (toml::Value::Float(_), v) => toml::Value::Float(v.as_f64()),
         _ => return Err("is not numeric".to_string()),
     };
-    Ok(())
+    Ok(None)
 }
 
 #[cfg(test)]
@@ -537,7 +647,7 @@ mod tests {
 
     #[test]
     fn out_of_range_value_names_the_key() {
-        let e = parse(Path::new("x.toml"), &paper(), &[("sensing_radius".into(), -1.0)])
+        let e = parse(Path::new("x.toml"), &paper(), &[Override::new("sensing_radius", -1.0)])
             .unwrap_err()
             .to_string();
         assert!(e.contains("law.sensing_radius") && e.contains("> 0"), "{e}");
@@ -548,14 +658,74 @@ mod tests {
         let s = parse(
             Path::new("x.toml"),
             &paper(),
-            &[("sensing_radius".into(), 0.7), ("obstacles".into(), 20.0)],
+            &[Override::new("sensing_radius", 0.7), Override::new("obstacles", 20_u64)],
         )
         .unwrap();
         assert_eq!(s.law.sensing_radius, 0.7);
         assert_eq!(s.obstacles, 20);
-        let e = parse(Path::new("x.toml"), &paper(), &[("obstacles".into(), 2.5)]).unwrap_err();
+        let e = parse(Path::new("x.toml"), &paper(), &[Override::new("obstacles", 2.5)]).unwrap_err();
         assert!(e.to_string().contains("integer"), "{e}");
-        let e = parse(Path::new("x.toml"), &paper(), &[("nope".into(), 1.0)]).unwrap_err();
+        let e = parse(Path::new("x.toml"), &paper(), &[Override::new("nope", 1.0)]).unwrap_err();
         assert!(e.to_string().contains("no such key"), "{e}");
+    }
+
+    fn with(key: &str, value: &str) -> Result<Scenario, String> {
+        let n: Number = value.parse()?;
+        parse(Path::new("x.toml"), &paper(), &[Override::new(key, n)]).map_err(|e| e.to_string())
+    }
+
+    #[test]
+    fn overrides_take_the_type_of_their_key() {
+        // a u64 seed takes every u64, beyond i64 and f64's 2^53
+        assert_eq!(with("seed", "18446744073709551615").map(|s| s.seed), Ok(u64::MAX));
+        assert_eq!(
+            with("seed", "9007199254740993").map(|s| s.seed),
+            Ok(9_007_199_254_740_993)
+        );
+        for bad in ["-1", "18446744073709551616", "1.5", "1e300"] {
+            let e = with("seed", bad).unwrap_err();
+            assert!(e.contains("key `seed`") && e.contains(bad), "{e}");
+        }
+        // integer keys take integer literals only
+        assert_eq!(with("robots", "8").map(|s| s.robots), Ok(8));
+        for bad in ["8.5", "4.0", "1e3", "inf"] {
+            let e = with("robots", bad).unwrap_err();
+            assert!(e.contains("key `robots`") && e.contains("is an integer"), "{e}");
+        }
+        let e = with("robots", "-1").unwrap_err();
+        assert!(e.contains("robots"), "{e}");
+        let e = with("substeps", "99999999999999999999").unwrap_err();
+        assert!(e.contains("substeps") && e.contains("out of range"), "{e}");
+        // float keys take any number
+        assert_eq!(with("k_p", "2").map(|s| s.law.k_p), Ok(2.0));
+        assert_eq!(with("law.k_p", "0.25").map(|s| s.law.k_p), Ok(0.25));
+        assert_eq!(with("duration", "1e2").map(|s| s.duration), Ok(100.0));
+        // not numeric, or no such key
+        assert!(with("name", "1").unwrap_err().contains("not numeric"));
+        assert!(with("law.connectivity", "1").unwrap_err().contains("not numeric"));
+        assert!(with("law.nope", "1").is_err());
+        assert!("abc".parse::<Number>().unwrap_err().contains("`abc` is not a number"));
+    }
+
+    #[test]
+    fn overrides_type_by_the_field_not_by_the_file() {
+        // an integer literal in the file is still a float key
+        let text = paper().replacen("duration = 120.0", "duration = 120", 1);
+        let s = parse(Path::new("x.toml"), &text, &[Override::new("duration", 60.5)]).unwrap();
+        assert_eq!(s.duration, 60.5);
+        // a seed beyond i64 in the file survives an override of another key
+        let text = paper().replacen("seed = 1 ", "seed = 18446744073709551615 ", 1);
+        let s = parse(Path::new("x.toml"), &text, &[Override::new("robots", 5_u64)]).unwrap();
+        assert_eq!((s.seed, s.robots), (u64::MAX, 5));
+        // setting a key to its own value changes nothing
+        let plain = parse(Path::new("x.toml"), &paper(), &[]).unwrap();
+        let same = parse(Path::new("x.toml"), &paper(), &[Override::new("k_p", plain.law.k_p)]).unwrap();
+        assert_eq!(plain, same);
+        // [faults] is absent from the file: its keys can be set all the same
+        let start = paper().find("[faults]").unwrap();
+        let end = paper().find("[convergence]").unwrap();
+        let text = format!("{}{}", &paper()[..start], &paper()[end..]);
+        let s = parse(Path::new("x.toml"), &text, &[Override::new("drop_state", 0.25)]).unwrap();
+        assert_eq!(s.faults.drop_state, 0.25);
     }
 }

@@ -303,6 +303,7 @@ impl Simulation {
     /// its drive's fail-safe). Nothing invalid reaches the physics.
     fn screen_commands(&mut self) {
         let rt = &self.scn.runtime;
+        let u_max = rt.u_max.get();
         let lost = self.source.lost();
         for i in 0..self.states.len() {
             let is_lost = lost.get(i).copied().unwrap_or(false);
@@ -317,7 +318,7 @@ impl Simulation {
                     self.faults.commands_dropped += 1;
                 }
             }
-            if self.got[i] && !valid_input(&self.commands[i], rt.u_max) {
+            if self.got[i] && !valid_input(&self.commands[i], u_max) {
                 self.got[i] = false;
                 self.faults.commands_rejected += 1;
             }
@@ -331,9 +332,9 @@ impl Simulation {
                 let mut c = fallback(policy, &self.scn.dynamics, self.params.k_d, &self.states[i], last);
                 // the actuator limit holds for the sim's own inputs too
                 let norm = c.u.length();
-                if norm.is_nan() || norm > rt.u_max {
+                if norm.is_nan() || norm > u_max {
                     c.u = if norm.is_finite() {
-                        c.u * (rt.u_max / norm)
+                        c.u * (u_max / norm)
                     } else {
                         DVec3::ZERO
                     };

@@ -231,11 +231,11 @@ impl Metrics {
     ) {
         let n = states.len().max(1) as f64;
         let centroid = states.iter().fold(DVec3::ZERO, |a, s| a + s.x) / n;
-        let within = states.iter().all(|s| s.x.distance(centroid) <= c.converge_radius);
-        let slow = states.iter().all(|s| s.v.length() < c.converge_speed);
+        let within = states.iter().all(|s| s.x.distance(centroid) <= c.converge_radius.get());
+        let slow = states.iter().all(|s| s.v.length() < c.converge_speed.get());
         if within {
             let since = *self.conv_since.get_or_insert((t, self.delta));
-            if self.converged_at.is_none() && t - since.0 >= c.converge_hold {
+            if self.converged_at.is_none() && t - since.0 >= c.converge_hold.get() {
                 self.converged_at = Some(since);
             }
         } else {
@@ -243,7 +243,7 @@ impl Metrics {
         }
         if within && slow {
             let since = *self.settle_since.get_or_insert(t);
-            if self.settled_at.is_none() && t - since >= c.converge_hold {
+            if self.settled_at.is_none() && t - since >= c.converge_hold.get() {
                 self.settled_at = Some(since);
             }
         } else {
