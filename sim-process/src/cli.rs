@@ -378,6 +378,9 @@ pub fn ipc_options(scn: &Scenario) -> IpcOptions {
     }
 }
 
+/// A run's summary, its plot series and its obstacles.
+type Recorded = (RunSummary, Series, Vec<shared_types::Obstacle>);
+
 /// Runs `scn` with `seed`, recording the plot series; `trace` gets every
 /// tick. With `controllers = ipc` the law runs in robot processes.
 fn run_recorded(
@@ -386,7 +389,7 @@ fn run_recorded(
     trace: &mut dyn Sink,
     fail_on_collision: bool,
     progress: Option<&ProgressBar>,
-) -> Result<(RunSummary, Series, Vec<shared_types::Obstacle>), Failure> {
+) -> Result<Recorded, Failure> {
     let mut sim = Simulation::new(scn, seed).map_err(bad)?;
     sim.set_fail_on_collision(fail_on_collision);
     if scn.controllers == Controllers::Ipc {
@@ -417,32 +420,32 @@ fn run_recorded(
 }
 
 fn run(r: RunArgs) -> Result<ExitCode, Failure> {
+    let scn = run_scenario(&r)?;
+    install_ctrlc()?;
+    if scn.runtime.rt_priority > 0 {
+        // before the robot processes start: they inherit it
+        crate::sources::ipc::sched::set_fifo(scn.runtime.rt_priority).map_err(|e| Failure::Failed(anyhow!("{e}")))?;
+    }
+    let dir = out_dir(r.out)?;
+    let pb = bar(scn.total_ticks(), "run");
+    let (mut summary, series, obstacles) = if r.trace {
+        run_traced(&scn, &dir.join("trace.csv"), r.fail_on_collision, &pb)?
+    } else {
+        run_recorded(&scn, scn.seed, &mut NoSink, r.fail_on_collision, Some(&pb))?
+    };
+    pb.finish_and_clear();
+    summary.scheduling = Some(crate::sources::ipc::sched::current());
+    write_run(&dir, &scn, &summary, &series, &obstacles)?;
+    print_summary(&summary, &dir);
+    run_outcome(&summary)
+}
+
+/// The scenario of `run`: the file with the command line's overrides and
+/// options, validated.
+fn run_scenario(r: &RunArgs) -> Result<Scenario, Failure> {
     let mut scn = resolve(&r.common, None)?;
-    if let Some(a) = r.avoidance {
-        scn.avoidance = a;
-    }
-    if let Some(c) = r.controllers {
-        scn.controllers = c;
-    }
-    if let Some(c) = r.clock {
-        scn.runtime.clock = c;
-    }
-    if let Some(m) = r.miss_policy {
-        scn.runtime.miss_policy = m;
-    }
-    if let Some(v) = r.rate_hz {
-        scn.runtime.rate_hz = v;
-    }
-    if let Some(v) = r.deadline_us {
-        scn.runtime.deadline_us = v;
-    }
-    if let Some(v) = r.robots_per_process {
-        scn.runtime.robots_per_process = v;
-    }
-    if let Some(v) = r.rt_priority {
-        scn.runtime.rt_priority = v;
-    }
-    apply_faults(&mut scn, &r.faults)?;
+    r.apply(&mut scn);
+    r.faults.apply(&mut scn);
     if scn.controllers == Controllers::Inproc
         && (!scn.runtime.kill_robot.is_empty() || !scn.runtime.stall_robot.is_empty())
     {
@@ -452,42 +455,108 @@ fn run(r: RunArgs) -> Result<ExitCode, Failure> {
     }
     scn.validate()
         .map_err(|e| bad(anyhow!("{}: command line: {e}", r.common.scenario.display())))?;
-    install_ctrlc()?;
-    if scn.runtime.rt_priority > 0 {
-        // before the robot processes start: they inherit it
-        crate::sources::ipc::sched::set_fifo(scn.runtime.rt_priority).map_err(|e| Failure::Failed(anyhow!("{e}")))?;
+    Ok(scn)
+}
+
+impl RunArgs {
+    /// Sets the law and runtime options given.
+    fn apply(&self, scn: &mut Scenario) {
+        if let Some(a) = self.avoidance {
+            scn.avoidance = a;
+        }
+        if let Some(c) = self.controllers {
+            scn.controllers = c;
+        }
+        let rt = &mut scn.runtime;
+        if let Some(c) = self.clock {
+            rt.clock = c;
+        }
+        if let Some(m) = self.miss_policy {
+            rt.miss_policy = m;
+        }
+        if let Some(v) = self.rate_hz {
+            rt.rate_hz = v;
+        }
+        if let Some(v) = self.deadline_us {
+            rt.deadline_us = v;
+        }
+        if let Some(v) = self.robots_per_process {
+            rt.robots_per_process = v;
+        }
+        if let Some(v) = self.rt_priority {
+            rt.rt_priority = v;
+        }
     }
-    let dir = out_dir(r.out)?;
-    let pb = bar(scn.total_ticks(), "run");
-    let (summary, series, obstacles) = if r.trace {
-        let path = dir.join("trace.csv");
-        let file = std::fs::File::create(&path).with_context(|| format!("cannot create {}", path.display()))?;
-        let mut tw = TraceWriter::new(std::io::BufWriter::new(file))?;
-        let out = run_recorded(&scn, scn.seed, &mut tw, r.fail_on_collision, Some(&pb))?;
-        tw.finish()
-            .with_context(|| format!("cannot write {}", path.display()))?;
-        out
-    } else {
-        run_recorded(&scn, scn.seed, &mut NoSink, r.fail_on_collision, Some(&pb))?
-    };
-    pb.finish_and_clear();
-    let mut summary = summary;
-    summary.scheduling = Some(crate::sources::ipc::sched::current());
-    write_json(&dir.join("summary.json"), &summary)?;
+}
+
+impl FaultArgs {
+    /// Sets the faults given; the process faults add to the scenario's.
+    fn apply(&self, scn: &mut Scenario) {
+        let r = &mut scn.faults;
+        if let Some(v) = self.drop_state {
+            r.drop_state = v;
+        }
+        if let Some(v) = self.delay_state {
+            r.delay_state = v;
+        }
+        if self.delay_random {
+            r.delay_random = true;
+        }
+        if let Some(v) = self.drop_commands {
+            r.drop_commands = v;
+        }
+        if let Some(v) = self.corrupt_commands {
+            r.corrupt_commands = v;
+        }
+        if let Some(v) = self.delay_compensation {
+            r.delay_compensation = v.into();
+        }
+        if let Some(v) = self.restart {
+            scn.runtime.restart = v;
+        }
+        scn.runtime.kill_robot.extend_from_slice(&self.kill_robot);
+        scn.runtime.stall_robot.extend_from_slice(&self.stall_robot);
+    }
+}
+
+/// [`run_recorded`] with every tick written to `path` (trace.csv).
+fn run_traced(scn: &Scenario, path: &Path, fail_on_collision: bool, pb: &ProgressBar) -> Result<Recorded, Failure> {
+    let file = std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
+    let mut tw = TraceWriter::new(std::io::BufWriter::new(file))?;
+    let out = run_recorded(scn, scn.seed, &mut tw, fail_on_collision, Some(pb))?;
+    tw.finish()
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    Ok(out)
+}
+
+/// summary.json, the plots and, for an ipc run, the latency histograms.
+fn write_run(
+    dir: &Path,
+    scn: &Scenario,
+    summary: &RunSummary,
+    series: &Series,
+    obstacles: &[shared_types::Obstacle],
+) -> Result<(), Failure> {
+    write_json(&dir.join("summary.json"), summary)?;
     figures(
-        &dir,
-        &obstacles,
+        dir,
+        obstacles,
         &[RunPlot {
             label: scn.avoidance.name(),
-            series: &series,
+            series,
         }],
     )?;
     if let Some(ipc) = &summary.ipc {
-        ipc.write_hlogs(&dir)
+        ipc.write_hlogs(dir)
             .with_context(|| format!("cannot write .hlog files in {}", dir.display()))?;
         crate::report::plots::latency_percentiles(&dir.join("latency.svg"), ipc)?;
     }
-    print_summary(&summary, &dir);
+    Ok(())
+}
+
+/// The exit code of a finished run: 1 for an error or a collision under
+/// --fail-on-collision, 130 when interrupted.
+fn run_outcome(summary: &RunSummary) -> Result<ExitCode, Failure> {
     if let Some(e) = &summary.error {
         return Err(Failure::Failed(anyhow!("run stopped at tick {}: {e}", summary.ticks)));
     }
@@ -505,34 +574,6 @@ fn run(r: RunArgs) -> Result<ExitCode, Failure> {
         )));
     }
     Ok(ExitCode::SUCCESS)
-}
-
-fn apply_faults(scn: &mut Scenario, f: &FaultArgs) -> Result<(), Failure> {
-    let r = &mut scn.faults;
-    if let Some(v) = f.drop_state {
-        r.drop_state = v;
-    }
-    if let Some(v) = f.delay_state {
-        r.delay_state = v;
-    }
-    if f.delay_random {
-        r.delay_random = true;
-    }
-    if let Some(v) = f.drop_commands {
-        r.drop_commands = v;
-    }
-    if let Some(v) = f.corrupt_commands {
-        r.corrupt_commands = v;
-    }
-    if let Some(v) = f.delay_compensation {
-        r.delay_compensation = v.into();
-    }
-    if let Some(v) = f.restart {
-        scn.runtime.restart = v;
-    }
-    scn.runtime.kill_robot.extend_from_slice(&f.kill_robot);
-    scn.runtime.stall_robot.extend_from_slice(&f.stall_robot);
-    Ok(())
 }
 
 fn opt(v: Option<f64>) -> String {
@@ -604,7 +645,7 @@ fn montecarlo(m: McArgs) -> Result<ExitCode, Failure> {
             swept.push((sw.key.clone(), v, s));
         }
     }
-    let dir = out_dir(m.out)?;
+    let dir = out_dir(m.out.clone())?;
     let total = (strategies.len() * m.runs) as u64 * (1 + swept.len() as u64);
     let pb = bar(total, "montecarlo");
     let tick = || pb.inc(1);
@@ -625,34 +666,9 @@ fn montecarlo(m: McArgs) -> Result<ExitCode, Failure> {
     }
     pb.finish_and_clear();
     if !m.sweep.is_empty() {
-        write_json(&dir.join("sweep.json"), &entries)?;
-        std::fs::write(dir.join("sweep.md"), sweep_md(&entries, m.runs))
-            .with_context(|| format!("cannot write {}", dir.display()))?;
-        for sw in &m.sweep {
-            let k = &sw.key;
-            sweep_plot(&dir.join(format!("sweep-{k}.svg")), k, &entries, strategies)?;
-        }
+        write_sweep(&dir, &m, &entries)?;
     }
-    // Figures 1–5 from run 0's seed, both laws in the same world.
-    let fig_dir = dir.join("figures");
-    std::fs::create_dir_all(&fig_dir).with_context(|| format!("cannot create {}", fig_dir.display()))?;
-    let mut recorded = Vec::new();
-    let mut obstacles = Vec::new();
-    for &a in strategies {
-        let mut s = scn.clone();
-        s.avoidance = a;
-        let (_, series, obs) = run_recorded(&s, s.seed, &mut NoSink, false, None)?;
-        obstacles = obs;
-        recorded.push((a, series));
-    }
-    let plots: Vec<RunPlot> = recorded
-        .iter()
-        .map(|(a, s)| RunPlot {
-            label: a.name(),
-            series: s,
-        })
-        .collect();
-    figures(&fig_dir, &obstacles, &plots)?;
+    study_figures(&dir.join("figures"), &scn, strategies)?;
     print!("{table}");
     println!(
         "{} runs in {:.1} s on {} threads; wrote {}",
@@ -704,6 +720,41 @@ fn faults_sweep(f: FaultsArgs) -> Result<ExitCode, Failure> {
         dir.display()
     );
     Ok(ExitCode::SUCCESS)
+}
+
+/// sweep.json, sweep.md and a plot per swept key.
+fn write_sweep(dir: &Path, m: &McArgs, entries: &[SweepEntry]) -> Result<(), Failure> {
+    write_json(&dir.join("sweep.json"), &entries)?;
+    std::fs::write(dir.join("sweep.md"), sweep_md(entries, m.runs))
+        .with_context(|| format!("cannot write {}", dir.display()))?;
+    for sw in &m.sweep {
+        let k = &sw.key;
+        sweep_plot(&dir.join(format!("sweep-{k}.svg")), k, entries, &m.avoidance)?;
+    }
+    Ok(())
+}
+
+/// Figures 1–5 in `fig_dir` from run 0's seed, every law in the same world.
+fn study_figures(fig_dir: &Path, scn: &Scenario, strategies: &[Avoidance]) -> Result<(), Failure> {
+    std::fs::create_dir_all(fig_dir).with_context(|| format!("cannot create {}", fig_dir.display()))?;
+    let mut recorded = Vec::new();
+    let mut obstacles = Vec::new();
+    for &a in strategies {
+        let mut s = scn.clone();
+        s.avoidance = a;
+        let (_, series, obs) = run_recorded(&s, s.seed, &mut NoSink, false, None)?;
+        obstacles = obs;
+        recorded.push((a, series));
+    }
+    let plots: Vec<RunPlot> = recorded
+        .iter()
+        .map(|(a, s)| RunPlot {
+            label: a.name(),
+            series: s,
+        })
+        .collect();
+    figures(fig_dir, &obstacles, &plots)?;
+    Ok(())
 }
 
 /// Collisions, convergence, clearance and δ against one fault's value,
