@@ -401,7 +401,7 @@ fn key_at(text: &str, line: usize) -> Option<String> {
     let table = lines[..line - 1]
         .iter()
         .rev()
-        .map(|l| l.trim())
+        .map(|l| l.split('#').next().unwrap_or_default().trim())
         .find(|l| l.starts_with('['))
         .map(|l| l.trim_matches(|c| c == '[' || c == ']').trim().to_string());
     Some(match table {
@@ -643,6 +643,13 @@ mod tests {
         assert!(e.contains("sensing_radiu"), "{e}");
         assert!(e.starts_with("x.toml:"), "{e}");
         assert!(!e.contains('\n'));
+    }
+
+    #[test]
+    fn syntax_error_names_the_key_under_a_commented_header() {
+        let text = paper().replacen("miss_policy = \"hold\"", "miss_policy = hold", 1);
+        let e = parse(Path::new("x.toml"), &text, &[]).unwrap_err().to_string();
+        assert!(e.contains("key `runtime.miss_policy`"), "{e}");
     }
 
     #[test]
