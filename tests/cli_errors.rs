@@ -104,3 +104,70 @@ fn bad_fault_options_name_the_key() {
     let f = bad_file(&bad_toml, "max_state_age = 50", "max_state_age = 5000");
     assert_bad_input(&["check", &f], &["bad.toml", "faults.max_state_age"]);
 }
+
+#[test]
+fn seed_takes_any_u64() {
+    let p = scenario_path("paper.toml").display().to_string();
+    let out = sim_process(&["check", &p, "--seed", "18446744073709551615"], T);
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.lines().any(|l| l == "seed = 18446744073709551615"), "{text}");
+    let back: sim_process::config::scenario::Scenario = toml::from_str(&text).expect("check prints valid TOML");
+    assert_eq!(back.seed, u64::MAX);
+    assert_bad_input(
+        &["montecarlo", &p, "--runs", "2", "--sweep", "seed=-1"],
+        &["paper.toml", "seed", "u64", "-1"],
+    );
+}
+
+#[test]
+fn overrides_are_typed_by_their_key() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().to_str().unwrap();
+    let p = scenario_path("paper.toml").display().to_string();
+    for (sweep, must) in [
+        ("robots=4,8.5", ["paper.toml", "robots", "is an integer; 8.5 is not"]),
+        (
+            "obstacles=4.0",
+            ["paper.toml", "obstacles", "is an integer; 4.0 is not"],
+        ),
+        ("seed=1e300", ["paper.toml", "seed", "is an integer"]),
+        ("law.nope=1", ["paper.toml", "law.nope", "no such key"]),
+        ("name=1", ["paper.toml", "name", "not numeric"]),
+        ("dt=abc", ["--sweep", "dt=abc", "`abc` is not a number"]),
+    ] {
+        assert_bad_input(
+            &["montecarlo", &p, "--runs", "2", "--sweep", sweep, "--out", out],
+            &must,
+        );
+    }
+    assert_bad_input(&["check", &p, "--robots", "1.5"], &["--robots", "1.5"]);
+    assert_bad_input(&["run", &p, "--kill-robot", "x", "--out", out], &["--kill-robot", "x"]);
+    assert_bad_input(
+        &["run", &p, "--clock", "sometimes", "--out", out],
+        &["--clock", "sometimes"],
+    );
+}
+
+#[test]
+fn type_errors_name_the_exact_path() {
+    let dir = tempfile::tempdir().unwrap();
+    let f = bad_file(
+        &dir,
+        "[dynamics]",
+        "points = [{position = [1.0, \"x\", 3.0]}]\n[dynamics]",
+    );
+    assert_bad_input(&["check", &f], &["bad.toml", "points[0].position[1]"]);
+    let f = bad_file(
+        &dir,
+        "[dynamics]",
+        "spheres = [{center = [0.0, 0.0, 0.0], radius = -1.0}]\n[dynamics]",
+    );
+    assert_bad_input(&["check", &f], &["bad.toml", "spheres[0].radius", "> 0"]);
+    let f = bad_file(&dir, "world_size = 10.0", "world_size = -1.0");
+    assert_bad_input(&["check", &f], &["bad.toml", "world_size", "> 0"]);
+    let f = bad_file(&dir, "converge_hold = 5.0", "converge_hold = -5.0");
+    assert_bad_input(&["check", &f], &["bad.toml", "convergence.converge_hold", ">= 0"]);
+    let f = bad_file(&dir, "miss_policy = \"hold\"", "miss_policy = \"sometimes\"");
+    assert_bad_input(&["check", &f], &["bad.toml", "runtime.miss_policy", "sometimes"]);
+}
