@@ -6,8 +6,10 @@
 use crate::Measured;
 use anyhow::{anyhow, Context, Result};
 use gyroswarm_law::Command;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::update_connections::UpdateConnections;
-use robot_process::transport::{self, err, Limits, Services};
+use robot_process::transport::{self, err, Ipc, Limits, Services};
 use serde::{Deserialize, Serialize};
 use shared_types::{RobotSample, StateHeader, CMD_HELLO, STATE_STOP};
 use sim_process::sources::ipc::{unique_prefix, unreachable_sample, wait_until, FileDescriptorSet, Pacer};
@@ -46,7 +48,6 @@ pub fn run(n: usize, g: usize, rate_hz: f64, ticks: u64, exe: &Path) -> Result<M
         .map_err(err("command subscriber"))?;
     let notifier = Services::notifier(&services.state_ready)?;
     let listener = Services::listener(&services.commands_ready)?;
-    let waiter = FileDescriptorSet::new();
     let mut children = Vec::new();
     for p in 0..procs {
         let cfg = ChildConfig {
@@ -66,82 +67,10 @@ pub fn run(n: usize, g: usize, rate_hz: f64, ticks: u64, exe: &Path) -> Result<M
                 .context("start a bare child")?,
         );
     }
-    let result = (|| -> Result<Measured> {
-        // every robot says hello before tick 0
-        let mut seen = vec![false; n];
-        let mut left = n;
-        let started = Instant::now();
-        while left > 0 {
-            if started.elapsed() > Duration::from_secs(30) {
-                return Err(anyhow!("bare children did not connect within 30 s"));
-            }
-            while let Some(s) = cmd_sub.receive().map_err(err("receive hello"))? {
-                for c in s.payload() {
-                    let i = c.robot as usize;
-                    if c.flags & CMD_HELLO != 0 && i < n && !seen[i] {
-                        seen[i] = true;
-                        left -= 1;
-                    }
-                }
-            }
-            let _ = listener.timed_wait(|_| {}, Duration::from_millis(5));
-        }
+    let result = wait_for_hellos(&cmd_sub, &listener, n).and_then(|()| {
         let _ = state_pub.update_connections();
-        let robots: Vec<RobotSample> = (0..n as u32)
-            .map(|id| RobotSample {
-                position: [id as f64, 0.0, 0.0],
-                velocity: [0.0; 3],
-                fiedler: 0.0,
-                id,
-                status: 0,
-            })
-            .collect();
-        let mut pacer = Pacer::new(rate_hz);
-        let period = pacer.period_ns();
-        let mut m = Measured::new();
-        for k in 0..ticks {
-            pacer.pace();
-            let seq = k + 1;
-            let mut s = state_pub.loan_slice_uninit(n).map_err(err("loan state"))?;
-            let write_ns = transport::monotonic_ns();
-            *s.user_header_mut() = StateHeader {
-                seq,
-                tick: k,
-                write_ns,
-                robots: n as u32,
-                ..StateHeader::default()
-            };
-            let s = s.write_from_slice(&robots);
-            s.send().map_err(err("send state"))?;
-            let deadline = Instant::now() + Duration::from_nanos(period);
-            let deadline_ns = transport::monotonic_ns() + period;
-            notifier.notify().map_err(err("notify"))?;
-            seen.fill(false);
-            let mut got = 0;
-            let mut last_in = write_ns;
-            loop {
-                while let Some(s) = cmd_sub.receive().map_err(err("receive"))? {
-                    for c in s.payload() {
-                        let i = c.robot as usize;
-                        // on time: sent within the deadline (as the sim counts)
-                        if c.seq == seq && i < n && !seen[i] && c.sent_ns <= deadline_ns {
-                            seen[i] = true;
-                            got += 1;
-                            last_in = transport::monotonic_ns();
-                        }
-                    }
-                }
-                if got == n || Instant::now() >= deadline {
-                    break;
-                }
-                wait_until(&listener, &waiter, deadline);
-            }
-            let end = if got < n { transport::monotonic_ns() } else { last_in };
-            m.record(end.saturating_sub(write_ns), period, (n - got) as u64);
-        }
-        m.skipped = pacer.skipped;
-        Ok(m)
-    })();
+        measure(&state_pub, &cmd_sub, &notifier, &listener, n, rate_hz, ticks)
+    });
     // stop the children, then remove what the run left
     if let Ok(s) = state_pub.loan_slice_uninit(0) {
         let mut s = s;
@@ -243,4 +172,97 @@ fn child_loop(json: &str) -> Result<()> {
         s.send().map_err(err("send command"))?;
         notifier.notify().map_err(err("notify command"))?;
     }
+}
+
+/// Waits until every robot has said hello (at most 30 s).
+fn wait_for_hellos(cmd_sub: &transport::CommandSubscriber, listener: &Listener<Ipc>, n: usize) -> Result<()> {
+    let mut seen = vec![false; n];
+    let mut left = n;
+    let started = Instant::now();
+    while left > 0 {
+        if started.elapsed() > Duration::from_secs(30) {
+            return Err(anyhow!("bare children did not connect within 30 s"));
+        }
+        while let Some(s) = cmd_sub.receive().map_err(err("receive hello"))? {
+            for c in s.payload() {
+                let i = c.robot as usize;
+                if c.flags & CMD_HELLO != 0 && i < n && !seen[i] {
+                    seen[i] = true;
+                    left -= 1;
+                }
+            }
+        }
+        let _ = listener.timed_wait(|_| {}, Duration::from_millis(5));
+    }
+    Ok(())
+}
+
+/// `ticks` paced ticks: publish a state, wake the children, take the first
+/// on-time answer of each robot until all answered or the deadline (one
+/// period) passed.
+fn measure(
+    state_pub: &transport::StatePublisher,
+    cmd_sub: &transport::CommandSubscriber,
+    notifier: &Notifier<Ipc>,
+    listener: &Listener<Ipc>,
+    n: usize,
+    rate_hz: f64,
+    ticks: u64,
+) -> Result<Measured> {
+    let waiter = FileDescriptorSet::new();
+    let robots: Vec<RobotSample> = (0..n as u32)
+        .map(|id| RobotSample {
+            position: [id as f64, 0.0, 0.0],
+            velocity: [0.0; 3],
+            fiedler: 0.0,
+            id,
+            status: 0,
+        })
+        .collect();
+    let mut seen = vec![false; n];
+    let mut pacer = Pacer::new(rate_hz);
+    let period = pacer.period_ns();
+    let mut m = Measured::new();
+    for k in 0..ticks {
+        pacer.pace();
+        let seq = k + 1;
+        let mut s = state_pub.loan_slice_uninit(n).map_err(err("loan state"))?;
+        let write_ns = transport::monotonic_ns();
+        *s.user_header_mut() = StateHeader {
+            seq,
+            tick: k,
+            write_ns,
+            robots: n as u32,
+            ..StateHeader::default()
+        };
+        let s = s.write_from_slice(&robots);
+        s.send().map_err(err("send state"))?;
+        let deadline = Instant::now() + Duration::from_nanos(period);
+        let deadline_ns = transport::monotonic_ns() + period;
+        notifier.notify().map_err(err("notify"))?;
+        seen.fill(false);
+        let mut got = 0;
+        let mut last_in = write_ns;
+        loop {
+            while let Some(s) = cmd_sub.receive().map_err(err("receive"))? {
+                for c in s.payload() {
+                    let i = c.robot as usize;
+                    // on time: sent within the deadline (as the sim counts)
+                    if c.seq == seq && i < n && !seen[i] && c.sent_ns <= deadline_ns {
+                        seen[i] = true;
+                        got += 1;
+                        last_in = transport::monotonic_ns();
+                    }
+                }
+            }
+            if got == n || Instant::now() >= deadline {
+                break;
+            }
+            wait_until(listener, &waiter, deadline);
+        }
+        let end = if got < n { transport::monotonic_ns() } else { last_in };
+        m.record(end.saturating_sub(write_ns), period, (n - got) as u64);
+    }
+    m.skipped = pacer.skipped;
+    Ok(m)
 }

@@ -327,7 +327,7 @@ pub fn process_main(
         eprintln!("{name}: error: cannot make the process non-dumpable: {e}");
         return (ExitCode::from(1), None);
     }
-    // only now may the launcher send the key (see sim_process::ipc::hand_key)
+    // only now may the launcher send the key (see sim_process::sources::ipc::launcher)
     {
         use std::io::Write;
         let mut out = std::io::stdout();

@@ -1,8 +1,9 @@
 //! The contract between `sim-process` and `robot-process`.
 //!
 //! Everything here is plain data: `#[repr(C)]`, `Copy`, fixed-size fields and
-//! no pointers, so that the same types can later be placed in iceoryx2 shared
-//! memory unchanged. Nothing in this crate needs the operating system.
+//! no pointers (`ZeroCopySend`): the sim and the robot processes exchange
+//! them in iceoryx2 shared memory as they are. No code here calls the
+//! operating system.
 //!
 //! Units are SI throughout: metres, seconds, kilograms, newtons.
 
@@ -143,7 +144,7 @@ pub struct CommandSample {
     pub seq: u64,
     /// The robot commanded.
     pub robot: u32,
-    /// [`CMD_HELLO`], [`CMD_SIGMA`], [`CMD_HAS_DELTA`].
+    /// [`CMD_HELLO`], [`CMD_SIGMA`], [`CMD_HAS_DELTA`], [`CMD_PREDICTED`], [`CMD_NO_INPUT`].
     pub flags: u32,
     /// u_i, N.
     pub u: [f64; 3],
@@ -159,7 +160,7 @@ pub struct CommandSample {
     pub gravity: [f64; 3],
     /// δ of eq (79) when [`CMD_HAS_DELTA`] is set.
     pub delta: f64,
-    /// Time the law took, ns.
+    /// Time the law took with its neighbourhood lookup, ns (0 in process).
     pub compute_ns: u64,
     /// CLOCK_MONOTONIC from the state's write to its receipt, ns.
     pub delivery_ns: u64,
@@ -170,9 +171,9 @@ pub struct CommandSample {
     /// Tick of the state sample the law acted on (older than the tick
     /// answered when samples were dropped or delayed).
     pub state_tick: u64,
-    /// CLOCK_MONOTONIC when the robot process handed its commands to the
-    /// transport, ns (0 in process): a realtime sim takes a command as on
-    /// time when this is within the deadline, however late it looks.
+    /// CLOCK_MONOTONIC just before the robot process tags and sends the
+    /// sample, ns (0 in process): a realtime sim takes a command as on time
+    /// when this is within the deadline, however late it reads it.
     pub sent_ns: u64,
     /// Keyed BLAKE3 of every other field under the key the launcher gave
     /// this robot's process (first 16 bytes, little endian): the sim drops

@@ -185,116 +185,132 @@ pub fn control<D: Dynamics>(
     model: &D,
     state: &mut ControllerState,
 ) -> Command {
-    let x = obs.position;
-    let v = obs.velocity;
-    let gravity = model.gravity(x);
+    let gravity = model.gravity(obs.position);
     let ud = desired(obs, p);
-    let mut ua = DVec3::ZERO;
-    let mut b = DVec3::ZERO;
-    let mut uo = DVec3::ZERO;
-    let mut sigma = false;
-    let mut active = 0u32;
-    let mut gyro_case = None;
-    let r = p.sensing_radius;
-    let rr = p.robot_radius;
-    match avoidance {
-        Avoidance::None => {}
-        Avoidance::Apf => {
-            let r0 = p.r0();
-            let mut each = |c: crate::geometry::Clearance| {
-                if c.dist <= r {
-                    uo += apf_term(p.k_p, r0, c.dist.max(MIN_CLEARANCE), c.dir);
-                    active += 1;
-                }
-            };
-            for &k in obs.nearby {
-                if let Some(o) = obs.obstacles.get(k as usize) {
-                    if let Some(c) = clearance(x, DVec3::from_array(o.center), o.radius, rr) {
-                        each(c);
-                    }
-                }
-            }
-            for other in others(obs) {
-                if let Some(c) = clearance(x, DVec3::from_array(other.position), rr, rr) {
-                    each(c);
-                }
-            }
-        }
-        Avoidance::Gyroscopic => {
-            let u_bar_now = match p.braking_energy {
-                BrakingEnergy::Total => obs.globals.potential,
-                BrakingEnergy::OwnShare => own_share(obs, p),
-            };
-            let k_bar = p.k_bar();
-            let mut n_i = DVec3::ZERO;
-            let mem = &mut state.memory;
-            mem.begin();
-            let mut each = |key: ObstacleKey, c: crate::geometry::Clearance| {
-                if is_active(v, &c, r) {
-                    let dist = c.dist.max(MIN_CLEARANCE);
-                    let a = mem.touch(key, dist, u_bar_now, k_bar);
-                    b += braking_term(a.gamma, v, c.dir);
-                    n_i += a.gamma * c.dir;
-                    active += 1;
-                }
-            };
-            // Cheap rejection before the square root: eq (5) needs
-            // x'ᵀ(c − x) ≥ 0 and ‖c − x‖ ≤ R + radius + r_robot.
-            let may_be_active = |center: DVec3, radius: f64| {
-                let off = center - x;
-                let reach = r + radius + rr;
-                v.dot(off) >= 0.0 && off.length_squared() <= reach * reach
-            };
-            for &k in obs.nearby {
-                if let Some(o) = obs.obstacles.get(k as usize) {
-                    let center = DVec3::from_array(o.center);
-                    if may_be_active(center, o.radius) {
-                        if let Some(c) = clearance(x, center, o.radius, rr) {
-                            each(ObstacleKey::fixed(k), c);
-                        }
-                    }
-                }
-            }
-            for other in others(obs) {
-                let center = DVec3::from_array(other.position);
-                if may_be_active(center, rr) {
-                    if let Some(c) = clearance(x, center, rr, rr) {
-                        each(ObstacleKey::robot(other.id), c);
-                    }
-                }
-            }
-            mem.finish();
-            sigma = active > 0;
-            if sigma {
-                let input = GyroInput {
-                    ut: ud,
-                    velocity: v,
-                    n_i,
-                    k_g: p.k_g,
-                    parallel_tol: p.parallel_tol,
-                    perturbation: p.perturbation,
-                };
-                let (g, case) = gyroscopic_force(&input, || state.random_unit());
-                ua = g;
-                gyro_case = Some(case);
-                uo = ua + b;
-            } else {
-                b = DVec3::ZERO;
-            }
-        }
-    }
+    let a = match avoidance {
+        Avoidance::None => Avoiding::default(),
+        Avoidance::Apf => apf(obs, p),
+        Avoidance::Gyroscopic => gyroscopic(obs, p, ud, state),
+    };
     let ud_norm = ud.length();
-    let delta = (ud_norm > DELTA_MIN_UD).then(|| (ud + uo).length() / ud_norm);
+    let delta = (ud_norm > DELTA_MIN_UD).then(|| (ud + a.uo).length() / ud_norm);
     Command {
         ud,
-        ua,
-        b,
-        uo,
+        ua: a.ua,
+        b: a.b,
+        uo: a.uo,
         gravity,
-        u: gravity + ud + uo,
-        sigma,
+        u: gravity + ud + a.uo,
+        sigma: a.sigma,
         delta,
-        active,
-        gyro_case,
+        active: a.active,
+        gyro_case: a.gyro_case,
     }
+}
+
+/// The avoidance part of a command: u^o, and for the gyroscopic law its
+/// terms.
+#[derive(Debug, Clone, Copy, Default)]
+struct Avoiding {
+    ua: DVec3,
+    b: DVec3,
+    uo: DVec3,
+    sigma: bool,
+    active: u32,
+    gyro_case: Option<GyroCase>,
+}
+
+/// The APF force (78), summed over the obstacles and robots within R.
+fn apf(obs: &Observation, p: &LawParams) -> Avoiding {
+    let (x, r, rr) = (obs.position, p.sensing_radius, p.robot_radius);
+    let mut a = Avoiding::default();
+    let r0 = p.r0();
+    let mut each = |c: crate::geometry::Clearance| {
+        if c.dist <= r {
+            a.uo += apf_term(p.k_p, r0, c.dist.max(MIN_CLEARANCE), c.dir);
+            a.active += 1;
+        }
+    };
+    for &k in obs.nearby {
+        if let Some(o) = obs.obstacles.get(k as usize) {
+            if let Some(c) = clearance(x, DVec3::from_array(o.center), o.radius, rr) {
+                each(c);
+            }
+        }
+    }
+    for other in others(obs) {
+        if let Some(c) = clearance(x, DVec3::from_array(other.position), rr, rr) {
+            each(c);
+        }
+    }
+    a
+}
+
+/// The gyroscopic law's avoidance σ_i (u^a_i + b_i) (14): braking summed over
+/// the active obstacles and robots (19), then the gyroscopic force (33)
+/// about their braking-weighted normal.
+fn gyroscopic(obs: &Observation, p: &LawParams, ud: DVec3, state: &mut ControllerState) -> Avoiding {
+    let (x, v, r, rr) = (obs.position, obs.velocity, p.sensing_radius, p.robot_radius);
+    let mut a = Avoiding::default();
+    let u_bar_now = match p.braking_energy {
+        BrakingEnergy::Total => obs.globals.potential,
+        BrakingEnergy::OwnShare => own_share(obs, p),
+    };
+    let k_bar = p.k_bar();
+    let mut n_i = DVec3::ZERO;
+    let mem = &mut state.memory;
+    mem.begin();
+    let mut each = |key: ObstacleKey, c: crate::geometry::Clearance| {
+        if is_active(v, &c, r) {
+            let dist = c.dist.max(MIN_CLEARANCE);
+            let m = mem.touch(key, dist, u_bar_now, k_bar);
+            a.b += braking_term(m.gamma, v, c.dir);
+            n_i += m.gamma * c.dir;
+            a.active += 1;
+        }
+    };
+    // Cheap rejection before the square root: eq (5) needs
+    // x'ᵀ(c − x) ≥ 0 and ‖c − x‖ ≤ R + radius + r_robot.
+    let may_be_active = |center: DVec3, radius: f64| {
+        let off = center - x;
+        let reach = r + radius + rr;
+        v.dot(off) >= 0.0 && off.length_squared() <= reach * reach
+    };
+    for &k in obs.nearby {
+        if let Some(o) = obs.obstacles.get(k as usize) {
+            let center = DVec3::from_array(o.center);
+            if may_be_active(center, o.radius) {
+                if let Some(c) = clearance(x, center, o.radius, rr) {
+                    each(ObstacleKey::fixed(k), c);
+                }
+            }
+        }
+    }
+    for other in others(obs) {
+        let center = DVec3::from_array(other.position);
+        if may_be_active(center, rr) {
+            if let Some(c) = clearance(x, center, rr, rr) {
+                each(ObstacleKey::robot(other.id), c);
+            }
+        }
+    }
+    mem.finish();
+    a.sigma = a.active > 0;
+    if a.sigma {
+        let input = GyroInput {
+            ut: ud,
+            velocity: v,
+            n_i,
+            k_g: p.k_g,
+            parallel_tol: p.parallel_tol,
+            perturbation: p.perturbation,
+        };
+        let (g, case) = gyroscopic_force(&input, || state.random_unit());
+        a.ua = g;
+        a.gyro_case = Some(case);
+        a.uo = a.ua + a.b;
+    } else {
+        a.b = DVec3::ZERO;
+    }
+    a
 }

@@ -2,7 +2,8 @@
 //! part (assumption 1: rotation is decoupled, eq (72)).
 //!
 //! The controller needs the same model as the physics: g(q) for gravity
-//! compensation (§4 of the paper) and, later, prediction of a delayed state.
+//! compensation (§4 of the paper) and prediction of a delayed state
+//! (`robot_process::controller::group`).
 //! So the models live here and `sim-process` integrates them.
 
 use glam::DVec3;

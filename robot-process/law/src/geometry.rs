@@ -2,7 +2,7 @@
 //!
 //! Robots are spheres of radius `r_robot`; we grow every obstacle by it
 //! (configuration space), so ‖n_ij‖ is the clearance between the robot's
-//! surface and the obstacle, and a collision is ‖n_ij‖ ≤ 0. With
+//! surface and the obstacle, and a collision is ‖n_ij‖ < 0. With
 //! `r_robot = 0` this is the paper's n_ij (docs/model.md#model): a point obstacle's point, a
 //! sphere's surface, another robot's bounding sphere.
 
@@ -13,7 +13,7 @@ use glam::DVec3;
 pub struct Clearance {
     /// Unit vector from the robot's centre toward the obstacle.
     pub dir: DVec3,
-    /// Surface-to-surface distance, m; ≤ 0 means contact.
+    /// Surface-to-surface distance, m; < 0 means contact.
     pub dist: f64,
 }
 

@@ -159,7 +159,9 @@ pub fn classify(last: Option<u64>, seq: u64) -> Arrival {
     }
 }
 
-/// What the robot side detected (reported in the run's summary).
+/// What the robot side detected. `stale` and `predicted` reach
+/// `summary.json` as command flags (`robot_no_input`, `commands_predicted`);
+/// `duplicates` and `out_of_order` are kept by the group and reported nowhere yet.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Detected {
     /// Samples seen twice.

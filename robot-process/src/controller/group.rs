@@ -42,8 +42,8 @@ pub struct GroupConfig {
     pub substeps: u32,
     /// Faults injected on the robot side.
     pub faults: FaultRates,
-    /// Time each robot's law (`compute_ns`); off in-process, where nobody
-    /// reads it.
+    /// Time each robot's law (`compute_ns`) and stamp `sent_ns`; off
+    /// in-process, where nobody reads them.
     pub time_compute: bool,
 }
 

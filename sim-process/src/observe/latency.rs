@@ -10,7 +10,8 @@ pub const SERIES: [&str; 4] = ["round_trip", "state_delivery", "robot_compute", 
 /// One series' percentiles, µs.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Percentiles {
-    /// Values recorded (with coordinated-omission corrections).
+    /// Values recorded (round_trip and tick_jitter of a realtime run with
+    /// coordinated-omission fill-ins; the other series plain counts).
     pub count: u64,
     /// Median, µs.
     pub p50: f64,
@@ -96,7 +97,8 @@ pub struct DeadlineReport {
     pub missed_ratio: f64,
     /// Periods skipped because a tick overran (realtime clock).
     pub skipped_periods: u64,
-    /// Commands that arrived after their tick was over.
+    /// Authentic commands not taken: sent after the deadline, answering
+    /// another tick, for a lost robot, or signed by a replaced process.
     pub late_commands: u64,
 }
 

@@ -173,57 +173,16 @@ impl IpcSource {
         let prefix = unique_prefix();
         let config = transport::config(&prefix).map_err(run_err)?;
         transport::remove_stale_runs();
-        let node = transport::node(&config, "sim").map_err(run_err)?;
-        let limits = Limits {
-            processes: procs,
-            robots: n,
-        };
-        let services = Services::open_or_create(&node, limits, true).map_err(run_err)?;
-        let state_pub = services.state_publisher(n).map_err(run_err)?;
-        let index_pub = if n > gyroswarm_law::grid::SMALL_SWARM {
-            Some(services.index_publisher(n).map_err(run_err)?)
-        } else {
-            None
-        };
-        let obstacle_pub = services
-            .obstacles
-            .publisher_builder()
-            .initial_max_slice_len(obstacles.len().max(1))
-            .create()
-            .map_err(|e| run_err(err::<_>("obstacle publisher")(e)))?;
-        let cmd_sub = services
-            .commands
-            .subscriber_builder()
-            .create()
-            .map_err(|e| run_err(err::<_>("command subscriber")(e)))?;
-        let state_notifier = Services::notifier(&services.state_ready).map_err(run_err)?;
-        let cmd_listener = Services::listener(&services.commands_ready).map_err(run_err)?;
-        // The static obstacles, once; the service keeps them as history.
-        let s = obstacle_pub
-            .loan_slice_uninit(obstacles.len())
-            .map_err(|e| run_err(err::<_>("loan obstacles")(e)))?;
-        let s = s.write_from_slice(obstacles);
-        s.send().map_err(|e| run_err(err::<_>("send obstacles")(e)))?;
-
+        let ports = Ports::open(&config, n, procs, obstacles)?;
         let mut me = IpcSource {
             flags: RobotFlags::default(),
-            prefix: prefix.clone(),
+            prefix,
             config,
             robots: n,
             group: g,
             procs: Vec::with_capacity(procs),
             json: Vec::with_capacity(procs),
-            ports: Some(Ports {
-                state_pub,
-                index_pub,
-                obstacle_pub,
-                cmd_sub,
-                state_notifier,
-                cmd_listener,
-                waiter: FileDescriptorSet::new(),
-                _services: services,
-                _node: node,
-            }),
+            ports: Some(ports),
             seq: 0,
             collect: Collect::new(n, procs),
             lost: vec![false; n],
@@ -243,12 +202,21 @@ impl IpcSource {
             stopped: false,
             opts,
         };
+        me.start_processes(scn, seed, procs)?;
+        me.wait_for_hellos()?;
+        Ok(me)
+    }
+
+    /// Starts `procs` robot processes, G robots each (the last one the
+    /// rest), each with its configuration and a key of its own.
+    fn start_processes(&mut self, scn: &Scenario, seed: u64, procs: usize) -> Result<(), RunError> {
+        let (n, g) = (self.robots, self.group);
         let params = scn.law_params();
         for p in 0..procs {
             let first = (p * g) as u32;
             let count = g.min(n - p * g) as u32;
             let cfg = RobotConfig {
-                prefix: prefix.clone(),
+                prefix: self.prefix.clone(),
                 first,
                 count,
                 processes: procs,
@@ -264,9 +232,9 @@ impl IpcSource {
             };
             let json = serde_json::to_string(&cfg).map_err(run_err)?;
             let key = Key::random().map_err(run_err)?;
-            let child = spawn(&me.opts.robot_exe, &json)?;
-            me.json.push(json);
-            me.procs.push(Proc {
+            let child = spawn(&self.opts.robot_exe, &json)?;
+            self.json.push(json);
+            self.procs.push(Proc {
                 first,
                 count,
                 child: Some(child),
@@ -278,8 +246,7 @@ impl IpcSource {
                 stalled_until: None,
             });
         }
-        me.wait_for_hellos()?;
-        Ok(me)
+        Ok(())
     }
 
     /// Hands each new process its key once it is ready for it.
@@ -497,5 +464,59 @@ impl IpcSource {
         // our own ports and node, then whatever files of this run remain
         self.ports = None;
         transport::remove_run_files(&self.prefix);
+    }
+}
+
+impl Ports {
+    /// The sim's node, services and ports for `n` robots in `procs`
+    /// processes, with the static obstacles published once (the service
+    /// keeps them as history for late joiners).
+    fn open(
+        config: &iceoryx2::config::Config,
+        n: usize,
+        procs: usize,
+        obstacles: &[Obstacle],
+    ) -> Result<Self, RunError> {
+        let node = transport::node(config, "sim").map_err(run_err)?;
+        let limits = Limits {
+            processes: procs,
+            robots: n,
+        };
+        let services = Services::open_or_create(&node, limits, true).map_err(run_err)?;
+        let state_pub = services.state_publisher(n).map_err(run_err)?;
+        let index_pub = if n > gyroswarm_law::grid::SMALL_SWARM {
+            Some(services.index_publisher(n).map_err(run_err)?)
+        } else {
+            None
+        };
+        let obstacle_pub = services
+            .obstacles
+            .publisher_builder()
+            .initial_max_slice_len(obstacles.len().max(1))
+            .create()
+            .map_err(|e| run_err(err::<_>("obstacle publisher")(e)))?;
+        let cmd_sub = services
+            .commands
+            .subscriber_builder()
+            .create()
+            .map_err(|e| run_err(err::<_>("command subscriber")(e)))?;
+        let state_notifier = Services::notifier(&services.state_ready).map_err(run_err)?;
+        let cmd_listener = Services::listener(&services.commands_ready).map_err(run_err)?;
+        let s = obstacle_pub
+            .loan_slice_uninit(obstacles.len())
+            .map_err(|e| run_err(err::<_>("loan obstacles")(e)))?;
+        let s = s.write_from_slice(obstacles);
+        s.send().map_err(|e| run_err(err::<_>("send obstacles")(e)))?;
+        Ok(Ports {
+            state_pub,
+            index_pub,
+            obstacle_pub,
+            cmd_sub,
+            state_notifier,
+            cmd_listener,
+            waiter: FileDescriptorSet::new(),
+            _services: services,
+            _node: node,
+        })
     }
 }
