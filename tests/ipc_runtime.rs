@@ -10,6 +10,13 @@ use std::time::Duration;
 
 const T: Duration = Duration::from_secs(120);
 
+/// Every sim removes what dead runs left at its start (their files are
+/// stale), so the test that kills a sim and looks at its files runs alone;
+/// the others share (they start sims in parallel among themselves). Without
+/// it, another test's sim starting in that window removed the killed run's
+/// files first: 2 failures in 4 full runs on the loaded development machine.
+static SIM_STARTS: std::sync::RwLock<()> = std::sync::RwLock::new(());
+
 fn paper_path() -> String {
     scenario_path("paper.toml").display().to_string()
 }
@@ -23,6 +30,7 @@ fn trace_run(dir: &std::path::Path, extra: &[&str]) -> Vec<u8> {
 
 #[test]
 fn lockstep_multiprocess_trace_equals_inprocess_bit_for_bit() {
+    let _starts = SIM_STARTS.read().unwrap_or_else(|e| e.into_inner());
     let d = tempfile::tempdir().unwrap();
     let inproc = trace_run(&d.path().join("inproc"), &["--controllers", "inproc"]);
     let one = trace_run(&d.path().join("g1"), &["--controllers", "ipc", "--clock", "lockstep"]);
@@ -38,6 +46,7 @@ fn lockstep_multiprocess_trace_equals_inprocess_bit_for_bit() {
 
 #[test]
 fn realtime_run_of_8_robots_writes_its_latency() {
+    let _starts = SIM_STARTS.read().unwrap_or_else(|e| e.into_inner());
     let d = tempfile::tempdir().unwrap();
     let p = paper_path();
     let out_dir = d.path().display().to_string();
@@ -98,6 +107,7 @@ fn realtime_run_of_8_robots_writes_its_latency() {
 
 #[test]
 fn ctrl_c_leaves_no_process_and_no_file() {
+    let _starts = SIM_STARTS.read().unwrap_or_else(|e| e.into_inner());
     let d = tempfile::tempdir().unwrap();
     let p = paper_path();
     let out_dir = d.path().join("run").display().to_string();
@@ -152,6 +162,7 @@ fn ctrl_c_leaves_no_process_and_no_file() {
 
 #[test]
 fn robots_exit_when_the_sim_is_killed_and_the_next_run_cleans_up() {
+    let _starts = SIM_STARTS.write().unwrap_or_else(|e| e.into_inner());
     let d = tempfile::tempdir().unwrap();
     let p = paper_path();
     let out_dir = d.path().join("run").display().to_string();
@@ -199,6 +210,7 @@ fn robots_exit_when_the_sim_is_killed_and_the_next_run_cleans_up() {
 
 #[test]
 fn two_runs_at_once_do_not_interfere() {
+    let _starts = SIM_STARTS.read().unwrap_or_else(|e| e.into_inner());
     let d = tempfile::tempdir().unwrap();
     let reference = trace_run(&d.path().join("ref"), &["--controllers", "inproc"]);
     let p = paper_path();
@@ -239,6 +251,7 @@ fn two_runs_at_once_do_not_interfere() {
 
 #[test]
 fn a_large_swarm_reads_the_sims_neighbourhood_index_and_keeps_the_bits() {
+    let _starts = SIM_STARTS.read().unwrap_or_else(|e| e.into_inner());
     // above 128 robots the sim publishes the robots' grid with each state
     // and the robot processes query it instead of bucketing the swarm
     let d = tempfile::tempdir().unwrap();
@@ -266,6 +279,7 @@ fn sched_of(pid: u32) -> Option<(u32, u32)> {
 
 #[test]
 fn rt_priority_puts_the_sim_and_its_robot_processes_under_sched_fifo() {
+    let _starts = SIM_STARTS.read().unwrap_or_else(|e| e.into_inner());
     let d = tempfile::tempdir().unwrap();
     let p = scenario_path("paper.toml");
     let out_dir = d.path().join("run").display().to_string();
