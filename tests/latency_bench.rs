@@ -70,8 +70,9 @@ fn one_invocation_measures_all_transports_and_writes_its_files() {
             r["max_us"].as_f64().unwrap(),
         );
         assert!(p50 > 0.0 && p50 <= p99 && p99 <= max, "{r}");
-        // the lost-period ratio from the row's own counts: the missed
-        // commands and every robot of every skipped period
+        // the JSON agrees with itself: the lost-period ratio from the row's own
+        // counts (the formula is checked on hand-computed counts by the unit tests
+        // in benches/latency-bench/main.rs)
         let (missed, lost) = (
             r["missed_ratio"].as_f64().unwrap(),
             r["lost_period_ratio"].as_f64().unwrap(),

@@ -445,3 +445,44 @@ fn bench(a: Args, base: Scenario) -> Result<()> {
     println!("wrote {} in {:.0} s", a.out.display(), started.elapsed().as_secs_f64());
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `ticks` ticks of `n` robots with the given missed commands per tick, and `skipped`
+    /// skipped periods, through the same `record`/`add` as a run.
+    fn measured(n: usize, missed: &[u64], skipped: u64) -> Measured {
+        let mut one = Measured::new();
+        for (k, m) in missed.iter().enumerate() {
+            one.record(10_000 + k as u64, 2_000_000, *m);
+        }
+        one.skipped = skipped;
+        let mut all = Measured::new();
+        all.add(&one, n);
+        all
+    }
+
+    #[test]
+    fn lost_periods_count_the_missed_commands_and_every_robot_of_a_skipped_period() {
+        // 10 ticks of 4 robots, 3 commands missed, 2 periods skipped:
+        // missed ratio 3/40 = 0.075; lost-period ratio (3 + 2·4)/((10 + 2)·4) = 11/48
+        let m = measured(4, &[1, 0, 2, 0, 0, 0, 0, 0, 0, 0], 2);
+        let r = row("gyroswarm", 4, 2, 500.0, &m);
+        assert_eq!((r.ticks, r.skipped_periods, r.processes), (10, 2, 2));
+        assert!((r.missed_ratio - 0.075).abs() < 1e-15, "{}", r.missed_ratio);
+        assert!(
+            (r.lost_period_ratio - 0.229_166_666_666_666_66).abs() < 1e-15,
+            "{}",
+            r.lost_period_ratio
+        );
+    }
+
+    #[test]
+    fn without_skipped_periods_the_lost_ratio_is_the_missed_ratio() {
+        // 8 ticks of 1 robot, 2 missed: both 2/8
+        let m = measured(1, &[0, 1, 0, 0, 1, 0, 0, 0], 0);
+        let r = row("bare", 1, 1, 500.0, &m);
+        assert_eq!((r.missed_ratio, r.lost_period_ratio), (0.25, 0.25));
+    }
+}
