@@ -1,21 +1,28 @@
 //! Proves the multi-process runtime end to end, with the real binaries and
 //! real iceoryx2 shared memory: lockstep runs reproduce the in-process trace
-//! bit for bit; a realtime run writes its latency figures; Ctrl-C and a
-//! killed sim leave no process and no iceoryx2 file; two runs at once do
-//! not interfere.
+//! bit for bit; a realtime run writes its latency figures and counts on time no
+//! more commands than the robot processes sent; at a generous deadline almost
+//! none is missed; Ctrl-C and a killed sim leave no process and no iceoryx2
+//! file; two runs at once do not interfere; `--rt-priority` runs under
+//! SCHED_FIFO, or, where that is refused, says that it skipped it.
 
 mod common;
 use common::*;
+use std::io::Write;
+use std::sync::{RwLock, RwLockReadGuard};
 use std::time::Duration;
 
 const T: Duration = Duration::from_secs(120);
 
-/// Every sim removes what dead runs left at its start (their files are
-/// stale), so the test that kills a sim and looks at its files runs alone;
-/// the others share (they start sims in parallel among themselves). Without
-/// it, another test's sim starting in that window removed the killed run's
-/// files first: 2 failures in 4 full runs on the loaded development machine.
-static SIM_STARTS: std::sync::RwLock<()> = std::sync::RwLock::new(());
+/// Every sim that starts removes the files of the runs whose sim is dead
+/// (`transport::remove_stale_runs`), so the test that looks at a SIGKILLed sim's files
+/// holds this alone, and every other test that starts a sim shares it (without
+/// it: 2 failures in 4 full runs on the loaded development machine).
+static SIMS: RwLock<()> = RwLock::new(());
+
+fn starting_sims() -> RwLockReadGuard<'static, ()> {
+    SIMS.read().unwrap_or_else(|e| e.into_inner())
+}
 
 fn paper_path() -> String {
     scenario_path("paper.toml").display().to_string()
@@ -30,7 +37,7 @@ fn trace_run(dir: &std::path::Path, extra: &[&str]) -> Vec<u8> {
 
 #[test]
 fn lockstep_multiprocess_trace_equals_inprocess_bit_for_bit() {
-    let _starts = SIM_STARTS.read().unwrap_or_else(|e| e.into_inner());
+    let _sims = starting_sims();
     let d = tempfile::tempdir().unwrap();
     let inproc = trace_run(&d.path().join("inproc"), &["--controllers", "inproc"]);
     let one = trace_run(&d.path().join("g1"), &["--controllers", "ipc", "--clock", "lockstep"]);
@@ -46,11 +53,15 @@ fn lockstep_multiprocess_trace_equals_inprocess_bit_for_bit() {
 
 #[test]
 fn realtime_run_of_8_robots_writes_its_latency() {
-    let _starts = SIM_STARTS.read().unwrap_or_else(|e| e.into_inner());
+    let _sims = starting_sims();
     let d = tempfile::tempdir().unwrap();
     let p = paper_path();
     let out_dir = d.path().display().to_string();
-    let out = sim_process(
+    // each robot process writes how many state samples it answered (ROBOT-FIRST.allocs:
+    // "answered − 500, allocations", robot-process.rs)
+    let reports = d.path().join("answered");
+    std::fs::create_dir_all(&reports).unwrap();
+    let out = sim_process_env(
         &[
             "run",
             &p,
@@ -65,6 +76,7 @@ fn realtime_run_of_8_robots_writes_its_latency() {
             "--out",
             &out_dir,
         ],
+        &[("GYROSWARM_ALLOC_REPORT", &reports)],
         T,
     );
     assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
@@ -97,17 +109,66 @@ fn realtime_run_of_8_robots_writes_its_latency() {
         s["latency_us"]["state_delivery"]["count"].as_u64().unwrap() >= 1000,
         "robots answered"
     );
-    // every robot answered every tick it was not late for
-    assert_eq!(
-        s["latency_us"]["robot_compute"]["count"].as_u64().unwrap() + s["deadline"]["missed"].as_u64().unwrap(),
-        8000
+    // counted on the robots' side: no process answered more states than the sim
+    // published, and every command the sim took on time is one a robot process sent
+    let taken = s["latency_us"]["robot_compute"]["count"].as_u64().unwrap();
+    let mut answered = 0;
+    for first in 0..8 {
+        let text = std::fs::read_to_string(reports.join(format!("robot-{first}.allocs")))
+            .unwrap_or_else(|e| panic!("robot process {first} reported nothing (answered ≤ 500 states?): {e}"));
+        let a = 500 + text.split_whitespace().next().unwrap().parse::<u64>().unwrap();
+        assert!(a <= 1000, "robot process {first} answered {a} of 1000 states");
+        answered += a;
+    }
+    assert!(
+        taken <= answered,
+        "the sim took {taken} commands on time, the robots sent {answered}"
     );
     assert!(std::fs::metadata(d.path().join("latency.svg")).unwrap().len() > 1000);
 }
 
 #[test]
+fn at_a_generous_deadline_almost_no_command_is_missed() {
+    let _sims = starting_sims();
+    // 100 Hz with 9 ms to answer, against round trips of ~0.2 ms (p50): a rule that
+    // judges on-time commands against the wrong deadline misses hundreds (deadline/100:
+    // 505 of 1200). What a busy machine takes (2 cores): 0 missed of 1200 idle (3 runs),
+    // 0-24 with two busy loops beside it (7 runs, 2 of them with the whole file), 0-8
+    // with four (6 runs). At most 5 %.
+    let d = tempfile::tempdir().unwrap();
+    let p = paper_path();
+    let out_dir = d.path().display().to_string();
+    let out = sim_process(
+        &[
+            "run",
+            &p,
+            "--robots",
+            "4",
+            "--ticks",
+            "300",
+            "--rate-hz",
+            "100",
+            "--deadline-us",
+            "9000",
+            "--out",
+            &out_dir,
+        ],
+        T,
+    );
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    let s: serde_json::Value = summary(d.path());
+    assert_eq!(s["ticks"], 300);
+    let missed = s["deadline"]["missed"].as_u64().unwrap();
+    assert!(
+        missed <= 60,
+        "{missed} of 1200 commands missed a 9 ms deadline: {}",
+        s["deadline"]
+    );
+}
+
+#[test]
 fn ctrl_c_leaves_no_process_and_no_file() {
-    let _starts = SIM_STARTS.read().unwrap_or_else(|e| e.into_inner());
+    let _sims = starting_sims();
     let d = tempfile::tempdir().unwrap();
     let p = paper_path();
     let out_dir = d.path().join("run").display().to_string();
@@ -162,7 +223,7 @@ fn ctrl_c_leaves_no_process_and_no_file() {
 
 #[test]
 fn robots_exit_when_the_sim_is_killed_and_the_next_run_cleans_up() {
-    let _starts = SIM_STARTS.write().unwrap_or_else(|e| e.into_inner());
+    let _sims = SIMS.write().unwrap_or_else(|e| e.into_inner());
     let d = tempfile::tempdir().unwrap();
     let p = paper_path();
     let out_dir = d.path().join("run").display().to_string();
@@ -210,7 +271,7 @@ fn robots_exit_when_the_sim_is_killed_and_the_next_run_cleans_up() {
 
 #[test]
 fn two_runs_at_once_do_not_interfere() {
-    let _starts = SIM_STARTS.read().unwrap_or_else(|e| e.into_inner());
+    let _sims = starting_sims();
     let d = tempfile::tempdir().unwrap();
     let reference = trace_run(&d.path().join("ref"), &["--controllers", "inproc"]);
     let p = paper_path();
@@ -251,7 +312,7 @@ fn two_runs_at_once_do_not_interfere() {
 
 #[test]
 fn a_large_swarm_reads_the_sims_neighbourhood_index_and_keeps_the_bits() {
-    let _starts = SIM_STARTS.read().unwrap_or_else(|e| e.into_inner());
+    let _sims = starting_sims();
     // above 128 robots the sim publishes the robots' grid with each state
     // and the robot processes query it instead of bucketing the swarm
     let d = tempfile::tempdir().unwrap();
@@ -279,7 +340,7 @@ fn sched_of(pid: u32) -> Option<(u32, u32)> {
 
 #[test]
 fn rt_priority_puts_the_sim_and_its_robot_processes_under_sched_fifo() {
-    let _starts = SIM_STARTS.read().unwrap_or_else(|e| e.into_inner());
+    let _sims = starting_sims();
     let d = tempfile::tempdir().unwrap();
     let p = scenario_path("paper.toml");
     let out_dir = d.path().join("run").display().to_string();
@@ -317,6 +378,17 @@ fn rt_priority_puts_the_sim_and_its_robot_processes_under_sched_fifo() {
         // an unprivileged machine: a clear error, before any robot process
         assert!(kids.is_empty(), "no robot process started: {kids:?}");
         assert!(stderr.contains("CAP_SYS_NICE"), "{stderr}");
+        // Said where it shows: libtest keeps a passing test's eprintln! to itself, not
+        // what is written to stderr directly.
+        let _ = writeln!(
+            std::io::stderr(),
+            "rt_priority_puts_the_sim_and_its_robot_processes_under_sched_fifo: SKIPPED the \
+             SCHED_FIFO path: refused here (needs CAP_SYS_NICE or ulimit -r >= 7); tested only the refusal"
+        );
+        assert!(
+            std::env::var_os("GYROSWARM_REQUIRE_RT").is_none_or(|v| v != "1"),
+            "GYROSWARM_REQUIRE_RT=1 but SCHED_FIFO was refused: {stderr}"
+        );
         return;
     }
     assert!(status.success(), "{stderr}");

@@ -60,8 +60,14 @@ pub fn paper() -> Scenario {
 
 /// Runs the `sim-process` binary with a hard timeout; kills it on expiry.
 pub fn sim_process(args: &[&str], timeout: Duration) -> Output {
+    sim_process_env(args, &[], timeout)
+}
+
+/// [`sim_process`] with `env` added to its environment (and its robot processes').
+pub fn sim_process_env(args: &[&str], env: &[(&str, &Path)], timeout: Duration) -> Output {
     let mut child = Command::new(bin("sim-process"))
         .args(args)
+        .envs(env.iter().copied())
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
