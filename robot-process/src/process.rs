@@ -159,12 +159,13 @@ impl Ports {
         })
     }
 
-    /// Sends one command sample and wakes the sim.
-    fn send(&self, batch: &[CommandSample], what: &'static str) -> Result<(), TransportError> {
-        let s = self.cmd_pub.loan_slice_uninit(batch.len()).map_err(err(what))?;
+    /// Sends one command sample and wakes the sim; `what` names the loan,
+    /// the send and the notification in an error.
+    fn send(&self, batch: &[CommandSample], what: [&'static str; 3]) -> Result<(), TransportError> {
+        let s = self.cmd_pub.loan_slice_uninit(batch.len()).map_err(err(what[0]))?;
         let s = s.write_from_fn(|j| batch[j]);
-        s.send().map_err(err(what))?;
-        self.cmd_notifier.notify().map_err(err(what))?;
+        s.send().map_err(err(what[1]))?;
+        self.cmd_notifier.notify().map_err(err(what[2]))?;
         Ok(())
     }
 
@@ -179,7 +180,7 @@ impl Ports {
             })
             .collect();
         key.sign_all(&mut batch, &mut Vec::new());
-        self.send(&batch, "send hello")
+        self.send(&batch, ["loan hello", "send hello", "notify hello"])
     }
 
     /// The obstacle table, from the service's history (the sim keeps
@@ -291,7 +292,7 @@ pub fn run_with(
         group.serve_in(view.as_ref(), &h, robots, delivery_ns, &mut out);
         drop(index);
         drop(sample);
-        ports.send(&out, "send command")?;
+        ports.send(&out, ["loan command", "send command", "notify command"])?;
         served += 1;
         after_tick(served);
     }

@@ -5,10 +5,11 @@
 
 use crate::config::scenario::{load, Scenario};
 use crate::config::{Clock, Controllers, MissPolicy, Number, Override, Restart};
-use crate::engine::{NoSink, Simulation, Sink, TickView};
+use crate::engine::Simulation;
 use crate::observe::series::Series;
 use crate::observe::summary::RunSummary;
 use crate::observe::trace::TraceWriter;
+use crate::observe::{NoSink, Sink, TickView};
 use crate::report::plots::{figures, xy_panels, Curve, RunPlot};
 use crate::sources::ipc::{default_robot_exe, IpcOptions, IpcSource};
 use crate::studies::montecarlo::{study, sweep_md, table_md, SweepEntry};

@@ -7,10 +7,12 @@ pub mod screen;
 use crate::config::scenario::Scenario;
 use crate::config::MissPolicy;
 use crate::engine::physics::{step_zoh, State};
-use crate::observe::metrics::{Distances, Metrics};
+use crate::observe::metrics::Metrics;
 use crate::observe::summary::Faults;
 use crate::observe::summary::RunSummary;
+pub use crate::observe::{NoSink, Sink, TickView};
 use crate::sources::InProc;
+pub use crate::sources::{CommandSource, ControlInput, RobotFlags, RunError};
 use crate::world::{build, World, WorldError};
 use glam::DVec3;
 use gyroswarm_law::connectivity::{connectivity_potential, FiedlerSolver};
@@ -18,121 +20,7 @@ use gyroswarm_law::rendezvous::pair_potential;
 use gyroswarm_law::{Command, Dynamics, LawParams};
 use robot_process::controller::faults::{plan, FaultRates};
 use screen::{fallback, valid_input};
-use shared_types::{Obstacle, RobotSample, RobotStatus, StateHeader, SwarmGlobals, CMD_NO_INPUT, CMD_PREDICTED};
-
-/// What a sink sees of one tick.
-#[derive(Debug, Clone, Copy)]
-pub struct TickView<'a> {
-    /// Tick index k.
-    pub tick: u64,
-    /// t_k, s.
-    pub t: f64,
-    /// The states the commands were computed from.
-    pub states: &'a [State],
-    /// The commands.
-    pub commands: &'a [Command],
-    /// λ₂ and U^d.
-    pub globals: SwarmGlobals,
-    /// U^d + K, J.
-    pub energy: f64,
-    /// Clearances of this state.
-    pub distances: Distances,
-}
-
-/// Receives every tick (a trace writer, a plot recorder).
-pub trait Sink {
-    /// Called once per tick, after the commands are computed and before
-    /// the physics step.
-    fn tick(&mut self, view: &TickView);
-}
-
-/// A sink that keeps nothing.
-pub struct NoSink;
-
-impl Sink for NoSink {
-    fn tick(&mut self, _view: &TickView) {}
-}
-
-/// A tick's control could not be obtained (the runtime failed).
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("{0}")]
-pub struct RunError(pub String);
-
-/// What a command source sees of a tick.
-#[derive(Debug, Clone, Copy)]
-pub struct ControlInput<'a> {
-    /// Tick k.
-    pub tick: u64,
-    /// t_k, s.
-    pub t: f64,
-    /// λ₂ and U^d.
-    pub globals: SwarmGlobals,
-    /// Every robot as the law sees it.
-    pub samples: &'a [RobotSample],
-    /// The states (for miss policies).
-    pub states: &'a [State],
-    /// The static obstacles.
-    pub obstacles: &'a [Obstacle],
-}
-
-impl ControlInput<'_> {
-    /// The state sample's header for this tick: sequence number `seq`,
-    /// written at `write_ns`.
-    pub fn header(&self, seq: u64, write_ns: u64) -> StateHeader {
-        StateHeader {
-            seq,
-            tick: self.tick,
-            sim_time: self.t,
-            write_ns,
-            globals: self.globals,
-            robots: self.samples.len() as u32,
-            flags: 0,
-        }
-    }
-}
-
-/// Where a tick's commands come from: the law in this process, or robot
-/// processes over shared memory.
-pub trait CommandSource {
-    /// Fills `out` (one per robot) for this tick and sets `got[i]` for each
-    /// robot whose controller proposed an input; the others get the miss
-    /// policy. `got` arrives all false.
-    fn commands(&mut self, input: &ControlInput, out: &mut [Command], got: &mut [bool]) -> Result<(), RunError>;
-
-    /// What the robots said of their own commands so far (from the flags of
-    /// the commands accepted): answered from a predicted state, or "no
-    /// input".
-    fn robot_flags(&self) -> RobotFlags {
-        RobotFlags::default()
-    }
-
-    /// Robots whose controller is gone (empty: none).
-    fn lost(&self) -> &[bool] {
-        &[]
-    }
-
-    /// Ends the source (stops processes) and reports on it.
-    fn finish(&mut self) -> Option<crate::observe::latency::IpcReport> {
-        None
-    }
-}
-
-/// Counts of command flags, robot-ticks.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct RobotFlags {
-    /// Commands computed from a state predicted forward by its age.
-    pub predicted: u64,
-    /// "No input": no usable state (none yet, or older than max_state_age).
-    pub no_input: u64,
-}
-
-impl RobotFlags {
-    /// Counts one accepted command's flags.
-    pub fn count(&mut self, flags: u32) {
-        self.predicted += u64::from(flags & CMD_PREDICTED != 0);
-        self.no_input += u64::from(flags & CMD_NO_INPUT != 0);
-    }
-}
+use shared_types::{Obstacle, RobotSample, RobotStatus, SwarmGlobals};
 
 /// One run's simulation.
 pub struct Simulation {

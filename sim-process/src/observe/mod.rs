@@ -8,3 +8,41 @@ pub mod metrics;
 pub mod series;
 pub mod summary;
 pub mod trace;
+
+use crate::engine::physics::State;
+use gyroswarm_law::Command;
+use metrics::Distances;
+use shared_types::SwarmGlobals;
+
+/// What a sink sees of one tick.
+#[derive(Debug, Clone, Copy)]
+pub struct TickView<'a> {
+    /// Tick index k.
+    pub tick: u64,
+    /// t_k, s.
+    pub t: f64,
+    /// The states the commands were computed from.
+    pub states: &'a [State],
+    /// The commands.
+    pub commands: &'a [Command],
+    /// λ₂ and U^d.
+    pub globals: SwarmGlobals,
+    /// U^d + K, J.
+    pub energy: f64,
+    /// Clearances of this state.
+    pub distances: Distances,
+}
+
+/// Receives every tick (a trace writer, a plot recorder).
+pub trait Sink {
+    /// Called once per tick, after the commands are computed and before
+    /// the physics step.
+    fn tick(&mut self, view: &TickView);
+}
+
+/// A sink that keeps nothing.
+pub struct NoSink;
+
+impl Sink for NoSink {
+    fn tick(&mut self, _view: &TickView) {}
+}

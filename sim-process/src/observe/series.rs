@@ -1,6 +1,6 @@
 //! Time series of a run kept for the plots of Figures 1–5 and the energy plot.
 
-use crate::engine::{Sink, TickView};
+use super::{Sink, TickView};
 use glam::DVec3;
 
 /// What the plots need, recorded every tick (trajectories every `stride`).

@@ -1,6 +1,6 @@
 //! `trace.csv` (docs/model.md#run-files): one row per robot per tick, full f64 precision.
 
-use crate::engine::{Sink, TickView};
+use super::{Sink, TickView};
 use std::io::Write;
 
 /// The header line.

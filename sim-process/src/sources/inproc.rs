@@ -1,7 +1,7 @@
 //! The law in the sim's own process (`--controllers inproc`).
 
+use super::{CommandSource, ControlInput, RobotFlags, RunError};
 use crate::config::Scenario;
-use crate::engine::{CommandSource, ControlInput, RobotFlags, RunError};
 use gyroswarm_law::Command;
 use robot_process::controller::codec::from_sample;
 use robot_process::controller::group::{GroupConfig, RobotGroup};

@@ -1,4 +1,4 @@
-//! Where a tick's commands come from ([`crate::engine::CommandSource`]):
+//! Where a tick's commands come from ([`CommandSource`]):
 //! the law in the sim's own process ([`inproc`]), or robot processes over
 //! iceoryx2 shared memory ([`ipc`]: the launcher, the deadline-bounded
 //! collection of commands, the pacer).
@@ -7,3 +7,88 @@ pub mod inproc;
 pub mod ipc;
 
 pub use inproc::{group_config, InProc};
+
+use crate::engine::physics::State;
+use gyroswarm_law::Command;
+use shared_types::{Obstacle, RobotSample, StateHeader, SwarmGlobals, CMD_NO_INPUT, CMD_PREDICTED};
+
+/// A tick's control could not be obtained (the runtime failed).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{0}")]
+pub struct RunError(pub String);
+
+/// What a command source sees of a tick.
+#[derive(Debug, Clone, Copy)]
+pub struct ControlInput<'a> {
+    /// Tick k.
+    pub tick: u64,
+    /// t_k, s.
+    pub t: f64,
+    /// λ₂ and U^d.
+    pub globals: SwarmGlobals,
+    /// Every robot as the law sees it.
+    pub samples: &'a [RobotSample],
+    /// The states (for miss policies).
+    pub states: &'a [State],
+    /// The static obstacles.
+    pub obstacles: &'a [Obstacle],
+}
+
+impl ControlInput<'_> {
+    /// The state sample's header for this tick: sequence number `seq`,
+    /// written at `write_ns`.
+    pub fn header(&self, seq: u64, write_ns: u64) -> StateHeader {
+        StateHeader {
+            seq,
+            tick: self.tick,
+            sim_time: self.t,
+            write_ns,
+            globals: self.globals,
+            robots: self.samples.len() as u32,
+            flags: 0,
+        }
+    }
+}
+
+/// Where a tick's commands come from: the law in this process, or robot
+/// processes over shared memory.
+pub trait CommandSource {
+    /// Fills `out` (one per robot) for this tick and sets `got[i]` for each
+    /// robot whose controller proposed an input; the others get the miss
+    /// policy. `got` arrives all false.
+    fn commands(&mut self, input: &ControlInput, out: &mut [Command], got: &mut [bool]) -> Result<(), RunError>;
+
+    /// What the robots said of their own commands so far (from the flags of
+    /// the commands accepted): answered from a predicted state, or "no
+    /// input".
+    fn robot_flags(&self) -> RobotFlags {
+        RobotFlags::default()
+    }
+
+    /// Robots whose controller is gone (empty: none).
+    fn lost(&self) -> &[bool] {
+        &[]
+    }
+
+    /// Ends the source (stops processes) and reports on it.
+    fn finish(&mut self) -> Option<crate::observe::latency::IpcReport> {
+        None
+    }
+}
+
+/// Counts of command flags, robot-ticks.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct RobotFlags {
+    /// Commands computed from a state predicted forward by its age.
+    pub predicted: u64,
+    /// "No input": no usable state (none yet, or older than max_state_age).
+    pub no_input: u64,
+}
+
+impl RobotFlags {
+    /// Counts one accepted command's flags.
+    pub fn count(&mut self, flags: u32) {
+        self.predicted += u64::from(flags & CMD_PREDICTED != 0);
+        self.no_input += u64::from(flags & CMD_NO_INPUT != 0);
+    }
+}

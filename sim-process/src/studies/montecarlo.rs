@@ -1,9 +1,10 @@
 //! Monte-Carlo studies (Table 1) and sweeps over a scenario key.
 
 use crate::config::scenario::Scenario;
-use crate::engine::{NoSink, Simulation};
+use crate::engine::Simulation;
 use crate::observe::metrics::Moments;
 use crate::observe::summary::RunSummary;
+use crate::observe::NoSink;
 use crate::world::WorldError;
 use gyroswarm_law::Avoidance;
 use rayon::prelude::*;

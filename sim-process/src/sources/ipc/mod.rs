@@ -13,8 +13,8 @@ pub mod pacer;
 pub mod sched;
 
 use crate::config::{Clock, KillAt, Restart, StallAt};
-use crate::engine::{CommandSource, ControlInput, RobotFlags, RunError};
 use crate::observe::latency::{DeadlineReport, Histograms, IpcReport};
+use crate::sources::{CommandSource, ControlInput, RobotFlags, RunError};
 use gyroswarm_law::Command;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
