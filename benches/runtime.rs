@@ -14,7 +14,8 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use shared_types::{Obstacle, RobotSample};
 use sim_process::engine::physics::{step_zoh, State};
-use sim_process::engine::{NoSink, Simulation};
+use sim_process::engine::Simulation;
+use sim_process::observe::NoSink;
 use std::hint::black_box;
 
 /// Robots and obstacles as dense as in `scenarios/swarm-1024.toml` (1024

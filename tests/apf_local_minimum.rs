@@ -5,7 +5,8 @@
 mod common;
 use gyroswarm_law::Avoidance;
 use sim_process::config::scenario::load;
-use sim_process::engine::{NoSink, Simulation};
+use sim_process::engine::Simulation;
+use sim_process::observe::NoSink;
 
 #[test]
 fn apf_stalls_where_the_gyroscopic_law_converges() {

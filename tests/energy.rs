@@ -5,8 +5,9 @@
 mod common;
 use gyroswarm_law::{Avoidance, DynamicsModel};
 use sim_process::config::Positive;
-use sim_process::engine::{NoSink, Simulation};
+use sim_process::engine::Simulation;
 use sim_process::observe::summary::RunSummary;
+use sim_process::observe::NoSink;
 
 fn run(dt: f64) -> RunSummary {
     let mut s = common::paper();

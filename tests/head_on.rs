@@ -7,7 +7,8 @@ use glam::DVec3;
 use gyroswarm_law::gyroscopic::GyroCase;
 use gyroswarm_law::{Avoidance, DynamicsModel};
 use sim_process::engine::physics::State;
-use sim_process::engine::{Simulation, Sink, TickView};
+use sim_process::engine::Simulation;
+use sim_process::observe::{Sink, TickView};
 
 #[derive(Default)]
 struct Cases {

@@ -17,7 +17,8 @@ use gyroswarm_law::Avoidance;
 use robot_process::alloc_count::{thread_allocations, CountingAllocator};
 use sim_process::cli::ipc_options;
 use sim_process::config::Clock;
-use sim_process::engine::{NoSink, Simulation};
+use sim_process::engine::Simulation;
+use sim_process::observe::NoSink;
 use sim_process::sources::ipc::{IpcOptions, IpcSource};
 use std::time::Duration;
 

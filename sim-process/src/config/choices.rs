@@ -35,13 +35,6 @@ pub enum Clock {
     Lockstep,
 }
 
-impl Clock {
-    /// The name, as [`Display`](fmt::Display) writes it.
-    pub fn name(self) -> String {
-        self.to_string()
-    }
-}
-
 /// What the sim applies to a robot without a valid command this tick: its
 /// command missed the deadline, was dropped or rejected, or the robot
 /// answered "no input". A lost robot is braked whatever the policy.
@@ -193,7 +186,7 @@ mod tests {
         same_names::<MissPolicy>();
         same_names::<Restart>();
         assert_eq!(Restart::OnFailure.to_string(), "on-failure");
-        assert_eq!(Clock::Lockstep.name(), "lockstep");
+        assert_eq!(Clock::Lockstep.to_string(), "lockstep");
     }
 
     #[test]

@@ -4,9 +4,6 @@
 use hdrhistogram::Histogram;
 use serde::Serialize;
 
-/// The series we record, in ns.
-pub const SERIES: [&str; 4] = ["round_trip", "state_delivery", "robot_compute", "tick_jitter"];
-
 /// One series' percentiles, µs.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Percentiles {

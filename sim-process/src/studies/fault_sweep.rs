@@ -209,9 +209,11 @@ pub fn faults_md(scn: &Scenario, rows: &[FaultRow], controllers: &str) -> String
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::engine::{CommandSource, ControlInput, RunError, Simulation};
+    use crate::engine::Simulation;
     use crate::observe::latency::{DeadlineReport, Histograms, IpcReport};
+    use crate::observe::NoSink;
     use crate::sources::InProc;
+    use crate::sources::{CommandSource, ControlInput, RunError};
     use gyroswarm_law::Command;
 
     /// The in-process law, but robot 1's commands of ticks 0..10 come in
@@ -263,7 +265,7 @@ mod tests {
         let mut sim = Simulation::new(&scn, scn.seed).unwrap();
         let law = InProc::new(&scn, scn.seed, sim.obstacles());
         sim.set_source(Box::new(LateSource { law, missed: 0 }));
-        let run = sim.run(&mut crate::engine::NoSink);
+        let run = sim.run(&mut NoSink);
         // 4 robots × 25 ticks; 10 late commands, each got the miss policy
         assert_eq!(run.ticks * run.robots as u64, 100);
         assert_eq!(run.faults.fallback, 10);

@@ -114,7 +114,7 @@ impl IpcSource {
     pub fn report(&self) -> IpcReport {
         let total = (self.ticks * self.robots as u64).max(1);
         IpcReport {
-            clock: self.opts.clock.name().to_string(),
+            clock: self.opts.clock.to_string(),
             processes: self.procs.len(),
             deadline: DeadlineReport {
                 period_us: self.pacer.period_ns() as f64 / 1000.0,
