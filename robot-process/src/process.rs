@@ -61,6 +61,7 @@ impl RobotConfig {
             seed: self.seed,
             params: LawParams {
                 mass: self.mass,
+                dt: self.dt,
                 ..self.law
             },
             avoidance: self.avoidance,

@@ -144,7 +144,7 @@ pub struct CommandSample {
     pub seq: u64,
     /// The robot commanded.
     pub robot: u32,
-    /// [`CMD_HELLO`], [`CMD_SIGMA`], [`CMD_HAS_DELTA`], [`CMD_PREDICTED`], [`CMD_NO_INPUT`].
+    /// [`CMD_HELLO`], [`CMD_SIGMA`], [`CMD_HAS_DELTA`], [`CMD_PREDICTED`], [`CMD_NO_INPUT`], [`CMD_FALLBACK`].
     pub flags: u32,
     /// u_i, N.
     pub u: [f64; 3],
@@ -197,6 +197,9 @@ pub const CMD_PREDICTED: u32 = 8;
 /// (none yet, or older than its `max_state_age`); no input is proposed and
 /// the sim applies its miss policy.
 pub const CMD_NO_INPUT: u32 = 16;
+/// [`CommandSample::flags`]: ORCA or the CBF found no input meeting every
+/// constraint and sent the one whose worst violation is least.
+pub const CMD_FALLBACK: u32 = 32;
 
 #[cfg(test)]
 mod tests {

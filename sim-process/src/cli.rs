@@ -4,7 +4,7 @@
 //! under the names the scenario file uses.
 
 use crate::config::scenario::{load, Scenario};
-use crate::config::{Clock, Controllers, MissPolicy, Number, Override, Restart};
+use crate::config::{Clock, Controllers, Law, MissPolicy, Number, Override, Restart};
 use crate::engine::Simulation;
 use crate::observe::series::Series;
 use crate::observe::summary::RunSummary;
@@ -15,7 +15,6 @@ use crate::sources::ipc::{default_robot_exe, IpcOptions, IpcSource};
 use crate::studies::montecarlo::{study, sweep_md, table_md, SweepEntry};
 use anyhow::{anyhow, Context};
 use clap::{Args, Parser, Subcommand, ValueEnum};
-use gyroswarm_law::Avoidance;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -67,9 +66,10 @@ struct CommonArgs {
 struct RunArgs {
     #[command(flatten)]
     common: CommonArgs,
-    /// Collision-avoidance law (default: the scenario's `avoidance`).
+    /// Collision-avoidance law (default: the scenario's `avoidance` and
+    /// `law.activation`).
     #[arg(long)]
-    avoidance: Option<Avoidance>,
+    avoidance: Option<Law>,
     /// Where the law runs (default: the scenario's `controllers`).
     #[arg(long)]
     controllers: Option<Controllers>,
@@ -167,6 +167,9 @@ struct FaultsArgs {
     /// Runs per setting.
     #[arg(long, default_value_t = 100)]
     runs: usize,
+    /// Collision-avoidance law swept (default: the scenario's).
+    #[arg(long)]
+    avoidance: Option<Law>,
     /// Where the law runs: inproc on all cores (the same code as a robot
     /// process), or ipc in lockstep robot processes, one run at a time.
     #[arg(long, value_enum, default_value_t = Controllers::Inproc)]
@@ -183,9 +186,13 @@ struct McArgs {
     /// Runs per strategy.
     #[arg(long, default_value_t = 100)]
     runs: usize,
-    /// Comma list of laws.
-    #[arg(long, value_delimiter = ',', default_value = "gyroscopic,apf")]
-    avoidance: Vec<Avoidance>,
+    /// Comma list of laws, one row each, all in the same worlds.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "gyroscopic,gyroscopic-approaching,apf,orca,cbf"
+    )]
+    avoidance: Vec<Law>,
     /// Repeat the study for each value of a numeric scenario key:
     /// KEY=V1,V2,… (may be given more than once).
     ///
@@ -463,7 +470,7 @@ impl RunArgs {
     /// Sets the law and runtime options given.
     fn apply(&self, scn: &mut Scenario) {
         if let Some(a) = self.avoidance {
-            scn.avoidance = a;
+            scn.set_law(a);
         }
         if let Some(c) = self.controllers {
             scn.controllers = c;
@@ -543,7 +550,7 @@ fn write_run(
         dir,
         obstacles,
         &[RunPlot {
-            label: scn.avoidance.name(),
+            label: scn.law().name(),
             series,
         }],
     )?;
@@ -688,6 +695,9 @@ fn faults_sweep(f: FaultsArgs) -> Result<ExitCode, Failure> {
     }
     let mut scn = resolve(&f.common, None)?;
     scn.controllers = f.controllers;
+    if let Some(l) = f.avoidance {
+        scn.set_law(l);
+    }
     // lockstep: the faults, not the machine's load, decide what is late
     scn.runtime.clock = Clock::Lockstep;
     install_ctrlc()?;
@@ -736,13 +746,13 @@ fn write_sweep(dir: &Path, m: &McArgs, entries: &[SweepEntry]) -> Result<(), Fai
 }
 
 /// Figures 1–5 in `fig_dir` from run 0's seed, every law in the same world.
-fn study_figures(fig_dir: &Path, scn: &Scenario, strategies: &[Avoidance]) -> Result<(), Failure> {
+fn study_figures(fig_dir: &Path, scn: &Scenario, strategies: &[Law]) -> Result<(), Failure> {
     std::fs::create_dir_all(fig_dir).with_context(|| format!("cannot create {}", fig_dir.display()))?;
     let mut recorded = Vec::new();
     let mut obstacles = Vec::new();
     for &a in strategies {
         let mut s = scn.clone();
-        s.avoidance = a;
+        s.set_law(a);
         let (_, series, obs) = run_recorded(&s, s.seed, &mut NoSink, false, None)?;
         obstacles = obs;
         recorded.push((a, series));
@@ -789,7 +799,7 @@ fn faults_plot(path: &Path, kind: &str, rows: &[crate::studies::fault_sweep::Fau
     Ok(())
 }
 
-fn sweep_plot(path: &Path, key: &str, entries: &[SweepEntry], strategies: &[Avoidance]) -> Result<(), Failure> {
+fn sweep_plot(path: &Path, key: &str, entries: &[SweepEntry], strategies: &[Law]) -> Result<(), Failure> {
     let mine: Vec<&SweepEntry> = entries.iter().filter(|e| e.key == key).collect();
     let curves = |f: fn(&crate::studies::montecarlo::StrategyStats) -> Option<f64>| -> Vec<Curve> {
         strategies
@@ -798,7 +808,10 @@ fn sweep_plot(path: &Path, key: &str, entries: &[SweepEntry], strategies: &[Avoi
                 label: a.name(),
                 points: mine
                     .iter()
-                    .filter_map(|e| e.strategies.get(a.name()).and_then(f).map(|y| (e.value, y)))
+                    .filter_map(|e| {
+                        let row = e.strategies.iter().find(|(n, _)| n == a.name());
+                        row.and_then(|(_, st)| f(st)).map(|y| (e.value, y))
+                    })
                     .collect(),
             })
             .collect()

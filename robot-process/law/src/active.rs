@@ -29,6 +29,12 @@ pub fn is_active(velocity: DVec3, c: &Clearance, sensing_radius: f64) -> bool {
     c.dist <= sensing_radius && velocity.dot(c.dir) >= 0.0
 }
 
+/// The `approaching` activation (docs/model.md#approaching): within R and
+/// x'ᵀ n_ij > 0, so nothing is active for a robot at rest.
+pub fn is_approaching(velocity: DVec3, c: &Clearance, sensing_radius: f64) -> bool {
+    c.dist <= sensing_radius && velocity.dot(c.dir) > 0.0
+}
+
 /// n⁰_ij and Ū_i, fixed when obstacle j became active for robot i (t₀).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Activation {

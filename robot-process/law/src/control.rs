@@ -1,19 +1,24 @@
 //! The whole control input of eq (9): u_i = g(q_i) + u^d_i + u^o_i, with
-//! u^o_i = σ_i (u^a_i + b_i) (14) for the gyroscopic law or the APF force (78).
+//! u^o_i = σ_i (u^a_i + b_i) (14) for the gyroscopic law, the APF force (78),
+//! or the correction ORCA-3D or the CBF filter make to u^d (the modern
+//! baselines, docs/model.md#orca, docs/model.md#cbf).
 //!
 //! [`control`] is pure: a function of an [`Observation`], the parameters and
 //! the robot's own [`ControllerState`] (what the law remembers between ticks
 //! and its seeded RNG), passed in explicitly. No IPC, no clock, no globals;
 //! once the state's buffers have grown, no allocation.
 
-use crate::active::{is_active, ActiveMemory, ObstacleKey};
+use crate::active::{is_active, is_approaching, ActiveMemory, ObstacleKey};
 use crate::apf::apf_term;
 use crate::braking::braking_term;
+use crate::cbf::{constraint, Barrier};
 use crate::connectivity::{connectivity_force, connectivity_potential};
 use crate::dynamics::Dynamics;
 use crate::geometry::clearance;
 use crate::gyroscopic::{gyroscopic_force, GyroCase, GyroInput};
-use crate::params::{Avoidance, BrakingEnergy, LawParams};
+use crate::halfspace::Solver;
+use crate::orca::{half_space, safe_velocity, Neighbour, OrcaInput};
+use crate::params::{Activation, Avoidance, BrakingEnergy, LawParams};
 use crate::rendezvous::{pair_potential, rendezvous_force};
 use glam::DVec3;
 use rand::{Rng, SeedableRng};
@@ -68,10 +73,14 @@ pub struct Command {
     pub sigma: bool,
     /// δ = ‖u^d + u^o‖/‖u^d‖ of eq (79), `None` where ‖u^d‖ ≤ 1e-9.
     pub delta: Option<f64>,
-    /// |A_i| (gyroscopic) or |S_i| (APF).
+    /// |A_i| (gyroscopic), |S_i| (APF), or the constraints in range (ORCA,
+    /// CBF).
     pub active: u32,
     /// Which branch of (29)–(33) produced u^g, when σ_i = 1.
     pub gyro_case: Option<GyroCase>,
+    /// ORCA or the CBF found no input meeting every constraint and took
+    /// the one whose worst violation is least.
+    pub fallback: bool,
 }
 
 impl Command {
@@ -88,6 +97,7 @@ impl Command {
             delta: None,
             active: 0,
             gyro_case: None,
+            fallback: false,
         }
     }
 }
@@ -97,6 +107,8 @@ impl Command {
 pub struct ControllerState {
     /// Activation records of A_i, eqs (44)–(45).
     pub memory: ActiveMemory,
+    /// ORCA's and the CBF's half-spaces and scratch space.
+    pub solver: Solver,
     rng: ChaCha8Rng,
 }
 
@@ -108,6 +120,7 @@ impl ControllerState {
         rng.set_stream(u64::from(id) + 1);
         ControllerState {
             memory: ActiveMemory::with_capacity(64),
+            solver: Solver::with_capacity(64),
             rng,
         }
     }
@@ -191,6 +204,8 @@ pub fn control<D: Dynamics>(
         Avoidance::None => Avoiding::default(),
         Avoidance::Apf => apf(obs, p),
         Avoidance::Gyroscopic => gyroscopic(obs, p, ud, state),
+        Avoidance::Orca => orca(obs, p, ud, model, &mut state.solver),
+        Avoidance::Cbf => cbf(obs, p, ud, model, &mut state.solver),
     };
     let ud_norm = ud.length();
     let delta = (ud_norm > DELTA_MIN_UD).then(|| (ud + a.uo).length() / ud_norm);
@@ -205,6 +220,7 @@ pub fn control<D: Dynamics>(
         delta,
         active: a.active,
         gyro_case: a.gyro_case,
+        fallback: a.fallback,
     }
 }
 
@@ -218,6 +234,7 @@ struct Avoiding {
     sigma: bool,
     active: u32,
     gyro_case: Option<GyroCase>,
+    fallback: bool,
 }
 
 /// The APF force (78), summed over the obstacles and robots within R.
@@ -260,8 +277,14 @@ fn gyroscopic(obs: &Observation, p: &LawParams, ud: DVec3, state: &mut Controlle
     let mut n_i = DVec3::ZERO;
     let mem = &mut state.memory;
     mem.begin();
+    let approaching = p.activation == Activation::Approaching;
     let mut each = |key: ObstacleKey, c: crate::geometry::Clearance| {
-        if is_active(v, &c, r) {
+        let on = if approaching {
+            is_approaching(v, &c, r)
+        } else {
+            is_active(v, &c, r)
+        };
+        if on {
             let dist = c.dist.max(MIN_CLEARANCE);
             let m = mem.touch(key, dist, u_bar_now, k_bar);
             a.b += braking_term(m.gamma, v, c.dir);
@@ -312,5 +335,125 @@ fn gyroscopic(obs: &Observation, p: &LawParams, ud: DVec3, state: &mut Controlle
     } else {
         a.b = DVec3::ZERO;
     }
+    a
+}
+
+/// The obstacles and robots within R of robot i, with their centre,
+/// velocity, radius and whether they avoid too (a robot that is not active
+/// does not).
+fn in_range<'a>(obs: &'a Observation<'a>, p: &'a LawParams) -> impl Iterator<Item = InRange> + 'a {
+    let (x, rr, r) = (obs.position, p.robot_radius, p.sensing_radius);
+    let fixed = obs.nearby.iter().filter_map(move |&k| {
+        let o = obs.obstacles.get(k as usize)?;
+        let center = DVec3::from_array(o.center);
+        let c = clearance(x, center, o.radius, rr)?;
+        (c.dist <= r).then_some(InRange {
+            center,
+            velocity: DVec3::ZERO,
+            radius: o.radius,
+            dist: c.dist,
+            cooperates: false,
+        })
+    });
+    let robots = others(obs).filter_map(move |o| {
+        let center = DVec3::from_array(o.position);
+        let c = clearance(x, center, rr, rr)?;
+        (c.dist <= r).then_some(InRange {
+            center,
+            velocity: DVec3::from_array(o.velocity),
+            radius: rr,
+            dist: c.dist,
+            cooperates: is_connected_peer(o),
+        })
+    });
+    fixed.chain(robots)
+}
+
+struct InRange {
+    center: DVec3,
+    velocity: DVec3,
+    radius: f64,
+    dist: f64,
+    cooperates: bool,
+}
+
+/// C(q, q') q' + D q': the model's own forces that u must also cancel to
+/// set the acceleration.
+fn drift<D: Dynamics>(model: &D, x: DVec3, v: DVec3) -> DVec3 {
+    model.coriolis(x, v) + model.damping(v)
+}
+
+/// ORCA-3D (docs/model.md#orca): the safe velocity closest to where u^d
+/// would take the robot in one period, and the force that reaches it.
+fn orca<D: Dynamics>(obs: &Observation, p: &LawParams, ud: DVec3, model: &D, solver: &mut Solver) -> Avoiding {
+    let (x, v) = (obs.position, obs.velocity);
+    solver.clear();
+    for o in in_range(obs, p) {
+        let n = Neighbour {
+            position: o.center,
+            velocity: o.velocity,
+            combined_radius: o.radius + p.robot_radius,
+            responsibility: if o.cooperates { 0.5 } else { 1.0 },
+            horizon: if o.cooperates || o.velocity != DVec3::ZERO {
+                p.orca_horizon
+            } else {
+                p.orca_obstacle_horizon
+            },
+        };
+        if let Some(h) = half_space(x, v, &n, p.dt) {
+            solver.push(h);
+        }
+    }
+    let mut a = Avoiding {
+        active: solver.half_spaces().len() as u32,
+        ..Avoiding::default()
+    };
+    let (m, f) = (model.mass(), drift(model, x, v));
+    let preferred = v + p.dt * (ud - f) / m;
+    if solver.half_spaces().iter().all(|h| h.violation(preferred) <= 0.0) {
+        return a; // the preferred velocity is safe: u = g + u^d
+    }
+    let s = safe_velocity(
+        solver,
+        &OrcaInput {
+            preferred,
+            max_speed: p.v_max,
+        },
+    );
+    a.sigma = true;
+    a.fallback = !s.feasible;
+    a.uo = f + m * (s.velocity - v) / p.dt - ud;
+    a
+}
+
+/// The CBF filter (docs/model.md#cbf): the net force closest to u^d's
+/// that keeps every barrier within R, within ‖w‖ ≤ F_max.
+fn cbf<D: Dynamics>(obs: &Observation, p: &LawParams, ud: DVec3, model: &D, solver: &mut Solver) -> Avoiding {
+    let (x, v) = (obs.position, obs.velocity);
+    let m = model.mass();
+    solver.clear();
+    for o in in_range(obs, p) {
+        let b = Barrier {
+            offset: x - o.center,
+            relative_velocity: v - o.velocity,
+            h: o.dist,
+            share: if o.cooperates { 0.5 } else { 1.0 },
+        };
+        if let Some(h) = constraint(&b, p.cbf_pole, m) {
+            solver.push(h);
+        }
+    }
+    let mut a = Avoiding {
+        active: solver.half_spaces().len() as u32,
+        ..Avoiding::default()
+    };
+    let wd = ud - drift(model, x, v);
+    if solver.half_spaces().iter().all(|h| h.violation(wd) <= 0.0) {
+        return a; // u^d keeps every barrier: u = g + u^d
+    }
+    let s = solver.solve(p.cbf_force_max, wd);
+    a.sigma = true;
+    a.fallback = !s.feasible;
+    a.uo = s.point - wd;
     a
 }

@@ -12,11 +12,14 @@
 //! | [`braking`] | braking force (17)–(21), γ_ij (48) |
 //! | [`gyroscopic`] | gyroscopic force (24)–(33) |
 //! | [`apf`] | artificial potential field baseline (78) |
+//! | [`orca`] | ORCA-3D's half-spaces (a modern baseline, not in the paper) |
+//! | [`cbf`] | exponential control-barrier-function constraints (a modern baseline) |
 //! | [`rendezvous`] | rendezvous potential (77) |
 //! | [`connectivity`] | connectivity maintenance (75)–(76), λ₂ and the Fiedler vector (faer's symmetric eigenproblem on a kept workspace: no allocation) |
 //! | [`dynamics`] | the Lagrangian models (1), (72)–(74), and the zero-order-hold RK4 step |
 //!
-//! What they are built on: [`params`] (the law's parameters), [`geometry`]
+//! What they are built on: [`halfspace`] (the closest point of a ball and
+//! half-spaces: ORCA's and the CBF's one optimisation), [`params`] (the law's parameters), [`geometry`]
 //! (the clearance n_ij) and [`grid`] (who is near whom: the uniform grid over
 //! obstacles and robots that both the law's callers and the sim query).
 //!
@@ -26,15 +29,18 @@
 pub mod active;
 pub mod apf;
 pub mod braking;
+pub mod cbf;
 pub mod connectivity;
 pub mod control;
 pub mod dynamics;
 pub mod geometry;
 pub mod grid;
 pub mod gyroscopic;
+pub mod halfspace;
+pub mod orca;
 pub mod params;
 pub mod rendezvous;
 
 pub use control::{control, Command, ControllerState, Observation};
 pub use dynamics::{Dynamics, DynamicsModel};
-pub use params::{Avoidance, BrakingEnergy, LawParams};
+pub use params::{Activation, Avoidance, BrakingEnergy, LawParams};

@@ -13,6 +13,11 @@ pub enum Avoidance {
     Gyroscopic,
     /// The artificial potential field baseline, eq (78).
     Apf,
+    /// ORCA-3D's safe velocity, tracked by a feedback-linearised force
+    /// (docs/model.md#orca).
+    Orca,
+    /// A control-barrier-function QP filter on u_d (docs/model.md#cbf).
+    Cbf,
     /// No avoidance: u = g + u_d.
     None,
 }
@@ -24,7 +29,33 @@ impl Avoidance {
         match self {
             Avoidance::Gyroscopic => "gyroscopic",
             Avoidance::Apf => "apf",
+            Avoidance::Orca => "orca",
+            Avoidance::Cbf => "cbf",
             Avoidance::None => "none",
+        }
+    }
+}
+
+/// When an obstacle within R is active for the gyroscopic law.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Activation {
+    /// Eq (5) as printed: x'ᵀ n_ij ≥ 0, so at rest every obstacle within R
+    /// is active.
+    #[default]
+    Printed,
+    /// Only while the robot approaches it: x'ᵀ n_ij > 0. A robot at rest has
+    /// none active, so a cluster at rest with nothing desired stays at rest
+    /// (docs/model.md#approaching).
+    Approaching,
+}
+
+impl Activation {
+    /// The name used in scenario files.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Activation::Printed => "printed",
+            Activation::Approaching => "approaching",
         }
     }
 }
@@ -48,6 +79,10 @@ pub struct LawParams {
     /// scenario's `[law]` table: it comes from `[dynamics]`.
     #[serde(skip)]
     pub mass: f64,
+    /// Control period dt, s: ORCA's force reaches its safe velocity in one
+    /// period. Not a `[law]` key: it is the scenario's `dt`.
+    #[serde(skip)]
+    pub dt: f64,
     /// Rendezvous gain K_r of eq (77), N/m. Default 0.005.
     pub k_r: f64,
     /// Damping gain K_d of the desired control (−K_d x'), N·s/m. Default 0.4.
@@ -84,12 +119,50 @@ pub struct LawParams {
     pub parallel_tol: f64,
     /// Floor of λ₂ − ε in eq (76) when discrete time pushes λ₂ below ε. Default 1e-3.
     pub lambda_floor: f64,
+    /// Which obstacles the gyroscopic law treats as active (eq 5). Default
+    /// `printed`.
+    #[serde(default)]
+    pub activation: Activation,
+    /// ORCA's time horizon τ against other robots, s. Rule: R/(2 v_max), so a
+    /// pair that could meet within τ is within R of each other. Default 0.25.
+    #[serde(default = "defaults::orca_horizon")]
+    pub orca_horizon: f64,
+    /// ORCA's time horizon τ_o against static obstacles, s. Rule: R/v_max.
+    /// Default 0.5.
+    #[serde(default = "defaults::orca_obstacle_horizon")]
+    pub orca_obstacle_horizon: f64,
+    /// The CBF's pole p, s⁻¹ (ḧ + 2p ḣ + p² h ≥ 0). Rule: 2 v_max/R, so a
+    /// pair closing at 2 v_max when first within R meets ḣ + p h ≥ 0.
+    /// Default 4.
+    #[serde(default = "defaults::cbf_pole")]
+    pub cbf_pole: f64,
+    /// The CBF's bound on the net force ‖u − g − C x' − D x'‖, N. Rule:
+    /// 2 m p v_max, twice the most one barrier asks on its safe set.
+    /// Default 8.
+    #[serde(default = "defaults::cbf_force_max")]
+    pub cbf_force_max: f64,
+}
+
+mod defaults {
+    pub fn orca_horizon() -> f64 {
+        0.25
+    }
+    pub fn orca_obstacle_horizon() -> f64 {
+        0.5
+    }
+    pub fn cbf_pole() -> f64 {
+        4.0
+    }
+    pub fn cbf_force_max() -> f64 {
+        8.0
+    }
 }
 
 impl Default for LawParams {
     fn default() -> Self {
         LawParams {
             mass: 1.0,
+            dt: 0.01,
             k_r: 0.005,
             k_d: 0.4,
             connectivity: true,
@@ -106,6 +179,11 @@ impl Default for LawParams {
             perturbation: 1e-3,
             parallel_tol: 1e-12,
             lambda_floor: 1e-3,
+            activation: Activation::Printed,
+            orca_horizon: defaults::orca_horizon(),
+            orca_obstacle_horizon: defaults::orca_obstacle_horizon(),
+            cbf_pole: defaults::cbf_pole(),
+            cbf_force_max: defaults::cbf_force_max(),
         }
     }
 }

@@ -4,7 +4,7 @@
 use glam::DVec3;
 use gyroswarm_law::gyroscopic::GyroCase;
 use gyroswarm_law::Command;
-use shared_types::{CommandSample, CMD_HAS_DELTA, CMD_SIGMA};
+use shared_types::{CommandSample, CMD_FALLBACK, CMD_HAS_DELTA, CMD_SIGMA};
 
 /// The [`CommandSample`] of a [`Command`].
 pub fn to_sample(id: u32, seq: u64, c: &Command, compute_ns: u64, delivery_ns: u64, state_tick: u64) -> CommandSample {
@@ -14,6 +14,9 @@ pub fn to_sample(id: u32, seq: u64, c: &Command, compute_ns: u64, delivery_ns: u
     }
     if c.delta.is_some() {
         flags |= CMD_HAS_DELTA;
+    }
+    if c.fallback {
+        flags |= CMD_FALLBACK;
     }
     CommandSample {
         seq,
@@ -63,5 +66,6 @@ pub fn from_sample(s: &CommandSample) -> Command {
             5 => Some(GyroCase::Unconstrained),
             _ => None,
         },
+        fallback: s.flags & CMD_FALLBACK != 0,
     }
 }

@@ -4,6 +4,7 @@
 //! configuration and not the other way round.
 
 use clap::ValueEnum;
+use gyroswarm_law::{Activation, Avoidance};
 use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::str::FromStr;
@@ -185,6 +186,13 @@ mod tests {
         same_names::<Clock>();
         same_names::<MissPolicy>();
         same_names::<Restart>();
+        for l in Law::value_variants() {
+            assert_eq!(
+                l.to_possible_value().map(|p| p.get_name().to_string()),
+                Some(l.name().into())
+            );
+            assert_eq!(Law::of(l.avoidance(), l.activation()), *l);
+        }
         assert_eq!(Restart::OnFailure.to_string(), "on-failure");
         assert_eq!(Clock::Lockstep.to_string(), "lockstep");
     }
@@ -228,5 +236,80 @@ mod tests {
         for bad in ["3@1", "3@1:x", "@1:5"] {
             assert!(bad.parse::<StallAt>().is_err(), "{bad}");
         }
+    }
+}
+
+/// A law as a study or a run names it: an avoidance law, and for the
+/// gyroscopic one its activation (`--avoidance`, montecarlo's rows).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Law {
+    /// The paper's law as printed (activation `printed`).
+    Gyroscopic,
+    /// The gyroscopic law with `activation = "approaching"`.
+    GyroscopicApproaching,
+    /// The artificial potential field of eq (78).
+    Apf,
+    /// ORCA-3D with a velocity-tracking force.
+    Orca,
+    /// The control-barrier-function filter.
+    Cbf,
+    /// No avoidance.
+    None,
+}
+
+impl Law {
+    /// Every law that avoids: montecarlo's default rows.
+    pub const AVOIDING: [Law; 5] = [
+        Law::Gyroscopic,
+        Law::GyroscopicApproaching,
+        Law::Apf,
+        Law::Orca,
+        Law::Cbf,
+    ];
+
+    /// The avoidance law.
+    pub const fn avoidance(self) -> Avoidance {
+        match self {
+            Law::Gyroscopic | Law::GyroscopicApproaching => Avoidance::Gyroscopic,
+            Law::Apf => Avoidance::Apf,
+            Law::Orca => Avoidance::Orca,
+            Law::Cbf => Avoidance::Cbf,
+            Law::None => Avoidance::None,
+        }
+    }
+
+    /// The gyroscopic law's activation (the others have none: `printed`).
+    pub const fn activation(self) -> Activation {
+        match self {
+            Law::GyroscopicApproaching => Activation::Approaching,
+            _ => Activation::Printed,
+        }
+    }
+
+    /// The law of an avoidance law and an activation.
+    pub const fn of(avoidance: Avoidance, activation: Activation) -> Law {
+        match (avoidance, activation) {
+            (Avoidance::Gyroscopic, Activation::Approaching) => Law::GyroscopicApproaching,
+            (Avoidance::Gyroscopic, Activation::Printed) => Law::Gyroscopic,
+            (Avoidance::Apf, _) => Law::Apf,
+            (Avoidance::Orca, _) => Law::Orca,
+            (Avoidance::Cbf, _) => Law::Cbf,
+            (Avoidance::None, _) => Law::None,
+        }
+    }
+
+    /// The name in outputs (summary.json, tables, legends), the same as on
+    /// the command line.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Law::GyroscopicApproaching => "gyroscopic-approaching",
+            l => l.avoidance().name(),
+        }
+    }
+}
+
+impl fmt::Display for Law {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write_name(self, f)
     }
 }

@@ -3,7 +3,7 @@
 //! for the rest; either way the error names the key.
 
 use super::bounded::{Finite3, NonNegative, Positive};
-use super::choices::Controllers;
+use super::choices::{Controllers, Law};
 use gyroswarm_law::dynamics::EARTH_RADIUS;
 use gyroswarm_law::{Avoidance, DynamicsModel, LawParams};
 use serde::{Deserialize, Serialize};
@@ -369,7 +369,22 @@ impl Scenario {
         use gyroswarm_law::Dynamics;
         LawParams {
             mass: self.dynamics.mass(),
+            dt: self.dt,
             ..self.law
+        }
+    }
+
+    /// The law run: the avoidance law, and for the gyroscopic one its
+    /// activation (`gyroscopic-approaching` in the outputs).
+    pub fn law(&self) -> Law {
+        Law::of(self.avoidance, self.law.activation)
+    }
+
+    /// Sets the avoidance law (and for the gyroscopic one its activation).
+    pub fn set_law(&mut self, law: Law) {
+        self.avoidance = law.avoidance();
+        if law.avoidance() == Avoidance::Gyroscopic {
+            self.law.activation = law.activation();
         }
     }
 

@@ -331,6 +331,8 @@ impl Simulation {
         let flags = self.source.robot_flags();
         summary.faults.commands_predicted = flags.predicted;
         summary.faults.robot_no_input = flags.no_input;
+        summary.law_fallbacks = flags.law_fallbacks;
+        summary.law_ns_per_robot_tick = (flags.timed > 0).then(|| flags.compute_ns as f64 / flags.timed as f64);
         let robot_ticks = (self.tick * self.states.len() as u64).max(1);
         summary.faults.fallback_ratio = self.faults.fallback as f64 / robot_ticks as f64;
         summary.error = self.error.as_ref().map(|e| e.0.clone());

@@ -116,6 +116,13 @@ pub struct RunSummary {
     pub max_input_n: f64,
     /// Fault counters.
     pub faults: Faults,
+    /// Commands for which ORCA or the CBF found no input meeting every
+    /// constraint and took its fallback (robot-ticks).
+    pub law_fallbacks: u64,
+    /// Mean time of one robot's law with its neighbourhood lookup, ns,
+    /// timed where the law ran (not deterministic: it is the machine's).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub law_ns_per_robot_tick: Option<f64>,
     /// Stopped by Ctrl-C (SIGINT/SIGTERM) before its end.
     pub interrupted: bool,
     /// Why the run stopped early, if its runtime failed.
@@ -160,7 +167,7 @@ impl RunSummary {
         RunSummary {
             scenario: scn.name.clone(),
             seed,
-            avoidance: scn.avoidance.name().to_string(),
+            avoidance: scn.law().name().to_string(),
             controllers: scn.controllers.to_string(),
             dynamics: scn.dynamics.name().to_string(),
             robots: scn.robots,
@@ -192,6 +199,8 @@ impl RunSummary {
             stopped_on_collision,
             max_input_n: 0.0,
             faults: Faults::default(),
+            law_fallbacks: 0,
+            law_ns_per_robot_tick: None,
             interrupted: false,
             error: None,
             clock: None,

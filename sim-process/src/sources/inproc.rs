@@ -36,8 +36,14 @@ pub fn group_config(scn: &Scenario, seed: u64, first: u32, count: u32) -> GroupC
 impl InProc {
     /// Controllers for the robots of a run seeded with `seed`.
     pub fn new(scn: &Scenario, seed: u64, obstacles: &[Obstacle]) -> Self {
+        // timed, for the law's µs per robot per tick in the summary (the
+        // clock reads change nothing else)
+        let cfg = GroupConfig {
+            time_compute: true,
+            ..group_config(scn, seed, 0, scn.robots as u32)
+        };
         InProc {
-            group: RobotGroup::new(group_config(scn, seed, 0, scn.robots as u32), obstacles.to_vec(), None),
+            group: RobotGroup::new(cfg, obstacles.to_vec(), None),
             answers: Vec::with_capacity(scn.robots),
             flags: RobotFlags::default(),
         }
@@ -50,7 +56,7 @@ impl CommandSource for InProc {
         self.group.serve(&header, input.samples, 0, &mut self.answers);
         for a in &self.answers {
             let i = a.robot as usize;
-            self.flags.count(a.flags);
+            self.flags.count(a);
             if a.flags & CMD_NO_INPUT == 0 {
                 out[i] = from_sample(a);
                 got[i] = true;

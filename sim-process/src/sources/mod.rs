@@ -10,7 +10,9 @@ pub use inproc::{group_config, InProc};
 
 use crate::engine::physics::State;
 use gyroswarm_law::Command;
-use shared_types::{Obstacle, RobotSample, StateHeader, SwarmGlobals, CMD_NO_INPUT, CMD_PREDICTED};
+use shared_types::{
+    CommandSample, Obstacle, RobotSample, StateHeader, SwarmGlobals, CMD_FALLBACK, CMD_NO_INPUT, CMD_PREDICTED,
+};
 
 /// A tick's control could not be obtained (the runtime failed).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -83,12 +85,24 @@ pub struct RobotFlags {
     pub predicted: u64,
     /// "No input": no usable state (none yet, or older than max_state_age).
     pub no_input: u64,
+    /// Commands for which ORCA or the CBF took its fallback.
+    pub law_fallbacks: u64,
+    /// Sum of the commands' `compute_ns` (the law with its neighbourhood
+    /// lookup, timed where it ran), and how many were timed.
+    pub compute_ns: u64,
+    /// Commands with a `compute_ns` (0: not timed).
+    pub timed: u64,
 }
 
 impl RobotFlags {
-    /// Counts one accepted command's flags.
-    pub fn count(&mut self, flags: u32) {
-        self.predicted += u64::from(flags & CMD_PREDICTED != 0);
-        self.no_input += u64::from(flags & CMD_NO_INPUT != 0);
+    /// Counts one accepted command's flags and compute time.
+    pub fn count(&mut self, c: &CommandSample) {
+        self.predicted += u64::from(c.flags & CMD_PREDICTED != 0);
+        self.no_input += u64::from(c.flags & CMD_NO_INPUT != 0);
+        self.law_fallbacks += u64::from(c.flags & CMD_FALLBACK != 0);
+        if c.flags & CMD_NO_INPUT == 0 && c.compute_ns > 0 {
+            self.compute_ns += c.compute_ns;
+            self.timed += 1;
+        }
     }
 }

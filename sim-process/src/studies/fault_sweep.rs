@@ -171,8 +171,9 @@ fn cell(v: Option<f64>, digits: usize) -> String {
 /// `faults.md`.
 pub fn faults_md(scn: &Scenario, rows: &[FaultRow], controllers: &str) -> String {
     let mut s = format!(
-        "# Fault sweep — scenario `{}`, {} runs per setting ({controllers}, miss policy `{}`)\n\n",
+        "# Fault sweep — scenario `{}`, law `{}`, {} runs per setting ({controllers}, miss policy `{}`)\n\n",
         scn.name,
+        scn.law().name(),
         rows.first().map_or(0, |r| r.runs),
         scn.runtime.miss_policy
     );

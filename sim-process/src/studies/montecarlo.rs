@@ -1,12 +1,12 @@
 //! Monte-Carlo studies (Table 1) and sweeps over a scenario key.
 
 use crate::config::scenario::Scenario;
+use crate::config::Law;
 use crate::engine::Simulation;
 use crate::observe::metrics::Moments;
 use crate::observe::summary::RunSummary;
 use crate::observe::NoSink;
 use crate::world::WorldError;
-use gyroswarm_law::Avoidance;
 use rayon::prelude::*;
 use serde::Serialize;
 
@@ -38,6 +38,14 @@ pub struct StrategyStats {
     pub min_robot_robot_m: Option<f64>,
     /// Median convergence time of the converged runs, s.
     pub median_convergence_time_s: Option<f64>,
+    /// Commands, over all runs, for which ORCA or the CBF took its fallback.
+    pub law_fallbacks: u64,
+    /// Runs with at least one such command.
+    pub fallback_runs: usize,
+    /// Median over runs of each run's mean time of one robot's law (with its
+    /// neighbourhood lookup), µs, timed where the law ran. The machine's,
+    /// not the law's: it varies from one invocation to the next.
+    pub us_per_robot_tick: Option<f64>,
 }
 
 /// `montecarlo.json`.
@@ -49,8 +57,9 @@ pub struct Study {
     pub runs: usize,
     /// Seed of run 0 (run r uses seed + r).
     pub seed: u64,
-    /// Strategy name → its row.
-    pub strategies: std::collections::BTreeMap<String, StrategyStats>,
+    /// Strategy name → its row, in the order asked for.
+    #[serde(serialize_with = "in_order")]
+    pub strategies: Vec<(String, StrategyStats)>,
     /// Every run's summary.
     pub per_run: Vec<RunSummary>,
 }
@@ -89,6 +98,9 @@ pub fn stats(runs: &[&RunSummary]) -> StrategyStats {
         min_robot_obstacle_m: min_of(runs.iter().map(|r| r.min_robot_obstacle_distance_m)),
         min_robot_robot_m: min_of(runs.iter().map(|r| r.min_robot_robot_distance_m)),
         median_convergence_time_s: median(runs.iter().filter_map(|r| r.convergence_time_s).collect()),
+        law_fallbacks: runs.iter().map(|r| r.law_fallbacks).sum(),
+        fallback_runs: runs.iter().filter(|r| r.law_fallbacks > 0).count(),
+        us_per_robot_tick: median(runs.iter().filter_map(|r| r.law_ns_per_robot_tick).collect()).map(|ns| ns / 1e3),
     }
 }
 
@@ -97,11 +109,11 @@ pub fn stats(runs: &[&RunSummary]) -> StrategyStats {
 /// each run.
 pub fn study(
     scn: &Scenario,
-    strategies: &[Avoidance],
+    strategies: &[Law],
     runs: usize,
     progress: &(dyn Fn() + Sync),
 ) -> Result<Study, WorldError> {
-    let jobs: Vec<(Avoidance, u64)> = strategies
+    let jobs: Vec<(Law, u64)> = strategies
         .iter()
         .flat_map(|&a| (0..runs as u64).map(move |r| (a, r)))
         .collect();
@@ -109,7 +121,7 @@ pub fn study(
         .par_iter()
         .map(|&(a, r)| {
             let mut s = scn.clone();
-            s.avoidance = a;
+            s.set_law(a);
             let seed = scn.seed.wrapping_add(r);
             let sim = Simulation::new(&s, seed)?;
             let summary = sim.run(&mut NoSink);
@@ -118,10 +130,11 @@ pub fn study(
         })
         .collect();
     let per_run = results?;
-    let mut strategies_out = std::collections::BTreeMap::new();
+    // rows in the order asked for (a BTreeMap would sort them by name)
+    let mut strategies_out = Vec::new();
     for &a in strategies {
         let rows: Vec<&RunSummary> = per_run.iter().filter(|r| r.avoidance == a.name()).collect();
-        strategies_out.insert(a.name().to_string(), stats(&rows));
+        strategies_out.push((a.name().to_string(), stats(&rows)));
     }
     Ok(Study {
         scenario: scn.name.clone(),
@@ -136,6 +149,16 @@ fn fmt(v: Option<f64>, digits: usize) -> String {
     v.map(|x| format!("{x:.digits$}")).unwrap_or_else(|| "–".to_string())
 }
 
+/// A clearance, m: fixed digits, or where it is nonzero but rounds to zero
+/// (a contact of 1e-7 m), in scientific notation so that its sign and size
+/// show.
+fn fmt_dist(v: Option<f64>, digits: usize) -> String {
+    match v {
+        Some(x) if x != 0.0 && x.abs() < 0.5 * 10f64.powi(-(digits as i32)) => format!("{x:.1e}"),
+        _ => fmt(v, digits),
+    }
+}
+
 /// `table.md`: Table 1 with both laws beside the paper's rows.
 pub fn table_md(study: &Study) -> String {
     let mut s = format!(
@@ -146,13 +169,13 @@ pub fn table_md(study: &Study) -> String {
         study.seed + study.runs as u64 - 1
     );
     s.push_str(
-        "| strategy | δ mean | δ std | δ median | paper δ mean | paper δ std | converged | settled | collision runs | min robot–obstacle (m) | min robot–robot (m) | median convergence (s) |\n",
+        "| strategy | δ mean | δ std | δ median | paper δ mean | paper δ std | converged | settled | collision runs | min robot–obstacle (m) | min robot–robot (m) | median convergence (s) | fallback runs | µs per robot per tick |\n",
     );
-    s.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+    s.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
     for (name, st) in &study.strategies {
         let paper = PAPER_TABLE1.iter().find(|p| p.0 == name);
         s.push_str(&format!(
-            "| {name} | {} | {} | {} | {} | {} | {}/{} | {}/{} | {} | {} | {} | {} |\n",
+            "| {name} | {} | {} | {} | {} | {} | {}/{} | {}/{} | {} | {} | {} | {} | {} | {} |\n",
             fmt(st.distortion_mean, 4),
             fmt(st.distortion_std, 4),
             fmt(st.distortion_median, 4),
@@ -163,14 +186,19 @@ pub fn table_md(study: &Study) -> String {
             st.settled_runs,
             st.runs,
             st.collision_runs,
-            fmt(st.min_robot_obstacle_m, 4),
-            fmt(st.min_robot_robot_m, 4),
+            fmt_dist(st.min_robot_obstacle_m, 4),
+            fmt_dist(st.min_robot_robot_m, 4),
             fmt(st.median_convergence_time_s, 1),
+            st.fallback_runs,
+            fmt(st.us_per_robot_tick, 3),
         ));
     }
     s.push_str(
         "\nδ: each run's mean of ‖u_d + u_o‖/‖u_d‖ over robots and ticks until rendezvous (or the end), \
-         then mean and sample standard deviation over runs. Distances are surface to surface.\n",
+         then mean and sample standard deviation over runs. Distances are surface to surface \
+         (a collision is a clearance below 0). Fallback runs: runs in which ORCA or the CBF met a tick with \
+         no input satisfying every constraint. µs per robot per tick: median over runs of the law's time \
+         with its neighbourhood lookup, timed where it ran (this machine's, and not reproducible bit for bit).\n",
     );
     s
 }
@@ -182,8 +210,19 @@ pub struct SweepEntry {
     pub key: String,
     /// Its value.
     pub value: f64,
-    /// Strategy name → its row.
-    pub strategies: std::collections::BTreeMap<String, StrategyStats>,
+    /// Strategy name → its row, in the order asked for.
+    #[serde(serialize_with = "in_order")]
+    pub strategies: Vec<(String, StrategyStats)>,
+}
+
+/// A list of (name, row) as a JSON object keyed by name, in list order.
+fn in_order<S: serde::Serializer>(rows: &[(String, StrategyStats)], s: S) -> Result<S::Ok, S::Error> {
+    use serde::ser::SerializeMap;
+    let mut m = s.serialize_map(Some(rows.len()))?;
+    for (k, v) in rows {
+        m.serialize_entry(k, v)?;
+    }
+    m.end()
 }
 
 /// `sweep.md`.
@@ -207,7 +246,7 @@ pub fn sweep_md(entries: &[SweepEntry], runs: usize) -> String {
                 st.settled_runs,
                 st.runs,
                 st.collision_runs,
-                fmt(st.min_distance_m, 3),
+                fmt_dist(st.min_distance_m, 3),
             ));
         }
     }

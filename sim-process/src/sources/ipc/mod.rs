@@ -268,7 +268,7 @@ impl IpcSource {
                         }
                         let refuse = self.lost[c.robot as usize];
                         match self.collect.offer(c, sent_late, refuse, out, got, &mut self.hist) {
-                            Offer::Taken => self.flags.count(c.flags),
+                            Offer::Taken => self.flags.count(c),
                             Offer::Late => self.late += 1,
                             Offer::Again => {}
                         }
