@@ -1,6 +1,6 @@
-//! Proves that `montecarlo` writes Table 1 with both laws beside the
-//! paper's rows, the sweep files and the figures, and that no gyroscopic
-//! run collides.
+//! Proves that `montecarlo` writes Table 1 with every law (by default the
+//! five that avoid, in the order named) beside the paper's rows, the sweep
+//! files and the figures, and that no gyroscopic run collides.
 
 mod common;
 use common::{scenario_path, sim_process};
@@ -31,7 +31,9 @@ fn montecarlo_and_sweep_write_their_files() {
     let mc: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(d.path().join("montecarlo.json")).unwrap()).unwrap();
     assert_eq!(mc["runs"], 4);
-    for law in ["gyroscopic", "apf"] {
+    let laws = ["gyroscopic", "gyroscopic-approaching", "apf", "orca", "cbf"];
+    assert_eq!(mc["strategies"].as_object().unwrap().len(), laws.len());
+    for law in laws {
         let s = &mc["strategies"][law];
         for key in [
             "distortion_mean",
@@ -40,14 +42,31 @@ fn montecarlo_and_sweep_write_their_files() {
             "settled_runs",
             "collision_runs",
             "min_distance_m",
+            "us_per_robot_tick",
         ] {
             assert!(!s[key].is_null(), "{law}.{key} in {s}");
         }
     }
     assert_eq!(mc["strategies"]["gyroscopic"]["collision_runs"], 0);
-    assert_eq!(mc["per_run"].as_array().unwrap().len(), 8);
+    assert_eq!(mc["per_run"].as_array().unwrap().len(), 5 * 4);
     let table = std::fs::read_to_string(d.path().join("table.md")).unwrap();
-    for needle in ["gyroscopic", "apf", "1.0851", "0.1020", "1.3650", "0.4184"] {
+    let rows: Vec<&str> = table
+        .lines()
+        .filter_map(|l| l.strip_prefix("| "))
+        .filter_map(|l| l.split(' ').next())
+        .filter(|w| laws.contains(w))
+        .collect();
+    assert_eq!(rows, laws, "rows in the order asked for:\n{table}");
+    for needle in [
+        "gyroscopic-approaching",
+        "orca",
+        "cbf",
+        "apf",
+        "1.0851",
+        "0.1020",
+        "1.3650",
+        "0.4184",
+    ] {
         assert!(table.contains(needle), "{needle} missing from table.md:\n{table}");
     }
     let sweep: serde_json::Value =
@@ -73,7 +92,7 @@ fn montecarlo_and_sweep_write_their_files() {
         md.lines()
             .filter(|l| l.starts_with("| sensing_radius") || l.starts_with("| obstacles"))
             .count(),
-        6
+        3 * 5
     );
     for f in [
         "sweep-sensing_radius.svg",

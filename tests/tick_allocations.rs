@@ -76,7 +76,7 @@ fn multi_process_tick_allocates_nothing_of_its_own_in_the_sim() {
         robot_exe: common::bin("robot-process"),
         ..ipc_options(&s)
     };
-    let src = IpcSource::launch(&s, 3, sim.obstacles(), opts).unwrap();
+    let src = IpcSource::launch(&s, 3, sim.obstacles(), sim.goals(), opts).unwrap();
     sim.set_source(Box::new(src));
     let n = steady_state_allocations(&mut sim);
     let summary = sim.finish();

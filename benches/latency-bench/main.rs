@@ -179,7 +179,8 @@ fn run_one(transport: &str, scn: &Scenario, exe: &Path) -> Result<Measured> {
                     robot_exe: exe.to_path_buf(),
                     ..ipc_options(scn)
                 };
-                let src = IpcSource::launch(scn, scn.seed, sim.obstacles(), opts).map_err(|e| anyhow!("{e}"))?;
+                let src =
+                    IpcSource::launch(scn, scn.seed, sim.obstacles(), sim.goals(), opts).map_err(|e| anyhow!("{e}"))?;
                 sim.set_source(Box::new(src));
             } else {
                 let procs = n.div_ceil(g);
@@ -202,6 +203,7 @@ fn run_one(transport: &str, scn: &Scenario, exe: &Path) -> Result<Measured> {
                             dt: gc.dt,
                             substeps: gc.substeps,
                             faults: gc.faults,
+                            goals: sim.goals().iter().map(|g| g.to_array()).collect(),
                         }
                     })
                     .collect();

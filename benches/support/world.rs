@@ -53,5 +53,6 @@ pub fn observation<'a>(robots: &'a [RobotSample], obstacles: &'a [Obstacle], nea
         robots,
         obstacles,
         nearby,
+        goal: None,
     }
 }

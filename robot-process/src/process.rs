@@ -49,6 +49,9 @@ pub struct RobotConfig {
     pub substeps: u32,
     /// Robot-side fault injection and delay compensation.
     pub faults: crate::controller::faults::FaultRates,
+    /// Every robot's goal, by id (empty: rendezvous only).
+    #[serde(default)]
+    pub goals: Vec<[f64; 3]>,
 }
 
 impl RobotConfig {
@@ -70,6 +73,7 @@ impl RobotConfig {
             substeps: self.substeps,
             faults: self.faults,
             time_compute: true,
+            goals: self.goals.clone(),
         }
     }
 }

@@ -94,6 +94,7 @@ proptest! {
             robots: &robots,
             obstacles: &obs_table,
             nearby: &nearby,
+            goal: None,
         };
         let mut state = ControllerState::new(7, 0);
         let c = control(&obs, &p, Avoidance::Gyroscopic, &model, &mut state);
@@ -211,6 +212,7 @@ fn observe<'a>(
         robots,
         obstacles,
         nearby,
+        goal: None,
     }
 }
 
@@ -328,6 +330,7 @@ fn active_obstacle_at_rest_brakes_with_gamma_and_steers_by_n_i() {
         robots: &robots,
         obstacles: &obstacles,
         nearby: &[0],
+        goal: None,
     };
     let mut state = ControllerState::new(1, 0);
     let c = control(&obs, &p, Avoidance::Gyroscopic, &model, &mut state);

@@ -1,6 +1,7 @@
 //! Proves that the control law allocates nothing in steady state: after a
 //! warm-up tick has grown the active-set buffers, thousands of calls with
-//! obstacles entering and leaving the active set make no allocation.
+//! obstacles entering and leaving the active set make no allocation —
+//! for each law (the gyroscopic, the APF, ORCA and the CBF).
 
 use glam::DVec3;
 use gyroswarm_law::{control, Avoidance, ControllerState, DynamicsModel, LawParams, Observation};
@@ -36,7 +37,7 @@ fn steady_state_law_does_not_allocate() {
             status: 0,
         })
         .collect();
-    for avoidance in [Avoidance::Gyroscopic, Avoidance::Apf] {
+    for avoidance in [Avoidance::Gyroscopic, Avoidance::Apf, Avoidance::Orca, Avoidance::Cbf] {
         let mut state = ControllerState::new(1, 0);
         let obs_at = |k: u64| {
             let t = k as f64 * 0.01;
@@ -54,6 +55,7 @@ fn steady_state_law_does_not_allocate() {
                 robots: &robots,
                 obstacles: &obstacles,
                 nearby: &nearby,
+                goal: None,
             }
         };
         // warm-up: let the buffers grow to the largest active set
@@ -64,12 +66,12 @@ fn steady_state_law_does_not_allocate() {
         let mut sigma = 0;
         for k in 0..5000 {
             let c = control(&obs_at(k), &p, avoidance, &model, &mut state);
-            sigma += u32::from(c.sigma);
+            // the APF has no σ: it acts on every obstacle in range
+            sigma += u32::from(c.sigma || (avoidance == Avoidance::Apf && c.active > 0));
         }
         let after = thread_allocations();
         assert_eq!(after - before, 0, "{avoidance:?} allocated in steady state");
-        if avoidance == Avoidance::Gyroscopic {
-            assert!(sigma > 0);
-        }
+        // every law acted in the measured calls (the buffers were exercised)
+        assert!(sigma > 0, "{avoidance:?} never acted");
     }
 }

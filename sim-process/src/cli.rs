@@ -401,7 +401,7 @@ fn run_recorded(
     let mut sim = Simulation::new(scn, seed).map_err(bad)?;
     sim.set_fail_on_collision(fail_on_collision);
     if scn.controllers == Controllers::Ipc {
-        let src = IpcSource::launch(scn, seed, sim.obstacles(), ipc_options(scn))
+        let src = IpcSource::launch(scn, seed, sim.obstacles(), sim.goals(), ipc_options(scn))
             .map_err(|e| Failure::Failed(anyhow!("multi-process runtime: {e}")))?;
         sim.set_source(Box::new(src));
     }

@@ -136,3 +136,11 @@ pub fn build(scn: &Scenario, seed: u64) -> Result<World, WorldError> {
         attempts: PLACEMENT_ATTEMPTS,
     })
 }
+
+/// Each robot's goal for the scenario's `goals`, by id (empty: none).
+pub fn goals(scn: &Scenario, initial: &[State]) -> Vec<glam::DVec3> {
+    match scn.goals {
+        crate::config::Goals::None => Vec::new(),
+        crate::config::Goals::Antipodal => initial.iter().map(|s| -s.x).collect(),
+    }
+}

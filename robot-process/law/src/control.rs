@@ -52,6 +52,8 @@ pub struct Observation<'a> {
     pub obstacles: &'a [Obstacle],
     /// Indices into `obstacles` of the ones near robot i.
     pub nearby: &'a [u32],
+    /// Robot i's goal, m, where the task has one (`None`: rendezvous only).
+    pub goal: Option<DVec3>,
 }
 
 /// What the law decided, with every term, for tracing and checks.
@@ -170,7 +172,13 @@ pub fn desired(obs: &Observation, p: &LawParams) -> DVec3 {
             p,
         );
     }
-    ur + uc - p.k_d * obs.velocity
+    let ug = obs.goal.map_or(DVec3::ZERO, |g| -p.k_goal * (x - g));
+    ur + uc + ug - p.k_d * obs.velocity
+}
+
+/// ½ K_goal ‖x − goal‖², J: the goal's part of U^d_i.
+pub fn goal_potential(k_goal: f64, x: DVec3, goal: DVec3) -> f64 {
+    0.5 * k_goal * x.distance_squared(goal)
 }
 
 /// Robot i's own share U^d_i of eq (12), J: half of each of its rendezvous
@@ -182,6 +190,9 @@ pub fn own_share(obs: &Observation, p: &LawParams) -> f64 {
         .sum();
     if p.connectivity {
         own += connectivity_potential(obs.globals.lambda2, p) / obs.swarm_size.max(1) as f64;
+    }
+    if let Some(g) = obs.goal {
+        own += goal_potential(p.k_goal, x, g);
     }
     own
 }

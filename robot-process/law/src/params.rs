@@ -119,6 +119,11 @@ pub struct LawParams {
     pub parallel_tol: f64,
     /// Floor of λ₂ − ε in eq (76) when discrete time pushes λ₂ below ε. Default 1e-3.
     pub lambda_floor: f64,
+    /// Goal gain K_goal, N/m: a robot with a goal (the scenario's `goals`)
+    /// adds −K_goal (x_i − goal_i) to u_d and ½ K_goal ‖x_i − goal_i‖² to
+    /// U^d. Not in the paper, whose task is rendezvous. Default 0.
+    #[serde(default)]
+    pub k_goal: f64,
     /// Which obstacles the gyroscopic law treats as active (eq 5). Default
     /// `printed`.
     #[serde(default)]
@@ -179,6 +184,7 @@ impl Default for LawParams {
             perturbation: 1e-3,
             parallel_tol: 1e-12,
             lambda_floor: 1e-3,
+            k_goal: 0.0,
             activation: Activation::Printed,
             orca_horizon: defaults::orca_horizon(),
             orca_obstacle_horizon: defaults::orca_obstacle_horizon(),

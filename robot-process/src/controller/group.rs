@@ -42,9 +42,10 @@ pub struct GroupConfig {
     pub substeps: u32,
     /// Faults injected on the robot side.
     pub faults: FaultRates,
-    /// Time each robot's law (`compute_ns`) and stamp `sent_ns`; off
-    /// in-process, where nobody reads them.
+    /// Time each robot's law (`compute_ns`) and stamp `sent_ns`.
     pub time_compute: bool,
+    /// Every robot's goal, by id (empty: no goals, rendezvous only).
+    pub goals: Vec<[f64; 3]>,
 }
 
 /// A state sample kept for delayed delivery.
@@ -89,8 +90,10 @@ impl RobotGroup {
                 robots: Vec::with_capacity(cfg.robots),
             })
             .collect();
+        let mut local = LocalController::new(cfg.params, cfg.avoidance, cfg.model, obstacles);
+        local.set_goals(cfg.goals.iter().map(|g| DVec3::from_array(*g)).collect());
         RobotGroup {
-            local: LocalController::new(cfg.params, cfg.avoidance, cfg.model, obstacles),
+            local,
             controllers: (0..cfg.count)
                 .map(|j| ControllerState::new(cfg.seed, cfg.first + j))
                 .collect(),
@@ -377,6 +380,7 @@ mod tests {
             substeps: 1,
             faults,
             time_compute: false,
+            goals: Vec::new(),
         }
     }
 

@@ -22,6 +22,7 @@ pub struct LocalController {
     grid: Grid,
     hood: Neighbourhood,
     nearby: Vec<u32>,
+    goals: Vec<DVec3>,
 }
 
 impl LocalController {
@@ -36,7 +37,13 @@ impl LocalController {
             avoidance,
             model,
             obstacles,
+            goals: Vec::new(),
         }
+    }
+
+    /// Gives robot id its goal `goals[id]` (empty: no goals, rendezvous only).
+    pub fn set_goals(&mut self, goals: Vec<DVec3>) {
+        self.goals = goals;
     }
 
     /// Starts a tick: buckets its robots (index = id).
@@ -79,6 +86,7 @@ impl LocalController {
             robots: self.hood.gather_in(index, x, robots),
             obstacles: &self.obstacles,
             nearby: &self.nearby,
+            goal: self.goals.get(id as usize).copied(),
         };
         control(&obs, &self.params, self.avoidance, &self.model, ctrl)
     }
@@ -143,6 +151,7 @@ mod tests {
                     robots: &robots,
                     obstacles: &obstacles,
                     nearby: &all,
+                    goal: None,
                 };
                 let want = control(&obs, &p, avoidance, &model, &mut b);
                 assert_eq!(got.u.to_array().map(f64::to_bits), want.u.to_array().map(f64::to_bits));

@@ -186,6 +186,7 @@ mod tests {
         same_names::<Clock>();
         same_names::<MissPolicy>();
         same_names::<Restart>();
+        same_names::<Goals>();
         for l in Law::value_variants() {
             assert_eq!(
                 l.to_possible_value().map(|p| p.get_name().to_string()),
@@ -236,6 +237,24 @@ mod tests {
         for bad in ["3@1", "3@1:x", "@1:5"] {
             assert!(bad.parse::<StallAt>().is_err(), "{bad}");
         }
+    }
+}
+
+/// A goal for each robot besides the rendezvous (docs/model.md#goals).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Goals {
+    /// No goal: the paper's task, rendezvous only.
+    #[default]
+    None,
+    /// Each robot's goal is its antipode −x_i(0) through the world's centre:
+    /// robots placed on a sphere swap sides (ORCA's symmetric deadlock).
+    Antipodal,
+}
+
+impl fmt::Display for Goals {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write_name(self, f)
     }
 }
 

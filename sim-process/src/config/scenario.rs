@@ -3,7 +3,7 @@
 //! for the rest; either way the error names the key.
 
 use super::bounded::{Finite3, NonNegative, Positive};
-use super::choices::{Controllers, Law};
+use super::choices::{Controllers, Goals, Law};
 use gyroswarm_law::dynamics::EARTH_RADIUS;
 use gyroswarm_law::{Avoidance, DynamicsModel, LawParams};
 use serde::{Deserialize, Serialize};
@@ -93,6 +93,10 @@ pub struct Runtime {
     pub stall_robot: Vec<crate::config::StallAt>,
 }
 
+fn is_no_goal(g: &Goals) -> bool {
+    *g == Goals::None
+}
+
 fn is_zero(v: &u8) -> bool {
     *v == 0
 }
@@ -129,6 +133,9 @@ pub struct Scenario {
     pub ticks: Option<u64>,
     /// Collision-avoidance law.
     pub avoidance: Avoidance,
+    /// Each robot's goal besides the rendezvous (absent: none).
+    #[serde(default, skip_serializing_if = "is_no_goal")]
+    pub goals: Goals,
     /// Where the law runs.
     pub controllers: Controllers,
     /// The robot dynamics.

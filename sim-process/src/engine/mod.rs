@@ -48,6 +48,7 @@ pub struct Simulation {
     fail_on_collision: bool,
     interrupted: bool,
     pair_grid: gyroswarm_law::grid::Grid,
+    goals: Vec<DVec3>,
 }
 
 /// Above this many robots U_r is summed through a grid instead of all pairs.
@@ -63,7 +64,10 @@ impl Simulation {
     /// A simulation of a given world.
     pub fn with_world(scn: &Scenario, seed: u64, obstacles: Vec<Obstacle>, initial: Vec<State>) -> Self {
         let n = initial.len();
-        let source = Box::new(InProc::new(scn, seed, &obstacles));
+        let goals = crate::world::goals(scn, &initial);
+        let source = Box::new(InProc::new(scn, seed, &obstacles, &goals));
+        let mut metrics = Metrics::default();
+        metrics.goals.clone_from(&goals);
 
         Simulation {
             scn: scn.clone(),
@@ -85,12 +89,18 @@ impl Simulation {
             rates: scn.faults,
             max_input: 0.0,
             tick: 0,
-            metrics: Metrics::default(),
+            metrics,
+            goals,
             stopped_on_collision: false,
             fail_on_collision: false,
             interrupted: false,
             pair_grid: gyroswarm_law::grid::Grid::with_cell(scn.law.comm_radius),
         }
+    }
+
+    /// Each robot's goal by id (empty: rendezvous only).
+    pub fn goals(&self) -> &[DVec3] {
+        &self.goals
     }
 
     /// Takes the commands from `source` instead of the in-process law.
@@ -181,6 +191,9 @@ impl Simulation {
         }
         if p.connectivity && n >= 2 {
             potential += connectivity_potential(lambda2, p);
+        }
+        for (x, g) in self.positions.iter().zip(&self.goals) {
+            potential += gyroswarm_law::control::goal_potential(p.k_goal, *x, *g);
         }
         SwarmGlobals { lambda2, potential }
     }

@@ -90,6 +90,8 @@ pub struct Metrics {
     contacts: Vec<Contact>,
     contacts_next: Vec<Contact>,
     big: Option<Box<BigSwarm>>,
+    /// Each robot's goal (empty: rendezvous, converged near the centroid).
+    pub goals: Vec<DVec3>,
 }
 
 /// Grids for swarms too large for an all-pairs scan each tick.
@@ -126,6 +128,7 @@ impl Default for Metrics {
             contacts: Vec::with_capacity(16),
             contacts_next: Vec::with_capacity(16),
             big: None,
+            goals: Vec::new(),
         }
     }
 }
@@ -231,7 +234,15 @@ impl Metrics {
     ) {
         let n = states.len().max(1) as f64;
         let centroid = states.iter().fold(DVec3::ZERO, |a, s| a + s.x) / n;
-        let within = states.iter().all(|s| s.x.distance(centroid) <= c.converge_radius.get());
+        // with goals: every robot near its own goal; else near the centroid
+        let within = if self.goals.is_empty() {
+            states.iter().all(|s| s.x.distance(centroid) <= c.converge_radius.get())
+        } else {
+            states
+                .iter()
+                .zip(&self.goals)
+                .all(|(s, g)| s.x.distance(*g) <= c.converge_radius.get())
+        };
         let slow = states.iter().all(|s| s.v.length() < c.converge_speed.get());
         if within {
             let since = *self.conv_since.get_or_insert((t, self.delta));

@@ -30,16 +30,18 @@ pub fn group_config(scn: &Scenario, seed: u64, first: u32, count: u32) -> GroupC
         substeps: scn.substeps,
         faults: scn.faults,
         time_compute: false,
+        goals: Vec::new(),
     }
 }
 
 impl InProc {
     /// Controllers for the robots of a run seeded with `seed`.
-    pub fn new(scn: &Scenario, seed: u64, obstacles: &[Obstacle]) -> Self {
+    pub fn new(scn: &Scenario, seed: u64, obstacles: &[Obstacle], goals: &[glam::DVec3]) -> Self {
         // timed, for the law's µs per robot per tick in the summary (the
         // clock reads change nothing else)
         let cfg = GroupConfig {
             time_compute: true,
+            goals: goals.iter().map(|g| g.to_array()).collect(),
             ..group_config(scn, seed, 0, scn.robots as u32)
         };
         InProc {

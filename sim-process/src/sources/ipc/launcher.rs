@@ -155,7 +155,13 @@ fn signal(child: &Child, sig: rustix::process::Signal) {
 impl IpcSource {
     /// Creates the services, publishes the obstacles, starts ceil(N/G) robot
     /// processes and waits until every robot has said hello.
-    pub fn launch(scn: &Scenario, seed: u64, obstacles: &[Obstacle], opts: IpcOptions) -> Result<Self, RunError> {
+    pub fn launch(
+        scn: &Scenario,
+        seed: u64,
+        obstacles: &[Obstacle],
+        goals: &[glam::DVec3],
+        opts: IpcOptions,
+    ) -> Result<Self, RunError> {
         transport::quiet_logs();
         // the sim holds every robot process's key: no ptrace, no /proc/PID/mem
         if let Err(e) = robot_process::transport::auth::protect_process() {
@@ -202,14 +208,20 @@ impl IpcSource {
             stopped: false,
             opts,
         };
-        me.start_processes(scn, seed, procs)?;
+        me.start_processes(scn, seed, procs, goals)?;
         me.wait_for_hellos()?;
         Ok(me)
     }
 
     /// Starts `procs` robot processes, G robots each (the last one the
     /// rest), each with its configuration and a key of its own.
-    fn start_processes(&mut self, scn: &Scenario, seed: u64, procs: usize) -> Result<(), RunError> {
+    fn start_processes(
+        &mut self,
+        scn: &Scenario,
+        seed: u64,
+        procs: usize,
+        goals: &[glam::DVec3],
+    ) -> Result<(), RunError> {
         let (n, g) = (self.robots, self.group);
         let params = scn.law_params();
         for p in 0..procs {
@@ -229,6 +241,7 @@ impl IpcSource {
                 dt: scn.dt,
                 substeps: scn.substeps,
                 faults: scn.faults,
+                goals: goals.iter().map(|g| g.to_array()).collect(),
             };
             let json = serde_json::to_string(&cfg).map_err(run_err)?;
             let key = Key::random().map_err(run_err)?;
