@@ -52,6 +52,28 @@ fn lockstep_multiprocess_trace_equals_inprocess_bit_for_bit() {
 }
 
 #[test]
+fn lockstep_multiprocess_equals_inprocess_for_every_law() {
+    let _sims = starting_sims();
+    let d = tempfile::tempdir().unwrap();
+    // the swap of 8 puts ORCA and the CBF to work (robots meet at the centre)
+    let swap = scenario_path("antipodal-swap-8.toml");
+    for law in ["gyroscopic-approaching", "orca", "cbf"] {
+        let run = |name: &str, extra: &[&str]| {
+            let mut args = vec!["run", swap.to_str().unwrap(), "--avoidance", law, "--ticks", "1500"];
+            args.extend_from_slice(extra);
+            trace_of(&args, &d.path().join(format!("{law}-{name}")), T)
+        };
+        let inproc = run("inproc", &["--controllers", "inproc"]);
+        let ipc = run("ipc", &lockstep_ipc("3"));
+        assert!(inproc.len() > 100_000);
+        assert!(
+            ipc == inproc,
+            "{law}: lockstep over shared memory differs from in process"
+        );
+    }
+}
+
+#[test]
 fn realtime_run_of_8_robots_writes_its_latency() {
     let _sims = starting_sims();
     let d = tempfile::tempdir().unwrap();

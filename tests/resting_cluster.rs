@@ -77,3 +77,30 @@ fn robots_at_rest_within_r_are_pushed_apart() {
         w.max_speed, r.final_max_speed_m_s, r.settled
     );
 }
+
+/// The largest speed any robot reaches over a run of `scenarios/resting-cluster.toml` with `law`.
+fn resting_cluster_max_speed(law: sim_process::config::Law) -> (f64, sim_process::observe::summary::RunSummary) {
+    let mut s = sim_process::config::load(&common::scenario_path("resting-cluster.toml"), &[]).unwrap();
+    s.set_law(law);
+    assert!(s.duration >= 10.0, "the cluster must be watched for at least 10 s");
+    let sim = Simulation::new(&s, s.seed).unwrap();
+    let mut w = Watch::default();
+    let r = sim.run(&mut w);
+    (w.max_speed, r)
+}
+
+#[test]
+fn a_cluster_at_rest_with_nothing_desired_stays_at_rest_unless_the_law_is_the_printed_one() {
+    use sim_process::config::Law;
+    // u_d = 0 at rest (no rendezvous, no goal) and everything within R:
+    // the printed activation kicks the robots at once, ...
+    let (printed, _) = resting_cluster_max_speed(Law::Gyroscopic);
+    assert!(printed > 1e-3, "the printed law left the cluster at rest: {printed}");
+    // ... the approaching activation, ORCA and the CBF leave it at rest
+    for law in [Law::GyroscopicApproaching, Law::Orca, Law::Cbf] {
+        let (v, r) = resting_cluster_max_speed(law);
+        assert!(v < 1e-6, "{law}: a robot reached {v} m/s");
+        assert_eq!(r.collisions, 0, "{law}");
+        assert!(r.sim_time_s >= 10.0);
+    }
+}
