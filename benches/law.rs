@@ -1,5 +1,5 @@
-//! The control law per robot with 1, 10 and 150 obstacles in range, both
-//! laws; and the per-obstacle kernel (clearance, eq 5, braking 20–21) in
+//! The control law per robot with 1, 10 and 150 obstacles in range, every
+//! law; and the per-obstacle kernel (clearance, eq 5, braking 20–21) in
 //! glam's DVec3 against nalgebra's Vector3, to back the choice of glam.
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
@@ -21,7 +21,7 @@ fn bench_law(c: &mut Criterion) {
     for k in [1usize, 10, 150] {
         let (obstacles, robots) = world(k, &p);
         let nearby: Vec<u32> = (0..k as u32).collect();
-        for avoidance in [Avoidance::Gyroscopic, Avoidance::Apf] {
+        for avoidance in [Avoidance::Gyroscopic, Avoidance::Apf, Avoidance::Orca, Avoidance::Cbf] {
             let mut state = ControllerState::new(1, 0);
             g.bench_with_input(BenchmarkId::new(avoidance.name(), k), &k, |b, _| {
                 b.iter(|| {

@@ -65,7 +65,7 @@ impl Simulation {
     pub fn with_world(scn: &Scenario, seed: u64, obstacles: Vec<Obstacle>, initial: Vec<State>) -> Self {
         let n = initial.len();
         let goals = crate::world::goals(scn, &initial);
-        let source = Box::new(InProc::new(scn, seed, &obstacles, &goals));
+        let source = Box::new(InProc::new(scn, seed, &obstacles, &goals, false));
         let mut metrics = Metrics::default();
         metrics.goals.clone_from(&goals);
 
@@ -96,6 +96,12 @@ impl Simulation {
             interrupted: false,
             pair_grid: gyroswarm_law::grid::Grid::with_cell(scn.law.comm_radius),
         }
+    }
+
+    /// Times the in-process law (the summary's `law_ns_per_robot_tick`):
+    /// call before the first step.
+    pub fn time_law(&mut self) {
+        self.source = Box::new(InProc::new(&self.scn, self.seed, &self.obstacles, &self.goals, true));
     }
 
     /// Each robot's goal by id (empty: rendezvous only).

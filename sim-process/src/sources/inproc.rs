@@ -35,12 +35,12 @@ pub fn group_config(scn: &Scenario, seed: u64, first: u32, count: u32) -> GroupC
 }
 
 impl InProc {
-    /// Controllers for the robots of a run seeded with `seed`.
-    pub fn new(scn: &Scenario, seed: u64, obstacles: &[Obstacle], goals: &[glam::DVec3]) -> Self {
-        // timed, for the law's µs per robot per tick in the summary (the
-        // clock reads change nothing else)
+    /// Controllers for the robots of a run seeded with `seed`; with `timed`,
+    /// each robot's law is timed for the summary's `law_ns_per_robot_tick`
+    /// (two clock reads per robot per tick; nothing else changes).
+    pub fn new(scn: &Scenario, seed: u64, obstacles: &[Obstacle], goals: &[glam::DVec3], timed: bool) -> Self {
         let cfg = GroupConfig {
-            time_compute: true,
+            time_compute: timed,
             goals: goals.iter().map(|g| g.to_array()).collect(),
             ..group_config(scn, seed, 0, scn.robots as u32)
         };

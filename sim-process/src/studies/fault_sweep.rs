@@ -264,7 +264,7 @@ mod tests {
         scn.ticks = Some(25);
         assert_eq!(scn.robots, 4);
         let mut sim = Simulation::new(&scn, scn.seed).unwrap();
-        let law = InProc::new(&scn, scn.seed, sim.obstacles(), sim.goals());
+        let law = InProc::new(&scn, scn.seed, sim.obstacles(), sim.goals(), false);
         sim.set_source(Box::new(LateSource { law, missed: 0 }));
         let run = sim.run(&mut NoSink);
         // 4 robots × 25 ticks; 10 late commands, each got the miss policy

@@ -123,7 +123,8 @@ pub fn study(
             let mut s = scn.clone();
             s.set_law(a);
             let seed = scn.seed.wrapping_add(r);
-            let sim = Simulation::new(&s, seed)?;
+            let mut sim = Simulation::new(&s, seed)?;
+            sim.time_law();
             let summary = sim.run(&mut NoSink);
             progress();
             Ok(summary)
