@@ -421,7 +421,7 @@ fn orca<D: Dynamics>(obs: &Observation, p: &LawParams, ud: DVec3, model: &D, sol
     };
     let (m, f) = (model.mass(), drift(model, x, v));
     let preferred = v + p.dt * (ud - f) / m;
-    if solver.half_spaces().iter().all(|h| h.violation(preferred) <= 0.0) {
+    if solver.admits(preferred) {
         return a; // the preferred velocity is safe: u = g + u^d
     }
     let s = safe_velocity(
@@ -459,7 +459,7 @@ fn cbf<D: Dynamics>(obs: &Observation, p: &LawParams, ud: DVec3, model: &D, solv
         ..Avoiding::default()
     };
     let wd = ud - drift(model, x, v);
-    if solver.half_spaces().iter().all(|h| h.violation(wd) <= 0.0) {
+    if solver.admits(wd) {
         return a; // u^d keeps every barrier: u = g + u^d
     }
     let s = solver.solve(p.cbf_force_max, wd);

@@ -85,6 +85,12 @@ impl Solver {
         self.planes.push(h);
     }
 
+    /// Whether `w` lies in every half-space (the ball aside): then it is
+    /// its own answer and nothing needs solving.
+    pub fn admits(&self, w: DVec3) -> bool {
+        self.planes.iter().all(|h| h.violation(w) <= 0.0)
+    }
+
     /// The half-spaces of the current problem.
     pub fn half_spaces(&self) -> &[HalfSpace] {
         &self.planes
