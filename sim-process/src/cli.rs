@@ -107,6 +107,23 @@ struct RunArgs {
     /// Also write trace.csv.
     #[arg(long)]
     trace: bool,
+    /// Record the run into an MCAP file for Foxglove (docs/recording.md):
+    /// the 3-D scene, every robot's law terms, λ₂, U^d and the latency, per
+    /// tick, zstd-compressed, written off the control thread.
+    #[arg(long, value_name = "FILE.mcap")]
+    record: Option<PathBuf>,
+    /// Record (and serve live) every K-th tick only.
+    #[arg(long, value_name = "K", default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
+    record_every: u64,
+    /// Serve the same messages live to Foxglove (its WebSocket protocol) on
+    /// ADDR:PORT (default 127.0.0.1:8765; port 0: any free port). Frames a
+    /// slow viewer cannot take are dropped, never waited for.
+    #[arg(long, value_name = "ADDR:PORT", num_args = 0..=1, default_missing_value = "127.0.0.1:8765")]
+    live: Option<String>,
+    /// Replay the world of a world.json (obstacles, initial states, seed)
+    /// under this scenario's law and runtime.
+    #[arg(long, value_name = "world.json")]
+    world: Option<PathBuf>,
     /// Exit 1 at the first collision.
     #[arg(long)]
     fail_on_collision: bool,
@@ -204,6 +221,10 @@ struct McArgs {
     /// Output folder (default runs/<timestamp>).
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Also record run K (seed + K) of every law into
+    /// record-run-K-<law>.mcap (docs/recording.md).
+    #[arg(long, value_name = "K")]
+    record_run: Option<usize>,
 }
 
 /// `--sweep KEY=V1,V2,…`.
@@ -398,7 +419,19 @@ fn run_recorded(
     fail_on_collision: bool,
     progress: Option<&ProgressBar>,
 ) -> Result<Recorded, Failure> {
-    let mut sim = Simulation::new(scn, seed).map_err(bad)?;
+    let sim = Simulation::new(scn, seed).map_err(bad)?;
+    run_sim(sim, scn, seed, trace, fail_on_collision, progress)
+}
+
+/// [`run_recorded`] of a simulation already built (its world given).
+fn run_sim(
+    mut sim: Simulation,
+    scn: &Scenario,
+    seed: u64,
+    trace: &mut dyn Sink,
+    fail_on_collision: bool,
+    progress: Option<&ProgressBar>,
+) -> Result<Recorded, Failure> {
     sim.set_fail_on_collision(fail_on_collision);
     if scn.controllers == Controllers::Ipc {
         let src = IpcSource::launch(scn, seed, sim.obstacles(), sim.goals(), ipc_options(scn))
@@ -427,21 +460,149 @@ fn run_recorded(
     Ok((sim.finish(), series, obstacles))
 }
 
+/// The world of `run`: the one `--world` names (its seed with it), or the
+/// scenario's for its seed.
+fn run_world(r: &RunArgs, scn: &Scenario) -> Result<(u64, crate::world::World), Failure> {
+    let Some(path) = &r.world else {
+        return Ok((scn.seed, crate::world::build(scn, scn.seed).map_err(bad)?));
+    };
+    if r.common.seed.is_some() {
+        return Err(bad(anyhow!(
+            "--seed with --world: the world file's seed is the one replayed"
+        )));
+    }
+    let text = std::fs::read_to_string(path).map_err(|e| bad(anyhow!("{}: cannot read: {e}", path.display())))?;
+    let file: crate::world::WorldFile =
+        serde_json::from_str(&text).map_err(|e| bad(anyhow!("{}: {e}", path.display())))?;
+    let world = file.world(scn).map_err(|e| bad(anyhow!("{}: {e}", path.display())))?;
+    Ok((file.seed, world))
+}
+
+/// `world.json` of a run of `scn` with `seed` from `world`.
+fn write_world(path: &Path, scn: &Scenario, seed: u64, world: &crate::world::World) -> Result<(), Failure> {
+    let file = crate::world::WorldFile::new(scn, seed, &world.obstacles, &world.initial);
+    write_json(path, &file)
+}
+
+/// The recorder of `run`, when `--record` or `--live` asks for one.
+fn start_recorder(
+    r: &RunArgs,
+    scn: &Scenario,
+    seed: u64,
+    obstacles: &[shared_types::Obstacle],
+) -> Result<Option<crate::observe::record::Recorder>, Failure> {
+    let live = match &r.live {
+        Some(a) => Some(parse_live(a)?),
+        None => None,
+    };
+    if r.record.is_none() && live.is_none() {
+        return Ok(None);
+    }
+    let rec = crate::observe::record::Recorder::start(record_options(
+        scn,
+        seed,
+        obstacles,
+        r.record.clone(),
+        live,
+        r.record_every,
+    ))
+    .map_err(|e| bad(anyhow!("{e}")))?;
+    if let (Some(port), Some((host, _))) = (rec.live_port(), &r.live.as_deref().map(parse_live).transpose()?) {
+        eprintln!("sim-process: live view on ws://{host}:{port} (Foxglove: Open connection → Foxglove WebSocket)");
+    }
+    Ok(Some(rec))
+}
+
+/// `--live ADDR:PORT`.
+fn parse_live(a: &str) -> Result<(String, u16), Failure> {
+    let (host, port) = a
+        .rsplit_once(':')
+        .ok_or_else(|| bad(anyhow!("--live {a}: expected ADDR:PORT, e.g. 127.0.0.1:8765")))?;
+    let port = port
+        .parse::<u16>()
+        .map_err(|_| bad(anyhow!("--live {a}: `{port}` is not a port (0–65535)")))?;
+    if host.is_empty() {
+        return Err(bad(anyhow!("--live {a}: no address before the port")));
+    }
+    Ok((host.trim_start_matches('[').trim_end_matches(']').to_string(), port))
+}
+
+/// What a recording of `scn` needs.
+fn record_options(
+    scn: &Scenario,
+    seed: u64,
+    obstacles: &[shared_types::Obstacle],
+    path: Option<PathBuf>,
+    live: Option<(String, u16)>,
+    every: u64,
+) -> crate::observe::record::RecordOptions {
+    let metadata = [
+        ("scenario", scn.name.clone()),
+        ("seed", seed.to_string()),
+        ("avoidance", scn.law().name().to_string()),
+        ("controllers", scn.controllers.to_string()),
+        ("dt", scn.dt.to_string()),
+        ("record_every", every.to_string()),
+        ("version", env!("CARGO_PKG_VERSION").to_string()),
+        ("scenario_toml", scn.to_toml()),
+    ]
+    .into_iter()
+    .map(|(k, v)| (k.to_string(), v))
+    .collect();
+    crate::observe::record::RecordOptions {
+        path,
+        live,
+        every,
+        lossless: scn.controllers == Controllers::Inproc || scn.runtime.clock == Clock::Lockstep,
+        robots: scn.robots,
+        robot_radius: scn.law.robot_radius,
+        obstacles: obstacles.to_vec(),
+        metadata,
+    }
+}
+
 fn run(r: RunArgs) -> Result<ExitCode, Failure> {
     let scn = run_scenario(&r)?;
+    let (seed, world) = run_world(&r, &scn)?;
     install_ctrlc()?;
     if scn.runtime.rt_priority > 0 {
         // before the robot processes start: they inherit it
         crate::sources::ipc::sched::set_fifo(scn.runtime.rt_priority).map_err(|e| Failure::Failed(anyhow!("{e}")))?;
     }
-    let dir = out_dir(r.out)?;
-    let pb = bar(scn.total_ticks(), "run");
-    let (mut summary, series, obstacles) = if r.trace {
-        run_traced(&scn, &dir.join("trace.csv"), r.fail_on_collision, &pb)?
-    } else {
-        run_recorded(&scn, scn.seed, &mut NoSink, r.fail_on_collision, Some(&pb))?
+    let dir = out_dir(r.out.clone())?;
+    // the world first: a run that fails or is killed still leaves it
+    write_world(&dir.join("world.json"), &scn, seed, &world)?;
+    let mut recorder = start_recorder(&r, &scn, seed, &world.obstacles)?;
+    let mut trace = match r.trace {
+        true => {
+            let path = dir.join("trace.csv");
+            let file = std::fs::File::create(&path).with_context(|| format!("cannot create {}", path.display()))?;
+            Some(TraceWriter::new(std::io::BufWriter::new(file))?)
+        }
+        false => None,
     };
+    let sim = Simulation::with_world(&scn, seed, world.obstacles, world.initial);
+    let pb = bar(scn.total_ticks(), "run");
+    let (mut no_trace, mut no_record) = (NoSink, NoSink);
+    let sinks = &mut Both(
+        match trace.as_mut() {
+            Some(t) => t,
+            None => &mut no_trace,
+        },
+        match recorder.as_mut() {
+            Some(rec) => rec,
+            None => &mut no_record,
+        },
+    );
+    let (mut summary, series, obstacles) = run_sim(sim, &scn, seed, sinks, r.fail_on_collision, Some(&pb))?;
     pb.finish_and_clear();
+    if let Some(t) = trace {
+        let path = dir.join("trace.csv");
+        t.finish().with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    if let Some(rec) = recorder {
+        summary.recording = Some(rec.finish().map_err(|e| Failure::Failed(anyhow!("{e}")))?);
+    }
     summary.scheduling = Some(crate::sources::ipc::sched::current());
     write_run(&dir, &scn, &summary, &series, &obstacles)?;
     print_summary(&summary, &dir);
@@ -525,16 +686,6 @@ impl FaultArgs {
         scn.runtime.kill_robot.extend_from_slice(&self.kill_robot);
         scn.runtime.stall_robot.extend_from_slice(&self.stall_robot);
     }
-}
-
-/// [`run_recorded`] with every tick written to `path` (trace.csv).
-fn run_traced(scn: &Scenario, path: &Path, fail_on_collision: bool, pb: &ProgressBar) -> Result<Recorded, Failure> {
-    let file = std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
-    let mut tw = TraceWriter::new(std::io::BufWriter::new(file))?;
-    let out = run_recorded(scn, scn.seed, &mut tw, fail_on_collision, Some(pb))?;
-    tw.finish()
-        .with_context(|| format!("cannot write {}", path.display()))?;
-    Ok(out)
 }
 
 /// summary.json, the plots and, for an ipc run, the latency histograms.
@@ -641,6 +792,13 @@ fn montecarlo(m: McArgs) -> Result<ExitCode, Failure> {
     if m.runs == 0 {
         return Err(bad(anyhow!("--runs: must be at least 1")));
     }
+    if let Some(k) = m.record_run.filter(|&k| k >= m.runs) {
+        return Err(bad(anyhow!(
+            "--record-run {k}: runs are numbered 0 to {} (--runs {})",
+            m.runs - 1,
+            m.runs
+        )));
+    }
     let strategies = &m.avoidance;
     let mut scn = resolve(&m.common, None)?;
     scn.controllers = Controllers::Inproc;
@@ -677,6 +835,10 @@ fn montecarlo(m: McArgs) -> Result<ExitCode, Failure> {
         write_sweep(&dir, &m, &entries)?;
     }
     study_figures(&dir.join("figures"), &scn, strategies)?;
+    write_worlds(&dir.join("worlds"), &scn, m.runs)?;
+    if let Some(k) = m.record_run {
+        record_run(&dir, &scn, strategies, k)?;
+    }
     print!("{table}");
     println!(
         "{} runs in {:.1} s on {} threads; wrote {}",
@@ -731,6 +893,43 @@ fn faults_sweep(f: FaultsArgs) -> Result<ExitCode, Failure> {
         dir.display()
     );
     Ok(ExitCode::SUCCESS)
+}
+
+/// worlds/seed-S.json for every run of the study (the same world for
+/// every law): `run --world` replays any of them.
+fn write_worlds(dir: &Path, scn: &Scenario, runs: usize) -> Result<(), Failure> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    for r in 0..runs as u64 {
+        let seed = scn.seed.wrapping_add(r);
+        let world = crate::world::build(scn, seed).map_err(bad)?;
+        write_world(&dir.join(format!("seed-{seed}.json")), scn, seed, &world)?;
+    }
+    Ok(())
+}
+
+/// Run `k` of the study again for every law, recorded into
+/// record-run-K-<law>.mcap (the runs are deterministic: the same runs).
+fn record_run(dir: &Path, scn: &Scenario, strategies: &[Law], k: usize) -> Result<(), Failure> {
+    let seed = scn.seed.wrapping_add(k as u64);
+    for &a in strategies {
+        let mut s = scn.clone();
+        s.set_law(a);
+        let sim = Simulation::new(&s, seed).map_err(bad)?;
+        let path = dir.join(format!("record-run-{k}-{}.mcap", a.name()));
+        let mut rec = crate::observe::record::Recorder::start(record_options(
+            &s,
+            seed,
+            sim.obstacles(),
+            Some(path.clone()),
+            None,
+            1,
+        ))
+        .map_err(|e| Failure::Failed(anyhow!("{e}")))?;
+        run_sim(sim, &s, seed, &mut rec, false, None)?;
+        rec.finish().map_err(|e| Failure::Failed(anyhow!("{e}")))?;
+        println!("recorded run {k} ({}) into {}", a.name(), path.display());
+    }
+    Ok(())
 }
 
 /// sweep.json, sweep.md and a plot per swept key.

@@ -144,3 +144,99 @@ pub fn goals(scn: &Scenario, initial: &[State]) -> Vec<glam::DVec3> {
         crate::config::Goals::Antipodal => initial.iter().map(|s| -s.x).collect(),
     }
 }
+
+/// `world.json` (docs/model.md#run-files): a run's world, enough for
+/// another simulator to replay it, and for `run --world` to replay it here
+/// bit for bit (serde_json writes each f64 so that it reads back exactly).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct WorldFile {
+    /// `gyroswarm-world/1`.
+    pub format: String,
+    /// The run's seed (faults and the robots' own streams use it).
+    pub seed: u64,
+    /// Robot radius r, m.
+    pub robot_radius: f64,
+    /// Static obstacles: centre and radius (0 for a point), m.
+    pub obstacles: Vec<Obstacle>,
+    /// Each robot's initial state, by id.
+    pub robots: Vec<InitialState>,
+    /// Each robot's goal by id (empty: rendezvous only).
+    pub goals: Vec<[f64; 3]>,
+    /// The resolved scenario the world was drawn from (for the reader;
+    /// `run --world` takes its scenario from the command line).
+    pub scenario: serde_json::Value,
+}
+
+/// One robot's initial state.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct InitialState {
+    /// Position, m.
+    pub position: [f64; 3],
+    /// Velocity, m/s.
+    pub velocity: [f64; 3],
+}
+
+/// The format tag of [`WorldFile`].
+pub const WORLD_FORMAT: &str = "gyroswarm-world/1";
+
+impl WorldFile {
+    /// The world a run of `scn` with `seed` starts from.
+    pub fn new(scn: &Scenario, seed: u64, obstacles: &[Obstacle], initial: &[State]) -> Self {
+        WorldFile {
+            format: WORLD_FORMAT.to_string(),
+            seed,
+            robot_radius: scn.law.robot_radius,
+            obstacles: obstacles.to_vec(),
+            robots: initial
+                .iter()
+                .map(|s| InitialState {
+                    position: s.x.to_array(),
+                    velocity: s.v.to_array(),
+                })
+                .collect(),
+            goals: goals(scn, initial).iter().map(|g| g.to_array()).collect(),
+            scenario: serde_json::to_value(scn).unwrap_or(serde_json::Value::Null),
+        }
+    }
+
+    /// The world to run, checked against the scenario that will run it.
+    pub fn world(&self, scn: &Scenario) -> Result<World, String> {
+        if self.format != WORLD_FORMAT {
+            return Err(format!("format `{}`: expected `{WORLD_FORMAT}`", self.format));
+        }
+        if self.robots.len() != scn.robots {
+            return Err(format!(
+                "{} robots, but the scenario has {} (give --robots {})",
+                self.robots.len(),
+                scn.robots,
+                self.robots.len()
+            ));
+        }
+        let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+        if let Some(k) = self
+            .robots
+            .iter()
+            .position(|r| !finite(&r.position) || !finite(&r.velocity))
+        {
+            return Err(format!("robots[{k}]: position and velocity must be finite"));
+        }
+        if let Some(k) = self
+            .obstacles
+            .iter()
+            .position(|o| !(finite(&o.center) && o.radius >= 0.0 && o.radius.is_finite()))
+        {
+            return Err(format!("obstacles[{k}]: centre finite and radius ≥ 0 required"));
+        }
+        Ok(World {
+            obstacles: self.obstacles.clone(),
+            initial: self
+                .robots
+                .iter()
+                .map(|r| State {
+                    x: DVec3::from_array(r.position),
+                    v: DVec3::from_array(r.velocity),
+                })
+                .collect(),
+        })
+    }
+}

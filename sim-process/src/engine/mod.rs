@@ -307,6 +307,9 @@ impl Simulation {
             globals,
             energy,
             distances,
+            answered: &self.got,
+            lost: self.source.lost(),
+            latency: self.source.tick_latency(),
         });
         for (s, c) in self.states.iter_mut().zip(&self.commands) {
             *s = step_zoh(&model, *s, c.u, self.scn.dt, self.scn.substeps);

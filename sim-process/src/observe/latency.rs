@@ -54,6 +54,18 @@ impl Default for Histograms {
     }
 }
 
+/// One tick of a multi-process run, as a recording shows it.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct TickLatency {
+    /// State written to last command taken (or to the deadline, when some
+    /// robot missed it), ns.
+    pub round_trip_ns: u64,
+    /// The longest state delivery among the commands taken, ns.
+    pub state_delivery_max_ns: u64,
+    /// Robots (not lost) without an on-time command this tick.
+    pub missed: u32,
+}
+
 /// Percentiles of a histogram, µs.
 pub fn percentiles(h: &Histogram<u64>) -> Percentiles {
     let q = |p: f64| h.value_at_quantile(p) as f64 / 1000.0;

@@ -134,7 +134,7 @@ impl Default for Metrics {
 }
 
 /// The clearances of one state.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Distances {
     /// Least robot–obstacle clearance, m.
     pub robot_obstacle: f64,

@@ -1,10 +1,11 @@
 //! What a run observes of itself: per-tick [`metrics`] (distances,
 //! collisions, δ, convergence, energy), the [`series`] behind the figures,
-//! the [`trace`] (`trace.csv`), the latency histograms of a multi-process
+//! the [`trace`] (`trace.csv`), the [`record`]ing for a viewer (MCAP, live), the latency histograms of a multi-process
 //! run ([`latency`]) and the run's [`summary`] (`summary.json`).
 
 pub mod latency;
 pub mod metrics;
+pub mod record;
 pub mod series;
 pub mod summary;
 pub mod trace;
@@ -31,6 +32,13 @@ pub struct TickView<'a> {
     pub energy: f64,
     /// Clearances of this state.
     pub distances: Distances,
+    /// Robots whose own controller's command is applied this tick (false:
+    /// the miss policy's, or a lost robot's brake).
+    pub answered: &'a [bool],
+    /// Robots whose controller is gone (empty: none).
+    pub lost: &'a [bool],
+    /// The tick's latency, for a multi-process run.
+    pub latency: Option<latency::TickLatency>,
 }
 
 /// Receives every tick (a trace writer, a plot recorder).

@@ -138,6 +138,9 @@ pub struct RunSummary {
     /// robot processes started by it have the same.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub scheduling: Option<String>,
+    /// What `--record`/`--live` did (docs/recording.md).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub recording: Option<crate::observe::record::RecordReport>,
     /// Deadline figures (ipc runs).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub deadline: Option<crate::observe::latency::DeadlineReport>,
@@ -206,6 +209,7 @@ impl RunSummary {
             clock: None,
             processes: None,
             scheduling: None,
+            recording: None,
             deadline: None,
             latency_us: None,
             ipc: None,

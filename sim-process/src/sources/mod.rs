@@ -72,6 +72,11 @@ pub trait CommandSource {
         &[]
     }
 
+    /// The last tick's latency (None: the law ran in this process).
+    fn tick_latency(&self) -> Option<crate::observe::latency::TickLatency> {
+        None
+    }
+
     /// Ends the source (stops processes) and reports on it.
     fn finish(&mut self) -> Option<crate::observe::latency::IpcReport> {
         None

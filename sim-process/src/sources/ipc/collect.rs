@@ -44,6 +44,7 @@ pub struct Collect {
     deadline_ns: u64,
     after_deadline: usize,
     flood_budget: usize,
+    delivery_max_ns: u64,
 }
 
 impl Collect {
@@ -61,6 +62,7 @@ impl Collect {
             deadline_ns: 0,
             after_deadline: 0,
             flood_budget: processes,
+            delivery_max_ns: 0,
         }
     }
 
@@ -85,6 +87,7 @@ impl Collect {
         self.deadline = published + deadline;
         self.deadline_ns = published_ns + deadline.as_nanos() as u64;
         self.after_deadline = 0;
+        self.delivery_max_ns = 0;
     }
 
     /// When the tick's deadline falls.
@@ -130,6 +133,7 @@ impl Collect {
         }
         let _ = hist.robot_compute.record(c.compute_ns.max(1));
         let _ = hist.state_delivery.record(c.delivery_ns.max(1));
+        self.delivery_max_ns = self.delivery_max_ns.max(c.delivery_ns);
         Offer::Taken
     }
 
@@ -146,6 +150,11 @@ impl Collect {
     /// Robots that answered this tick.
     pub fn answers(&self) -> usize {
         self.answers
+    }
+
+    /// The longest state delivery of the answers taken this tick, ns.
+    pub fn delivery_max_ns(&self) -> u64 {
+        self.delivery_max_ns
     }
 
     /// Which robots answered this tick.

@@ -198,6 +198,7 @@ impl IpcSource {
             last_child_check: Instant::now(),
             hist: Histograms::default(),
             missed: 0,
+            last_tick: Default::default(),
             late: 0,
             unauthenticated: 0,
             robots_lost: 0,

@@ -95,6 +95,7 @@ pub struct IpcSource {
     last_child_check: Instant,
     hist: Histograms,
     missed: u64,
+    last_tick: crate::observe::latency::TickLatency,
     late: u64,
     unauthenticated: u64,
     robots_lost: u64,
@@ -296,11 +297,16 @@ impl IpcSource {
         } else {
             let _ = self.hist.round_trip.record(rt);
         }
+        let mut missed = 0u32;
         for (a, l) in self.collect.answered().iter().zip(&self.lost) {
-            if !*a && !*l {
-                self.missed += 1;
-            }
+            missed += u32::from(!*a && !*l);
         }
+        self.missed += u64::from(missed);
+        self.last_tick = crate::observe::latency::TickLatency {
+            round_trip_ns: rt,
+            state_delivery_max_ns: self.collect.delivery_max_ns(),
+            missed,
+        };
         // rejoined processes are commanded from the next tick on
         for k in self.rejoined.drain(..) {
             let p = &self.procs[k];
@@ -350,6 +356,10 @@ impl CommandSource for IpcSource {
 
     fn robot_flags(&self) -> RobotFlags {
         self.flags
+    }
+
+    fn tick_latency(&self) -> Option<crate::observe::latency::TickLatency> {
+        Some(self.last_tick)
     }
 
     fn finish(&mut self) -> Option<IpcReport> {
