@@ -61,6 +61,47 @@ fn in_process_tick_allocates_nothing() {
     assert_eq!(steady_state_allocations(&mut sim), 0);
 }
 
+/// A recorded tick (`--record`): the control thread copies the tick into a
+/// pooled frame and hands it to the writer thread; it allocates nothing,
+/// whether it waits for a free frame (lossless, in process) or not.
+#[test]
+fn recorded_tick_allocates_nothing_on_the_control_thread() {
+    use sim_process::observe::record::{RecordOptions, Recorder};
+    use sim_process::observe::Sink;
+    let _turn = one_at_a_time();
+    let s = scenario();
+    let d = tempfile::tempdir().unwrap();
+    for lossless in [true, false] {
+        let mut sim = Simulation::new(&s, 3).unwrap();
+        let mut rec = Recorder::start(RecordOptions {
+            path: Some(d.path().join(format!("lossless-{lossless}.mcap"))),
+            live: None,
+            every: 1,
+            lossless,
+            period: None,
+            robots: s.robots,
+            robot_radius: s.law.robot_radius,
+            obstacles: sim.obstacles().to_vec(),
+            metadata: Default::default(),
+        })
+        .unwrap();
+        let sink: &mut dyn Sink = &mut rec;
+        for _ in 0..1500 {
+            assert!(sim.step(sink));
+        }
+        let before = thread_allocations();
+        for _ in 0..3000 {
+            assert!(sim.step(sink));
+        }
+        assert_eq!(thread_allocations() - before, 0, "lossless {lossless}");
+        let report = rec.finish().unwrap();
+        assert_eq!(report.frames + report.dropped_frames, 4500);
+        if lossless {
+            assert_eq!(report.dropped_frames, 0);
+        }
+    }
+}
+
 #[test]
 fn multi_process_tick_allocates_nothing_of_its_own_in_the_sim() {
     let _turn = one_at_a_time();

@@ -554,6 +554,8 @@ fn record_options(
         live,
         every,
         lossless: scn.controllers == Controllers::Inproc || scn.runtime.clock == Clock::Lockstep,
+        period: (scn.controllers == Controllers::Ipc && scn.runtime.clock == Clock::Realtime)
+            .then(|| std::time::Duration::from_secs_f64(1.0 / scn.runtime.rate_hz)),
         robots: scn.robots,
         robot_radius: scn.law.robot_radius,
         obstacles: obstacles.to_vec(),

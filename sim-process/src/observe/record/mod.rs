@@ -8,8 +8,9 @@
 //! the tick out of the recording and counts it (`dropped_frames`), so the
 //! loop never waits; a run without a deadline (in process, lockstep) waits
 //! for a frame instead and loses nothing.
-//! The writer thread encodes and writes, under SCHED_OTHER even when the
-//! sim runs under SCHED_FIFO, so it only takes the time the loop leaves.
+//! The writer thread encodes and writes under SCHED_IDLE (even when the sim
+//! runs under SCHED_FIFO), so it only takes the time the loop leaves, and
+//! it polls the queue every [`POLL`] instead of being woken per tick.
 
 pub mod frame;
 pub mod messages;
@@ -19,17 +20,28 @@ use foxglove::messages::SceneUpdate;
 use foxglove::{Channel, Context, McapCompression, McapWriteOptions, PartialMetadata};
 use frame::Frame;
 use messages::{Latency, Robots, Swarm};
+use robot_process::transport::monotonic_ns;
 use serde::Serialize;
 use shared_types::Obstacle;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{sync_channel, Receiver, SyncSender, TrySendError};
 use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
-/// Frames in flight between the control thread and the writer.
-pub const POOL: usize = 64;
+/// Frames in flight between the control thread and the writer: as many as
+/// [`POOL_BYTES`] holds, at least [`POOL_MIN`].
+pub const POOL_MIN: usize = 64;
+/// Memory the frame pool may take, bytes.
+pub const POOL_BYTES: usize = 64 << 20;
+/// How long the writer sleeps between looks at the queue. It never blocks
+/// on it: a blocked receiver would make every hand-over a wake-up system
+/// call on the control thread.
+pub const POLL: Duration = Duration::from_millis(10);
+/// zstd level of the chunks: 1, the fastest (measured in docs/recording.md).
+pub const ZSTD_LEVEL: u32 = 1;
 /// Uncompressed bytes per MCAP chunk: what a crash can lose at most.
 pub const CHUNK_BYTES: u64 = 1 << 20;
 
@@ -45,6 +57,10 @@ pub struct RecordOptions {
     /// Wait for the writer rather than leave a tick out: for runs without a
     /// deadline (in process, lockstep), where waiting costs only wall time.
     pub lossless: bool,
+    /// The control period of a real-time run: the writer then works only
+    /// in each tick's quiet window, after its commands are in and before
+    /// the next state goes out (None: whenever it can).
+    pub period: Option<Duration>,
     /// N.
     pub robots: usize,
     /// r, m (the spheres' size).
@@ -66,8 +82,10 @@ pub struct RecordReport {
     pub frames: u64,
     /// Ticks left out because the writer was behind (never waited for).
     pub dropped_frames: u64,
-    /// Time the writer thread spent encoding and writing, s.
+    /// Time the writer thread spent encoding and writing, s (wall).
     pub writer_busy_s: f64,
+    /// CPU time of the writer thread (encoding, compression, writing), s.
+    pub writer_cpu_s: f64,
     /// Time to close the file (last chunk, summary section), s.
     pub close_s: f64,
     /// Most live viewers connected at once.
@@ -86,6 +104,7 @@ pub struct Recorder {
     thread: Option<JoinHandle<Result<RecordReport, RecordError>>>,
     every: u64,
     lossless: bool,
+    quiet: Option<(Arc<AtomicU64>, u64)>,
     frames: u64,
     dropped: u64,
     live_port: Option<u16>,
@@ -108,18 +127,22 @@ impl Recorder {
     /// here (a path that cannot be created, a port in use) comes before
     /// the first tick.
     pub fn start(opts: RecordOptions) -> Result<Recorder, RecordError> {
-        let (free_tx, free) = sync_channel(POOL);
-        let (full, full_rx) = sync_channel(POOL);
-        for _ in 0..POOL {
-            // capacity POOL: never full
+        let frame_bytes = std::mem::size_of::<frame::RobotFrame>() * opts.robots.max(1);
+        let pool = (POOL_BYTES / frame_bytes).max(POOL_MIN);
+        let (free_tx, free) = sync_channel(pool);
+        let (full, full_rx) = sync_channel(pool);
+        for _ in 0..pool {
+            // capacity `pool`: never full
             let _ = free_tx.try_send(Box::new(Frame::with_capacity(opts.robots)));
         }
         let (ready_tx, ready) = sync_channel(1);
         let every = opts.every.max(1);
         let lossless = opts.lossless;
+        let quiet_until = Arc::new(AtomicU64::new(0));
+        let quiet = opts.period.map(|p| (quiet_until.clone(), p.as_nanos() as u64));
         let thread = std::thread::Builder::new()
             .name("recorder".into())
-            .spawn(move || writer(opts, full_rx, free_tx, ready_tx))
+            .spawn(move || writer(opts, full_rx, free_tx, ready_tx, &quiet_until))
             .map_err(|e| RecordError(format!("cannot start the recorder thread: {e}")))?;
         match ready.recv() {
             Ok(Ok(live_port)) => Ok(Recorder {
@@ -128,6 +151,7 @@ impl Recorder {
                 thread: Some(thread),
                 every,
                 lossless,
+                quiet,
                 frames: 0,
                 dropped: 0,
                 live_port,
@@ -143,6 +167,13 @@ impl Recorder {
         }
     }
 
+    /// No tick follows: the writer may work without waiting for quiet.
+    fn end_quiet(&self) {
+        if let Some((until, _)) = &self.quiet {
+            until.store(u64::MAX, Ordering::Relaxed);
+        }
+    }
+
     /// The live view's port, when there is one.
     pub fn live_port(&self) -> Option<u16> {
         self.live_port
@@ -151,6 +182,7 @@ impl Recorder {
     /// Waits for the writer to write every frame handed over, closes the
     /// file and stops the live view.
     pub fn finish(mut self) -> Result<RecordReport, RecordError> {
+        self.end_quiet();
         self.full = None;
         let thread = self
             .thread
@@ -167,6 +199,13 @@ impl Recorder {
 
 impl Sink for Recorder {
     fn tick(&mut self, v: &TickView) {
+        if let Some((until, period)) = &self.quiet {
+            // the commands are in: quiet until shortly before the next state
+            // goes out (a tenth of the period to spare)
+            let rt = v.latency.map_or(0, |l| l.round_trip_ns);
+            let quiet = period.saturating_sub(rt).saturating_sub(period / 10);
+            until.store(monotonic_ns() + quiet, Ordering::Relaxed);
+        }
         if !v.tick.is_multiple_of(self.every) {
             return;
         }
@@ -192,6 +231,7 @@ impl Sink for Recorder {
 
 impl Drop for Recorder {
     fn drop(&mut self) {
+        self.end_quiet();
         self.full = None;
         if let Some(t) = self.thread.take() {
             let _ = t.join();
@@ -252,20 +292,25 @@ impl Live {
     }
 }
 
-/// Drops the calling thread to SCHED_OTHER if it inherited a real-time
-/// policy (`--rt-priority`): the writer must not compete with the loop.
-fn leave_realtime() {
+/// Puts the calling thread under SCHED_IDLE (whatever it inherited, even
+/// SCHED_FIFO under `--rt-priority`): the writer, and the live view's
+/// thread it starts, run only on CPU time nothing else wants.
+fn idle_priority() {
     use thread_priority::{
-        set_thread_priority_and_policy, thread_native_id, thread_schedule_policy, NormalThreadSchedulePolicy,
-        ThreadPriority, ThreadSchedulePolicy,
+        set_thread_priority_and_policy, thread_native_id, NormalThreadSchedulePolicy, ThreadPriority,
+        ThreadSchedulePolicy,
     };
-    if let Ok(ThreadSchedulePolicy::Realtime(_)) = thread_schedule_policy() {
-        let _ = set_thread_priority_and_policy(
-            thread_native_id(),
-            ThreadPriority::Crossplatform(0u8.try_into().unwrap_or_default()),
-            ThreadSchedulePolicy::Normal(NormalThreadSchedulePolicy::Other),
-        );
-    }
+    let _ = set_thread_priority_and_policy(
+        thread_native_id(),
+        ThreadPriority::Crossplatform(0u8.try_into().unwrap_or_default()),
+        ThreadSchedulePolicy::Normal(NormalThreadSchedulePolicy::Idle),
+    );
+}
+
+/// CPU time of the calling thread.
+fn thread_cpu() -> Duration {
+    let t = rustix::time::clock_gettime(rustix::time::ClockId::ThreadCPUTime);
+    Duration::new(t.tv_sec as u64, t.tv_nsec as u32)
 }
 
 type Ready = SyncSender<Result<Option<u16>, RecordError>>;
@@ -275,14 +320,28 @@ fn writer(
     full: Receiver<Box<Frame>>,
     free: SyncSender<Box<Frame>>,
     ready: Ready,
+    quiet_until: &AtomicU64,
 ) -> Result<RecordReport, RecordError> {
-    leave_realtime();
+    let period = opts.period;
+    // waits for the tick's quiet window (real-time runs)
+    let quiet = || {
+        if let Some(p) = period {
+            while monotonic_ns() >= quiet_until.load(Ordering::Relaxed) {
+                std::thread::sleep(p / 4);
+            }
+        }
+    };
+    idle_priority();
+    let cpu_at_start = thread_cpu();
     // one context for the file and one for the live view: the file gets
     // the obstacles once, a viewer again every second (it may connect late)
     let file_ctx = Context::new();
     let live_ctx = Context::new();
     let write_options = McapWriteOptions::default()
         .compression(Some(McapCompression::Zstd))
+        .compression_level(ZSTD_LEVEL)
+        // in this thread: zstd's own workers would not be SCHED_IDLE
+        .compression_threads(0)
         .chunk_size(Some(CHUNK_BYTES));
     let fail = |e: RecordError| {
         let _ = ready.send(Err(RecordError(e.0.clone())));
@@ -294,6 +353,12 @@ fn writer(
             .create_new_buffered_file(p)
         {
             Ok(h) => Some(h),
+            Err(foxglove::FoxgloveError::IoError(e)) if e.kind() == std::io::ErrorKind::AlreadyExists => {
+                return fail(RecordError(format!(
+                    "--record {}: the file exists (a recording is never overwritten: remove it or name another)",
+                    p.display()
+                )))
+            }
             Err(e) => return fail(RecordError(format!("--record {}: {e}", p.display()))),
         },
         None => None,
@@ -326,7 +391,16 @@ fn writer(
     let mut obstacles_sent = [false, false];
     let mut live_obstacles_at = Instant::now();
     let mut busy = Duration::ZERO;
-    while let Ok(f) = full.recv() {
+    loop {
+        let f = match full.try_recv() {
+            Ok(f) => f,
+            Err(std::sync::mpsc::TryRecvError::Empty) => {
+                std::thread::sleep(POLL);
+                continue;
+            }
+            Err(std::sync::mpsc::TryRecvError::Disconnected) => break,
+        };
+        quiet();
         let started = Instant::now();
         if let Some(l) = &live {
             report.live_clients_max = report.live_clients_max.max(l.server.client_count());
@@ -345,18 +419,22 @@ fn writer(
                 obstacles_sent[k] = true;
             }
             if c.scene.has_sinks() {
+                quiet();
                 if !scene_filled {
                     messages::fill_scene(&mut scene, &f, t_ns, opts.robot_radius);
                     scene_filled = true;
                 }
                 c.scene.log_with_meta(&scene, at());
+                std::thread::yield_now();
             }
             if c.robots.has_sinks() {
+                quiet();
                 if !robots_filled {
                     messages::fill_robots(&mut robots, &f);
                     robots_filled = true;
                 }
                 c.robots.log_with_meta(&robots, at());
+                std::thread::yield_now();
             }
             if c.swarm.has_sinks() {
                 c.swarm.log_with_meta(&messages::swarm(&f), at());
@@ -368,6 +446,10 @@ fn writer(
         busy += started.elapsed();
         // back to the pool (the control thread may be gone: then it drops)
         let _ = free.try_send(f);
+        // a message at a time: a robot process or the sim thread waiting
+        // for a CPU gets it before the next (SCHED_IDLE alone lets a
+        // picked writer run out its slice, ~1.5 ms, while they wait)
+        std::thread::yield_now();
     }
     report.writer_busy_s = busy.as_secs_f64();
     let closing = Instant::now();
@@ -379,6 +461,7 @@ fn writer(
         l.stop();
     }
     report.close_s = closing.elapsed().as_secs_f64();
+    report.writer_cpu_s = (thread_cpu() - cpu_at_start).as_secs_f64();
     if let Some(p) = &opts.path {
         report.bytes = std::fs::metadata(p).ok().map(|m| m.len());
     }
