@@ -3,7 +3,7 @@
 //! (`--live [ADDR:PORT]`), from one writer thread.
 //!
 //! The control thread's share is a copy: [`Recorder::tick`] takes a frame
-//! from a pool, copies the tick into it and hands it over; when the writer
+//! from a pool (the last one returned: it is in cache), copies the tick into it and hands it over; when the writer
 //! has fallen so far behind that no frame is free, a real-time run leaves
 //! the tick out of the recording and counts it (`dropped_frames`), so the
 //! loop never waits; a run without a deadline (in process, lockstep) waits
@@ -25,9 +25,9 @@ use serde::Serialize;
 use shared_types::Obstacle;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{sync_channel, Receiver, SyncSender, TrySendError};
-use std::sync::Arc;
+use std::sync::{Arc, Condvar, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
@@ -40,6 +40,8 @@ pub const POOL_BYTES: usize = 64 << 20;
 /// on it: a blocked receiver would make every hand-over a wake-up system
 /// call on the control thread.
 pub const POLL: Duration = Duration::from_millis(10);
+/// Messages queued per live viewer before its oldest are dropped.
+pub const LIVE_BACKLOG: usize = 64;
 /// zstd level of the chunks: 1, the fastest (measured in docs/recording.md).
 pub const ZSTD_LEVEL: u32 = 1;
 /// Uncompressed bytes per MCAP chunk: what a crash can lose at most.
@@ -99,12 +101,12 @@ pub struct RecordError(pub String);
 
 /// The recorder: a [`Sink`] whose ticks go to the writer thread.
 pub struct Recorder {
-    free: Receiver<Box<Frame>>,
+    pool: Arc<Pool>,
     full: Option<SyncSender<Box<Frame>>>,
     thread: Option<JoinHandle<Result<RecordReport, RecordError>>>,
     every: u64,
     lossless: bool,
-    quiet: Option<(Arc<AtomicU64>, u64)>,
+    quiet: Option<(Arc<Quiet>, u64)>,
     frames: u64,
     dropped: u64,
     live_port: Option<u16>,
@@ -129,24 +131,31 @@ impl Recorder {
     pub fn start(opts: RecordOptions) -> Result<Recorder, RecordError> {
         let frame_bytes = std::mem::size_of::<frame::RobotFrame>() * opts.robots.max(1);
         let pool = (POOL_BYTES / frame_bytes).max(POOL_MIN);
-        let (free_tx, free) = sync_channel(pool);
         let (full, full_rx) = sync_channel(pool);
-        for _ in 0..pool {
-            // capacity `pool`: never full
-            let _ = free_tx.try_send(Box::new(Frame::with_capacity(opts.robots)));
-        }
+        let pool = Arc::new(Pool {
+            frames: Mutex::new((0..pool).map(|_| Box::new(Frame::with_capacity(opts.robots))).collect()),
+            returned: Condvar::new(),
+            writer_gone: AtomicBool::new(false),
+            notify: opts.lossless,
+        });
+        let writer_pool = pool.clone();
         let (ready_tx, ready) = sync_channel(1);
         let every = opts.every.max(1);
         let lossless = opts.lossless;
-        let quiet_until = Arc::new(AtomicU64::new(0));
+        let quiet_until = Arc::new(Quiet::default());
         let quiet = opts.period.map(|p| (quiet_until.clone(), p.as_nanos() as u64));
         let thread = std::thread::Builder::new()
             .name("recorder".into())
-            .spawn(move || writer(opts, full_rx, free_tx, ready_tx, &quiet_until))
+            .spawn(move || {
+                let out = writer(opts, full_rx, &writer_pool, ready_tx, &quiet_until);
+                writer_pool.writer_gone.store(true, Ordering::Release);
+                writer_pool.returned.notify_all();
+                out
+            })
             .map_err(|e| RecordError(format!("cannot start the recorder thread: {e}")))?;
         match ready.recv() {
             Ok(Ok(live_port)) => Ok(Recorder {
-                free,
+                pool,
                 full: Some(full),
                 thread: Some(thread),
                 every,
@@ -169,8 +178,8 @@ impl Recorder {
 
     /// No tick follows: the writer may work without waiting for quiet.
     fn end_quiet(&self) {
-        if let Some((until, _)) = &self.quiet {
-            until.store(u64::MAX, Ordering::Relaxed);
+        if let Some((q, _)) = &self.quiet {
+            q.until.store(u64::MAX, Ordering::Relaxed);
         }
     }
 
@@ -199,24 +208,21 @@ impl Recorder {
 
 impl Sink for Recorder {
     fn tick(&mut self, v: &TickView) {
-        if let Some((until, period)) = &self.quiet {
+        if let Some((q, period)) = &self.quiet {
             // the commands are in: quiet until shortly before the next state
             // goes out (a tenth of the period to spare)
             let rt = v.latency.map_or(0, |l| l.round_trip_ns);
             let quiet = period.saturating_sub(rt).saturating_sub(period / 10);
-            until.store(monotonic_ns() + quiet, Ordering::Relaxed);
+            let now = monotonic_ns();
+            q.tick_ns.store(now, Ordering::Relaxed);
+            q.until.store(now + quiet, Ordering::Relaxed);
         }
         if !v.tick.is_multiple_of(self.every) {
             return;
         }
         let Some(full) = &self.full else { return };
-        let frame = match self.lossless {
-            // the writer holds the pool's frames only while it is alive
-            true => self.free.recv().map_err(|_| ()),
-            false => self.free.try_recv().map_err(|_| ()),
-        };
-        match frame {
-            Ok(mut f) => {
+        match self.pool.take(self.lossless) {
+            Some(mut f) => {
                 f.fill(v, wall_ns());
                 match full.try_send(f) {
                     Ok(()) => self.frames += 1,
@@ -224,7 +230,48 @@ impl Sink for Recorder {
                     Err(TrySendError::Full(_) | TrySendError::Disconnected(_)) => self.dropped += 1,
                 }
             }
-            Err(_) => self.dropped += 1,
+            None => self.dropped += 1,
+        }
+    }
+}
+
+/// The frames not in flight, reused last-returned first: the few a run
+/// cycles through stay in cache (a FIFO would walk the whole pool, a
+/// first-touched page a tick).
+struct Pool {
+    frames: Mutex<Vec<Box<Frame>>>,
+    returned: Condvar,
+    writer_gone: AtomicBool,
+    /// Whether a taker may be waiting (lossless runs): only then does a
+    /// return cost the writer a wake-up call.
+    notify: bool,
+}
+
+impl Pool {
+    /// A free frame; `wait`: until one is returned (None once the writer
+    /// is gone).
+    fn take(&self, wait: bool) -> Option<Box<Frame>> {
+        let mut frames = self.frames.lock().unwrap_or_else(|e| e.into_inner());
+        loop {
+            if let Some(f) = frames.pop() {
+                return Some(f);
+            }
+            if !wait || self.writer_gone.load(Ordering::Acquire) {
+                return None;
+            }
+            frames = self
+                .returned
+                .wait_timeout(frames, Duration::from_millis(100))
+                .unwrap_or_else(|e| e.into_inner())
+                .0;
+        }
+    }
+
+    /// Gives a frame back.
+    fn put(&self, f: Box<Frame>) {
+        self.frames.lock().unwrap_or_else(|e| e.into_inner()).push(f);
+        if self.notify {
+            self.returned.notify_one();
         }
     }
 }
@@ -279,6 +326,9 @@ impl Live {
             .websocket_server()
             .name("gyroswarm")
             .bind(host, port)
+            // per viewer: a slow one loses its oldest messages, and a large
+            // swarm's scenes (~300 kB each at N = 1024) stay bounded in memory
+            .message_backlog_size(LIVE_BACKLOG)
             .tokio_runtime(runtime.handle())
             .start_blocking()
             .map_err(|e| RecordError(format!("--live {host}:{port}: {e}")))?;
@@ -313,21 +363,37 @@ fn thread_cpu() -> Duration {
     Duration::new(t.tv_sec as u64, t.tv_nsec as u32)
 }
 
+/// A real-time run's quiet window, as the control thread last set it
+/// (CLOCK_MONOTONIC ns).
+#[derive(Debug, Default)]
+struct Quiet {
+    /// When the last tick's commands were in.
+    tick_ns: AtomicU64,
+    /// Until when the writer may work.
+    until: AtomicU64,
+}
+
 type Ready = SyncSender<Result<Option<u16>, RecordError>>;
 
 fn writer(
     opts: RecordOptions,
     full: Receiver<Box<Frame>>,
-    free: SyncSender<Box<Frame>>,
+    pool: &Pool,
     ready: Ready,
-    quiet_until: &AtomicU64,
+    q: &Quiet,
 ) -> Result<RecordReport, RecordError> {
-    let period = opts.period;
-    // waits for the tick's quiet window (real-time runs)
+    let period = opts.period.map(|p| p.as_nanos() as u64);
+    // waits for a tick's quiet window (real-time runs), waking about once a
+    // tick: at the next window's expected start, then every tenth period
     let quiet = || {
         if let Some(p) = period {
-            while monotonic_ns() >= quiet_until.load(Ordering::Relaxed) {
-                std::thread::sleep(p / 4);
+            loop {
+                let now = monotonic_ns();
+                if now < q.until.load(Ordering::Relaxed) {
+                    return;
+                }
+                let next = q.tick_ns.load(Ordering::Relaxed) + p + p / 50;
+                std::thread::sleep(Duration::from_nanos(next.saturating_sub(now).max(p / 10)));
             }
         }
     };
@@ -444,8 +510,7 @@ fn writer(
             }
         }
         busy += started.elapsed();
-        // back to the pool (the control thread may be gone: then it drops)
-        let _ = free.try_send(f);
+        pool.put(f);
         // a message at a time: a robot process or the sim thread waiting
         // for a CPU gets it before the next (SCHED_IDLE alone lets a
         // picked writer run out its slice, ~1.5 ms, while they wait)
