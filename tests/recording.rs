@@ -329,8 +329,9 @@ fn a_run_stopped_with_ctrl_c_leaves_a_whole_recording() {
         ],
         d.path(),
     );
-    // a second or so of ticks at 100 Hz
-    assert!(wait_until(Duration::from_secs(30), || file.exists()));
+    // the robot processes up, then a second or so of ticks at 100 Hz
+    assert!(wait_until(Duration::from_secs(60), || file.exists()
+        && children_of(sim.id()).len() >= 3));
     std::thread::sleep(Duration::from_millis(1500));
     signal_group(sim.id(), "INT");
     assert_eq!(wait_with_timeout(&mut sim, T).code(), Some(130));

@@ -102,7 +102,7 @@ pub struct RecordError(pub String);
 /// The recorder: a [`Sink`] whose ticks go to the writer thread.
 pub struct Recorder {
     pool: Arc<Pool>,
-    full: Option<SyncSender<Box<Frame>>>,
+    full: Option<SyncSender<Frame>>,
     thread: Option<JoinHandle<Result<RecordReport, RecordError>>>,
     every: u64,
     lossless: bool,
@@ -133,7 +133,7 @@ impl Recorder {
         let pool = (POOL_BYTES / frame_bytes).max(POOL_MIN);
         let (full, full_rx) = sync_channel(pool);
         let pool = Arc::new(Pool {
-            frames: Mutex::new((0..pool).map(|_| Box::new(Frame::with_capacity(opts.robots))).collect()),
+            frames: Mutex::new((0..pool).map(|_| Frame::with_capacity(opts.robots)).collect()),
             returned: Condvar::new(),
             writer_gone: AtomicBool::new(false),
             notify: opts.lossless,
@@ -239,7 +239,7 @@ impl Sink for Recorder {
 /// cycles through stay in cache (a FIFO would walk the whole pool, a
 /// first-touched page a tick).
 struct Pool {
-    frames: Mutex<Vec<Box<Frame>>>,
+    frames: Mutex<Vec<Frame>>,
     returned: Condvar,
     writer_gone: AtomicBool,
     /// Whether a taker may be waiting (lossless runs): only then does a
@@ -250,7 +250,7 @@ struct Pool {
 impl Pool {
     /// A free frame; `wait`: until one is returned (None once the writer
     /// is gone).
-    fn take(&self, wait: bool) -> Option<Box<Frame>> {
+    fn take(&self, wait: bool) -> Option<Frame> {
         let mut frames = self.frames.lock().unwrap_or_else(|e| e.into_inner());
         loop {
             if let Some(f) = frames.pop() {
@@ -268,7 +268,7 @@ impl Pool {
     }
 
     /// Gives a frame back.
-    fn put(&self, f: Box<Frame>) {
+    fn put(&self, f: Frame) {
         self.frames.lock().unwrap_or_else(|e| e.into_inner()).push(f);
         if self.notify {
             self.returned.notify_one();
@@ -377,7 +377,7 @@ type Ready = SyncSender<Result<Option<u16>, RecordError>>;
 
 fn writer(
     opts: RecordOptions,
-    full: Receiver<Box<Frame>>,
+    full: Receiver<Frame>,
     pool: &Pool,
     ready: Ready,
     q: &Quiet,
