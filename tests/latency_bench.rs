@@ -116,3 +116,155 @@ fn one_invocation_measures_all_transports_and_writes_its_files() {
     let left = robot_process::transport::run_files(&format!("gyroswarm_{pid}_"));
     assert!(left.is_empty(), "iceoryx2 files left: {left:?}");
 }
+
+/// Runs latency-bench with `args` under a hard timeout; its exit status
+/// and stderr.
+fn bench(args: &[&str], dir: &std::path::Path, timeout: Duration) -> (std::process::ExitStatus, String) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_latency-bench"))
+        .args(args)
+        .arg("--out")
+        .arg(dir)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let start = Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if start.elapsed() > timeout {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("latency-bench {args:?} ran past its {timeout:?} timeout");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let out = child.wait_with_output().unwrap();
+    (out.status, String::from_utf8_lossy(&out.stderr).into_owned())
+}
+
+/// A state frame larger than a socket's buffer, and answers that miss a
+/// 1 ms deadline: the sim used to block writing the next state to a child
+/// that was itself blocked writing answers the sim had stopped reading.
+#[test]
+fn uds_baseline_finishes_when_states_outgrow_the_socket_and_answers_come_late() {
+    let d = tempfile::tempdir().unwrap();
+    let (status, stderr) = bench(
+        &[
+            "--robots",
+            "4096",
+            "--robots-per-process",
+            "1024",
+            "--transports",
+            "uds",
+            "--ticks",
+            "30",
+            "--rounds",
+            "1",
+            "--rate-hz",
+            "1000",
+            "--probe-s",
+            "0",
+        ],
+        d.path(),
+        Duration::from_secs(120),
+    );
+    assert!(status.success(), "{stderr}");
+    assert!(!stderr.contains("uds child"), "children ended with errors: {stderr}");
+    let rows: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.path().join("latency.json")).unwrap()).unwrap();
+    assert_eq!(rows[0]["transport"], "uds");
+    assert_eq!(rows[0]["ticks"], 30);
+}
+
+/// `latency-bench --uds-child`, its sim gone: after the handshake, and with
+/// a state sent but its answer never read, the child exits (0, silently).
+#[test]
+fn a_uds_child_whose_sim_has_gone_exits() {
+    use std::io::{Read, Write};
+    use std::os::unix::net::UnixListener;
+    let scn = sim_process::config::scenario::load(
+        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/paper.toml"),
+        &[],
+    )
+    .unwrap();
+    let gc = sim_process::sources::group_config(&scn, 1, 0, 4);
+    let cfg = robot_process::process::RobotConfig {
+        prefix: String::new(),
+        first: 0,
+        count: 4,
+        processes: 1,
+        robots: 4,
+        seed: 1,
+        avoidance: gc.avoidance,
+        dynamics: gc.model,
+        law: scn.law,
+        mass: gc.params.mass,
+        dt: gc.dt,
+        substeps: gc.substeps,
+        faults: gc.faults,
+        goals: Vec::new(),
+    };
+    let frame = |body: &[u8]| {
+        let mut f = (body.len() as u32).to_le_bytes().to_vec();
+        f.extend_from_slice(body);
+        f
+    };
+    for send_state in [false, true] {
+        let d = tempfile::tempdir().unwrap();
+        let path = d.path().join("s.sock");
+        let listener = UnixListener::bind(&path).unwrap();
+        let mut child = Command::new(env!("CARGO_BIN_EXE_latency-bench"))
+            .arg("--uds-child")
+            .arg(&path)
+            .arg(serde_json::to_string(&cfg).unwrap())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        let (mut s, _) = listener.accept().unwrap();
+        let mut len = [0u8; 4];
+        s.read_exact(&mut len).unwrap();
+        let mut hello = vec![0; u32::from_le_bytes(len) as usize];
+        s.read_exact(&mut hello).unwrap();
+        let obstacles: Vec<shared_types::Obstacle> = Vec::new();
+        s.write_all(&frame(&postcard::to_stdvec(&obstacles).unwrap())).unwrap();
+        if send_state {
+            let samples: Vec<shared_types::RobotSample> = (0..4)
+                .map(|i| shared_types::RobotSample {
+                    position: [i as f64, 0.0, 0.0],
+                    velocity: [0.0; 3],
+                    fiedler: 0.0,
+                    id: i,
+                    status: 0,
+                })
+                .collect();
+            let header = shared_types::StateHeader {
+                seq: 1,
+                tick: 0,
+                sim_time: 0.0,
+                write_ns: 1,
+                globals: Default::default(),
+                robots: 4,
+                flags: 0,
+            };
+            s.write_all(&frame(&postcard::to_stdvec(&(header, samples)).unwrap()))
+                .unwrap();
+        }
+        drop(s);
+        drop(listener);
+        let start = Instant::now();
+        let status = loop {
+            if let Some(st) = child.try_wait().unwrap() {
+                break st;
+            }
+            if start.elapsed() > Duration::from_secs(20) {
+                let _ = child.kill();
+                let _ = child.wait();
+                panic!("the uds child outlived its sim (state sent: {send_state})");
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        };
+        let mut err = String::new();
+        child.stderr.take().unwrap().read_to_string(&mut err).unwrap();
+        assert!(status.success(), "state sent: {send_state}: {status:?} {err}");
+        assert!(err.is_empty(), "state sent: {send_state}: {err}");
+    }
+}

@@ -21,6 +21,7 @@ use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, ExitCode, Stdio};
 use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 fn write_frame(s: &mut UnixStream, body: &[u8]) -> std::io::Result<()> {
@@ -40,12 +41,35 @@ fn read_frame(s: &mut UnixStream, buf: &mut Vec<u8>) -> std::io::Result<bool> {
     Ok(true)
 }
 
-/// One robot process's socket, with what has arrived of its next frames.
+/// One robot process's socket (non-blocking), with what has arrived of its
+/// next frames and what is still to be written of the state frame it was
+/// last sent.
 struct Peer {
     stream: UnixStream,
     first: u32,
-    count: u32,
     inbox: Vec<u8>,
+    /// The state frame being written and how much of it has been.
+    outbox: Option<(Arc<Vec<u8>>, usize)>,
+}
+
+impl Peer {
+    /// Writes what the socket takes of the pending frame; true when done.
+    fn write_some(&mut self) -> std::io::Result<bool> {
+        let Some((frame, at)) = &mut self.outbox else {
+            return Ok(true);
+        };
+        while *at < frame.len() {
+            match self.stream.write(&frame[*at..]) {
+                Ok(0) => return Err(std::io::Error::from(ErrorKind::WriteZero)),
+                Ok(k) => *at += k,
+                Err(x) if x.kind() == ErrorKind::WouldBlock => return Ok(false),
+                Err(x) if x.kind() == ErrorKind::Interrupted => {}
+                Err(x) => return Err(x),
+            }
+        }
+        self.outbox = None;
+        Ok(true)
+    }
 }
 
 /// The sim side: a [`CommandSource`] over Unix domain sockets.
@@ -57,8 +81,9 @@ pub struct UdsSource {
     hist: Histograms,
     collect: Collect,
     frame: Vec<u8>,
+    /// The last state frame, shared by the peers still writing it.
+    sent: Arc<Vec<u8>>,
     chunk: Vec<u8>,
-    peer_got: Vec<u32>,
     processes: usize,
     seq: u64,
     missed: u64,
@@ -88,8 +113,8 @@ impl UdsSource {
             hist: Histograms::default(),
             collect: Collect::new(robots, cfgs.len()),
             frame: Vec::new(),
+            sent: Arc::new(Vec::new()),
             chunk: vec![0; 1 << 16],
-            peer_got: vec![0; cfgs.len()],
             processes: cfgs.len(),
             seq: 0,
             missed: 0,
@@ -121,13 +146,15 @@ impl UdsSource {
                         return Err(anyhow!("a uds child hung up before its hello"));
                     }
                     let first: u32 = postcard::from_bytes(&hello)?;
-                    let count = cfgs.iter().find(|c| c.first == first).map_or(0, |c| c.count);
                     write_frame(&mut stream, &obstacle_frame)?;
+                    // from here on the sim never blocks on a child: it writes
+                    // what a socket takes and reads whatever has arrived
+                    stream.set_nonblocking(true)?;
                     me.peers.push(Peer {
                         stream,
                         first,
-                        count,
                         inbox: Vec::new(),
+                        outbox: None,
                     });
                 }
                 Err(e) if e.kind() == ErrorKind::WouldBlock => std::thread::sleep(Duration::from_millis(1)),
@@ -164,6 +191,10 @@ impl CommandSource for UdsSource {
         let write_ns = robot_process::transport::monotonic_ns();
         let header = input.header(seq, write_ns);
         // a serialized copy of the state, the same bytes to every process
+        // the last frame's buffer, once no peer is still writing it
+        if let Some(v) = Arc::get_mut(&mut self.sent) {
+            self.frame = std::mem::take(v);
+        }
         self.frame.clear();
         self.frame.extend_from_slice(&[0; 4]);
         let body = postcard::to_extend(&(header, input.samples), std::mem::take(&mut self.frame)).map_err(|x| e(&x))?;
@@ -181,22 +212,36 @@ impl CommandSource for UdsSource {
             Duration::from_nanos(period),
         );
         let deadline = self.collect.deadline();
+        // every process gets this state, unless it is still being written
+        // the last one: then its robots miss this tick, as over a link
+        // that cannot keep up (a blocking write here would wait for a child
+        // that is itself blocked writing answers nobody reads: a deadlock)
+        self.sent = Arc::new(std::mem::take(&mut self.frame));
         for p in &mut self.peers {
-            p.stream.write_all(&self.frame).map_err(|x| e(&x))?;
+            if p.outbox.is_none() {
+                p.outbox = Some((self.sent.clone(), 0));
+            }
+            p.write_some().map_err(|x| e(&x))?;
         }
-        self.peer_got.iter_mut().for_each(|g| *g = 0);
         loop {
-            // wait on every socket still owing answers at once, with an
+            // wait on every socket at once — to read (answers owed, and late
+            // ones to drain so that no child blocks on a full socket) and,
+            // where a state is still being written, to write — with an
             // hrtimer timeout (a socket receive timeout would be rounded up
             // to the kernel's tick); at the deadline one last look
             let now = Instant::now();
             let left = deadline.saturating_duration_since(now);
-            let owing: Vec<usize> = (0..self.peers.len())
-                .filter(|&pi| self.peer_got[pi] < self.peers[pi].count)
-                .collect();
-            let mut fds: Vec<PollFd> = owing
+            let mut fds: Vec<PollFd> = self
+                .peers
                 .iter()
-                .map(|&pi| PollFd::new(&self.peers[pi].stream, PollFlags::IN))
+                .map(|p| {
+                    let out = if p.outbox.is_some() {
+                        PollFlags::OUT
+                    } else {
+                        PollFlags::empty()
+                    };
+                    PollFd::new(&p.stream, PollFlags::IN | out)
+                })
                 .collect();
             let ts = Timespec {
                 tv_sec: left.as_secs() as _,
@@ -207,15 +252,21 @@ impl CommandSource for UdsSource {
                 Err(x) if x == rustix::io::Errno::INTR => {}
                 Err(x) => return Err(e(&x)),
             }
-            let ready: Vec<usize> = owing
+            let ready: Vec<(usize, PollFlags)> = fds
                 .iter()
-                .zip(&fds)
+                .enumerate()
                 .filter(|(_, f)| !f.revents().is_empty())
-                .map(|(&pi, _)| pi)
+                .map(|(pi, f)| (pi, f.revents()))
                 .collect();
             drop(fds);
-            for pi in ready {
+            for (pi, revents) in ready {
                 let p = &mut self.peers[pi];
+                if revents.contains(PollFlags::OUT) {
+                    p.write_some().map_err(|x| e(&x))?;
+                }
+                if !revents.intersects(PollFlags::IN | PollFlags::HUP | PollFlags::ERR) {
+                    continue;
+                }
                 match p.stream.read(&mut self.chunk) {
                     Ok(0) => return Err(e(&format!("robot process for {}.. hung up", p.first))),
                     Ok(k) => p.inbox.extend_from_slice(&self.chunk[..k]),
@@ -233,9 +284,7 @@ impl CommandSource for UdsSource {
                     for c in &cmds {
                         // the sim's rules: sent within the deadline, first answer
                         let late = self.collect.sent_late(c.sent_ns);
-                        if self.collect.offer(c, late, false, out, got, &mut self.hist) == Offer::Taken {
-                            self.peer_got[pi] += 1;
-                        }
+                        let _: Offer = self.collect.offer(c, late, false, out, got, &mut self.hist);
                     }
                 }
             }
@@ -285,11 +334,24 @@ impl Drop for UdsSource {
 pub fn child(path: &str, json: &str) -> ExitCode {
     match child_loop(path, json) {
         Ok(()) => ExitCode::SUCCESS,
+        // the sim has gone (it closes the sockets when the run ends, maybe
+        // while an answer is on its way): the end, not an error
+        Err(e) if peer_gone(&e) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("latency-bench uds child: {e:#}");
             ExitCode::from(1)
         }
     }
+}
+
+/// Whether `e` says the other end of the socket is closed.
+fn peer_gone(e: &anyhow::Error) -> bool {
+    e.chain().filter_map(|c| c.downcast_ref::<std::io::Error>()).any(|io| {
+        matches!(
+            io.kind(),
+            ErrorKind::BrokenPipe | ErrorKind::ConnectionReset | ErrorKind::UnexpectedEof
+        )
+    })
 }
 
 fn child_loop(path: &str, json: &str) -> Result<()> {
