@@ -219,7 +219,21 @@ fn a_uds_child_whose_sim_has_gone_exits() {
             .stderr(std::process::Stdio::piped())
             .spawn()
             .unwrap();
-        let (mut s, _) = listener.accept().unwrap();
+        listener.set_nonblocking(true).unwrap();
+        let start = Instant::now();
+        let (mut s, _) = loop {
+            match listener.accept() {
+                Ok(c) => break c,
+                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock && start.elapsed() < Duration::from_secs(30) => {
+                    std::thread::sleep(Duration::from_millis(5))
+                }
+                Err(e) => {
+                    let _ = child.kill();
+                    panic!("the uds child did not connect: {e}");
+                }
+            }
+        };
+        s.set_nonblocking(false).unwrap();
         let mut len = [0u8; 4];
         s.read_exact(&mut len).unwrap();
         let mut hello = vec![0; u32::from_le_bytes(len) as usize];

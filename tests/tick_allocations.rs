@@ -83,6 +83,8 @@ fn recorded_tick_allocates_nothing_on_the_control_thread() {
             robot_radius: s.law.robot_radius,
             obstacles: sim.obstacles().to_vec(),
             metadata: Default::default(),
+            // few enough that the lossless tick waits for the writer
+            pool_frames: 4,
         })
         .unwrap();
         let sink: &mut dyn Sink = &mut rec;

@@ -508,6 +508,12 @@ fn start_recorder(
     ))
     .map_err(|e| bad(anyhow!("{e}")))?;
     if let (Some(port), Some((host, _))) = (rec.live_port(), &r.live.as_deref().map(parse_live).transpose()?) {
+        // an IPv6 address goes in brackets in a URL
+        let host = if host.contains(':') {
+            format!("[{host}]")
+        } else {
+            host.clone()
+        };
         eprintln!("sim-process: live view on ws://{host}:{port} (Foxglove: Open connection → Foxglove WebSocket)");
     }
     Ok(Some(rec))
@@ -560,12 +566,15 @@ fn record_options(
         robot_radius: scn.law.robot_radius,
         obstacles: obstacles.to_vec(),
         metadata,
+        pool_frames: 0,
     }
 }
 
 fn run(r: RunArgs) -> Result<ExitCode, Failure> {
-    let scn = run_scenario(&r)?;
+    let mut scn = run_scenario(&r)?;
     let (seed, world) = run_world(&r, &scn)?;
+    // a replay runs, and says it runs, under the world's seed
+    scn.seed = seed;
     install_ctrlc()?;
     if scn.runtime.rt_priority > 0 {
         // before the robot processes start: they inherit it
@@ -602,12 +611,23 @@ fn run(r: RunArgs) -> Result<ExitCode, Failure> {
         let path = dir.join("trace.csv");
         t.finish().with_context(|| format!("cannot write {}", path.display()))?;
     }
+    // a recording that failed does not cost the run its other outputs
+    let mut record_error = None;
     if let Some(rec) = recorder {
-        summary.recording = Some(rec.finish().map_err(|e| Failure::Failed(anyhow!("{e}")))?);
+        match rec.finish() {
+            Ok(report) => {
+                record_error.clone_from(&report.error);
+                summary.recording = Some(report);
+            }
+            Err(e) => record_error = Some(e.to_string()),
+        }
     }
     summary.scheduling = Some(crate::sources::ipc::sched::current());
     write_run(&dir, &scn, &summary, &series, &obstacles)?;
     print_summary(&summary, &dir);
+    if let Some(e) = record_error {
+        return Err(Failure::Failed(anyhow!("{e}")));
+    }
     run_outcome(&summary)
 }
 
@@ -801,6 +821,18 @@ fn montecarlo(m: McArgs) -> Result<ExitCode, Failure> {
             m.runs
         )));
     }
+    if let (Some(k), Some(out)) = (m.record_run, &m.out) {
+        // before the study, not after it: a recording is never overwritten
+        for a in &m.avoidance {
+            let f = out.join(record_run_file(k, *a));
+            if f.exists() {
+                return Err(bad(anyhow!(
+                    "--record-run {k}: {} exists (a recording is never overwritten: remove it or give another --out)",
+                    f.display()
+                )));
+            }
+        }
+    }
     let strategies = &m.avoidance;
     let mut scn = resolve(&m.common, None)?;
     scn.controllers = Controllers::Inproc;
@@ -909,6 +941,11 @@ fn write_worlds(dir: &Path, scn: &Scenario, runs: usize) -> Result<(), Failure> 
     Ok(())
 }
 
+/// The recording of run `k` of law `a` in a study's folder.
+fn record_run_file(k: usize, a: Law) -> String {
+    format!("record-run-{k}-{}.mcap", a.name())
+}
+
 /// Run `k` of the study again for every law, recorded into
 /// record-run-K-<law>.mcap (the runs are deterministic: the same runs).
 fn record_run(dir: &Path, scn: &Scenario, strategies: &[Law], k: usize) -> Result<(), Failure> {
@@ -917,7 +954,7 @@ fn record_run(dir: &Path, scn: &Scenario, strategies: &[Law], k: usize) -> Resul
         let mut s = scn.clone();
         s.set_law(a);
         let sim = Simulation::new(&s, seed).map_err(bad)?;
-        let path = dir.join(format!("record-run-{k}-{}.mcap", a.name()));
+        let path = dir.join(record_run_file(k, a));
         let mut rec = crate::observe::record::Recorder::start(record_options(
             &s,
             seed,

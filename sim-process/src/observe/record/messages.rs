@@ -120,7 +120,8 @@ pub struct Swarm {
     pub min_clearance_obstacle: f64,
     /// Least robot–robot clearance, m.
     pub min_clearance_robot: f64,
-    /// Robots with σ = 1.
+    /// Robots avoiding (σ = 1) on a command of their own: `Avoiding` and
+    /// `Braking`.
     pub avoiding: u32,
     /// Robots with a braking force.
     pub braking: u32,

@@ -32,8 +32,11 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 /// Frames in flight between the control thread and the writer: as many as
-/// [`POOL_BYTES`] holds, at least [`POOL_MIN`].
+/// [`POOL_BYTES`] holds, at least [`POOL_MIN`], at most [`POOL_MAX`] (4 s at
+/// 1 kHz: a writer further behind than that loses ticks).
 pub const POOL_MIN: usize = 64;
+/// See [`POOL_MIN`].
+pub const POOL_MAX: usize = 4096;
 /// Memory the frame pool may take, bytes.
 pub const POOL_BYTES: usize = 64 << 20;
 /// How long the writer sleeps between looks at the queue. It never blocks
@@ -71,6 +74,8 @@ pub struct RecordOptions {
     pub obstacles: Vec<Obstacle>,
     /// Written into the file's metadata record `gyroswarm` (scenario, seed, …).
     pub metadata: BTreeMap<String, String>,
+    /// Frames in the pool (0: by [`POOL_BYTES`]).
+    pub pool_frames: usize,
 }
 
 /// What a recording did (`recording` in summary.json).
@@ -80,7 +85,7 @@ pub struct RecordReport {
     pub path: Option<String>,
     /// Its size, bytes.
     pub bytes: Option<u64>,
-    /// Ticks recorded.
+    /// Ticks handed to the writer (written, unless `error` says otherwise).
     pub frames: u64,
     /// Ticks left out because the writer was behind (never waited for).
     pub dropped_frames: u64,
@@ -92,6 +97,10 @@ pub struct RecordReport {
     pub close_s: f64,
     /// Most live viewers connected at once.
     pub live_clients_max: usize,
+    /// Why the file is incomplete, if it is (the run's other outputs are
+    /// written all the same, and the run exits 1).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
 }
 
 /// A recording could not be started or finished.
@@ -129,8 +138,11 @@ impl Recorder {
     /// here (a path that cannot be created, a port in use) comes before
     /// the first tick.
     pub fn start(opts: RecordOptions) -> Result<Recorder, RecordError> {
-        let frame_bytes = std::mem::size_of::<frame::RobotFrame>() * opts.robots.max(1);
-        let pool = (POOL_BYTES / frame_bytes).max(POOL_MIN);
+        let frame_bytes = std::mem::size_of::<Frame>() + std::mem::size_of::<frame::RobotFrame>() * opts.robots;
+        let pool = match opts.pool_frames {
+            0 => (POOL_BYTES / frame_bytes).clamp(POOL_MIN, POOL_MAX),
+            k => k,
+        };
         let (full, full_rx) = sync_channel(pool);
         let pool = Arc::new(Pool {
             frames: Mutex::new((0..pool).map(|_| Frame::with_capacity(opts.robots)).collect()),
@@ -147,10 +159,10 @@ impl Recorder {
         let thread = std::thread::Builder::new()
             .name("recorder".into())
             .spawn(move || {
-                let out = writer(opts, full_rx, &writer_pool, ready_tx, &quiet_until);
-                writer_pool.writer_gone.store(true, Ordering::Release);
-                writer_pool.returned.notify_all();
-                out
+                // set even if the writer panics: a lossless tick waiting for
+                // a frame must not wait for ever
+                let _gone = WriterGone(&writer_pool);
+                writer(opts, full_rx, &writer_pool, ready_tx, &quiet_until)
             })
             .map_err(|e| RecordError(format!("cannot start the recorder thread: {e}")))?;
         match ready.recv() {
@@ -227,11 +239,24 @@ impl Sink for Recorder {
                 match full.try_send(f) {
                     Ok(()) => self.frames += 1,
                     // the writer is gone (its error comes with finish)
-                    Err(TrySendError::Full(_) | TrySendError::Disconnected(_)) => self.dropped += 1,
+                    Err(TrySendError::Full(f) | TrySendError::Disconnected(f)) => {
+                        self.pool.put(f);
+                        self.dropped += 1;
+                    }
                 }
             }
             None => self.dropped += 1,
         }
+    }
+}
+
+/// Marks the writer gone when dropped (returning or unwinding).
+struct WriterGone<'a>(&'a Pool);
+
+impl Drop for WriterGone<'_> {
+    fn drop(&mut self) {
+        self.0.writer_gone.store(true, Ordering::Release);
+        self.0.returned.notify_all();
     }
 }
 
@@ -308,7 +333,8 @@ impl Channels {
 }
 
 /// The live view's server and the runtime it runs on (one worker thread,
-/// started from the writer thread so that it inherits SCHED_OTHER).
+/// started from the writer thread so that it inherits its policy:
+/// SCHED_IDLE in a real-time run).
 struct Live {
     server: foxglove::WebSocketServerHandle,
     runtime: tokio::runtime::Runtime,
@@ -385,19 +411,25 @@ fn writer(
     let period = opts.period.map(|p| p.as_nanos() as u64);
     // waits for a tick's quiet window (real-time runs), waking about once a
     // tick: at the next window's expected start, then every tenth period
-    let quiet = || {
+    let quiet = || -> Duration {
+        let began = Instant::now();
         if let Some(p) = period {
             loop {
                 let now = monotonic_ns();
                 if now < q.until.load(Ordering::Relaxed) {
-                    return;
+                    break;
                 }
                 let next = q.tick_ns.load(Ordering::Relaxed) + p + p / 50;
                 std::thread::sleep(Duration::from_nanos(next.saturating_sub(now).max(p / 10)));
             }
         }
+        began.elapsed()
     };
-    idle_priority();
+    if period.is_some() {
+        // a deadline to protect: only the CPU time nothing else wants (a
+        // run without one waits for the writer instead, at normal priority)
+        idle_priority();
+    }
     let cpu_at_start = thread_cpu();
     // one context for the file and one for the live view: the file gets
     // the obstacles once, a viewer again every second (it may connect late)
@@ -412,6 +444,13 @@ fn writer(
     let fail = |e: RecordError| {
         let _ = ready.send(Err(RecordError(e.0.clone())));
         Err(e)
+    };
+    let live = match &opts.live {
+        Some((host, port)) => match Live::start(&live_ctx, host, *port) {
+            Ok(l) => Some(l),
+            Err(e) => return fail(e),
+        },
+        None => None,
     };
     let mcap = match &opts.path {
         Some(p) => match file_ctx
@@ -434,13 +473,6 @@ fn writer(
             return fail(RecordError(format!("--record: cannot write its metadata: {e}")));
         }
     }
-    let live = match &opts.live {
-        Some((host, port)) => match Live::start(&live_ctx, host, *port) {
-            Ok(l) => Some(l),
-            Err(e) => return fail(e),
-        },
-        None => None,
-    };
     let targets = [
         mcap.is_some().then(|| Channels::new(&file_ctx)),
         live.is_some().then(|| Channels::new(&live_ctx)),
@@ -466,7 +498,7 @@ fn writer(
             }
             Err(std::sync::mpsc::TryRecvError::Disconnected) => break,
         };
-        quiet();
+        let mut waited = quiet();
         let started = Instant::now();
         if let Some(l) = &live {
             report.live_clients_max = report.live_clients_max.max(l.server.client_count());
@@ -485,7 +517,7 @@ fn writer(
                 obstacles_sent[k] = true;
             }
             if c.scene.has_sinks() {
-                quiet();
+                waited += quiet();
                 if !scene_filled {
                     messages::fill_scene(&mut scene, &f, t_ns, opts.robot_radius);
                     scene_filled = true;
@@ -494,7 +526,7 @@ fn writer(
                 std::thread::yield_now();
             }
             if c.robots.has_sinks() {
-                quiet();
+                waited += quiet();
                 if !robots_filled {
                     messages::fill_robots(&mut robots, &f);
                     robots_filled = true;
@@ -509,7 +541,7 @@ fn writer(
                 c.latency.log_with_meta(&l, at());
             }
         }
-        busy += started.elapsed();
+        busy += started.elapsed().saturating_sub(waited);
         pool.put(f);
         // a message at a time: a robot process or the sim thread waiting
         // for a CPU gets it before the next (SCHED_IDLE alone lets a
@@ -517,13 +549,15 @@ fn writer(
         std::thread::yield_now();
     }
     report.writer_busy_s = busy.as_secs_f64();
-    let closing = Instant::now();
-    if let Some(m) = mcap {
-        m.close()
-            .map_err(|e| RecordError(format!("--record: cannot finish the file: {e}")))?;
-    }
     if let Some(l) = live {
         l.stop();
+    }
+    let closing = Instant::now();
+    if let Some(m) = mcap {
+        // a write that failed during the run (a full disk) fails here too
+        if let Err(e) = m.close() {
+            report.error = Some(format!("--record: the file is incomplete: {e}"));
+        }
     }
     report.close_s = closing.elapsed().as_secs_f64();
     report.writer_cpu_s = (thread_cpu() - cpu_at_start).as_secs_f64();
