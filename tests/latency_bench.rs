@@ -60,9 +60,19 @@ fn one_invocation_measures_all_transports_and_writes_its_files() {
             "p999_us",
             "max_us",
             "missed_ratio",
+            "state_delivery_p50_us",
+            "state_delivery_p99_us",
         ] {
             assert!(r.get(key).is_some(), "{key} in {r}");
         }
+        // every transport times the state's delivery, and it is part of the
+        // round trip
+        let (d50, d99) = (
+            r["state_delivery_p50_us"].as_f64().unwrap(),
+            r["state_delivery_p99_us"].as_f64().unwrap(),
+        );
+        assert!(d50 > 0.0 && d50 <= d99, "{r}");
+        assert!(d50 <= r["max_us"].as_f64().unwrap(), "{r}");
         assert_eq!(r["ticks"], 400, "{r}");
         let (p50, p99, max) = (
             r["p50_us"].as_f64().unwrap(),

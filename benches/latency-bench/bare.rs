@@ -155,6 +155,7 @@ fn child_loop(json: &str) -> Result<()> {
             continue;
         };
         last_rx = Instant::now();
+        let rx_ns = transport::monotonic_ns();
         let h = *sample.user_header();
         drop(sample);
         if h.flags & STATE_STOP != 0 {
@@ -165,7 +166,9 @@ fn child_loop(json: &str) -> Result<()> {
             .map_err(err("loan command"))?;
         let sent_ns = transport::monotonic_ns();
         let s = s.write_from_fn(|j| {
-            let mut c = robot_process::controller::codec::to_sample(cfg.first + j as u32, h.seq, &zero, 0, 0, h.tick);
+            let delivery_ns = rx_ns.saturating_sub(h.write_ns);
+            let mut c =
+                robot_process::controller::codec::to_sample(cfg.first + j as u32, h.seq, &zero, 0, delivery_ns, h.tick);
             c.sent_ns = sent_ns;
             c
         });
@@ -251,6 +254,7 @@ fn measure(
                     if c.seq == seq && i < n && !seen[i] && c.sent_ns <= deadline_ns {
                         seen[i] = true;
                         got += 1;
+                        let _ = m.delivery.record(c.delivery_ns.max(1));
                         last_in = transport::monotonic_ns();
                     }
                 }

@@ -77,6 +77,9 @@ struct Args {
 /// One transport's round trips over a configuration.
 pub struct Measured {
     hist: Histogram<u64>,
+    /// State delivery per robot command taken: the robot's receipt of the
+    /// state minus its write, ns.
+    delivery: Histogram<u64>,
     missed: u64,
     robot_ticks: u64,
     ticks: u64,
@@ -93,6 +96,7 @@ impl Measured {
     fn new() -> Self {
         Measured {
             hist: new_hist(),
+            delivery: new_hist(),
             missed: 0,
             robot_ticks: 0,
             ticks: 0,
@@ -110,6 +114,7 @@ impl Measured {
 
     fn add(&mut self, o: &Measured, robots: usize) {
         let _ = self.hist.add(&o.hist);
+        let _ = self.delivery.add(&o.delivery);
         self.missed += o.missed;
         self.ticks += o.ticks;
         self.robot_ticks += o.ticks * robots as u64;
@@ -141,6 +146,11 @@ struct Row {
     lost_period_ratio: f64,
     /// Samples above p99.9 (at least 100 for a p99.9 to trust).
     samples_beyond_p999: u64,
+    /// State delivery (a robot's receipt of the state minus its write),
+    /// over every command taken, µs.
+    state_delivery_p50_us: f64,
+    /// See `state_delivery_p50_us`.
+    state_delivery_p99_us: f64,
 }
 
 fn scenario_for(base: &Scenario, n: usize, g: usize, rate_hz: f64, ticks: u64) -> Result<Scenario> {
@@ -160,6 +170,7 @@ fn scenario_for(base: &Scenario, n: usize, g: usize, rate_hz: f64, ticks: u64) -
 fn from_report(r: &sim_process::observe::latency::IpcReport, ticks: u64) -> Measured {
     Measured {
         hist: r.histograms.round_trip.clone(),
+        delivery: r.histograms.state_delivery.clone(),
         missed: r.deadline.missed,
         robot_ticks: 0,
         ticks,
@@ -253,6 +264,8 @@ fn row(transport: &str, n: usize, g: usize, rate_hz: f64, m: &Measured) -> Row {
         lost_period_ratio: (m.missed + m.skipped * n as u64) as f64
             / (m.robot_ticks + m.skipped * n as u64).max(1) as f64,
         samples_beyond_p999: beyond,
+        state_delivery_p50_us: m.delivery.value_at_quantile(0.5) as f64 / 1e3,
+        state_delivery_p99_us: m.delivery.value_at_quantile(0.99) as f64 / 1e3,
     }
 }
 
