@@ -292,3 +292,49 @@ fn a_uds_child_whose_sim_has_gone_exits() {
         assert!(err.is_empty(), "state sent: {send_state}: {err}");
     }
 }
+
+/// `bare-uds`, the copying transport's floor, runs beside the other three
+/// in one invocation, times delivery and round trip, and is plotted.
+#[test]
+fn bare_uds_runs_beside_the_other_transports() {
+    let d = tempfile::tempdir().unwrap();
+    let (status, stderr) = bench(
+        &[
+            "--robots",
+            "4",
+            "--robots-per-process",
+            "2",
+            "--transports",
+            "gyroswarm,bare,uds,bare-uds",
+            "--ticks",
+            "300",
+            "--rounds",
+            "1",
+            "--rate-hz",
+            "500",
+            "--probe-s",
+            "0",
+        ],
+        d.path(),
+        Duration::from_secs(120),
+    );
+    assert!(status.success(), "{stderr}");
+    let rows: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.path().join("latency.json")).unwrap()).unwrap();
+    let rows = rows.as_array().unwrap();
+    assert_eq!(rows.len(), 4);
+    let r = rows
+        .iter()
+        .find(|r| r["transport"] == "bare-uds")
+        .expect("a bare-uds row");
+    assert_eq!(r["ticks"], 300, "{r}");
+    assert_eq!(r["processes"], 2, "{r}");
+    let (d50, p50) = (
+        r["state_delivery_p50_us"].as_f64().unwrap(),
+        r["p50_us"].as_f64().unwrap(),
+    );
+    assert!(d50 > 0.0 && d50 <= r["max_us"].as_f64().unwrap(), "{r}");
+    assert!(p50 > 0.0, "{r}");
+    let svg = std::fs::read_to_string(d.path().join("latency-4x2.svg")).unwrap();
+    assert!(svg.contains("bare-uds"), "the per-configuration plot draws bare-uds");
+}

@@ -9,7 +9,9 @@
 //! - `bare`: the same fan-out/fan-in over the same iceoryx2 services with no
 //!   law, validation, physics or logging — the transport's floor;
 //! - `uds`: the same simulation and controllers with the state serialized to
-//!   every process over Unix domain sockets.
+//!   every process over Unix domain sockets;
+//! - `bare-uds` (on request): `bare`'s fan-out/fan-in, no law, over `uds`'s
+//!   sockets — the copying transport's floor, to compare with `bare`.
 //!
 //! Writes `DIR/latency.json`, `DIR/latency.md` (ratios to `gyroswarm`),
 //! `DIR/latency.svg` and one percentile plot per configuration.
@@ -52,7 +54,7 @@ struct Args {
     /// beyond p99.9).
     #[arg(long, default_value_t = 100_000)]
     ticks: u64,
-    /// Transports.
+    /// Transports: gyroswarm, bare, uds, bare-uds.
     #[arg(long, value_delimiter = ',', default_value = "gyroswarm,bare,uds")]
     transports: Vec<String>,
     /// Rounds the ticks are split into (configurations interleaved).
@@ -178,11 +180,44 @@ fn from_report(r: &sim_process::observe::latency::IpcReport, ticks: u64) -> Meas
     }
 }
 
+/// The robot processes' configurations of a `uds` or `bare-uds` run.
+fn uds_configs(scn: &Scenario, goals: &[glam::DVec3]) -> Vec<robot_process::process::RobotConfig> {
+    let (n, g) = (scn.robots, scn.runtime.robots_per_process);
+    let procs = n.div_ceil(g);
+    (0..procs)
+        .map(|p| {
+            let first = (p * g) as u32;
+            let count = g.min(n - p * g) as u32;
+            let gc = group_config(scn, scn.seed, first, count);
+            robot_process::process::RobotConfig {
+                prefix: String::new(),
+                first,
+                count,
+                processes: procs,
+                robots: n,
+                seed: scn.seed,
+                avoidance: gc.avoidance,
+                dynamics: gc.model,
+                law: scn.law,
+                mass: gc.params.mass,
+                dt: gc.dt,
+                substeps: gc.substeps,
+                faults: gc.faults,
+                goals: goals.iter().map(|g| g.to_array()).collect(),
+            }
+        })
+        .collect()
+}
+
 fn run_one(transport: &str, scn: &Scenario, exe: &Path) -> Result<Measured> {
     let (n, g) = (scn.robots, scn.runtime.robots_per_process);
     let ticks = scn.total_ticks();
     match transport {
         "bare" => bare::run(n, g, scn.runtime.rate_hz, ticks, exe),
+        "bare-uds" => {
+            let r = uds::run_bare(uds_configs(scn, &[]), scn.runtime.rate_hz, ticks, exe)?;
+            Ok(from_report(&r, ticks))
+        }
         "gyroswarm" | "uds" => {
             let mut sim = Simulation::new(scn, scn.seed)?;
             if transport == "gyroswarm" {
@@ -194,31 +229,8 @@ fn run_one(transport: &str, scn: &Scenario, exe: &Path) -> Result<Measured> {
                     IpcSource::launch(scn, scn.seed, sim.obstacles(), sim.goals(), opts).map_err(|e| anyhow!("{e}"))?;
                 sim.set_source(Box::new(src));
             } else {
-                let procs = n.div_ceil(g);
-                let cfgs = (0..procs)
-                    .map(|p| {
-                        let first = (p * g) as u32;
-                        let count = g.min(n - p * g) as u32;
-                        let gc = group_config(scn, scn.seed, first, count);
-                        robot_process::process::RobotConfig {
-                            prefix: String::new(),
-                            first,
-                            count,
-                            processes: procs,
-                            robots: n,
-                            seed: scn.seed,
-                            avoidance: gc.avoidance,
-                            dynamics: gc.model,
-                            law: scn.law,
-                            mass: gc.params.mass,
-                            dt: gc.dt,
-                            substeps: gc.substeps,
-                            faults: gc.faults,
-                            goals: sim.goals().iter().map(|g| g.to_array()).collect(),
-                        }
-                    })
-                    .collect();
-                let src = uds::UdsSource::launch(cfgs, sim.obstacles(), scn.runtime.rate_hz, exe)?;
+                let cfgs = uds_configs(scn, sim.goals());
+                let src = uds::UdsSource::launch(cfgs, sim.obstacles(), scn.runtime.rate_hz, exe, false)?;
                 sim.set_source(Box::new(src));
             }
             let summary = sim.run(&mut NoSink);
@@ -232,7 +244,7 @@ fn run_one(transport: &str, scn: &Scenario, exe: &Path) -> Result<Measured> {
             Ok(from_report(r, summary.ticks))
         }
         t => Err(anyhow!(
-            "--transports: unknown transport `{t}` (expected gyroswarm, bare, uds)"
+            "--transports: unknown transport `{t}` (expected gyroswarm, bare, uds, bare-uds)"
         )),
     }
 }
@@ -314,7 +326,8 @@ fn main() -> ExitCode {
         // the robot side of `gyroswarm`: exactly the robot-process binary's body
         Some("--config") => return robot_process::process::process_main("latency-bench", &argv, &mut |_| {}).0,
         Some("--bare-child") if argv.len() == 3 => return bare::child(&argv[2]),
-        Some("--uds-child") if argv.len() == 4 => return uds::child(&argv[2], &argv[3]),
+        Some("--uds-child") if argv.len() == 4 => return uds::child(&argv[2], &argv[3], false),
+        Some("--uds-bare-child") if argv.len() == 4 => return uds::child(&argv[2], &argv[3], true),
         _ => {}
     }
     let args = Args::parse();
@@ -351,9 +364,9 @@ fn check(a: &Args) -> Result<Scenario> {
         return Err(anyhow!("--rate-hz: must be in (0, 100000] (got {})", a.rate_hz));
     }
     for t in &a.transports {
-        if !["gyroswarm", "bare", "uds"].contains(&t.as_str()) {
+        if !["gyroswarm", "bare", "uds", "bare-uds"].contains(&t.as_str()) {
             return Err(anyhow!(
-                "--transports: unknown transport `{t}` (expected gyroswarm, bare, uds)"
+                "--transports: unknown transport `{t}` (expected gyroswarm, bare, uds, bare-uds)"
             ));
         }
     }

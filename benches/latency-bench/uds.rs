@@ -93,9 +93,16 @@ pub struct UdsSource {
 static N: AtomicU64 = AtomicU64::new(0);
 
 impl UdsSource {
-    /// Starts ceil(N/G) `exe --uds-child` processes and hands each its robots
-    /// and the obstacle table.
-    pub fn launch(cfgs: Vec<RobotConfig>, obstacles: &[Obstacle], rate_hz: f64, exe: &Path) -> Result<Self> {
+    /// Starts ceil(N/G) `exe --uds-child` processes (`--uds-bare-child`
+    /// when `bare`: a zero command per robot, no law) and hands each its
+    /// robots and the obstacle table.
+    pub fn launch(
+        cfgs: Vec<RobotConfig>,
+        obstacles: &[Obstacle],
+        rate_hz: f64,
+        exe: &Path,
+        bare: bool,
+    ) -> Result<Self> {
         let path = std::env::temp_dir().join(format!(
             "gyroswarm-uds-{}-{}.sock",
             std::process::id(),
@@ -123,7 +130,7 @@ impl UdsSource {
         for c in &cfgs {
             me.children.push(
                 std::process::Command::new(exe)
-                    .arg("--uds-child")
+                    .arg(if bare { "--uds-bare-child" } else { "--uds-child" })
                     .arg(&path)
                     .arg(serde_json::to_string(c)?)
                     .stdin(Stdio::null())
@@ -330,9 +337,10 @@ impl Drop for UdsSource {
     }
 }
 
-/// `latency-bench --uds-child PATH JSON`: serves its robots over the socket.
-pub fn child(path: &str, json: &str) -> ExitCode {
-    match child_loop(path, json) {
+/// `latency-bench --uds-child PATH JSON`: serves its robots over the socket
+/// (`bare`: `--uds-bare-child`, a zero command per robot, no law).
+pub fn child(path: &str, json: &str, bare: bool) -> ExitCode {
+    match child_loop(path, json, bare) {
         Ok(()) => ExitCode::SUCCESS,
         // the sim has gone (it closes the sockets when the run ends, maybe
         // while an answer is on its way): the end, not an error
@@ -354,7 +362,7 @@ fn peer_gone(e: &anyhow::Error) -> bool {
     })
 }
 
-fn child_loop(path: &str, json: &str) -> Result<()> {
+fn child_loop(path: &str, json: &str, bare: bool) -> Result<()> {
     robot_process::transport::quiet_logs();
     let cfg: RobotConfig = serde_json::from_str(json)?;
     let mut s = UnixStream::connect(path).with_context(|| format!("connect {path}"))?;
@@ -373,7 +381,25 @@ fn child_loop(path: &str, json: &str) -> Result<()> {
         }
         let rx = robot_process::transport::monotonic_ns();
         let (h, robots): (StateHeader, Vec<RobotSample>) = postcard::from_bytes(&buf)?;
-        group.serve(&h, &robots, rx.saturating_sub(h.write_ns), &mut out);
+        if bare {
+            // the transport alone: what `bare` answers, over this socket
+            let sent_ns = robot_process::transport::monotonic_ns();
+            out.clear();
+            out.extend((cfg.first..cfg.first + cfg.count).map(|id| {
+                let mut c = robot_process::controller::codec::to_sample(
+                    id,
+                    h.seq,
+                    &Command::zero(),
+                    0,
+                    rx.saturating_sub(h.write_ns),
+                    h.tick,
+                );
+                c.sent_ns = sent_ns;
+                c
+            }));
+        } else {
+            group.serve(&h, &robots, rx.saturating_sub(h.write_ns), &mut out);
+        }
         reply.clear();
         reply.extend_from_slice(&[0; 4]);
         reply = postcard::to_extend(&out, std::mem::take(&mut reply))?;
@@ -381,4 +407,37 @@ fn child_loop(path: &str, json: &str) -> Result<()> {
         reply[..4].copy_from_slice(&len.to_le_bytes());
         s.write_all(&reply)?;
     }
+}
+
+/// `bare-uds`: `bare`'s fan-out/fan-in over these sockets — the state (N
+/// fixed robots) serialized to every process, a zero command per robot
+/// back — with no simulation and no law: the copying transport's floor,
+/// beside `bare`, the zero-copy one's.
+pub fn run_bare(cfgs: Vec<RobotConfig>, rate_hz: f64, ticks: u64, exe: &Path) -> Result<IpcReport> {
+    let n = cfgs.first().map_or(0, |c| c.robots);
+    let mut src = UdsSource::launch(cfgs, &[], rate_hz, exe, true)?;
+    let samples: Vec<RobotSample> = (0..n as u32)
+        .map(|id| RobotSample {
+            position: [id as f64, 0.0, 0.0],
+            velocity: [0.0; 3],
+            fiedler: 0.0,
+            id,
+            status: 0,
+        })
+        .collect();
+    let mut out = vec![Command::zero(); n];
+    let mut got = vec![false; n];
+    for k in 0..ticks {
+        let input = ControlInput {
+            tick: k,
+            t: k as f64 / rate_hz,
+            globals: Default::default(),
+            samples: &samples,
+            states: &[],
+            obstacles: &[],
+        };
+        got.fill(false);
+        src.commands(&input, &mut out, &mut got).map_err(|e| anyhow!("{e}"))?;
+    }
+    src.finish().ok_or_else(|| anyhow!("bare-uds: no report"))
 }
