@@ -24,6 +24,8 @@ fn one_invocation_measures_all_transports_and_writes_its_files() {
             "500",
             "--probe-s",
             "0.2",
+            "--pingpong-s",
+            "0.3",
             "--out",
         ])
         .arg(d.path())
@@ -119,6 +121,19 @@ fn one_invocation_measures_all_transports_and_writes_its_files() {
         );
     }
     assert!(md.contains("The machine's floor") && md.contains("> 1 ms /s"), "{md}");
+    // the wake-up ping-pong: 0.3 s of it, and each row against it
+    let w = &m["wake_up"];
+    assert!(w["samples"].as_u64().unwrap() > 10, "{m}");
+    let (w50, w99) = (
+        w["one_way_p50_us"].as_f64().unwrap(),
+        w["one_way_p99_us"].as_f64().unwrap(),
+    );
+    assert!(w50 > 0.0 && w50 <= w99, "{m}");
+    assert!(
+        (w["round_trip_p50_us"].as_f64().unwrap() - 2.0 * w50).abs() < 1e-9,
+        "{m}"
+    );
+    assert!(md.contains("## Wake-ups") && md.contains("| 4 | 4 | 1 | uds |"), "{md}");
     for f in ["latency.svg", "latency-1x1.svg", "latency-4x1.svg", "latency-4x4.svg"] {
         let svg = std::fs::read_to_string(d.path().join(f)).unwrap();
         assert!(svg.contains("<svg") && svg.contains("bare"), "{f}");
@@ -172,6 +187,8 @@ fn uds_baseline_finishes_when_states_outgrow_the_socket_and_answers_come_late() 
             "--rate-hz",
             "1000",
             "--probe-s",
+            "0",
+            "--pingpong-s",
             "0",
         ],
         d.path(),
@@ -313,6 +330,8 @@ fn bare_uds_runs_beside_the_other_transports() {
             "--rate-hz",
             "500",
             "--probe-s",
+            "0",
+            "--pingpong-s",
             "0",
         ],
         d.path(),

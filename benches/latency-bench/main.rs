@@ -17,6 +17,7 @@
 //! `DIR/latency.svg` and one percentile plot per configuration.
 
 mod bare;
+mod pingpong;
 mod probe;
 mod uds;
 
@@ -71,6 +72,11 @@ struct Args {
     /// (`machine.json`, latency.md); 0: no probe.
     #[arg(long, default_value_t = 1.0)]
     probe_s: f64,
+    /// Seconds of a two-process ping-pong over the loop's own iceoryx2
+    /// events, once before the first round: the one-way wake-up this machine
+    /// can do (`machine.json`'s `wake_up`, latency.md); 0: none.
+    #[arg(long, default_value_t = 1.0)]
+    pingpong_s: f64,
     /// Output folder.
     #[arg(long)]
     out: PathBuf,
@@ -249,6 +255,35 @@ fn run_one(transport: &str, scn: &Scenario, exe: &Path) -> Result<Measured> {
     }
 }
 
+/// latency.md's wake-up line: the one-way wake-up w of a two-process
+/// ping-pong, and each row's round trip against P wake-ups in series spread
+/// over the CPUs (P·w/CPUs): how far a tick is from waking each of its
+/// robot processes once, as fast as this machine wakes one.
+fn wake_up_markdown(w: &pingpong::WakeUp, rows: &[Row], cpus: usize) -> String {
+    let mut md = format!(
+        "\n## Wake-ups\n\nTwo processes waking each other over the loop's own iceoryx2 events (select(2) on the listener, as the loop waits): \
+         one-way wake-up w: p50 {:.1} µs, p99 {:.1} µs ({} ping-pongs). A tick wakes its P robot processes once each; P·w/CPUs is that many \
+         wake-ups in series, {cpus} at a time. A ratio below 1 means the wake-ups overlap more than that (a notify does not wait for the woken \
+         process to run): w is a latency, not a cost.\n\n\
+         | N | G | processes | transport | p50 | P·w/CPUs | p50 / (P·w/CPUs) |\n|---|---|---|---|---|---|---|\n",
+        w.one_way_p50_us, w.one_way_p99_us, w.samples
+    );
+    for r in rows {
+        let series = r.processes as f64 * w.one_way_p50_us / cpus as f64;
+        md.push_str(&format!(
+            "| {} | {} | {} | {} | {:.1} | {:.1} | {:.2} |\n",
+            r.robots,
+            r.robots_per_process,
+            r.processes,
+            r.transport,
+            r.p50_us,
+            series,
+            r.p50_us / series.max(1e-9)
+        ));
+    }
+    md
+}
+
 fn row(transport: &str, n: usize, g: usize, rate_hz: f64, m: &Measured) -> Row {
     let q = |p: f64| m.hist.value_at_quantile(p) as f64 / 1e3;
     let p999 = m.hist.value_at_quantile(0.999);
@@ -328,6 +363,7 @@ fn main() -> ExitCode {
         Some("--bare-child") if argv.len() == 3 => return bare::child(&argv[2]),
         Some("--uds-child") if argv.len() == 4 => return uds::child(&argv[2], &argv[3], false),
         Some("--uds-bare-child") if argv.len() == 4 => return uds::child(&argv[2], &argv[3], true),
+        Some("--pingpong-child") if argv.len() == 3 => return pingpong::child(&argv[2]),
         _ => {}
     }
     let args = Args::parse();
@@ -356,6 +392,9 @@ fn check(a: &Args) -> Result<Scenario> {
             a.ticks,
             a.rounds
         ));
+    }
+    if !(a.pingpong_s.is_finite() && (0.0..=600.0).contains(&a.pingpong_s)) {
+        return Err(anyhow!("--pingpong-s: must be in [0, 600] (got {})", a.pingpong_s));
     }
     if !(a.probe_s.is_finite() && (0.0..=600.0).contains(&a.probe_s)) {
         return Err(anyhow!("--probe-s: must be in [0, 600] (got {})", a.probe_s));
@@ -401,6 +440,18 @@ fn bench(a: Args, base: Scenario) -> Result<()> {
     let started = Instant::now();
     let steps = a.rounds as usize * configs.len() * a.transports.len();
     let mut step = 0;
+    let wake_up = if a.pingpong_s > 0.0 {
+        let w = pingpong::run(&exe, a.pingpong_s).context("the ping-pong")?;
+        eprintln!(
+            "[{:.0} s] ping-pong: one-way wake-up p50 {:.1} µs over {} samples",
+            started.elapsed().as_secs_f64(),
+            w.one_way_p50_us,
+            w.samples
+        );
+        Some(w)
+    } else {
+        None
+    };
     let cpus = probe::cpus();
     let mut machine: Vec<probe::CpuGaps> = Vec::new();
     for round in 0..a.rounds {
@@ -444,12 +495,17 @@ fn bench(a: Args, base: Scenario) -> Result<()> {
     }
     std::fs::write(a.out.join("latency.json"), serde_json::to_string_pretty(&rows)? + "\n")?;
     let mut md = markdown(&rows, a.rounds);
-    if !machine.is_empty() {
+    if !machine.is_empty() || wake_up.is_some() {
         std::fs::write(
             a.out.join("machine.json"),
-            serde_json::to_string_pretty(&serde_json::json!({ "cpu_gaps": machine }))? + "\n",
+            serde_json::to_string_pretty(&serde_json::json!({ "cpu_gaps": machine, "wake_up": wake_up }))? + "\n",
         )?;
+    }
+    if !machine.is_empty() {
         md.push_str(&probe::markdown(&machine));
+    }
+    if let Some(w) = &wake_up {
+        md.push_str(&wake_up_markdown(w, &rows, probe::cpus().len().max(1)));
     }
     std::fs::write(a.out.join("latency.md"), &md)?;
     let mut all = Vec::new();

@@ -1,0 +1,136 @@
+//! The machine's floor for one wake-up: two processes waking each other in
+//! turn through the same iceoryx2 event services the loop uses (the sim's
+//! `state-ready`, a robot process's `commands-ready`: datagram events), no
+//! data, no law. Half a ping-pong's round trip is the one-way wake-up a
+//! tick pays at least once per robot process it wakes, and once more for
+//! each answer the sim is woken for.
+
+use anyhow::{anyhow, Context, Result};
+use hdrhistogram::Histogram;
+use iceoryx2::port::listener::Listener;
+use iceoryx2_bb_posix::file_descriptor_set::FileEvent;
+use robot_process::transport::{self, err, FileDescriptorSet, Ipc, Limits, Services};
+use serde::Serialize;
+use sim_process::sources::ipc::unique_prefix;
+use std::os::unix::process::CommandExt;
+use std::path::Path;
+use std::process::{ExitCode, Stdio};
+use std::time::{Duration, Instant};
+
+/// `machine.json`'s `wake_up`.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct WakeUp {
+    /// Ping-pongs measured.
+    pub samples: u64,
+    /// Half the ping-pong round trip, µs.
+    pub one_way_p50_us: f64,
+    /// See `one_way_p50_us`.
+    pub one_way_p99_us: f64,
+    /// The round trip itself, µs.
+    pub round_trip_p50_us: f64,
+}
+
+/// Waits as the loop waits (`transport::wait_until`: select(2) on the
+/// listener's socket, an hrtimer timeout) until a wake-up or `timeout`;
+/// whether one came.
+fn woken(listener: &Listener<Ipc>, waiter: &FileDescriptorSet, timeout: Duration) -> bool {
+    if listener.try_wait(|_| {}).is_ok_and(|n| n > 0) {
+        return true;
+    }
+    if let Ok(guard) = waiter.add(listener) {
+        let _ = waiter.timed_wait(timeout, FileEvent::Read, |_| {});
+        drop(guard);
+    }
+    listener.try_wait(|_| {}).is_ok_and(|n| n > 0)
+}
+
+/// Ping-pongs for `seconds` with a child started from `exe`.
+pub fn run(exe: &Path, seconds: f64) -> Result<WakeUp> {
+    let prefix = unique_prefix();
+    let config = transport::config(&prefix)?;
+    let node = transport::node(&config, "pingpong-sim")?;
+    let services = Services::open_or_create(
+        &node,
+        Limits {
+            processes: 1,
+            robots: 1,
+        },
+        true,
+    )?;
+    let ping = Services::notifier(&services.state_ready)?;
+    let pong = Services::listener(&services.commands_ready)?;
+    let mut child = std::process::Command::new(exe)
+        .arg("--pingpong-child")
+        .arg(&prefix)
+        .stdin(Stdio::null())
+        .process_group(0)
+        .spawn()
+        .context("start the ping-pong child")?;
+    let waiter = FileDescriptorSet::new();
+    let result = (|| {
+        // the child's hello: it notifies once its ports exist
+        if !woken(&pong, &waiter, Duration::from_secs(30)) {
+            return Err(anyhow!("the ping-pong child did not start within 30 s"));
+        }
+        let mut h = Histogram::<u64>::new_with_bounds(1, 10_000_000_000, 3)?;
+        let until = Instant::now() + Duration::from_secs_f64(seconds);
+        while Instant::now() < until {
+            let t0 = transport::monotonic_ns();
+            ping.notify().map_err(err("ping"))?;
+            if !woken(&pong, &waiter, Duration::from_secs(1)) {
+                return Err(anyhow!("the ping-pong child stopped answering"));
+            }
+            let _ = h.record(transport::monotonic_ns().saturating_sub(t0).max(1));
+        }
+        Ok(WakeUp {
+            samples: h.len(),
+            one_way_p50_us: h.value_at_quantile(0.5) as f64 / 2e3,
+            one_way_p99_us: h.value_at_quantile(0.99) as f64 / 2e3,
+            round_trip_p50_us: h.value_at_quantile(0.5) as f64 / 1e3,
+        })
+    })();
+    let _ = child.kill();
+    let _ = child.wait();
+    transport::remove_dead_nodes(&config);
+    drop((ping, pong, waiter, services, node));
+    transport::remove_run_files(&prefix);
+    result
+}
+
+/// `latency-bench --pingpong-child PREFIX`: answers every ping with a pong
+/// until killed (or, its parent gone, on its own).
+pub fn child(prefix: &str) -> ExitCode {
+    match child_loop(prefix) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("latency-bench ping-pong child: {e:#}");
+            ExitCode::from(1)
+        }
+    }
+}
+
+fn child_loop(prefix: &str) -> Result<()> {
+    transport::quiet_logs();
+    let parent = std::os::unix::process::parent_id();
+    let config = transport::config(prefix)?;
+    let node = transport::node(&config, "pingpong-robot")?;
+    let services = Services::open_or_create(
+        &node,
+        Limits {
+            processes: 1,
+            robots: 1,
+        },
+        false,
+    )?;
+    let ping = Services::listener(&services.state_ready)?;
+    let pong = Services::notifier(&services.commands_ready)?;
+    let waiter = FileDescriptorSet::new();
+    pong.notify().map_err(err("hello"))?;
+    loop {
+        if woken(&ping, &waiter, Duration::from_millis(200)) {
+            pong.notify().map_err(err("pong"))?;
+        } else if std::os::unix::process::parent_id() != parent {
+            return Ok(());
+        }
+    }
+}
