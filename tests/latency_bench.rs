@@ -134,6 +134,10 @@ fn one_invocation_measures_all_transports_and_writes_its_files() {
         "{m}"
     );
     assert!(md.contains("## Wake-ups") && md.contains("| 4 | 4 | 1 | uds |"), "{md}");
+    // N = 1 and 4 at G = 1: the scaling plot against N (G = 4 has one N)
+    let svg = std::fs::read_to_string(d.path().join("scaling-G1.svg")).unwrap();
+    assert!(svg.contains("<svg") && svg.contains("state delivery") && svg.contains("uds"));
+    assert!(!d.path().join("scaling-G4.svg").exists());
     for f in ["latency.svg", "latency-1x1.svg", "latency-4x1.svg", "latency-4x4.svg"] {
         let svg = std::fs::read_to_string(d.path().join(f)).unwrap();
         assert!(svg.contains("<svg") && svg.contains("bare"), "{f}");

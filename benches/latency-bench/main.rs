@@ -255,6 +255,48 @@ fn run_one(transport: &str, scn: &Scenario, exe: &Path) -> Result<Measured> {
     }
 }
 
+/// `scaling-G{g}.svg` for every G run at two or more N: round trip and
+/// state delivery against N, one curve per transport, log–log.
+fn scaling_plots(dir: &Path, rows: &[Row], transports: &[String]) -> Result<()> {
+    use sim_process::report::plots::{loglog_panels, Curve};
+    let mut gs: Vec<usize> = rows.iter().map(|r| r.robots_per_process).collect();
+    gs.sort_unstable();
+    gs.dedup();
+    for g in gs {
+        let mine: Vec<&Row> = rows.iter().filter(|r| r.robots_per_process == g).collect();
+        let mut ns: Vec<usize> = mine.iter().map(|r| r.robots).collect();
+        ns.sort_unstable();
+        ns.dedup();
+        if ns.len() < 2 {
+            continue;
+        }
+        let curves = |f: fn(&Row) -> f64| -> Vec<Curve> {
+            transports
+                .iter()
+                .map(|t| Curve {
+                    label: t,
+                    points: mine
+                        .iter()
+                        .filter(|r| &r.transport == t)
+                        .map(|r| (r.robots as f64, f(r)))
+                        .collect(),
+                })
+                .collect()
+        };
+        loglog_panels(
+            &dir.join(format!("scaling-G{g}.svg")),
+            &format!("Against N, G = {g} robots per process"),
+            "N (robots)",
+            &[
+                ("round trip p50 (µs)", curves(|r| r.p50_us)),
+                ("round trip p99 (µs)", curves(|r| r.p99_us)),
+                ("state delivery p50 (µs)", curves(|r| r.state_delivery_p50_us)),
+            ],
+        )?;
+    }
+    Ok(())
+}
+
 /// latency.md's wake-up line: the one-way wake-up w of a two-process
 /// ping-pong, and each row's round trip against P wake-ups in series spread
 /// over the CPUs (P·w/CPUs): how far a tick is from waking each of its
@@ -526,6 +568,7 @@ fn bench(a: Args, base: Scenario) -> Result<()> {
         }
     }
     sim_process::report::plots::percentile_plot(&a.out.join("latency.svg"), "Round trip by percentile (µs)", &all)?;
+    scaling_plots(&a.out, &rows, &a.transports)?;
     print!("{md}");
     println!("wrote {} in {:.0} s", a.out.display(), started.elapsed().as_secs_f64());
     Ok(())

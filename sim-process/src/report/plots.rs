@@ -312,6 +312,64 @@ pub fn xy_panels(path: &Path, title: &str, x_desc: &str, panels: &[(&str, Vec<Cu
     root.present().map_err(|x| e(x.to_string()))
 }
 
+/// [`xy_panels`] on log–log axes (the latency harness's scaling plot);
+/// points that are not positive are left out.
+pub fn loglog_panels(path: &Path, title: &str, x_desc: &str, panels: &[(&str, Vec<Curve>)]) -> Result<(), PlotError> {
+    let e = err(path);
+    let root = SVGBackend::new(path, (900, 320 * panels.len().max(1) as u32)).into_drawing_area();
+    root.fill(&WHITE).map_err(|x| e(x.to_string()))?;
+    let root = root.titled(title, ("sans-serif", 20)).map_err(|x| e(x.to_string()))?;
+    let areas = root.split_evenly((panels.len().max(1), 1));
+    for (area, (y_desc, curves)) in areas.iter().zip(panels) {
+        let positive = |c: &Curve| -> Vec<(f64, f64)> {
+            c.points
+                .iter()
+                .copied()
+                .filter(|&(x, y)| x > 0.0 && y > 0.0 && x.is_finite() && y.is_finite())
+                .collect()
+        };
+        let pts: Vec<Vec<(f64, f64)>> = curves.iter().map(positive).collect();
+        let xs = || pts.iter().flatten().map(|p| p.0);
+        let ys = || pts.iter().flatten().map(|p| p.1);
+        let (x0, x1) = (xs().fold(f64::INFINITY, f64::min), xs().fold(0.0, f64::max));
+        let (y0, y1) = (ys().fold(f64::INFINITY, f64::min), ys().fold(0.0, f64::max));
+        if !(x0.is_finite() && y0.is_finite()) {
+            continue;
+        }
+        let mut chart = ChartBuilder::on(area)
+            .margin(10)
+            .x_label_area_size(35)
+            .y_label_area_size(60)
+            .build_cartesian_2d((x0 / 1.5..x1 * 1.5).log_scale(), (y0 / 1.5..y1 * 1.5).log_scale())
+            .map_err(|x| e(x.to_string()))?;
+        chart
+            .configure_mesh()
+            .x_desc(x_desc)
+            .y_desc(*y_desc)
+            .draw()
+            .map_err(|x| e(x.to_string()))?;
+        for (i, (c, p)) in curves.iter().zip(&pts).enumerate() {
+            let col = COLORS[i % COLORS.len()];
+            chart
+                .draw_series(LineSeries::new(p.iter().copied(), col.stroke_width(2)))
+                .map_err(|x| e(x.to_string()))?
+                .label(c.label)
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2)));
+            chart
+                .draw_series(p.iter().map(|&q| Circle::new(q, 4, col.filled())))
+                .map_err(|x| e(x.to_string()))?;
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .position(SeriesLabelPosition::UpperLeft)
+            .draw()
+            .map_err(|x| e(x.to_string()))?;
+    }
+    root.present().map_err(|x| e(x.to_string()))
+}
+
 /// Writes the figures of one or more runs of the same world into `dir`:
 /// `trajectories.svg`, `distortion.svg`, `control_amplitude.svg`,
 /// `min_distance.svg`, `energy.svg`.
