@@ -217,23 +217,9 @@ fn a_uds_child_whose_sim_has_gone_exits() {
         &[],
     )
     .unwrap();
-    let gc = sim_process::sources::group_config(&scn, 1, 0, 4);
-    let cfg = robot_process::process::RobotConfig {
-        prefix: String::new(),
-        first: 0,
-        count: 4,
-        processes: 1,
-        robots: 4,
-        seed: 1,
-        avoidance: gc.avoidance,
-        dynamics: gc.model,
-        law: scn.law,
-        mass: gc.params.mass,
-        dt: gc.dt,
-        substeps: gc.substeps,
-        faults: gc.faults,
-        goals: Vec::new(),
-    };
+    let mut scn = scn;
+    scn.robots = 4;
+    let cfg = sim_process::sources::ipc::robot_config(&scn, 1, "", 0, 4, 1, &[]);
     let frame = |body: &[u8]| {
         let mut f = (body.len() as u32).to_le_bytes().to_vec();
         f.extend_from_slice(body);

@@ -96,16 +96,34 @@ pub fn run(n: usize, g: usize, rate_hz: f64, ticks: u64, exe: &Path) -> Result<M
     result
 }
 
-/// `latency-bench --bare-child JSON`: answers every state sample with a
-/// zero command per robot served.
-pub fn child(json: &str) -> ExitCode {
-    match child_loop(json) {
+/// The state the bare transports send: N robots in a row, at rest.
+pub fn fixed_robots(n: usize) -> Vec<RobotSample> {
+    (0..n as u32)
+        .map(|id| RobotSample {
+            position: [id as f64, 0.0, 0.0],
+            velocity: [0.0; 3],
+            fiedler: 0.0,
+            id,
+            status: 0,
+        })
+        .collect()
+}
+
+/// A harness child's exit: 0, or 1 with its error on stderr.
+pub fn exit(what: &str, r: Result<()>) -> ExitCode {
+    match r {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("latency-bench bare child: {e:#}");
+            eprintln!("latency-bench {what}: {e:#}");
             ExitCode::from(1)
         }
     }
+}
+
+/// `latency-bench --bare-child JSON`: answers every state sample with a
+/// zero command per robot served.
+pub fn child(json: &str) -> ExitCode {
+    exit("bare child", child_loop(json))
 }
 
 fn child_loop(json: &str) -> Result<()> {
@@ -213,15 +231,7 @@ fn measure(
     ticks: u64,
 ) -> Result<Measured> {
     let waiter = FileDescriptorSet::new();
-    let robots: Vec<RobotSample> = (0..n as u32)
-        .map(|id| RobotSample {
-            position: [id as f64, 0.0, 0.0],
-            velocity: [0.0; 3],
-            fiedler: 0.0,
-            id,
-            status: 0,
-        })
-        .collect();
+    let robots = fixed_robots(n);
     let mut seen = vec![false; n];
     let mut pacer = Pacer::new(rate_hz);
     let period = pacer.period_ns();

@@ -31,8 +31,7 @@ use sim_process::config::Clock;
 use sim_process::config::Controllers;
 use sim_process::engine::Simulation;
 use sim_process::observe::NoSink;
-use sim_process::sources::group_config;
-use sim_process::sources::ipc::{IpcOptions, IpcSource};
+use sim_process::sources::ipc::{robot_config, IpcOptions, IpcSource};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
@@ -192,25 +191,8 @@ fn uds_configs(scn: &Scenario, goals: &[glam::DVec3]) -> Vec<robot_process::proc
     let procs = n.div_ceil(g);
     (0..procs)
         .map(|p| {
-            let first = (p * g) as u32;
-            let count = g.min(n - p * g) as u32;
-            let gc = group_config(scn, scn.seed, first, count);
-            robot_process::process::RobotConfig {
-                prefix: String::new(),
-                first,
-                count,
-                processes: procs,
-                robots: n,
-                seed: scn.seed,
-                avoidance: gc.avoidance,
-                dynamics: gc.model,
-                law: scn.law,
-                mass: gc.params.mass,
-                dt: gc.dt,
-                substeps: gc.substeps,
-                faults: gc.faults,
-                goals: goals.iter().map(|g| g.to_array()).collect(),
-            }
+            let (first, count) = ((p * g) as u32, g.min(n - p * g) as u32);
+            robot_config(scn, scn.seed, "", first, count, procs, goals)
         })
         .collect()
 }

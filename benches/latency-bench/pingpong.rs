@@ -100,13 +100,7 @@ pub fn run(exe: &Path, seconds: f64) -> Result<WakeUp> {
 /// `latency-bench --pingpong-child PREFIX`: answers every ping with a pong
 /// until killed (or, its parent gone, on its own).
 pub fn child(prefix: &str) -> ExitCode {
-    match child_loop(prefix) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("latency-bench ping-pong child: {e:#}");
-            ExitCode::from(1)
-        }
-    }
+    crate::bare::exit("ping-pong child", child_loop(prefix))
 }
 
 fn child_loop(prefix: &str) -> Result<()> {

@@ -341,14 +341,10 @@ impl Drop for UdsSource {
 /// (`bare`: `--uds-bare-child`, a zero command per robot, no law).
 pub fn child(path: &str, json: &str, bare: bool) -> ExitCode {
     match child_loop(path, json, bare) {
-        Ok(()) => ExitCode::SUCCESS,
         // the sim has gone (it closes the sockets when the run ends, maybe
         // while an answer is on its way): the end, not an error
         Err(e) if peer_gone(&e) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("latency-bench uds child: {e:#}");
-            ExitCode::from(1)
-        }
+        r => crate::bare::exit("uds child", r),
     }
 }
 
@@ -416,15 +412,7 @@ fn child_loop(path: &str, json: &str, bare: bool) -> Result<()> {
 pub fn run_bare(cfgs: Vec<RobotConfig>, rate_hz: f64, ticks: u64, exe: &Path) -> Result<IpcReport> {
     let n = cfgs.first().map_or(0, |c| c.robots);
     let mut src = UdsSource::launch(cfgs, &[], rate_hz, exe, true)?;
-    let samples: Vec<RobotSample> = (0..n as u32)
-        .map(|id| RobotSample {
-            position: [id as f64, 0.0, 0.0],
-            velocity: [0.0; 3],
-            fiedler: 0.0,
-            id,
-            status: 0,
-        })
-        .collect();
+    let samples = crate::bare::fixed_robots(n);
     let mut out = vec![Command::zero(); n];
     let mut got = vec![false; n];
     for k in 0..ticks {

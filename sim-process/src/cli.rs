@@ -498,6 +498,7 @@ fn start_recorder(
     if r.record.is_none() && live.is_none() {
         return Ok(None);
     }
+    let host = live.as_ref().map(|(h, _)| h.clone());
     let rec = crate::observe::record::Recorder::start(record_options(
         scn,
         seed,
@@ -507,7 +508,7 @@ fn start_recorder(
         r.record_every,
     ))
     .map_err(|e| bad(anyhow!("{e}")))?;
-    if let (Some(port), Some((host, _))) = (rec.live_port(), &r.live.as_deref().map(parse_live).transpose()?) {
+    if let (Some(port), Some(host)) = (rec.live_port(), &host) {
         // an IPv6 address goes in brackets in a URL
         let host = if host.contains(':') {
             format!("[{host}]")

@@ -269,105 +269,102 @@ pub struct Curve<'a> {
     pub points: Vec<(f64, f64)>,
 }
 
-/// Panels of x–y curves sharing an x axis (the sweep plot).
-pub fn xy_panels(path: &Path, title: &str, x_desc: &str, panels: &[(&str, Vec<Curve>)]) -> Result<(), PlotError> {
+/// Draws `curves` (lines with their points) and the legend on `chart`.
+fn draw_curves<'a, DB: DrawingBackend + 'a, X, Y>(
+    chart: &mut ChartContext<'a, DB, Cartesian2d<X, Y>>,
+    x_desc: &str,
+    y_desc: &str,
+    curves: &[(&str, Vec<(f64, f64)>)],
+    legend_at: Option<SeriesLabelPosition>,
+    e: &impl Fn(String) -> PlotError,
+) -> Result<(), PlotError>
+where
+    X: Ranged<ValueType = f64> + ValueFormatter<f64>,
+    Y: Ranged<ValueType = f64> + ValueFormatter<f64>,
+{
+    chart
+        .configure_mesh()
+        .x_desc(x_desc)
+        .y_desc(y_desc)
+        .draw()
+        .map_err(|x| e(x.to_string()))?;
+    for (i, (label, points)) in curves.iter().enumerate() {
+        let col = COLORS[i % COLORS.len()];
+        chart
+            .draw_series(LineSeries::new(points.iter().copied(), col.stroke_width(2)))
+            .map_err(|x| e(x.to_string()))?
+            .label(*label)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2)));
+        chart
+            .draw_series(points.iter().map(|&p| Circle::new(p, 4, col.filled())))
+            .map_err(|x| e(x.to_string()))?;
+    }
+    let mut labels = chart.configure_series_labels();
+    labels.background_style(WHITE.mix(0.85)).border_style(BLACK);
+    if let Some(at) = legend_at {
+        labels.position(at);
+    }
+    labels.draw().map_err(|x| e(x.to_string()))
+}
+
+/// Panels of x–y curves sharing an x axis, on linear axes (`log`: false,
+/// the sweep plot) or log–log ones (points that are not positive left out).
+fn panels(path: &Path, title: &str, x_desc: &str, panels: &[(&str, Vec<Curve>)], log: bool) -> Result<(), PlotError> {
     let e = err(path);
     let root = SVGBackend::new(path, (900, 300 * panels.len().max(1) as u32)).into_drawing_area();
     root.fill(&WHITE).map_err(|x| e(x.to_string()))?;
     let root = root.titled(title, ("sans-serif", 20)).map_err(|x| e(x.to_string()))?;
     let areas = root.split_evenly((panels.len().max(1), 1));
     for (area, (y_desc, curves)) in areas.iter().zip(panels) {
-        let (x0, x1) = range(curves.iter().flat_map(|c| c.points.iter().map(|p| p.0)));
-        let (y0, y1) = range(curves.iter().flat_map(|c| c.points.iter().map(|p| p.1)));
-        let mut chart = ChartBuilder::on(area)
-            .margin(10)
-            .x_label_area_size(35)
-            .y_label_area_size(60)
-            .build_cartesian_2d(x0..x1, y0..y1)
-            .map_err(|x| e(x.to_string()))?;
-        chart
-            .configure_mesh()
-            .x_desc(x_desc)
-            .y_desc(*y_desc)
-            .draw()
-            .map_err(|x| e(x.to_string()))?;
-        for (i, c) in curves.iter().enumerate() {
-            let col = COLORS[i % COLORS.len()];
-            chart
-                .draw_series(LineSeries::new(c.points.iter().copied(), col.stroke_width(2)))
-                .map_err(|x| e(x.to_string()))?
-                .label(c.label)
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2)));
-            chart
-                .draw_series(c.points.iter().map(|&p| Circle::new(p, 4, col.filled())))
+        let keep = |&(x, y): &(f64, f64)| !log || (x > 0.0 && y > 0.0 && x.is_finite() && y.is_finite());
+        let curves: Vec<(&str, Vec<(f64, f64)>)> = curves
+            .iter()
+            .map(|c| (c.label, c.points.iter().copied().filter(keep).collect()))
+            .collect();
+        let xs = || curves.iter().flat_map(|c| c.1.iter().map(|p| p.0));
+        let ys = || curves.iter().flat_map(|c| c.1.iter().map(|p| p.1));
+        let mut builder = ChartBuilder::on(area);
+        builder.margin(10).x_label_area_size(35).y_label_area_size(60);
+        if log {
+            if curves.iter().all(|c| c.1.is_empty()) {
+                continue;
+            }
+            // a factor 1.5 of room on either side, in log space
+            let lo_hi = |v: &mut dyn Iterator<Item = f64>| {
+                v.fold((f64::INFINITY, 0.0f64), |(lo, hi), x| (lo.min(x), hi.max(x)))
+            };
+            let ((x0, x1), (y0, y1)) = (lo_hi(&mut xs()), lo_hi(&mut ys()));
+            let mut chart = builder
+                .build_cartesian_2d((x0 / 1.5..x1 * 1.5).log_scale(), (y0 / 1.5..y1 * 1.5).log_scale())
                 .map_err(|x| e(x.to_string()))?;
+            draw_curves(
+                &mut chart,
+                x_desc,
+                y_desc,
+                &curves,
+                Some(SeriesLabelPosition::UpperLeft),
+                &e,
+            )?;
+        } else {
+            let ((x0, x1), (y0, y1)) = (range(xs()), range(ys()));
+            let mut chart = builder
+                .build_cartesian_2d(x0..x1, y0..y1)
+                .map_err(|x| e(x.to_string()))?;
+            draw_curves(&mut chart, x_desc, y_desc, &curves, None, &e)?;
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .draw()
-            .map_err(|x| e(x.to_string()))?;
     }
     root.present().map_err(|x| e(x.to_string()))
 }
 
+/// Panels of x–y curves sharing an x axis (the sweep plot).
+pub fn xy_panels(path: &Path, title: &str, x_desc: &str, panels_: &[(&str, Vec<Curve>)]) -> Result<(), PlotError> {
+    panels(path, title, x_desc, panels_, false)
+}
+
 /// [`xy_panels`] on log–log axes (the latency harness's scaling plot);
 /// points that are not positive are left out.
-pub fn loglog_panels(path: &Path, title: &str, x_desc: &str, panels: &[(&str, Vec<Curve>)]) -> Result<(), PlotError> {
-    let e = err(path);
-    let root = SVGBackend::new(path, (900, 320 * panels.len().max(1) as u32)).into_drawing_area();
-    root.fill(&WHITE).map_err(|x| e(x.to_string()))?;
-    let root = root.titled(title, ("sans-serif", 20)).map_err(|x| e(x.to_string()))?;
-    let areas = root.split_evenly((panels.len().max(1), 1));
-    for (area, (y_desc, curves)) in areas.iter().zip(panels) {
-        let positive = |c: &Curve| -> Vec<(f64, f64)> {
-            c.points
-                .iter()
-                .copied()
-                .filter(|&(x, y)| x > 0.0 && y > 0.0 && x.is_finite() && y.is_finite())
-                .collect()
-        };
-        let pts: Vec<Vec<(f64, f64)>> = curves.iter().map(positive).collect();
-        let xs = || pts.iter().flatten().map(|p| p.0);
-        let ys = || pts.iter().flatten().map(|p| p.1);
-        let (x0, x1) = (xs().fold(f64::INFINITY, f64::min), xs().fold(0.0, f64::max));
-        let (y0, y1) = (ys().fold(f64::INFINITY, f64::min), ys().fold(0.0, f64::max));
-        if !(x0.is_finite() && y0.is_finite()) {
-            continue;
-        }
-        let mut chart = ChartBuilder::on(area)
-            .margin(10)
-            .x_label_area_size(35)
-            .y_label_area_size(60)
-            .build_cartesian_2d((x0 / 1.5..x1 * 1.5).log_scale(), (y0 / 1.5..y1 * 1.5).log_scale())
-            .map_err(|x| e(x.to_string()))?;
-        chart
-            .configure_mesh()
-            .x_desc(x_desc)
-            .y_desc(*y_desc)
-            .draw()
-            .map_err(|x| e(x.to_string()))?;
-        for (i, (c, p)) in curves.iter().zip(&pts).enumerate() {
-            let col = COLORS[i % COLORS.len()];
-            chart
-                .draw_series(LineSeries::new(p.iter().copied(), col.stroke_width(2)))
-                .map_err(|x| e(x.to_string()))?
-                .label(c.label)
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2)));
-            chart
-                .draw_series(p.iter().map(|&q| Circle::new(q, 4, col.filled())))
-                .map_err(|x| e(x.to_string()))?;
-        }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .position(SeriesLabelPosition::UpperLeft)
-            .draw()
-            .map_err(|x| e(x.to_string()))?;
-    }
-    root.present().map_err(|x| e(x.to_string()))
+pub fn loglog_panels(path: &Path, title: &str, x_desc: &str, panels_: &[(&str, Vec<Curve>)]) -> Result<(), PlotError> {
+    panels(path, title, x_desc, panels_, true)
 }
 
 /// Writes the figures of one or more runs of the same world into `dir`:

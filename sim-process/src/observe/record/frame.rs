@@ -8,19 +8,20 @@ use crate::observe::TickView;
 use glam::DVec3;
 use shared_types::SwarmGlobals;
 
-/// What became of a robot this tick.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub enum Status {
-    /// σ = 0.
+/// What became of a robot this tick; the sphere's colour in the scene, and
+/// an enum of the `/robots` schema.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, foxglove::Encode)]
+pub enum RobotStatus {
+    /// σ = 0: the desired control alone (blue).
     #[default]
     Free,
-    /// σ = 1, no braking force.
+    /// σ = 1, no braking force (amber).
     Avoiding,
-    /// σ = 1 with a braking force.
+    /// σ = 1 with a braking force (orange).
     Braking,
-    /// No valid command of its own this tick.
+    /// No valid command of its own: the miss policy's input (red).
     Missed,
-    /// Its controller is gone.
+    /// Its controller is gone: braked to rest (grey).
     Lost,
 }
 
@@ -46,7 +47,7 @@ pub struct RobotFrame {
     /// δ.
     pub delta: Option<f64>,
     /// Status.
-    pub status: Status,
+    pub status: RobotStatus,
 }
 
 /// One tick.
@@ -92,15 +93,15 @@ impl Frame {
         self.robots.clear();
         for (i, (s, c)) in v.states.iter().zip(v.commands).enumerate() {
             let status = if v.lost.get(i).copied().unwrap_or(false) {
-                Status::Lost
+                RobotStatus::Lost
             } else if !v.answered.get(i).copied().unwrap_or(true) {
-                Status::Missed
+                RobotStatus::Missed
             } else if c.sigma && c.b != DVec3::ZERO {
-                Status::Braking
+                RobotStatus::Braking
             } else if c.sigma {
-                Status::Avoiding
+                RobotStatus::Avoiding
             } else {
-                Status::Free
+                RobotStatus::Free
             };
             self.robots.push(RobotFrame {
                 x: s.x,

@@ -3,7 +3,8 @@
 //! protobuf with their schema in the file, so a viewer plots any field
 //! without our code.
 
-use super::frame::{Frame, RobotFrame, Status};
+pub use super::frame::RobotStatus;
+use super::frame::{Frame, RobotFrame};
 use foxglove::messages::{
     ArrowPrimitive, Color, Duration as FgDuration, Pose, Quaternion, SceneEntity, SceneUpdate, SpherePrimitive,
     Timestamp, Vector3,
@@ -47,22 +48,6 @@ impl From<DVec3> for Vec3 {
     fn from(v: DVec3) -> Self {
         Vec3 { x: v.x, y: v.y, z: v.z }
     }
-}
-
-/// What became of a robot this tick; the sphere's colour in the scene.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, foxglove::Encode)]
-pub enum RobotStatus {
-    /// σ = 0: the desired control alone (blue).
-    #[default]
-    Free,
-    /// σ = 1, no braking force (amber).
-    Avoiding,
-    /// σ = 1 with a braking force (orange).
-    Braking,
-    /// No valid command of its own: the miss policy's input (red).
-    Missed,
-    /// Its controller is gone: braked to rest (grey).
-    Lost,
 }
 
 /// One robot at one tick.
@@ -167,18 +152,6 @@ fn status_color(s: RobotStatus) -> Color {
     })
 }
 
-impl From<Status> for RobotStatus {
-    fn from(s: Status) -> Self {
-        match s {
-            Status::Free => RobotStatus::Free,
-            Status::Avoiding => RobotStatus::Avoiding,
-            Status::Braking => RobotStatus::Braking,
-            Status::Missed => RobotStatus::Missed,
-            Status::Lost => RobotStatus::Lost,
-        }
-    }
-}
-
 fn pose(at: DVec3, rotation: DQuat) -> Pose {
     Pose {
         position: Some(vector3(at)),
@@ -232,7 +205,7 @@ pub fn fill_scene(scene: &mut SceneUpdate, frame: &Frame, t_ns: u64, robot_radiu
         e.spheres.push(SpherePrimitive {
             pose: Some(pose(r.x, DQuat::IDENTITY)),
             size: Some(Vector3 { x: d, y: d, z: d }),
-            color: Some(status_color(r.status.into())),
+            color: Some(status_color(r.status)),
         });
         e.arrows
             .extend(arrow(r.x, r.v * VELOCITY_ARROW_S, [0.1, 0.8, 0.3, 1.0]));
@@ -283,7 +256,7 @@ fn robot(id: usize, r: &RobotFrame) -> Robot {
         u: r.u.into(),
         sigma: r.sigma,
         delta: r.delta,
-        status: r.status.into(),
+        status: r.status,
     }
 }
 
@@ -297,7 +270,11 @@ pub fn fill_robots(out: &mut Robots, frame: &Frame) {
 
 /// The swarm message of `frame`.
 pub fn swarm(frame: &Frame) -> Swarm {
-    let count = |s: Status| frame.robots.iter().filter(|r| r.status == s).count() as u32;
+    let mut count = [0u32; 5];
+    for r in &frame.robots {
+        count[r.status as usize] += 1;
+    }
+    let n = |s: RobotStatus| count[s as usize];
     Swarm {
         tick: frame.tick,
         t: frame.t,
@@ -307,10 +284,10 @@ pub fn swarm(frame: &Frame) -> Swarm {
         energy: frame.energy,
         min_clearance_obstacle: frame.distances.robot_obstacle,
         min_clearance_robot: frame.distances.robot_robot,
-        avoiding: count(Status::Avoiding) + count(Status::Braking),
-        braking: count(Status::Braking),
-        missed: count(Status::Missed),
-        lost: count(Status::Lost),
+        avoiding: n(RobotStatus::Avoiding) + n(RobotStatus::Braking),
+        braking: n(RobotStatus::Braking),
+        missed: n(RobotStatus::Missed),
+        lost: n(RobotStatus::Lost),
     }
 }
 

@@ -510,6 +510,7 @@ fn writer(
         let t_ns = sim_ns(f.t);
         let at = || PartialMetadata::with_log_time(t_ns);
         let (mut scene_filled, mut robots_filled) = (false, false);
+        let (swarm, latency) = (messages::swarm(&f), messages::latency(&f));
         for (k, c) in targets.iter().enumerate() {
             let Some(c) = c else { continue };
             if !obstacles_sent[k] && c.obstacles.has_sinks() {
@@ -535,10 +536,10 @@ fn writer(
                 std::thread::yield_now();
             }
             if c.swarm.has_sinks() {
-                c.swarm.log_with_meta(&messages::swarm(&f), at());
+                c.swarm.log_with_meta(&swarm, at());
             }
-            if let (true, Some(l)) = (c.latency.has_sinks(), messages::latency(&f)) {
-                c.latency.log_with_meta(&l, at());
+            if let (true, Some(l)) = (c.latency.has_sinks(), &latency) {
+                c.latency.log_with_meta(l, at());
             }
         }
         busy += started.elapsed().saturating_sub(waited);

@@ -224,26 +224,10 @@ impl IpcSource {
         goals: &[glam::DVec3],
     ) -> Result<(), RunError> {
         let (n, g) = (self.robots, self.group);
-        let params = scn.law_params();
         for p in 0..procs {
             let first = (p * g) as u32;
             let count = g.min(n - p * g) as u32;
-            let cfg = RobotConfig {
-                prefix: self.prefix.clone(),
-                first,
-                count,
-                processes: procs,
-                robots: n,
-                seed,
-                avoidance: scn.avoidance,
-                dynamics: scn.dynamics,
-                law: scn.law,
-                mass: params.mass,
-                dt: scn.dt,
-                substeps: scn.substeps,
-                faults: scn.faults,
-                goals: goals.iter().map(|g| g.to_array()).collect(),
-            };
+            let cfg = robot_config(scn, seed, &self.prefix, first, count, procs, goals);
             let json = serde_json::to_string(&cfg).map_err(run_err)?;
             let key = Key::random().map_err(run_err)?;
             let child = spawn(&self.opts.robot_exe, &json)?;
@@ -532,5 +516,35 @@ impl Ports {
             _services: services,
             _node: node,
         })
+    }
+}
+
+/// The configuration of the robot process serving robots `first ..
+/// first + count` of `scn`'s N, one of `processes`, under iceoryx2 prefix
+/// `prefix`.
+pub fn robot_config(
+    scn: &Scenario,
+    seed: u64,
+    prefix: &str,
+    first: u32,
+    count: u32,
+    processes: usize,
+    goals: &[glam::DVec3],
+) -> RobotConfig {
+    RobotConfig {
+        prefix: prefix.to_string(),
+        first,
+        count,
+        processes,
+        robots: scn.robots,
+        seed,
+        avoidance: scn.avoidance,
+        dynamics: scn.dynamics,
+        law: scn.law,
+        mass: scn.law_params().mass,
+        dt: scn.dt,
+        substeps: scn.substeps,
+        faults: scn.faults,
+        goals: goals.iter().map(|g| g.to_array()).collect(),
     }
 }

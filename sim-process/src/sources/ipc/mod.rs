@@ -26,7 +26,7 @@ use std::time::{Duration, Instant};
 
 use collect::{Collect, Offer};
 use launcher::{authenticate, Proc, Verdict};
-pub use launcher::{default_robot_exe, unique_prefix, MAX_RESTARTS};
+pub use launcher::{default_robot_exe, robot_config, unique_prefix, MAX_RESTARTS};
 pub use pacer::Pacer;
 
 /// Options of a multi-process run.
