@@ -31,6 +31,7 @@ fn swarm(n: usize) -> (Vec<RobotSample>, Vec<Obstacle>) {
             fiedler: 0.0,
             id,
             status: 0,
+            estimator: Default::default(),
         })
         .collect();
     let obstacles = (0..n * 10_000 / 1024)

@@ -265,6 +265,7 @@ fn a_uds_child_whose_sim_has_gone_exits() {
                     fiedler: 0.0,
                     id: i,
                     status: 0,
+                    estimator: Default::default(),
                 })
                 .collect();
             let header = shared_types::StateHeader {

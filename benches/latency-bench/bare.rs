@@ -105,6 +105,7 @@ pub fn fixed_robots(n: usize) -> Vec<RobotSample> {
             fiedler: 0.0,
             id,
             status: 0,
+            estimator: Default::default(),
         })
         .collect()
 }

@@ -33,6 +33,7 @@ pub fn world(k: usize, p: &LawParams) -> (Vec<Obstacle>, Vec<RobotSample>) {
             fiedler: 0.5 - 0.3 * i as f64,
             id: i,
             status: 0,
+            estimator: Default::default(),
         })
         .collect();
     (obstacles, robots)

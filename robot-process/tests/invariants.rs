@@ -25,6 +25,7 @@ fn sample(id: u32, x: DVec3, v: DVec3, f: f64) -> RobotSample {
         fiedler: f,
         id,
         status: RobotStatus::Active.code(),
+        estimator: Default::default(),
     }
 }
 

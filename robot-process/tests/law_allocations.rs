@@ -35,6 +35,7 @@ fn steady_state_law_does_not_allocate() {
             fiedler: 0.5 - 0.3 * i as f64,
             id: i,
             status: 0,
+            estimator: Default::default(),
         })
         .collect();
     for avoidance in [Avoidance::Gyroscopic, Avoidance::Apf, Avoidance::Orca, Avoidance::Cbf] {

@@ -25,6 +25,36 @@ pub struct Obstacle {
 const _: () = assert!(core::mem::size_of::<Obstacle>() == 32);
 const _: () = assert!(core::mem::align_of::<Obstacle>() == 8);
 
+/// What one robot's λ₂ estimator tells its neighbours each tick
+/// (docs/model.md#estimator): its component x_i of the eigenvector estimate
+/// and the two PI average-consensus states (ȳ¹ ≈ Ave(x), ȳ² ≈ Ave(x²),
+/// each with its integral state w), and how many neighbours it counted.
+/// It travels with the robot's command sample and reaches the neighbours
+/// with the next state sample (a one-tick link).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, ZeroCopySend)]
+#[type_name("gyroswarm::EstimatorMessage")]
+pub struct EstimatorMessage {
+    /// x_i, the robot's component of the (unnormalised) eigenvector estimate.
+    pub x: f64,
+    /// ȳ¹_i ≈ Ave(x).
+    pub y1: f64,
+    /// The integral state of ȳ¹_i's PI consensus.
+    pub w1: f64,
+    /// ȳ²_i ≈ Ave(x²).
+    pub y2: f64,
+    /// The integral state of ȳ²_i's PI consensus.
+    pub w2: f64,
+    /// Neighbours the robot counted at its last update (for the Metropolis
+    /// consensus weights).
+    pub degree: u32,
+    /// Estimator rounds done; 0: no message yet (ignored by the neighbours).
+    pub rounds: u32,
+}
+
+const _: () = assert!(core::mem::size_of::<EstimatorMessage>() == 48);
+const _: () = assert!(core::mem::align_of::<EstimatorMessage>() == 8);
+
 /// What the sim knows of one robot at a tick, as another robot sees it.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ZeroCopySend)]
@@ -41,9 +71,12 @@ pub struct RobotSample {
     pub id: u32,
     /// [`RobotStatus`] as its `u32` code.
     pub status: u32,
+    /// The robot's last estimator message (`rounds == 0`: none; always
+    /// none when λ₂ is the sim's exact value).
+    pub estimator: EstimatorMessage,
 }
 
-const _: () = assert!(core::mem::size_of::<RobotSample>() == 64);
+const _: () = assert!(core::mem::size_of::<RobotSample>() == 112);
 const _: () = assert!(core::mem::align_of::<RobotSample>() == 8);
 
 /// Lifecycle of a robot as the sim sees it.
@@ -64,8 +97,9 @@ impl RobotStatus {
 }
 
 /// Swarm-wide quantities the sim computes from the whole state each tick and
-/// publishes with it (the paper's λ₂ is global; a decentralized estimator is
-/// a later step).
+/// publishes with it when the law uses the exact λ₂ (`law.lambda2 =
+/// "exact"`); with the decentralized estimator they are NaN, so a law that
+/// read them would fail loudly.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, ZeroCopySend)]
 #[type_name("gyroswarm::SwarmGlobals")]
@@ -175,13 +209,16 @@ pub struct CommandSample {
     /// sample, ns (0 in process): a realtime sim takes a command as on time
     /// when this is within the deadline, however late it reads it.
     pub sent_ns: u64,
+    /// The robot's estimator message after this tick's update (`rounds ==
+    /// 0`: none), relayed by the sim to its neighbours with the next state.
+    pub estimator: EstimatorMessage,
     /// Keyed BLAKE3 of every other field under the key the launcher gave
     /// this robot's process (first 16 bytes, little endian): the sim drops
     /// a command whose tag does not verify.
     pub mac: [u64; 2],
 }
 
-const _: () = assert!(core::mem::size_of::<CommandSample>() == 224);
+const _: () = assert!(core::mem::size_of::<CommandSample>() == 272);
 const _: () = assert!(core::mem::align_of::<CommandSample>() == 8);
 
 /// [`CommandSample::flags`]: a robot process announcing itself (no command).

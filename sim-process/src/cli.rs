@@ -60,6 +60,11 @@ struct CommonArgs {
     /// Run exactly T control ticks (overrides --duration).
     #[arg(long)]
     ticks: Option<u64>,
+    /// Connectivity from the robots' decentralized estimator, or from the
+    /// sim's exact eigen-solve (the scenario's `law.lambda2`; metrics
+    /// always use the exact value).
+    #[arg(long, value_enum)]
+    lambda2: Option<gyroswarm_law::Lambda2Source>,
 }
 
 #[derive(Debug, Args)]
@@ -335,6 +340,9 @@ fn resolve(c: &CommonArgs, extra: Option<Override>) -> Result<Scenario, Failure>
     let mut scn = load(&c.scenario, &sets).map_err(bad)?;
     if let Some(t) = c.ticks {
         scn.ticks = Some(t);
+    }
+    if let Some(l) = c.lambda2 {
+        scn.law.lambda2 = l;
     }
     scn.validate()
         .map_err(|e| bad(anyhow!("{}: command line: {e}", c.scenario.display())))?;

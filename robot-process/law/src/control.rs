@@ -14,16 +14,17 @@ use crate::braking::braking_term;
 use crate::cbf::{constraint, Barrier};
 use crate::connectivity::{connectivity_force, connectivity_potential};
 use crate::dynamics::Dynamics;
+use crate::estimator::{Estimator, Gains};
 use crate::geometry::clearance;
 use crate::gyroscopic::{gyroscopic_force, GyroCase, GyroInput};
 use crate::halfspace::Solver;
 use crate::orca::{half_space, safe_velocity, Neighbour, OrcaInput};
-use crate::params::{Activation, Avoidance, BrakingEnergy, LawParams};
+use crate::params::{Activation, Avoidance, BrakingEnergy, Lambda2Source, LawParams};
 use crate::rendezvous::{pair_potential, rendezvous_force};
 use glam::DVec3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use shared_types::{Obstacle, RobotSample, RobotStatus, SwarmGlobals};
+use shared_types::{EstimatorMessage, Obstacle, RobotSample, RobotStatus, SwarmGlobals};
 
 /// Smallest ‖n_ij‖ used in a division, m: a contact keeps finite forces.
 pub const MIN_CLEARANCE: f64 = 1e-9;
@@ -39,9 +40,11 @@ pub struct Observation<'a> {
     pub position: DVec3,
     /// x'_i, m/s.
     pub velocity: DVec3,
-    /// This robot's Fiedler component.
+    /// This robot's Fiedler component (the sim's; read only with
+    /// `lambda2 = exact`).
     pub fiedler: f64,
-    /// λ₂ and U^d of the whole swarm (published by the sim).
+    /// λ₂ and U^d of the whole swarm (published by the sim; read only with
+    /// `lambda2 = exact`).
     pub globals: SwarmGlobals,
     /// Number of robots N in the swarm.
     pub swarm_size: usize,
@@ -83,6 +86,9 @@ pub struct Command {
     /// ORCA or the CBF found no input meeting every constraint and took
     /// the one whose worst violation is least.
     pub fallback: bool,
+    /// The estimator's message after this tick's round (`rounds == 0`:
+    /// none, with `lambda2 = exact`).
+    pub estimator: EstimatorMessage,
 }
 
 impl Command {
@@ -100,6 +106,7 @@ impl Command {
             active: 0,
             gyro_case: None,
             fallback: false,
+            estimator: EstimatorMessage::default(),
         }
     }
 }
@@ -111,6 +118,8 @@ pub struct ControllerState {
     pub memory: ActiveMemory,
     /// ORCA's and the CBF's half-spaces and scratch space.
     pub solver: Solver,
+    /// The decentralized λ₂ estimator (stepped with `lambda2 = estimated`).
+    pub estimator: Estimator,
     rng: ChaCha8Rng,
 }
 
@@ -123,6 +132,7 @@ impl ControllerState {
         ControllerState {
             memory: ActiveMemory::with_capacity(64),
             solver: Solver::with_capacity(64),
+            estimator: Estimator::new(seed, id),
             rng,
         }
     }
@@ -156,19 +166,76 @@ fn in_comm_range<'a>(obs: &'a Observation<'a>, p: &LawParams) -> impl Iterator<I
     others(obs).filter(move |r| is_connected_peer(r) && DVec3::from_array(r.position).distance_squared(x) <= rs2)
 }
 
-/// The desired control u^d_i (10)–(13), (75)–(77).
-pub fn desired(obs: &Observation, p: &LawParams) -> DVec3 {
+/// λ₂ and the Fiedler vector as robot i's law uses them this tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Connectivity {
+    /// The λ₂ the barrier acts on: the sim's exact value, or λ̂₂,i/(1 + e).
+    pub lambda2: f64,
+    /// Robot i's unit Fiedler component.
+    pub v_i: f64,
+    /// Estimated: neighbour j's component is x_j / `scale` (its message);
+    /// `None` with the exact λ₂ (the sim's `fiedler` of each sample).
+    pub scale: Option<f64>,
+    /// Whether the desired control acts (false while the estimator warms
+    /// up: the robot holds still).
+    pub ready: bool,
+}
+
+impl Connectivity {
+    /// What robot i uses under `p.lambda2`: the sim's values, or its own
+    /// estimator's (`est`) as it stands before this tick's round.
+    pub fn of(obs: &Observation, p: &LawParams, est: &Estimator) -> Self {
+        match p.lambda2 {
+            Lambda2Source::Exact => Connectivity {
+                lambda2: obs.globals.lambda2,
+                v_i: obs.fiedler,
+                scale: None,
+                ready: true,
+            },
+            Lambda2Source::Estimated => {
+                let g = Gains::of(p);
+                let scale = est.scale(obs.swarm_size);
+                let warm = est.state.rounds >= p.estimator_warmup;
+                Connectivity {
+                    lambda2: est.lambda2(&g) / (1.0 + p.estimator_error_bound),
+                    v_i: scale.map_or(0.0, |s| est.state.x / s),
+                    scale,
+                    ready: !p.connectivity || warm,
+                }
+            }
+        }
+    }
+
+    /// Robot j's Fiedler component as robot i's law uses it; None when j
+    /// has sent no estimator message yet.
+    fn component(&self, r: &RobotSample) -> Option<f64> {
+        match self.scale {
+            None => Some(r.fiedler),
+            Some(s) => (r.estimator.rounds > 0).then(|| r.estimator.x / s),
+        }
+    }
+}
+
+/// The desired control u^d_i (10)–(13), (75)–(77), with λ₂ and the Fiedler
+/// vector from `conn`. While `conn` is not ready, only the damping −K_d x'.
+pub fn desired(obs: &Observation, p: &LawParams, conn: &Connectivity) -> DVec3 {
     let x = obs.position;
+    if !conn.ready {
+        return -p.k_d * obs.velocity;
+    }
     let ur = rendezvous_force(p.k_r, x, in_comm_range(obs, p).map(|r| DVec3::from_array(r.position)));
     let mut uc = DVec3::ZERO;
-    if p.connectivity {
+    // estimated, without a usable ȳ² (λ₂ above κ: x has decayed) there is
+    // no gradient; the barrier is then far from acting anyway
+    let have_vector = conn.scale.is_some() || p.lambda2 == Lambda2Source::Exact;
+    if p.connectivity && have_vector {
         uc = connectivity_force(
             x,
-            obs.fiedler,
-            obs.globals.lambda2,
+            conn.v_i,
+            conn.lambda2,
             others(obs)
                 .filter(is_connected_peer_ref)
-                .map(|r| (DVec3::from_array(r.position), r.fiedler)),
+                .filter_map(|r| Some((DVec3::from_array(r.position), conn.component(r)?))),
             p,
         );
     }
@@ -182,14 +249,14 @@ pub fn goal_potential(k_goal: f64, x: DVec3, goal: DVec3) -> f64 {
 }
 
 /// Robot i's own share U^d_i of eq (12), J: half of each of its rendezvous
-/// pairs and 1/N of U_c.
-pub fn own_share(obs: &Observation, p: &LawParams) -> f64 {
+/// pairs and 1/N of U_c (at the λ₂ `lambda2` its law uses).
+pub fn own_share(obs: &Observation, p: &LawParams, lambda2: f64) -> f64 {
     let x = obs.position;
     let mut own: f64 = in_comm_range(obs, p)
         .map(|r| 0.5 * pair_potential(p.k_r, DVec3::from_array(r.position).distance_squared(x)))
         .sum();
     if p.connectivity {
-        own += connectivity_potential(obs.globals.lambda2, p) / obs.swarm_size.max(1) as f64;
+        own += connectivity_potential(lambda2, p) / obs.swarm_size.max(1) as f64;
     }
     if let Some(g) = obs.goal {
         own += goal_potential(p.k_goal, x, g);
@@ -210,16 +277,25 @@ pub fn control<D: Dynamics>(
     state: &mut ControllerState,
 ) -> Command {
     let gravity = model.gravity(obs.position);
-    let ud = desired(obs, p);
+    let conn = Connectivity::of(obs, p, &state.estimator);
+    let ud = desired(obs, p, &conn);
     let a = match avoidance {
         Avoidance::None => Avoiding::default(),
         Avoidance::Apf => apf(obs, p),
-        Avoidance::Gyroscopic => gyroscopic(obs, p, ud, state),
+        Avoidance::Gyroscopic => gyroscopic(obs, p, ud, conn.lambda2, state),
         Avoidance::Orca => orca(obs, p, ud, model, &mut state.solver),
         Avoidance::Cbf => cbf(obs, p, ud, model, &mut state.solver),
     };
     let ud_norm = ud.length();
     let delta = (ud_norm > DELTA_MIN_UD).then(|| (ud + a.uo).length() / ud_norm);
+    let mut estimator = EstimatorMessage::default();
+    if p.connectivity && p.lambda2 == Lambda2Source::Estimated {
+        let heard = others(obs)
+            .filter(is_connected_peer_ref)
+            .map(|r| (DVec3::from_array(r.position), &r.estimator));
+        state.estimator.update(obs.position, heard, &Gains::of(p), p);
+        estimator = state.estimator.message();
+    }
     Command {
         ud,
         ua: a.ua,
@@ -232,6 +308,7 @@ pub fn control<D: Dynamics>(
         active: a.active,
         gyro_case: a.gyro_case,
         fallback: a.fallback,
+        estimator,
     }
 }
 
@@ -277,12 +354,18 @@ fn apf(obs: &Observation, p: &LawParams) -> Avoiding {
 /// The gyroscopic law's avoidance σ_i (u^a_i + b_i) (14): braking summed over
 /// the active obstacles and robots (19), then the gyroscopic force (33)
 /// about their braking-weighted normal.
-fn gyroscopic(obs: &Observation, p: &LawParams, ud: DVec3, state: &mut ControllerState) -> Avoiding {
+/// `lambda2` is the λ₂ the law uses (for Ū_i's share of U_c); with the
+/// estimator, Ū_i is always the own share (U^d is global).
+fn gyroscopic(obs: &Observation, p: &LawParams, ud: DVec3, lambda2: f64, state: &mut ControllerState) -> Avoiding {
     let (x, v, r, rr) = (obs.position, obs.velocity, p.sensing_radius, p.robot_radius);
     let mut a = Avoiding::default();
-    let u_bar_now = match p.braking_energy {
+    let energy = match p.lambda2 {
+        Lambda2Source::Exact => p.braking_energy,
+        Lambda2Source::Estimated => BrakingEnergy::OwnShare,
+    };
+    let u_bar_now = match energy {
         BrakingEnergy::Total => obs.globals.potential,
-        BrakingEnergy::OwnShare => own_share(obs, p),
+        BrakingEnergy::OwnShare => own_share(obs, p, lambda2),
     };
     let k_bar = p.k_bar();
     let mut n_i = DVec3::ZERO;

@@ -16,6 +16,7 @@
 //! | [`cbf`] | exponential control-barrier-function constraints (a modern baseline) |
 //! | [`rendezvous`] | rendezvous potential (77) |
 //! | [`connectivity`] | connectivity maintenance (75)–(76), λ₂ and the Fiedler vector (faer's symmetric eigenproblem on a kept workspace: no allocation) |
+//! | [`estimator`] | the decentralized λ₂ estimator the text after (76) points to (power iteration with PI average consensus) |
 //! | [`dynamics`] | the Lagrangian models (1), (72)–(74), and the zero-order-hold RK4 step |
 //!
 //! What they are built on: [`halfspace`] (the closest point of a ball and
@@ -33,6 +34,7 @@ pub mod cbf;
 pub mod connectivity;
 pub mod control;
 pub mod dynamics;
+pub mod estimator;
 pub mod geometry;
 pub mod grid;
 pub mod gyroscopic;
@@ -43,4 +45,4 @@ pub mod rendezvous;
 
 pub use control::{control, Command, ControllerState, Observation};
 pub use dynamics::{Dynamics, DynamicsModel};
-pub use params::{Activation, Avoidance, BrakingEnergy, LawParams};
+pub use params::{Activation, Avoidance, BrakingEnergy, Lambda2Source, LawParams};

@@ -71,6 +71,32 @@ pub enum BrakingEnergy {
     OwnShare,
 }
 
+/// Where the connectivity term's λ₂ and Fiedler vector come from. With the
+/// `clap` feature it is a `clap::ValueEnum`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+#[serde(rename_all = "kebab-case")]
+pub enum Lambda2Source {
+    /// The sim's eigen-solve of the whole graph, published with the state
+    /// (an oracle: global, exact).
+    #[default]
+    Exact,
+    /// Each robot's decentralized estimator (docs/model.md#estimator): the
+    /// law reads only its neighbourhood; U^d's braking energy Ū_i is the
+    /// robot's own share (eq 12), whatever `braking_energy` says.
+    Estimated,
+}
+
+impl Lambda2Source {
+    /// The name used in scenario files, output files and on the command line.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Lambda2Source::Exact => "exact",
+            Lambda2Source::Estimated => "estimated",
+        }
+    }
+}
+
 /// Gains and geometry of the control law. All fields in SI units.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -146,6 +172,29 @@ pub struct LawParams {
     /// Default 8.
     #[serde(default = "defaults::cbf_force_max")]
     pub cbf_force_max: f64,
+    /// Where λ₂ and the Fiedler vector come from. Default `exact`.
+    #[serde(default)]
+    pub lambda2: Lambda2Source,
+    /// The estimator's κ = k₁/k₂ = k₃/k₂ (its λ̂₂ saturates at κ; accurate
+    /// and fast for λ₂ in about [κ/5, κ/1.5]). Rule: 2–3 × the λ₂ where the
+    /// barrier acts. Default 1.
+    #[serde(default = "defaults::estimator_kappa")]
+    pub estimator_kappa: f64,
+    /// D, a bound on every robot's weighted degree Σ_j a_ij (the
+    /// estimator's step a = min(0.9/D, 0.15/κ) is stable while the true
+    /// largest degree stays below D/0.9). Rule: the most neighbours a
+    /// robot has within R_s. Default 16.
+    #[serde(default = "defaults::estimator_degree_bound")]
+    pub estimator_degree_bound: f64,
+    /// Estimator rounds before the desired control acts (the robots hold
+    /// still, u_d = −K_d x', while it converges), ticks. Default 0.
+    #[serde(default)]
+    pub estimator_warmup: u32,
+    /// The relative error e the barrier allows for: it acts on λ̂₂/(1 + e),
+    /// below the true λ₂ while |λ̂₂ − λ₂| ≤ e λ₂. Rule: the measured p95
+    /// error (summary.json `lambda2.error`). Default 0.1.
+    #[serde(default = "defaults::estimator_error_bound")]
+    pub estimator_error_bound: f64,
 }
 
 mod defaults {
@@ -160,6 +209,15 @@ mod defaults {
     }
     pub fn cbf_force_max() -> f64 {
         8.0
+    }
+    pub fn estimator_kappa() -> f64 {
+        1.0
+    }
+    pub fn estimator_degree_bound() -> f64 {
+        16.0
+    }
+    pub fn estimator_error_bound() -> f64 {
+        0.1
     }
 }
 
@@ -190,6 +248,11 @@ impl Default for LawParams {
             orca_obstacle_horizon: defaults::orca_obstacle_horizon(),
             cbf_pole: defaults::cbf_pole(),
             cbf_force_max: defaults::cbf_force_max(),
+            lambda2: Lambda2Source::Exact,
+            estimator_kappa: defaults::estimator_kappa(),
+            estimator_degree_bound: defaults::estimator_degree_bound(),
+            estimator_warmup: 0,
+            estimator_error_bound: defaults::estimator_error_bound(),
         }
     }
 }

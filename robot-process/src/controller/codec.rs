@@ -42,6 +42,7 @@ pub fn to_sample(id: u32, seq: u64, c: &Command, compute_ns: u64, delivery_ns: u
         },
         state_tick,
         sent_ns: 0,
+        estimator: c.estimator,
         mac: [0; 2],
     }
 }
@@ -67,5 +68,6 @@ pub fn from_sample(s: &CommandSample) -> Command {
             _ => None,
         },
         fallback: s.flags & CMD_FALLBACK != 0,
+        estimator: s.estimator,
     }
 }

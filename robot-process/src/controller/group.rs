@@ -413,6 +413,7 @@ mod tests {
                 fiedler: 0.0,
                 id: 0,
                 status: RobotStatus::Active.code(),
+                estimator: Default::default(),
             }];
             g.serve(&h, &robots, 0, &mut out);
             assert_eq!(out.len(), 1);

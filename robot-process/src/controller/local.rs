@@ -119,6 +119,7 @@ mod tests {
                 fiedler: 0.0,
                 id,
                 status: 0,
+                estimator: Default::default(),
             })
             .collect();
         let obstacles: Vec<Obstacle> = (0..3000)

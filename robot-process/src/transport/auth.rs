@@ -83,6 +83,12 @@ impl Key {
         buf.extend_from_slice(&c.gyro_case.to_le_bytes());
         buf.extend_from_slice(&c.state_tick.to_le_bytes());
         buf.extend_from_slice(&c.sent_ns.to_le_bytes());
+        let e = &c.estimator;
+        for x in [e.x, e.y1, e.w1, e.y2, e.w2] {
+            buf.extend_from_slice(&x.to_bits().to_le_bytes());
+        }
+        buf.extend_from_slice(&e.degree.to_le_bytes());
+        buf.extend_from_slice(&e.rounds.to_le_bytes());
     }
 
     /// The tag of a batch: one keyed hash over all its commands (BLAKE3
@@ -152,6 +158,11 @@ mod tests {
             gyro_case: 0,
             state_tick: 8,
             sent_ns: 9,
+            estimator: shared_types::EstimatorMessage {
+                x: 0.25,
+                rounds: 7,
+                ..Default::default()
+            },
             mac: [0; 2],
         }
     }
@@ -176,6 +187,9 @@ mod tests {
         let mut backdated = batch;
         backdated[1].sent_ns -= 1;
         assert!(!k.verify_all(&backdated, &mut buf), "another send time");
+        let mut gossip = batch;
+        gossip[0].estimator.y2 = 0.5;
+        assert!(!k.verify_all(&gossip, &mut buf), "a changed estimator message");
         let mut replay = batch;
         replay[0].seq = 10;
         assert!(!k.verify_all(&replay, &mut buf), "another tick");

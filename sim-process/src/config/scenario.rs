@@ -259,9 +259,12 @@ fn check_law(l: &LawParams) -> Result<(), InvalidKey> {
         ("law.v_max", l.v_max),
         ("law.perturbation", l.perturbation),
         ("law.lambda_floor", l.lambda_floor),
+        ("law.estimator_kappa", l.estimator_kappa),
+        ("law.estimator_degree_bound", l.estimator_degree_bound),
     ] {
         positive(key, v)?;
     }
+    non_negative("law.estimator_error_bound", l.estimator_error_bound)?;
     if !(l.delta > 0.0 && l.delta < 1.0) {
         return Err(bad("law.delta", format!("must be in (0, 1) (got {})", l.delta)));
     }

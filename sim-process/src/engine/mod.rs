@@ -1,6 +1,7 @@
 //! The in-process simulation loop: globals (λ₂, Fiedler vector, U^d), the
 //! law for every robot, metrics, then the physics over one held period.
 
+pub mod oracle;
 pub mod physics;
 pub mod screen;
 
@@ -16,11 +17,12 @@ use crate::sources::{CommandSource, ControlInput, RunError};
 use crate::world::{build, World, WorldError};
 use glam::DVec3;
 use gyroswarm_law::connectivity::{connectivity_potential, FiedlerSolver};
+use gyroswarm_law::estimator::Gains;
 use gyroswarm_law::rendezvous::pair_potential;
-use gyroswarm_law::{Command, Dynamics, LawParams};
+use gyroswarm_law::{Command, Dynamics, Lambda2Source, LawParams};
 use robot_process::controller::faults::{plan, FaultRates};
 use screen::{fallback, valid_input};
-use shared_types::{Obstacle, RobotSample, RobotStatus, SwarmGlobals};
+use shared_types::{EstimatorMessage, Obstacle, RobotSample, RobotStatus, SwarmGlobals};
 
 /// One run's simulation.
 pub struct Simulation {
@@ -32,6 +34,13 @@ pub struct Simulation {
     positions: Vec<DVec3>,
     fiedler: Vec<f64>,
     lambda2: FiedlerSolver,
+    /// Each robot's last estimator message, relayed to its neighbours with
+    /// the next state (`lambda2 = estimated`).
+    messages: Vec<EstimatorMessage>,
+    /// The exact λ₂ off the control thread (large real-time swarms with the
+    /// estimator), and the last value it gave.
+    oracle: Option<oracle::Oracle>,
+    last_exact: f64,
     samples: Vec<RobotSample>,
     source: Box<dyn CommandSource>,
     error: Option<RunError>,
@@ -78,6 +87,9 @@ impl Simulation {
             states: initial,
             fiedler: vec![0.0; n],
             lambda2: FiedlerSolver::default(),
+            messages: vec![EstimatorMessage::default(); n],
+            oracle: None,
+            last_exact: f64::NAN,
             samples: Vec::with_capacity(n),
             source,
             error: None,
@@ -163,10 +175,12 @@ impl Simulation {
         let n = self.positions.len();
         // λ₂ only when the law uses it: dense O(N³) up to 128 robots, then
         // Lanczos on the sparse Laplacian, warm-started from the last vector
-        let lambda2 = if p.connectivity {
-            self.lambda2.solve(&self.positions, p, &mut self.fiedler)
-        } else {
+        let lambda2 = if !p.connectivity {
             0.0
+        } else if self.oracle.is_some() && self.tick > 0 {
+            self.last_exact
+        } else {
+            self.lambda2.solve(&self.positions, p, &mut self.fiedler)
         };
         let rs2 = p.comm_radius * p.comm_radius;
         let mut potential = 0.0;
@@ -204,6 +218,47 @@ impl Simulation {
         SwarmGlobals { lambda2, potential }
     }
 
+    /// Whether the exact λ₂ (for the metrics only) is solved off the
+    /// control thread: the estimator runs, more than
+    /// [`gyroswarm_law::connectivity::DENSE_MAX`] robots, robot processes on
+    /// the wall clock.
+    fn oracle_wanted(&self) -> bool {
+        use crate::config::{Clock, Controllers};
+        let p = &self.params;
+        p.connectivity
+            && p.lambda2 == Lambda2Source::Estimated
+            && self.states.len() > gyroswarm_law::connectivity::DENSE_MAX
+            && self.scn.controllers == Controllers::Ipc
+            && self.scn.runtime.clock == Clock::Realtime
+    }
+
+    /// The metrics of one tick's exact λ₂ (t, λ₂, the estimate then; NaN:
+    /// no estimate).
+    fn observe_sample(&mut self, (t, exact, estimate): oracle::Sample) {
+        let p = &self.params;
+        let estimate = (!estimate.0.is_nan()).then_some(estimate);
+        // the error counts from the tick the law uses the estimate on
+        let warm = t >= f64::from(p.estimator_warmup) * self.scn.dt - 0.5 * self.scn.dt;
+        let used = estimate.filter(|_| warm);
+        if self.oracle.is_some() {
+            self.last_exact = exact;
+            self.metrics.lambda2_min = self.metrics.lambda2_min.min(exact);
+        }
+        self.metrics
+            .observe_lambda2(t, exact, estimate, used, p.epsilon, p.estimator_kappa);
+    }
+
+    /// The least and largest λ̂₂,i = κ (1 − ȳ²_i) over the robots' last
+    /// messages (robots with none yet are left out; (NaN, NaN) if none).
+    fn estimate(&self) -> (f64, f64) {
+        let g = Gains::of(&self.params);
+        self.messages
+            .iter()
+            .filter(|m| m.rounds > 0)
+            .map(|m| g.kappa * (1.0 - m.y2))
+            .fold((f64::NAN, f64::NAN), |(lo, hi), l| (l.min(lo), l.max(hi)))
+    }
+
     /// Between the controllers and the physics: the command faults of this
     /// tick, validation, and the miss policy for every robot without a
     /// valid command (a lost robot is braked to rest whatever the policy:
@@ -230,6 +285,10 @@ impl Simulation {
                 self.faults.commands_rejected += 1;
             }
             if self.got[i] {
+                // the message travels with the command it came with
+                if self.commands[i].estimator.rounds > 0 {
+                    self.messages[i] = self.commands[i].estimator;
+                }
                 self.last[i] = self.commands[i];
                 self.have_last[i] = true;
                 self.max_input = self.max_input.max(self.commands[i].u.length());
@@ -257,12 +316,31 @@ impl Simulation {
         if self.is_finished() {
             return false;
         }
+        if self.tick == 0 && self.oracle_wanted() {
+            // without the oracle the run goes on with the λ₂ of tick 0 in
+            // its energy; the metrics then see only that tick
+            self.oracle = oracle::Oracle::start(self.states.len(), self.params).ok();
+        }
         let globals = self.globals();
+        if self.tick == 0 {
+            self.last_exact = globals.lambda2;
+        }
         let model = self.scn.dynamics;
         let kinetic: f64 = self.states.iter().map(|s| model.kinetic_energy(s.v)).sum();
         let energy = globals.potential + kinetic;
         self.samples.clear();
         let lost = self.source.lost();
+        // with the estimator the law reads nothing global: what the sim
+        // publishes of λ₂, v and U^d is NaN (a law that read it would fail)
+        let estimated = self.params.connectivity && self.params.lambda2 == Lambda2Source::Estimated;
+        let published = if estimated {
+            SwarmGlobals {
+                lambda2: f64::NAN,
+                potential: f64::NAN,
+            }
+        } else {
+            globals
+        };
         for (i, s) in self.states.iter().enumerate() {
             let status = if lost.get(i).copied().unwrap_or(false) {
                 RobotStatus::Lost
@@ -272,15 +350,16 @@ impl Simulation {
             self.samples.push(RobotSample {
                 position: s.x.to_array(),
                 velocity: s.v.to_array(),
-                fiedler: self.fiedler[i],
+                fiedler: if estimated { f64::NAN } else { self.fiedler[i] },
                 id: i as u32,
                 status: status.code(),
+                estimator: self.messages[i],
             });
         }
         let input = ControlInput {
             tick: self.tick,
             t: self.time(),
-            globals,
+            globals: published,
             samples: &self.samples,
             states: &self.states,
             obstacles: &self.obstacles,
@@ -298,7 +377,20 @@ impl Simulation {
         self.metrics
             .observe_tick(t, &self.states, &self.commands, &self.scn.convergence);
         self.metrics.observe_energy(energy);
-        self.metrics.lambda2_min = self.metrics.lambda2_min.min(globals.lambda2);
+        if self.oracle.is_none() {
+            self.metrics.lambda2_min = self.metrics.lambda2_min.min(globals.lambda2);
+        }
+        let estimate = estimated.then(|| self.estimate());
+        if self.params.connectivity && self.states.len() >= 2 {
+            match (&self.oracle, estimate) {
+                (Some(o), Some(e)) if self.tick > 0 => {
+                    if let Some(sample) = o.offer(t, &self.positions, e) {
+                        self.observe_sample(sample);
+                    }
+                }
+                _ => self.observe_sample((t, globals.lambda2, estimate.unwrap_or((f64::NAN, f64::NAN)))),
+            }
+        }
         sink.tick(&TickView {
             tick: self.tick,
             t,
@@ -310,6 +402,7 @@ impl Simulation {
             answered: &self.got,
             lost: self.source.lost(),
             latency: self.source.tick_latency(),
+            lambda2_estimate: estimate,
         });
         for (s, c) in self.states.iter_mut().zip(&self.commands) {
             *s = step_zoh(&model, *s, c.u, self.scn.dt, self.scn.substeps);
@@ -334,6 +427,9 @@ impl Simulation {
 
     /// Summarizes the run (the final state's distances included).
     pub fn finish(mut self) -> RunSummary {
+        if let Some(sample) = self.oracle.take().and_then(oracle::Oracle::finish) {
+            self.observe_sample(sample);
+        }
         // the final state counts for distances and collisions too
         self.metrics
             .observe_state(&self.states, &self.obstacles, self.params.robot_radius);

@@ -87,11 +87,66 @@ pub struct Metrics {
     pub energy_rise_max: f64,
     /// Least λ₂ seen.
     pub lambda2_min: f64,
+    /// λ₂ against ε and, with the estimator, the estimate's error.
+    pub lambda2: Lambda2Track,
     contacts: Vec<Contact>,
     contacts_next: Vec<Contact>,
     big: Option<Box<BigSwarm>>,
     /// Each robot's goal (empty: rendezvous, converged near the centroid).
     pub goals: Vec<DVec3>,
+}
+
+/// The exact λ₂ over a run against ε, and the estimators' worst relative
+/// error |λ̂₂,i − λ₂|/λ₂ tick by tick (docs/model.md#estimator).
+#[derive(Debug, Clone)]
+pub struct Lambda2Track {
+    /// Ticks observed.
+    pub ticks: u64,
+    /// Ticks at which the exact λ₂ was below ε (connectivity lost, or as
+    /// good as).
+    pub below_epsilon_ticks: u64,
+    /// When λ₂ first fell below ε, s.
+    pub first_below_epsilon_s: Option<f64>,
+    /// The worst robot's relative error per tick, in parts per 10⁹, over
+    /// the ticks the law used the estimate (after its warm-up) with λ₂
+    /// below κ (where it can be exact).
+    pub error_ppb: hdrhistogram::Histogram<u64>,
+    /// Ticks with an estimate and λ₂ ≥ κ: the estimate saturates at κ,
+    /// below λ₂ (the barrier's safe side); not in `error_ppb`.
+    pub saturated_ticks: u64,
+    /// Largest worst-robot error, relative.
+    pub error_max: f64,
+    /// Ticks with an estimate whose error was not finite (λ₂ = 0, or a NaN).
+    pub error_undefined: u64,
+    /// When every robot's estimate was first within 5 % of λ₂, s.
+    pub within_5pct_s: Option<f64>,
+}
+
+/// Largest error the histogram resolves (relative); above it, clamped.
+const ERROR_MAX_PPB: u64 = 1_000_000_000_000;
+
+impl Default for Lambda2Track {
+    #[allow(clippy::expect_used)]
+    fn default() -> Self {
+        Lambda2Track {
+            ticks: 0,
+            below_epsilon_ticks: 0,
+            first_below_epsilon_s: None,
+            // 3 significant digits from 1e-9 to 1000
+            error_ppb: hdrhistogram::Histogram::new_with_bounds(1, ERROR_MAX_PPB, 3).expect("valid constant bounds"),
+            error_max: 0.0,
+            saturated_ticks: 0,
+            error_undefined: 0,
+            within_5pct_s: None,
+        }
+    }
+}
+
+impl Lambda2Track {
+    /// The worst robot's error at quantile `q` (relative), if any tick had an estimate.
+    pub fn error_quantile(&self, q: f64) -> Option<f64> {
+        (!self.error_ppb.is_empty()).then(|| self.error_ppb.value_at_quantile(q) as f64 * 1e-9)
+    }
 }
 
 /// Grids for swarms too large for an all-pairs scan each tick.
@@ -107,6 +162,46 @@ struct BigSwarm {
 pub const ALL_PAIRS_LIMIT: usize = 50_000;
 /// Reach of the large-swarm distance grids, m.
 pub const NEIGHBOURHOOD_CELL: f64 = 0.5;
+
+impl Metrics {
+    /// Tick at `t`: the exact λ₂, the estimators' (least, largest) λ̂₂ if
+    /// they run (`used`: the same once the law acts on it, after its
+    /// warm-up), the ε of eq (76) and the estimator's κ.
+    pub fn observe_lambda2(
+        &mut self,
+        t: f64,
+        exact: f64,
+        estimate: Option<(f64, f64)>,
+        used: Option<(f64, f64)>,
+        epsilon: f64,
+        kappa: f64,
+    ) {
+        let l = &mut self.lambda2;
+        l.ticks += 1;
+        if exact.is_nan() || exact < epsilon {
+            l.below_epsilon_ticks += 1;
+            l.first_below_epsilon_s.get_or_insert(t);
+        }
+        let error = |(lo, hi): (f64, f64)| (exact - lo).abs().max((hi - exact).abs()) / exact;
+        if let Some(e) = estimate.map(error) {
+            if e <= 0.05 {
+                l.within_5pct_s.get_or_insert(t);
+            }
+        }
+        let Some(err) = used.map(error) else {
+            return;
+        };
+        if exact >= kappa {
+            l.saturated_ticks += 1;
+        } else if err.is_finite() {
+            l.error_max = l.error_max.max(err);
+            let ppb = (err * 1e9).round().clamp(1.0, ERROR_MAX_PPB as f64) as u64;
+            l.error_ppb.saturating_record(ppb);
+        } else {
+            l.error_undefined += 1;
+        }
+    }
+}
 
 impl Default for Metrics {
     fn default() -> Self {
@@ -125,6 +220,7 @@ impl Default for Metrics {
             energy_rise_total: 0.0,
             energy_rise_max: 0.0,
             lambda2_min: f64::INFINITY,
+            lambda2: Lambda2Track::default(),
             contacts: Vec::with_capacity(16),
             contacts_next: Vec::with_capacity(16),
             big: None,

@@ -39,6 +39,9 @@ pub struct TickView<'a> {
     pub lost: &'a [bool],
     /// The tick's latency, for a multi-process run.
     pub latency: Option<latency::TickLatency>,
+    /// The least and largest λ̂₂ over the robots' estimators (`lambda2 =
+    /// estimated`); `globals.lambda2` is the exact value beside it.
+    pub lambda2_estimate: Option<(f64, f64)>,
 }
 
 /// Receives every tick (a trace writer, a plot recorder).

@@ -18,6 +18,10 @@ pub struct Series {
     pub min_robot_robot: Vec<f64>,
     /// U^d + K, J.
     pub energy: Vec<f64>,
+    /// The exact λ₂, and the least and largest λ̂₂ over the robots'
+    /// estimators, every tick of a run with `lambda2 = estimated` (empty
+    /// otherwise).
+    pub lambda2: Vec<(f64, f64, f64)>,
     /// Positions of each robot, every `stride` ticks.
     pub paths: Vec<Vec<DVec3>>,
     /// Keep a trajectory point every this many ticks.
@@ -52,6 +56,9 @@ impl Sink for Series {
         self.min_robot_obstacle.push(v.distances.robot_obstacle);
         self.min_robot_robot.push(v.distances.robot_robot);
         self.energy.push(v.energy);
+        if let Some((lo, hi)) = v.lambda2_estimate {
+            self.lambda2.push((v.globals.lambda2, lo, hi));
+        }
         if self.paths.is_empty() {
             self.paths = vec![Vec::new(); v.states.len()];
         }

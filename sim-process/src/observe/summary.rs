@@ -29,6 +29,49 @@ pub struct Energy {
     pub rise_max_j: f64,
 }
 
+/// λ₂ over a run with connectivity maintenance (docs/model.md#estimator).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Lambda2Report {
+    /// Where the law's λ₂ came from: `exact` or `estimated`.
+    pub source: &'static str,
+    /// Least exact λ₂ seen.
+    pub min: Option<f64>,
+    /// Ticks whose exact λ₂ was solved (every tick, but in a real-time run
+    /// of more than 128 robots with the estimator: those the metrics'
+    /// solver had time for).
+    pub sampled_ticks: u64,
+    /// The exact λ₂ fell below ε at some tick (or reached 0).
+    pub connectivity_lost: bool,
+    /// Ticks it was below ε.
+    pub below_epsilon_ticks: u64,
+    /// When it first was, s.
+    pub first_below_epsilon_s: Option<f64>,
+    /// The estimate's error (`estimated` only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub error: Option<EstimateError>,
+}
+
+/// The worst robot's relative error |λ̂₂,i − λ₂|/λ₂, over the ticks at
+/// which the law used the estimate (after `law.estimator_warmup`) and
+/// λ₂ < κ (above κ the estimate saturates at κ, on the safe side: those
+/// ticks are counted apart).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct EstimateError {
+    /// Median over ticks.
+    pub median: Option<f64>,
+    /// 95th percentile over ticks.
+    pub p95: Option<f64>,
+    /// Largest.
+    pub max: f64,
+    /// First time every robot was within 5 %, s (null: never), warm-up
+    /// included.
+    pub first_within_5pct_s: Option<f64>,
+    /// Ticks where the error was undefined (λ₂ = 0).
+    pub undefined_ticks: u64,
+    /// Ticks with λ₂ ≥ κ (the estimate at most κ).
+    pub saturated_ticks: u64,
+}
+
 /// Fault counters (docs/model.md#run-files), counted by the sim.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
 pub struct Faults {
@@ -110,6 +153,10 @@ pub struct RunSummary {
     pub energy: Energy,
     /// Least λ₂ seen.
     pub lambda2_min: Option<f64>,
+    /// λ₂ against ε, and the estimator's error (runs with connectivity
+    /// maintenance).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub lambda2: Option<Lambda2Report>,
     /// The run stopped at its first collision (`--fail-on-collision`).
     pub stopped_on_collision: bool,
     /// Largest ‖u‖ that reached the physics from a controller, N.
@@ -150,6 +197,30 @@ pub struct RunSummary {
     /// The histograms themselves (for `.hlog` files and plots).
     #[serde(skip)]
     pub ipc: Option<crate::observe::latency::IpcReport>,
+}
+
+fn lambda2_report(scn: &Scenario, m: &Metrics) -> Option<Lambda2Report> {
+    let l = &m.lambda2;
+    if !scn.law.connectivity || l.ticks == 0 {
+        return None;
+    }
+    let estimated = scn.law.lambda2 == gyroswarm_law::Lambda2Source::Estimated;
+    Some(Lambda2Report {
+        source: scn.law.lambda2.name(),
+        min: finite(m.lambda2_min),
+        sampled_ticks: l.ticks,
+        connectivity_lost: l.below_epsilon_ticks > 0,
+        below_epsilon_ticks: l.below_epsilon_ticks,
+        first_below_epsilon_s: l.first_below_epsilon_s,
+        error: estimated.then(|| EstimateError {
+            median: l.error_quantile(0.5),
+            p95: l.error_quantile(0.95),
+            max: l.error_max,
+            first_within_5pct_s: l.within_5pct_s,
+            undefined_ticks: l.error_undefined,
+            saturated_ticks: l.saturated_ticks,
+        }),
+    })
 }
 
 fn finite(v: f64) -> Option<f64> {
@@ -199,6 +270,7 @@ impl RunSummary {
                 rise_max_j: m.energy_rise_max,
             },
             lambda2_min: finite(m.lambda2_min),
+            lambda2: lambda2_report(scn, m),
             stopped_on_collision,
             max_input_n: 0.0,
             faults: Faults::default(),

@@ -367,11 +367,61 @@ pub fn loglog_panels(path: &Path, title: &str, x_desc: &str, panels_: &[(&str, V
     panels(path, title, x_desc, panels_, true)
 }
 
+/// λ₂ and the estimators' λ̂₂ (least and largest over the robots) over
+/// time, and the worst robot's relative error, for a run with the
+/// decentralized estimator (at most ~2000 points a curve).
+pub fn lambda2_estimate(path: &Path, series: &Series) -> Result<(), PlotError> {
+    let n = series.lambda2.len().min(series.t.len());
+    let step = n.div_ceil(2000).max(1);
+    let pts = |f: &dyn Fn((f64, f64, f64)) -> f64| -> Vec<(f64, f64)> {
+        (0..n)
+            .step_by(step)
+            .map(|k| (series.t[k], f(series.lambda2[k])))
+            .collect()
+    };
+    let error = |(l, lo, hi): (f64, f64, f64)| (l - lo).abs().max((hi - l).abs()) / l;
+    xy_panels(
+        path,
+        "λ₂ (exact) and the robots' decentralized estimates λ̂₂",
+        "t (s)",
+        &[
+            (
+                "λ₂",
+                vec![
+                    Curve {
+                        label: "exact λ₂",
+                        points: pts(&|v| v.0),
+                    },
+                    Curve {
+                        label: "least λ̂₂",
+                        points: pts(&|v| v.1),
+                    },
+                    Curve {
+                        label: "largest λ̂₂",
+                        points: pts(&|v| v.2),
+                    },
+                ],
+            ),
+            (
+                "worst |λ̂₂ − λ₂|/λ₂",
+                vec![Curve {
+                    label: "worst robot",
+                    points: pts(&|v| error(v).min(2.0)),
+                }],
+            ),
+        ],
+    )
+}
+
 /// Writes the figures of one or more runs of the same world into `dir`:
 /// `trajectories.svg`, `distortion.svg`, `control_amplitude.svg`,
-/// `min_distance.svg`, `energy.svg`.
+/// `min_distance.svg`, `energy.svg`, and `lambda2.svg` for a run with the
+/// decentralized λ₂ estimator.
 pub fn figures(dir: &Path, obstacles: &[Obstacle], runs: &[RunPlot]) -> Result<(), PlotError> {
     trajectories(&dir.join("trajectories.svg"), obstacles, runs)?;
+    if let Some(r) = runs.iter().find(|r| !r.series.lambda2.is_empty()) {
+        lambda2_estimate(&dir.join("lambda2.svg"), r.series)?;
+    }
     over_time(
         &dir.join("distortion.svg"),
         "Distortion index δ = |u_d + u_o| / |u_d| (mean over robots)",

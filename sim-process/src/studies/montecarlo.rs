@@ -32,6 +32,14 @@ pub struct StrategyStats {
     pub collision_runs: usize,
     /// Least clearance (robot–obstacle or robot–robot) over all runs, m.
     pub min_distance_m: Option<f64>,
+    /// Runs in which the exact λ₂ fell below ε (or reached 0), with
+    /// connectivity maintenance.
+    pub connectivity_lost_runs: usize,
+    /// Median over runs of each run's 95th-percentile estimator error
+    /// (relative, ticks with λ₂ < κ; `lambda2 = estimated` only).
+    pub lambda2_error_p95: Option<f64>,
+    /// Largest estimator error over all runs (relative, λ₂ < κ).
+    pub lambda2_error_max: Option<f64>,
     /// Least robot–obstacle clearance over all runs, m.
     pub min_robot_obstacle_m: Option<f64>,
     /// Least robot–robot clearance over all runs, m.
@@ -95,6 +103,12 @@ pub fn stats(runs: &[&RunSummary]) -> StrategyStats {
         settled_runs: runs.iter().filter(|r| r.settled).count(),
         collision_runs: runs.iter().filter(|r| r.collisions > 0).count(),
         min_distance_m: min_of(runs.iter().map(|r| r.min_distance_m())),
+        connectivity_lost_runs: runs
+            .iter()
+            .filter(|r| r.lambda2.is_some_and(|l| l.connectivity_lost))
+            .count(),
+        lambda2_error_p95: median(runs.iter().filter_map(|r| r.lambda2?.error?.p95).collect()),
+        lambda2_error_max: runs.iter().filter_map(|r| Some(r.lambda2?.error?.max)).reduce(f64::max),
         min_robot_obstacle_m: min_of(runs.iter().map(|r| r.min_robot_obstacle_distance_m)),
         min_robot_robot_m: min_of(runs.iter().map(|r| r.min_robot_robot_distance_m)),
         median_convergence_time_s: median(runs.iter().filter_map(|r| r.convergence_time_s).collect()),
@@ -170,13 +184,13 @@ pub fn table_md(study: &Study) -> String {
         study.seed + study.runs as u64 - 1
     );
     s.push_str(
-        "| strategy | δ mean | δ std | δ median | paper δ mean | paper δ std | converged | settled | collision runs | min robot–obstacle (m) | min robot–robot (m) | median convergence (s) | fallback runs | µs per robot per tick |\n",
+        "| strategy | δ mean | δ std | δ median | paper δ mean | paper δ std | converged | settled | collision runs | connectivity lost | λ̂₂ error p95 | min robot–obstacle (m) | min robot–robot (m) | median convergence (s) | fallback runs | µs per robot per tick |\n",
     );
-    s.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+    s.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
     for (name, st) in &study.strategies {
         let paper = PAPER_TABLE1.iter().find(|p| p.0 == name);
         s.push_str(&format!(
-            "| {name} | {} | {} | {} | {} | {} | {}/{} | {}/{} | {} | {} | {} | {} | {} | {} |\n",
+            "| {name} | {} | {} | {} | {} | {} | {}/{} | {}/{} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
             fmt(st.distortion_mean, 4),
             fmt(st.distortion_std, 4),
             fmt(st.distortion_median, 4),
@@ -187,6 +201,8 @@ pub fn table_md(study: &Study) -> String {
             st.settled_runs,
             st.runs,
             st.collision_runs,
+            st.connectivity_lost_runs,
+            fmt(st.lambda2_error_p95, 4),
             fmt_dist(st.min_robot_obstacle_m, 4),
             fmt_dist(st.min_robot_robot_m, 4),
             fmt(st.median_convergence_time_s, 1),
@@ -198,7 +214,9 @@ pub fn table_md(study: &Study) -> String {
         "\nδ: each run's mean of ‖u_d + u_o‖/‖u_d‖ over robots and ticks until rendezvous (or the end), \
          then mean and sample standard deviation over runs. Distances are surface to surface \
          (a collision is a clearance below 0). Fallback runs: runs in which ORCA or the CBF met a tick with \
-         no input satisfying every constraint. µs per robot per tick: median over runs of the law's time \
+         no input satisfying every constraint. Connectivity lost: runs in which the exact λ₂ fell below ε. \
+         λ̂₂ error p95: with `lambda2 = estimated`, the median over runs of each run's 95th percentile \
+         of the worst robot's |λ̂₂ − λ₂|/λ₂ (ticks with λ₂ < κ). µs per robot per tick: median over runs of the law's time \
          with its neighbourhood lookup, timed where it ran (this machine's, and not reproducible bit for bit).\n",
     );
     s

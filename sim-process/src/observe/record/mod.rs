@@ -368,21 +368,6 @@ impl Live {
     }
 }
 
-/// Puts the calling thread under SCHED_IDLE (whatever it inherited, even
-/// SCHED_FIFO under `--rt-priority`): the writer, and the live view's
-/// thread it starts, run only on CPU time nothing else wants.
-fn idle_priority() {
-    use thread_priority::{
-        set_thread_priority_and_policy, thread_native_id, NormalThreadSchedulePolicy, ThreadPriority,
-        ThreadSchedulePolicy,
-    };
-    let _ = set_thread_priority_and_policy(
-        thread_native_id(),
-        ThreadPriority::Crossplatform(0u8.try_into().unwrap_or_default()),
-        ThreadSchedulePolicy::Normal(NormalThreadSchedulePolicy::Idle),
-    );
-}
-
 /// CPU time of the calling thread.
 fn thread_cpu() -> Duration {
     let t = rustix::time::clock_gettime(rustix::time::ClockId::ThreadCPUTime);
@@ -428,7 +413,7 @@ fn writer(
     if period.is_some() {
         // a deadline to protect: only the CPU time nothing else wants (a
         // run without one waits for the writer instead, at normal priority)
-        idle_priority();
+        crate::sources::ipc::sched::set_idle();
     }
     let cpu_at_start = thread_cpu();
     // one context for the file and one for the live view: the file gets

@@ -142,6 +142,7 @@ pub fn unreachable_sample() -> shared_types::RobotSample {
         fiedler: 0.0,
         id: u32::MAX,
         status: 0,
+        estimator: Default::default(),
     }
 }
 

@@ -28,6 +28,18 @@ pub fn set_fifo(priority: u8) -> Result<(), String> {
     })
 }
 
+/// Puts the calling thread under SCHED_IDLE (whatever it inherited, even
+/// SCHED_FIFO under `--rt-priority`): it runs only on CPU time nothing else
+/// wants (the recording's writer and its live view, the metrics' λ₂).
+pub fn set_idle() {
+    use thread_priority::NormalThreadSchedulePolicy;
+    let _ = set_thread_priority_and_policy(
+        thread_native_id(),
+        ThreadPriority::Crossplatform(0u8.try_into().unwrap_or_default()),
+        ThreadSchedulePolicy::Normal(NormalThreadSchedulePolicy::Idle),
+    );
+}
+
 /// The calling thread's policy and priority, for the summary: `SCHED_FIFO
 /// 50`, `SCHED_OTHER`.
 pub fn current() -> String {

@@ -1,0 +1,83 @@
+//! Proves the decentralized λ₂ estimator end to end (docs/model.md#estimator):
+//! with `--lambda2 estimated` a lockstep run of robot processes over real
+//! iceoryx2 shared memory gives the in-process trace bit for bit; the law
+//! reads nothing global (the sim publishes NaN for λ₂, v and U^d, and no
+//! command is rejected); the robots hold still while the estimator warms up
+//! and then act on it; the summary reports the estimate's error and that
+//! connectivity held.
+
+mod common;
+use common::*;
+use std::time::Duration;
+
+const T: Duration = Duration::from_secs(120);
+
+fn run(dir: &std::path::Path, extra: &[&str]) -> Vec<u8> {
+    let p = scenario_path("paper.toml").display().to_string();
+    let mut args = vec!["run", &p, "--ticks", "1500", "--lambda2", "estimated"];
+    args.extend_from_slice(extra);
+    trace_of(&args, dir, T)
+}
+
+fn column(header: &str, name: &str) -> usize {
+    header.split(',').position(|c| c == name).unwrap()
+}
+
+#[test]
+fn lockstep_robot_processes_give_the_in_process_bits_with_the_estimator() {
+    let d = tempfile::tempdir().unwrap();
+    let inproc = run(&d.path().join("inproc"), &["--controllers", "inproc"]);
+    let ipc = run(&d.path().join("ipc"), &lockstep_ipc("2"));
+    assert!(inproc.len() > 100_000);
+    assert!(ipc == inproc, "lockstep over shared memory differs from in process");
+    let p = scenario_path("paper.toml").display().to_string();
+    let exact = trace_of(
+        &["run", &p, "--ticks", "1500", "--controllers", "inproc"],
+        &d.path().join("exact"),
+        T,
+    );
+    assert!(exact != inproc, "the estimate changes the run");
+    for dir in ["inproc", "ipc"] {
+        let s = summary(&d.path().join(dir));
+        // NaN globals would make every u NaN, and the sim would reject it
+        assert_eq!(s["faults"]["commands_rejected"], 0, "{dir}");
+        assert_eq!(s["faults"]["fallback"], 0, "{dir}");
+        let l = &s["lambda2"];
+        assert_eq!(l["source"], "estimated", "{dir}");
+        assert_eq!(l["connectivity_lost"], false, "{dir}");
+        let within = l["error"]["first_within_5pct_s"].as_f64().unwrap();
+        assert!(within <= 5.0, "{dir}: every estimate within 5 % only at {within} s");
+        assert!(l["error"]["p95"].as_f64().unwrap() < 0.5, "{dir}: {l}");
+    }
+}
+
+#[test]
+fn the_robots_hold_still_while_the_estimator_warms_up() {
+    let d = tempfile::tempdir().unwrap();
+    let trace = String::from_utf8(run(&d.path().join("r"), &["--controllers", "inproc"])).unwrap();
+    let mut lines = trace.lines();
+    let header = lines.next().unwrap();
+    let (t, vx, udx) = (column(header, "t"), column(header, "vx"), column(header, "ud_x"));
+    let k_d = common::paper().law.k_d;
+    let warmup = common::paper().law.estimator_warmup as f64 * common::paper().dt;
+    assert!(warmup > 1.0, "the scenario warms up: {warmup} s");
+    let (mut before, mut after_differs) = (0, 0);
+    for row in lines {
+        let f: Vec<&str> = row.split(',').collect();
+        let time: f64 = f[t].parse().unwrap();
+        let (v, ud): (f64, f64) = (f[vx].parse().unwrap(), f[udx].parse().unwrap());
+        if time < warmup - 1e-9 {
+            // only the damping: no rendezvous, no connectivity
+            assert_eq!(
+                ud.to_bits(),
+                (-k_d * v).to_bits(),
+                "t {time}: u_d,x {ud} while warming up"
+            );
+            before += 1;
+        } else if ud.to_bits() != (-k_d * v).to_bits() {
+            after_differs += 1;
+        }
+    }
+    assert!(before >= 4 * 400, "{before} rows in the warm-up");
+    assert!(after_differs > 1000, "the desired control acts after the warm-up");
+}
