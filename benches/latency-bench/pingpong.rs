@@ -77,7 +77,15 @@ pub fn run(exe: &Path, seconds: f64) -> Result<WakeUp> {
         while Instant::now() < until {
             let t0 = transport::monotonic_ns();
             ping.notify().map_err(err("ping"))?;
-            if !woken(&pong, &waiter, Duration::from_secs(1)) {
+            // a loaded machine can hold a runnable child off the CPU for a
+            // second (seen while a test suite and a build shared 2 cores):
+            // that is a slow sample, not a dead child, while it lives
+            let mut answered = woken(&pong, &waiter, Duration::from_secs(1));
+            let give_up = Instant::now() + Duration::from_secs(10);
+            while !answered && Instant::now() < give_up && child.try_wait().is_ok_and(|s| s.is_none()) {
+                answered = woken(&pong, &waiter, Duration::from_secs(1));
+            }
+            if !answered {
                 return Err(anyhow!("the ping-pong child stopped answering"));
             }
             let _ = h.record(transport::monotonic_ns().saturating_sub(t0).max(1));
