@@ -12,7 +12,7 @@
 //!    the worst error after the budget, |cos(x, v₂)|;
 //! 2. a breathing formation (every position scaled about the centroid by
 //!    s(t) = 0.875 + 0.125 sin(2πt/T), dt = 0.01 s, from the connected draw
-//!    at s = 1 down to 0.75, so λ₂ swings by ×2–3): the
+//!    at s = 1 down to 0.75; λ₂ swings by ×5.7–6 per cycle): the
 //!    worst robot's error, mean and p95 over the second half of the run,
 //!    against the period T, with 1 and 5 rounds per tick.
 

@@ -61,6 +61,44 @@ fn in_process_tick_allocates_nothing() {
     assert_eq!(steady_state_allocations(&mut sim), 0);
 }
 
+/// With `--lambda2 estimated` every robot's estimator round runs in the law
+/// each tick, its message relayed by the sim: still nothing allocated.
+#[test]
+fn in_process_tick_with_the_estimator_allocates_nothing() {
+    let _turn = one_at_a_time();
+    let mut s = scenario();
+    s.law.lambda2 = gyroswarm_law::Lambda2Source::Estimated;
+    s.law.estimator_degree_bound = 5.0;
+    s.validate().unwrap();
+    let mut sim = Simulation::new(&s, 3).unwrap();
+    assert_eq!(steady_state_allocations(&mut sim), 0);
+}
+
+/// The metrics' λ₂ solver off the control thread: offering it snapshots
+/// allocates nothing on the offering thread, whether the solver is idle or
+/// busy, once its one spare buffer exists.
+#[test]
+fn offering_the_oracle_snapshots_allocates_nothing() {
+    use sim_process::engine::oracle::Oracle;
+    let _turn = one_at_a_time();
+    let xs: Vec<glam::DVec3> = (0..300)
+        .map(|i| glam::DVec3::new((i % 10) as f64, ((i / 10) % 10) as f64, (i / 100) as f64))
+        .collect();
+    let oracle = Oracle::start(xs.len(), common::paper().law_params()).unwrap();
+    let mut solved = 0;
+    let before = thread_allocations();
+    for k in 0..20_000 {
+        solved += usize::from(oracle.offer(k as f64, &xs, (0.1, 0.2)).is_some());
+        if k % 100 == 0 {
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+    let allocated = thread_allocations() - before;
+    drop(oracle);
+    assert_eq!(allocated, 0);
+    assert!(solved > 0, "the solver answered");
+}
+
 /// A recorded tick (`--record`): the control thread copies the tick into a
 /// pooled frame and hands it to the writer thread; it allocates nothing,
 /// whether it waits for a free frame (lossless, in process) or not.

@@ -5,12 +5,12 @@
 //! with v the unit-norm Fiedler vector; u_c,i = −∂U_c/∂x_i
 //! = K_c csch²(λ₂ − ε) ∂λ₂/∂x_i.
 //!
-//! λ₂ and v are global: the sim computes them from the whole graph and
-//! publishes them with the state. [`fiedler`] is the dense symmetric
+//! λ₂ and v are global. With `lambda2 = exact` the sim computes them from
+//! the whole graph and publishes them with the state; with `estimated`
+//! each robot's [`crate::estimator`] provides them. [`fiedler`] is the dense symmetric
 //! eigen-decomposition (O(N³)); [`FiedlerSolver`] switches above
 //! [`DENSE_MAX`] robots to Lanczos iterations on the sparse Laplacian,
-//! warm-started from the last Fiedler vector (O(edges · steps)). The paper
-//! points to a decentralized estimator; that is a later step. Both
+//! warm-started from the last Fiedler vector (O(edges · steps)). Both
 //! eigenproblems (the dense Laplacian, Lanczos' tridiagonal T) are faer's,
 //! sequential, on a workspace kept between calls.
 
@@ -30,8 +30,12 @@ pub fn edge_weight(d2: f64, p: &LawParams) -> f64 {
     }
 }
 
-/// λ₂ − ε, floored at `lambda_floor` (the potential is undefined below ε).
+/// λ₂ − ε, floored at `lambda_floor` (the potential is undefined below ε);
+/// NaN for a NaN λ₂ (`f64::max` would hide it behind the floor).
 fn margin(lambda2: f64, p: &LawParams) -> f64 {
+    if lambda2.is_nan() {
+        return f64::NAN;
+    }
     (lambda2 - p.epsilon).max(p.lambda_floor)
 }
 

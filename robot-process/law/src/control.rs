@@ -19,7 +19,7 @@ use crate::geometry::clearance;
 use crate::gyroscopic::{gyroscopic_force, GyroCase, GyroInput};
 use crate::halfspace::Solver;
 use crate::orca::{half_space, safe_velocity, Neighbour, OrcaInput};
-use crate::params::{Activation, Avoidance, BrakingEnergy, Lambda2Source, LawParams};
+use crate::params::{Activation, Avoidance, BrakingEnergy, LawParams};
 use crate::rendezvous::{pair_potential, rendezvous_force};
 use glam::DVec3;
 use rand::{Rng, SeedableRng};
@@ -185,24 +185,21 @@ impl Connectivity {
     /// What robot i uses under `p.lambda2`: the sim's values, or its own
     /// estimator's (`est`) as it stands before this tick's round.
     pub fn of(obs: &Observation, p: &LawParams, est: &Estimator) -> Self {
-        match p.lambda2 {
-            Lambda2Source::Exact => Connectivity {
+        if !p.uses_estimator() {
+            return Connectivity {
                 lambda2: obs.globals.lambda2,
                 v_i: obs.fiedler,
                 scale: None,
                 ready: true,
-            },
-            Lambda2Source::Estimated => {
-                let g = Gains::of(p);
-                let scale = est.scale(obs.swarm_size);
-                let warm = est.state.rounds >= p.estimator_warmup;
-                Connectivity {
-                    lambda2: est.lambda2(&g) / (1.0 + p.estimator_error_bound),
-                    v_i: scale.map_or(0.0, |s| est.state.x / s),
-                    scale,
-                    ready: !p.connectivity || warm,
-                }
-            }
+            };
+        }
+        let g = Gains::of(p);
+        let scale = est.scale(obs.swarm_size);
+        Connectivity {
+            lambda2: est.lambda2(&g) / (1.0 + p.estimator_error_bound),
+            v_i: scale.map_or(0.0, |s| est.state.x / s),
+            scale,
+            ready: est.state.rounds >= p.estimator_warmup,
         }
     }
 
@@ -227,7 +224,7 @@ pub fn desired(obs: &Observation, p: &LawParams, conn: &Connectivity) -> DVec3 {
     let mut uc = DVec3::ZERO;
     // estimated, without a usable ȳ² (λ₂ above κ: x has decayed) there is
     // no gradient; the barrier is then far from acting anyway
-    let have_vector = conn.scale.is_some() || p.lambda2 == Lambda2Source::Exact;
+    let have_vector = conn.scale.is_some() || !p.uses_estimator();
     if p.connectivity && have_vector {
         uc = connectivity_force(
             x,
@@ -289,7 +286,7 @@ pub fn control<D: Dynamics>(
     let ud_norm = ud.length();
     let delta = (ud_norm > DELTA_MIN_UD).then(|| (ud + a.uo).length() / ud_norm);
     let mut estimator = EstimatorMessage::default();
-    if p.connectivity && p.lambda2 == Lambda2Source::Estimated {
+    if p.uses_estimator() {
         let heard = others(obs)
             .filter(is_connected_peer_ref)
             .map(|r| (DVec3::from_array(r.position), &r.estimator));
@@ -359,9 +356,10 @@ fn apf(obs: &Observation, p: &LawParams) -> Avoiding {
 fn gyroscopic(obs: &Observation, p: &LawParams, ud: DVec3, lambda2: f64, state: &mut ControllerState) -> Avoiding {
     let (x, v, r, rr) = (obs.position, obs.velocity, p.sensing_radius, p.robot_radius);
     let mut a = Avoiding::default();
-    let energy = match p.lambda2 {
-        Lambda2Source::Exact => p.braking_energy,
-        Lambda2Source::Estimated => BrakingEnergy::OwnShare,
+    let energy = if p.uses_estimator() {
+        BrakingEnergy::OwnShare
+    } else {
+        p.braking_energy
     };
     let u_bar_now = match energy {
         BrakingEnergy::Total => obs.globals.potential,
@@ -550,4 +548,109 @@ fn cbf<D: Dynamics>(obs: &Observation, p: &LawParams, ud: DVec3, model: &D, solv
     a.fallback = !s.feasible;
     a.uo = s.point - wd;
     a
+}
+
+#[cfg(test)]
+mod estimated_tests {
+    use super::*;
+    use crate::params::Lambda2Source;
+    use crate::DynamicsModel;
+
+    /// With the estimator the law reads nothing global: the sim's λ₂, U^d
+    /// and Fiedler components may be anything, NaN included, and the
+    /// command is the same to the bit.
+    #[test]
+    fn the_estimated_law_ignores_every_global() {
+        let p = LawParams {
+            lambda2: Lambda2Source::Estimated,
+            estimator_degree_bound: 3.0,
+            braking_energy: BrakingEnergy::Total,
+            ..LawParams::default()
+        };
+        let model = DynamicsModel::DoubleIntegrator {
+            mass: 1.0,
+            damping: 0.0,
+        };
+        let sample = |id: u32, x: [f64; 3], fiedler: f64| RobotSample {
+            position: x,
+            velocity: [0.1, -0.05, 0.02],
+            fiedler,
+            id,
+            status: 0,
+            estimator: EstimatorMessage {
+                x: 0.3 * f64::from(id) - 0.4,
+                y1: 0.01,
+                y2: 0.5,
+                degree: 2,
+                rounds: 7,
+                ..EstimatorMessage::default()
+            },
+        };
+        let run = |globals: SwarmGlobals, fiedler: f64| {
+            let robots = [
+                sample(0, [0.0, 0.0, 0.0], fiedler),
+                sample(1, [1.0, 0.2, 0.0], fiedler),
+                sample(2, [0.4, 0.3, 0.2], fiedler),
+            ];
+            let obstacles = [Obstacle {
+                center: [0.3, 0.0, 0.0],
+                radius: 0.0,
+            }];
+            let obs = Observation {
+                id: 0,
+                position: DVec3::ZERO,
+                velocity: DVec3::new(0.1, -0.05, 0.02),
+                fiedler,
+                globals,
+                swarm_size: 3,
+                robots: &robots,
+                obstacles: &obstacles,
+                nearby: &[0],
+                goal: None,
+            };
+            let mut state = ControllerState::new(1, 0);
+            state.estimator.state = robots[0].estimator;
+            control(&obs, &p, Avoidance::Gyroscopic, &model, &mut state)
+        };
+        let nan = SwarmGlobals {
+            lambda2: f64::NAN,
+            potential: f64::NAN,
+        };
+        let other = SwarmGlobals {
+            lambda2: 0.7,
+            potential: 12.0,
+        };
+        let a = run(nan, f64::NAN);
+        let b = run(other, 0.25);
+        assert!(a.u.is_finite() && a.sigma, "{a:?}");
+        assert!(a.ud.length() > 0.0);
+        assert_eq!(a.u.to_array().map(f64::to_bits), b.u.to_array().map(f64::to_bits));
+        assert_eq!(a, b);
+        // and the exact law does read them: NaN reaches its command
+        let exact = LawParams {
+            lambda2: Lambda2Source::Exact,
+            ..p
+        };
+        let robots = [sample(0, [0.0; 3], f64::NAN), sample(1, [1.0, 0.2, 0.0], f64::NAN)];
+        let obs = Observation {
+            id: 0,
+            position: DVec3::ZERO,
+            velocity: DVec3::ZERO,
+            fiedler: f64::NAN,
+            globals: nan,
+            swarm_size: 2,
+            robots: &robots,
+            obstacles: &[],
+            nearby: &[],
+            goal: None,
+        };
+        let c = control(
+            &obs,
+            &exact,
+            Avoidance::Gyroscopic,
+            &model,
+            &mut ControllerState::new(1, 0),
+        );
+        assert!(c.u.is_nan(), "{c:?}");
+    }
 }

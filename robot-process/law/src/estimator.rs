@@ -149,7 +149,7 @@ impl Estimator {
             d2 += c * (s.y2 - m.y2);
             e2 += c * (s.w2 - m.w2);
         }
-        self.state = EstimatorMessage {
+        let next = EstimatorMessage {
             x: s.x - g.b * s.y1 - g.a * lap - g.b * (s.y2 - 1.0) * s.x,
             y1: s.y1 + g.b * (s.x - s.y1) - g.kp * d1 + g.ki * e1,
             w1: s.w1 - g.ki * d1,
@@ -157,6 +157,21 @@ impl Estimator {
             w2: s.w2 - g.ki * d2,
             degree,
             rounds: s.rounds.saturating_add(1),
+        };
+        let finite = [next.x, next.y1, next.w1, next.y2, next.w2]
+            .iter()
+            .all(|v| v.is_finite());
+        // a diverged state (a neighbour's NaN, or gains past their bound)
+        // starts over from zero rather than spread through the swarm; the
+        // neighbours' terms pull it back
+        self.state = if finite {
+            next
+        } else {
+            EstimatorMessage {
+                degree,
+                rounds: next.rounds,
+                ..EstimatorMessage::default()
+            }
         };
     }
 }
@@ -432,6 +447,21 @@ mod tests {
                 g.kappa
             );
         }
+    }
+
+    #[test]
+    fn a_neighbours_nan_does_not_spread() {
+        let p = params(3.0, 1.0, 4.0);
+        let g = Gains::of(&p);
+        let mut e = Estimator::new(1, 0);
+        let mut bad = Estimator::new(1, 1).message();
+        bad.rounds = 1;
+        bad.x = f64::NAN;
+        bad.y2 = f64::INFINITY;
+        e.update(DVec3::ZERO, std::iter::once((DVec3::X, &bad)), &g, &p);
+        let s = e.state;
+        assert!([s.x, s.y1, s.w1, s.y2, s.w2].iter().all(|v| v.is_finite()), "{s:?}");
+        assert_eq!((s.degree, s.rounds), (1, 1));
     }
 
     #[test]

@@ -181,9 +181,10 @@ pub struct LawParams {
     #[serde(default = "defaults::estimator_kappa")]
     pub estimator_kappa: f64,
     /// D, a bound on every robot's weighted degree Σ_j a_ij (the
-    /// estimator's step a = min(0.9/D, 0.15/κ) is stable while the true
+    /// estimator's step a = min(0.9/D, 0.08/κ) is stable while the true
     /// largest degree stays below D/0.9). Rule: the most neighbours a
-    /// robot has within R_s. Default 16.
+    /// robot has within R_s in the densest configuration the run reaches.
+    /// Default 16.
     #[serde(default = "defaults::estimator_degree_bound")]
     pub estimator_degree_bound: f64,
     /// Estimator rounds before the desired control acts (the robots hold
@@ -258,6 +259,12 @@ impl Default for LawParams {
 }
 
 impl LawParams {
+    /// Whether the law runs on the robots' decentralized estimate of λ₂:
+    /// connectivity maintenance on, with `lambda2 = estimated`.
+    pub fn uses_estimator(&self) -> bool {
+        self.connectivity && self.lambda2 == Lambda2Source::Estimated
+    }
+
     /// ν² of eq (75), from exp(−R_s²/(2ν²)) = Δ, m².
     pub fn nu2(&self) -> f64 {
         self.comm_radius * self.comm_radius / (2.0 * (1.0 / self.delta).ln())

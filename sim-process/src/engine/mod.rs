@@ -19,7 +19,7 @@ use glam::DVec3;
 use gyroswarm_law::connectivity::{connectivity_potential, FiedlerSolver};
 use gyroswarm_law::estimator::Gains;
 use gyroswarm_law::rendezvous::pair_potential;
-use gyroswarm_law::{Command, Dynamics, Lambda2Source, LawParams};
+use gyroswarm_law::{Command, Dynamics, LawParams};
 use robot_process::controller::faults::{plan, FaultRates};
 use screen::{fallback, valid_input};
 use shared_types::{EstimatorMessage, Obstacle, RobotSample, RobotStatus, SwarmGlobals};
@@ -224,23 +224,22 @@ impl Simulation {
     /// the wall clock.
     fn oracle_wanted(&self) -> bool {
         use crate::config::{Clock, Controllers};
-        let p = &self.params;
-        p.connectivity
-            && p.lambda2 == Lambda2Source::Estimated
+        self.params.uses_estimator()
             && self.states.len() > gyroswarm_law::connectivity::DENSE_MAX
             && self.scn.controllers == Controllers::Ipc
             && self.scn.runtime.clock == Clock::Realtime
     }
 
     /// The metrics of one tick's exact λ₂ (t, λ₂, the estimate then; NaN:
-    /// no estimate).
-    fn observe_sample(&mut self, (t, exact, estimate): oracle::Sample) {
+    /// no estimate), solved on the control thread or (`from_oracle`, its
+    /// least value kept here) by the oracle.
+    fn observe_sample(&mut self, (t, exact, estimate): oracle::Sample, from_oracle: bool) {
         let p = &self.params;
         let estimate = (!estimate.0.is_nan()).then_some(estimate);
         // the error counts from the tick the law uses the estimate on
         let warm = t >= f64::from(p.estimator_warmup) * self.scn.dt - 0.5 * self.scn.dt;
         let used = estimate.filter(|_| warm);
-        if self.oracle.is_some() {
+        if from_oracle {
             self.last_exact = exact;
             self.metrics.lambda2_min = self.metrics.lambda2_min.min(exact);
         }
@@ -249,14 +248,23 @@ impl Simulation {
     }
 
     /// The least and largest λ̂₂,i = κ (1 − ȳ²_i) over the robots' last
-    /// messages (robots with none yet are left out; (NaN, NaN) if none).
+    /// messages (lost robots and robots with none yet are left out; (NaN,
+    /// NaN) if none; (−∞, ∞), an undefined error, if one is not finite).
     fn estimate(&self) -> (f64, f64) {
         let g = Gains::of(&self.params);
-        self.messages
-            .iter()
-            .filter(|m| m.rounds > 0)
-            .map(|m| g.kappa * (1.0 - m.y2))
-            .fold((f64::NAN, f64::NAN), |(lo, hi), l| (l.min(lo), l.max(hi)))
+        let lost = self.source.lost();
+        let mut range = (f64::NAN, f64::NAN);
+        for (i, m) in self.messages.iter().enumerate() {
+            if m.rounds == 0 || lost.get(i).copied().unwrap_or(false) {
+                continue;
+            }
+            let l = g.kappa * (1.0 - m.y2);
+            if !l.is_finite() {
+                return (f64::NEG_INFINITY, f64::INFINITY);
+            }
+            range = (l.min(range.0), l.max(range.1));
+        }
+        range
     }
 
     /// Between the controllers and the physics: the command faults of this
@@ -317,8 +325,7 @@ impl Simulation {
             return false;
         }
         if self.tick == 0 && self.oracle_wanted() {
-            // without the oracle the run goes on with the λ₂ of tick 0 in
-            // its energy; the metrics then see only that tick
+            // if the thread cannot start, λ₂ is solved here every tick
             self.oracle = oracle::Oracle::start(self.states.len(), self.params).ok();
         }
         let globals = self.globals();
@@ -332,7 +339,10 @@ impl Simulation {
         let lost = self.source.lost();
         // with the estimator the law reads nothing global: what the sim
         // publishes of λ₂, v and U^d is NaN (a law that read it would fail)
-        let estimated = self.params.connectivity && self.params.lambda2 == Lambda2Source::Estimated;
+        let estimated = self.params.uses_estimator();
+        // what the robots' laws act on this tick: the messages published
+        // with this state (the robots' states after their last round)
+        let estimate = estimated.then(|| self.estimate());
         let published = if estimated {
             SwarmGlobals {
                 lambda2: f64::NAN,
@@ -380,15 +390,20 @@ impl Simulation {
         if self.oracle.is_none() {
             self.metrics.lambda2_min = self.metrics.lambda2_min.min(globals.lambda2);
         }
-        let estimate = estimated.then(|| self.estimate());
         if self.params.connectivity && self.states.len() >= 2 {
             match (&self.oracle, estimate) {
                 (Some(o), Some(e)) if self.tick > 0 => {
                     if let Some(sample) = o.offer(t, &self.positions, e) {
-                        self.observe_sample(sample);
+                        self.observe_sample(sample, true);
                     }
                 }
-                _ => self.observe_sample((t, globals.lambda2, estimate.unwrap_or((f64::NAN, f64::NAN)))),
+                _ => {
+                    let from_oracle = self.oracle.is_some();
+                    self.observe_sample(
+                        (t, globals.lambda2, estimate.unwrap_or((f64::NAN, f64::NAN))),
+                        from_oracle,
+                    );
+                }
             }
         }
         sink.tick(&TickView {
@@ -428,7 +443,7 @@ impl Simulation {
     /// Summarizes the run (the final state's distances included).
     pub fn finish(mut self) -> RunSummary {
         if let Some(sample) = self.oracle.take().and_then(oracle::Oracle::finish) {
-            self.observe_sample(sample);
+            self.observe_sample(sample, true);
         }
         // the final state counts for distances and collisions too
         self.metrics

@@ -33,6 +33,8 @@ struct Slot {
     done: Option<Sample>,
     /// A buffer for the next snapshot (no allocation once grown).
     spare: Vec<DVec3>,
+    /// The solver holds a snapshot (then `spare` is empty: no new job).
+    busy: bool,
     stop: bool,
 }
 
@@ -62,13 +64,19 @@ impl Oracle {
         })
     }
 
-    /// Offers tick `t`'s positions (copied) if the solver is free; takes
-    /// what it solved since the last call.
+    /// Offers tick `t`'s positions (copied into the one spare buffer) if
+    /// the solver is free; takes what it solved since the last call.
     pub fn offer(&self, t: f64, positions: &[DVec3], estimate: (f64, f64)) -> Option<Sample> {
         let (lock, cv) = &*self.shared;
-        let mut slot = lock.lock().unwrap_or_else(|e| e.into_inner());
+        // never wait for the SCHED_IDLE thread (it may be preempted inside
+        // its short critical section): a contended tick offers nothing
+        let mut slot = match lock.try_lock() {
+            Ok(slot) => slot,
+            Err(std::sync::TryLockError::Poisoned(e)) => e.into_inner(),
+            Err(std::sync::TryLockError::WouldBlock) => return None,
+        };
         let done = slot.done.take();
-        if slot.job.is_none() {
+        if slot.job.is_none() && !slot.busy {
             let mut buf = std::mem::take(&mut slot.spare);
             buf.clear();
             buf.extend_from_slice(positions);
@@ -117,6 +125,7 @@ fn solve_loop(shared: &(Mutex<Slot>, Condvar), params: LawParams) {
                     return;
                 }
                 if let Some(j) = slot.job.take() {
+                    slot.busy = true;
                     break j;
                 }
                 slot = cv.wait(slot).unwrap_or_else(|e| e.into_inner());
@@ -127,6 +136,7 @@ fn solve_loop(shared: &(Mutex<Slot>, Condvar), params: LawParams) {
         let mut slot = lock.lock().unwrap_or_else(|e| e.into_inner());
         slot.done = Some((job.t, lambda2, job.estimate));
         slot.spare = job.positions;
+        slot.busy = false;
     }
 }
 

@@ -193,7 +193,7 @@ impl Metrics {
         };
         if exact >= kappa {
             l.saturated_ticks += 1;
-        } else if err.is_finite() {
+        } else if err.is_finite() && exact > 0.0 {
             l.error_max = l.error_max.max(err);
             let ppb = (err * 1e9).round().clamp(1.0, ERROR_MAX_PPB as f64) as u64;
             l.error_ppb.saturating_record(ppb);

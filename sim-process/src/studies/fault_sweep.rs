@@ -92,6 +92,8 @@ pub struct FaultRow {
     pub runs: usize,
     /// Runs with at least one collision.
     pub collision_runs: usize,
+    /// Runs in which the exact λ₂ fell below ε (connectivity maintenance on).
+    pub connectivity_lost_runs: usize,
     /// Runs that reached rendezvous.
     pub converged_runs: usize,
     /// Least clearance over all runs, m.
@@ -120,6 +122,7 @@ pub fn row(which: &FaultSetting, runs: &[&RunSummary]) -> FaultRow {
         which: which.clone(),
         runs: runs.len(),
         collision_runs: st.collision_runs,
+        connectivity_lost_runs: st.connectivity_lost_runs,
         converged_runs: st.converged_runs,
         min_distance_m: st.min_distance_m,
         distortion_mean: st.distortion_mean,
@@ -171,14 +174,15 @@ fn cell(v: Option<f64>, digits: usize) -> String {
 /// `faults.md`.
 pub fn faults_md(scn: &Scenario, rows: &[FaultRow], controllers: &str) -> String {
     let mut s = format!(
-        "# Fault sweep — scenario `{}`, law `{}`, {} runs per setting ({controllers}, miss policy `{}`)\n\n",
+        "# Fault sweep — scenario `{}`, law `{}`, λ₂ {}, {} runs per setting ({controllers}, miss policy `{}`)\n\n",
         scn.name,
         scn.law().name(),
+        scn.law.lambda2.name(),
         rows.first().map_or(0, |r| r.runs),
         scn.runtime.miss_policy
     );
-    s.push_str("| setting | compensation | collision runs | converged | min distance (m) | δ mean | δ median | missed ratio | median convergence (s) |\n");
-    s.push_str("|---|---|---|---|---|---|---|---|---|\n");
+    s.push_str("| setting | compensation | collision runs | connectivity lost | converged | min distance (m) | δ mean | δ median | missed ratio | median convergence (s) |\n");
+    s.push_str("|---|---|---|---|---|---|---|---|---|---|\n");
     for r in rows {
         let what = match r.which.kind {
             "none" => "no fault".to_string(),
@@ -188,9 +192,10 @@ pub fn faults_md(scn: &Scenario, rows: &[FaultRow], controllers: &str) -> String
             k => k.to_string(),
         };
         s.push_str(&format!(
-            "| {what} | {} | {} | {}/{} | {} | {} | {} | {:.3} | {} |\n",
+            "| {what} | {} | {} | {} | {}/{} | {} | {} | {} | {:.3} | {} |\n",
             if r.which.delay_compensation { "on" } else { "off" },
             r.collision_runs,
+            r.connectivity_lost_runs,
             r.converged_runs,
             r.runs,
             cell(r.min_distance_m, 4),
@@ -202,6 +207,7 @@ pub fn faults_md(scn: &Scenario, rows: &[FaultRow], controllers: &str) -> String
     }
     s.push_str(
         "\nmissed ratio: robot-ticks that got the sim's miss policy instead of the robot's own command. \
+         Connectivity lost: runs in which the exact λ₂ fell below ε. \
          Distances are surface to surface; a negative one is a contact.\n",
     );
     s
