@@ -133,7 +133,7 @@ fn percentile(mut v: Vec<f64>, q: f64) -> f64 {
 }
 
 fn static_graphs() {
-    println!("| N | λ₂ (5 graphs) | κ/λ₂ | rounds to 5 %: min–max (ESTIMATOR.md) | worst error after the budget | |cos(x, v₂)| min | budget |");
+    println!("| N | λ₂ (5 graphs) | κ/λ₂ | rounds to 5 %: min–max (design study) | worst error after the budget | least abs cos(x, v₂) | budget |");
     println!("|---|---|---|---|---|---|---|");
     let theirs = ["33–165", "709–1271", "1278–7299", "5504–7604", "4933–5106"];
     for (k, n) in [4usize, 16, 64, 256, 1024].into_iter().enumerate() {
@@ -196,7 +196,7 @@ fn static_graphs() {
 
 fn breathing() {
     println!();
-    println!("| N | period T (s) | λ₂ range over the cycle | rounds per tick | worst-robot error: mean / p95 (second half) | ESTIMATOR.md mean |");
+    println!("| N | period T (s) | λ₂ range over the cycle | rounds per tick | worst-robot error: mean / p95 (second half) | design study mean |");
     println!("|---|---|---|---|---|---|");
     let theirs = |n: usize, t: f64, k: usize| match (n, t as u64, k) {
         (64, 600, 1) => "1–1.7 %",
