@@ -176,6 +176,10 @@ pub struct Connectivity {
     /// Estimated: neighbour j's component is x_j / `scale` (its message);
     /// `None` with the exact λ₂ (the sim's `fiedler` of each sample).
     pub scale: Option<f64>,
+    /// Whether there is a Fiedler vector to take the gradient of (false
+    /// with the estimator while ȳ² ≤ 0: λ₂ above κ, x decayed; the barrier
+    /// is then far from acting anyway).
+    pub gradient: bool,
     /// Whether the desired control acts (false while the estimator warms
     /// up: the robot holds still).
     pub ready: bool,
@@ -190,6 +194,7 @@ impl Connectivity {
                 lambda2: obs.globals.lambda2,
                 v_i: obs.fiedler,
                 scale: None,
+                gradient: true,
                 ready: true,
             };
         }
@@ -199,6 +204,7 @@ impl Connectivity {
             lambda2: est.lambda2(&g) / (1.0 + p.estimator_error_bound),
             v_i: scale.map_or(0.0, |s| est.state.x / s),
             scale,
+            gradient: scale.is_some(),
             ready: est.state.rounds >= p.estimator_warmup,
         }
     }
@@ -222,10 +228,7 @@ pub fn desired(obs: &Observation, p: &LawParams, conn: &Connectivity) -> DVec3 {
     }
     let ur = rendezvous_force(p.k_r, x, in_comm_range(obs, p).map(|r| DVec3::from_array(r.position)));
     let mut uc = DVec3::ZERO;
-    // estimated, without a usable ȳ² (λ₂ above κ: x has decayed) there is
-    // no gradient; the barrier is then far from acting anyway
-    let have_vector = conn.scale.is_some() || !p.uses_estimator();
-    if p.connectivity && have_vector {
+    if p.connectivity && conn.gradient {
         uc = connectivity_force(
             x,
             conn.v_i,
