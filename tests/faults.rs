@@ -333,6 +333,7 @@ fn rogue_services(
 ) -> (
     iceoryx2::prelude::Node<robot_process::transport::Ipc>,
     robot_process::transport::Services,
+    robot_process::transport::Doorbell,
 ) {
     use robot_process::transport::{self, Limits, Services};
     assert!(
@@ -354,13 +355,15 @@ fn rogue_services(
     let config = transport::config(&prefix).unwrap();
     let node = transport::node(&config, "rogue").unwrap();
     let services = Services::open_or_create(&node, Limits { processes, robots }, false).unwrap();
-    (node, services)
+    // the run's doorbell too: a rogue on the machine can ring it
+    let bell = transport::Doorbell::open(&prefix).unwrap();
+    (node, services, bell)
 }
 
 #[test]
 fn a_rogue_publisher_cannot_command_any_robot() {
     let _one = REALTIME.lock().unwrap_or_else(|e| e.into_inner());
-    use robot_process::transport::{self, Services};
+    use robot_process::transport;
     transport::quiet_logs();
     let d = tempfile::tempdir().unwrap();
     let p = paper_path();
@@ -386,10 +389,9 @@ fn a_rogue_publisher_cannot_command_any_robot() {
     let aa: Vec<&str> = aa.iter().map(String::as_str).collect();
     let mut sim = spawn_sim(&aa, &attacked);
     let pid = sim.id();
-    let (node, services) = rogue_services(pid, 4, 4);
+    let (node, services, wake) = rogue_services(pid, 4, 4);
     let state = services.state.subscriber_builder().create().unwrap();
     let commands = services.command_publisher(4).unwrap();
-    let wake = Services::notifier(&services.commands_ready).unwrap();
     let mut forged = 0u64;
     let started = std::time::Instant::now();
     while sim.try_wait().unwrap().is_none() && started.elapsed() < T {
@@ -418,7 +420,7 @@ fn a_rogue_publisher_cannot_command_any_robot() {
             c
         });
         s.send().unwrap();
-        let _ = wake.notify();
+        wake.answered();
         forged += 1;
     }
     drop((state, commands, wake, services, node));
@@ -494,12 +496,11 @@ fn running(pid: u32) -> bool {
 /// would only take CPU from the next one). Stops at `until`; returns the
 /// samples sent.
 fn flood(pid: u32, salt: u64, until: std::time::Instant, stop: &std::sync::atomic::AtomicBool) -> u64 {
-    use robot_process::transport::{monotonic_ns, Services};
+    use robot_process::transport::monotonic_ns;
     use std::sync::atomic::Ordering;
-    let (node, services) = rogue_services(pid, 4, 16);
+    let (node, services, wake) = rogue_services(pid, 4, 16);
     let state = services.state.subscriber_builder().create().unwrap();
     let commands = services.command_publisher(16).unwrap();
-    let wake = Services::notifier(&services.commands_ready).unwrap();
     let mut sent = 0u64;
     // the tick flooded: its seq and deadline
     let mut tick: Option<(u64, u64)> = None;
@@ -545,7 +546,7 @@ fn flood(pid: u32, salt: u64, until: std::time::Instant, stop: &std::sync::atomi
         });
         s.send().unwrap();
         if sent.is_multiple_of(8) {
-            let _ = wake.notify();
+            wake.answered();
         }
         sent += 1;
     }
@@ -628,6 +629,13 @@ fn a_flood_of_forged_commands_does_not_hold_a_realtime_tick() {
     //   23 runs): 81–315 periods skipped, missed ratio 0.247–0.418;
     //   1448–2292 forged commands read a tick at 20 µs (6 runs; 1028–2651
     //   at 50 µs).
+    // - with the doorbell (one wake-up per tick; 2026-12-16): missed ratio
+    //   0.2587–0.3437 (5 runs) while the sim slept to the deadline when a
+    //   process had not answered: it then read the answers in with the
+    //   flood, whose samples iceoryx2 handed out first, and the budget ran
+    //   out before the answers (late_commands 136–196); reading at a
+    //   checkpoint (3/4 of the deadline) as well: 0.2467–0.2503 (6 runs,
+    //   2 of them with rogues that never ring the doorbell).
     // The rogues take CPU the sim and its robots would have had, so a
     // flooded run may skip more periods than an undisturbed one even when
     // nothing holds a tick: the bounds leave room for that.

@@ -121,19 +121,25 @@ fn one_invocation_measures_all_transports_and_writes_its_files() {
         );
     }
     assert!(md.contains("The machine's floor") && md.contains("> 1 ms /s"), "{md}");
-    // the wake-up ping-pong: 0.3 s of it, and each row against it
-    let w = &m["wake_up"];
-    assert!(w["samples"].as_u64().unwrap() > 10, "{m}");
-    let (w50, w99) = (
-        w["one_way_p50_us"].as_f64().unwrap(),
-        w["one_way_p99_us"].as_f64().unwrap(),
-    );
-    assert!(w50 > 0.0 && w50 <= w99, "{m}");
+    // the wake-up ping-pongs, over events and over the doorbell: 0.3 s
+    // each, and each row against both
+    for key in ["wake_up", "wake_up_futex"] {
+        let w = &m[key];
+        assert!(w["samples"].as_u64().unwrap() > 10, "{key}: {m}");
+        let (w50, w99) = (
+            w["one_way_p50_us"].as_f64().unwrap(),
+            w["one_way_p99_us"].as_f64().unwrap(),
+        );
+        assert!(w50 > 0.0 && w50 <= w99, "{key}: {m}");
+        assert!(
+            (w["round_trip_p50_us"].as_f64().unwrap() - 2.0 * w50).abs() < 1e-9,
+            "{key}: {m}"
+        );
+    }
     assert!(
-        (w["round_trip_p50_us"].as_f64().unwrap() - 2.0 * w50).abs() < 1e-9,
-        "{m}"
+        md.contains("## Wake-ups") && md.contains("P·w/CPUs, futex") && md.contains("| 4 | 4 | 1 | uds |"),
+        "{md}"
     );
-    assert!(md.contains("## Wake-ups") && md.contains("| 4 | 4 | 1 | uds |"), "{md}");
     // N = 1 and 4 at G = 1: the scaling plot against N (G = 4 has one N)
     let svg = std::fs::read_to_string(d.path().join("scaling-G1.svg")).unwrap();
     assert!(svg.contains("<svg") && svg.contains("state delivery") && svg.contains("uds"));
@@ -146,9 +152,9 @@ fn one_invocation_measures_all_transports_and_writes_its_files() {
     assert!(left.is_empty(), "iceoryx2 files left: {left:?}");
 }
 
-/// Runs latency-bench with `args` under a hard timeout; its exit status
-/// and stderr.
-fn bench(args: &[&str], dir: &std::path::Path, timeout: Duration) -> (std::process::ExitStatus, String) {
+/// Runs latency-bench with `args` under a hard timeout; its exit status,
+/// stderr and pid.
+fn bench(args: &[&str], dir: &std::path::Path, timeout: Duration) -> (std::process::ExitStatus, String, u32) {
     let mut child = Command::new(env!("CARGO_BIN_EXE_latency-bench"))
         .args(args)
         .arg("--out")
@@ -157,6 +163,7 @@ fn bench(args: &[&str], dir: &std::path::Path, timeout: Duration) -> (std::proce
         .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
+    let pid = child.id();
     let start = Instant::now();
     while child.try_wait().unwrap().is_none() {
         if start.elapsed() > timeout {
@@ -167,7 +174,7 @@ fn bench(args: &[&str], dir: &std::path::Path, timeout: Duration) -> (std::proce
         std::thread::sleep(Duration::from_millis(20));
     }
     let out = child.wait_with_output().unwrap();
-    (out.status, String::from_utf8_lossy(&out.stderr).into_owned())
+    (out.status, String::from_utf8_lossy(&out.stderr).into_owned(), pid)
 }
 
 /// A state frame larger than a socket's buffer, and answers that miss a
@@ -176,7 +183,7 @@ fn bench(args: &[&str], dir: &std::path::Path, timeout: Duration) -> (std::proce
 #[test]
 fn uds_baseline_finishes_when_states_outgrow_the_socket_and_answers_come_late() {
     let d = tempfile::tempdir().unwrap();
-    let (status, stderr) = bench(
+    let (status, stderr, pid) = bench(
         &[
             "--robots",
             "4096",
@@ -204,6 +211,8 @@ fn uds_baseline_finishes_when_states_outgrow_the_socket_and_answers_come_late() 
         serde_json::from_str(&std::fs::read_to_string(d.path().join("latency.json")).unwrap()).unwrap();
     assert_eq!(rows[0]["transport"], "uds");
     assert_eq!(rows[0]["ticks"], 30);
+    let left = robot_process::transport::run_files(&format!("gyroswarm_{pid}_"));
+    assert!(left.is_empty(), "files left: {left:?}");
 }
 
 /// `latency-bench --uds-child`, its sim gone: after the handshake, and with
@@ -301,19 +310,20 @@ fn a_uds_child_whose_sim_has_gone_exits() {
     }
 }
 
-/// `bare-uds`, the copying transport's floor, runs beside the other three
-/// in one invocation, times delivery and round trip, and is plotted.
+/// `bare-uds`, the copying transport's floor, and `bare-futex`, the
+/// doorbell's, run beside the other three in one invocation, time delivery
+/// and round trip, and are plotted.
 #[test]
-fn bare_uds_runs_beside_the_other_transports() {
+fn bare_uds_and_bare_futex_run_beside_the_other_transports() {
     let d = tempfile::tempdir().unwrap();
-    let (status, stderr) = bench(
+    let (status, stderr, pid) = bench(
         &[
             "--robots",
             "4",
             "--robots-per-process",
             "2",
             "--transports",
-            "gyroswarm,bare,uds,bare-uds",
+            "gyroswarm,bare,uds,bare-uds,bare-futex",
             "--ticks",
             "300",
             "--rounds",
@@ -332,19 +342,22 @@ fn bare_uds_runs_beside_the_other_transports() {
     let rows: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(d.path().join("latency.json")).unwrap()).unwrap();
     let rows = rows.as_array().unwrap();
-    assert_eq!(rows.len(), 4);
-    let r = rows
-        .iter()
-        .find(|r| r["transport"] == "bare-uds")
-        .expect("a bare-uds row");
-    assert_eq!(r["ticks"], 300, "{r}");
-    assert_eq!(r["processes"], 2, "{r}");
-    let (d50, p50) = (
-        r["state_delivery_p50_us"].as_f64().unwrap(),
-        r["p50_us"].as_f64().unwrap(),
-    );
-    assert!(d50 > 0.0 && d50 <= r["max_us"].as_f64().unwrap(), "{r}");
-    assert!(p50 > 0.0, "{r}");
+    assert_eq!(rows.len(), 5);
     let svg = std::fs::read_to_string(d.path().join("latency-4x2.svg")).unwrap();
-    assert!(svg.contains("bare-uds"), "the per-configuration plot draws bare-uds");
+    for t in ["bare-uds", "bare-futex"] {
+        let r = rows.iter().find(|r| r["transport"] == t).expect("a row");
+        assert_eq!(r["ticks"], 300, "{r}");
+        assert_eq!(r["processes"], 2, "{r}");
+        let (d50, p50) = (
+            r["state_delivery_p50_us"].as_f64().unwrap(),
+            r["p50_us"].as_f64().unwrap(),
+        );
+        assert!(d50 > 0.0 && d50 <= r["max_us"].as_f64().unwrap(), "{r}");
+        assert!(p50 > 0.0, "{r}");
+        // 300 ticks at 500 Hz on an idle or a busy machine: most robots in
+        assert!(r["missed_ratio"].as_f64().unwrap() < 0.5, "{r}");
+        assert!(svg.contains(t), "the per-configuration plot draws {t}");
+    }
+    let left = robot_process::transport::run_files(&format!("gyroswarm_{pid}_"));
+    assert!(left.is_empty(), "iceoryx2 files or doorbells left: {left:?}");
 }

@@ -1,7 +1,10 @@
 //! `bare`: the fan-out/fan-in of the real loop over the same iceoryx2
 //! services — one state sample to every process, one command sample back
-//! from each, event wake-ups — with no law, no validation, no physics and
-//! no logging: the transport's floor.
+//! from each — with no law, no validation, no physics and no logging: the
+//! transport's floor. Two ways to wake: `bare` with iceoryx2's datagram
+//! events (one `notify` per listener: P system calls to wake P processes,
+//! and the sim woken once per answer), `bare-futex` with the loop's own
+//! doorbell (one call wakes every process; the last answer wakes the sim).
 
 use crate::Measured;
 use anyhow::{anyhow, Context, Result};
@@ -9,7 +12,7 @@ use gyroswarm_law::Command;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::update_connections::UpdateConnections;
-use robot_process::transport::{self, err, Ipc, Limits, Services};
+use robot_process::transport::{self, err, Doorbell, Ipc, Limits, Services};
 use serde::{Deserialize, Serialize};
 use shared_types::{RobotSample, StateHeader, CMD_HELLO, STATE_STOP};
 use sim_process::sources::ipc::{unique_prefix, unreachable_sample, wait_until, FileDescriptorSet, Pacer};
@@ -17,6 +20,15 @@ use std::os::unix::process::CommandExt;
 use std::path::Path;
 use std::process::{ExitCode, Stdio};
 use std::time::{Duration, Instant};
+
+/// How bare's processes wake each other.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Wakeup {
+    /// iceoryx2 0.10's datagram events (`bare`).
+    Events,
+    /// The loop's doorbell, a shared futex per direction (`bare-futex`).
+    Futex,
+}
 
 /// What a bare child serves.
 #[derive(Debug, Serialize, Deserialize)]
@@ -26,11 +38,106 @@ struct ChildConfig {
     count: u32,
     processes: usize,
     robots: usize,
+    wakeup: Wakeup,
+}
+
+/// The sim's side of the wake-ups. (one per process, made once: the size of a
+/// variant does not matter)
+#[allow(clippy::large_enum_variant)]
+enum SimWake {
+    Events {
+        notifier: Notifier<Ipc>,
+        listener: Listener<Ipc>,
+        waiter: FileDescriptorSet,
+    },
+    Futex(Doorbell),
+}
+
+impl SimWake {
+    /// Before a state is sent: `procs` answers will be expected.
+    fn expect(&self, procs: usize) {
+        if let SimWake::Futex(b) = self {
+            b.expect(procs);
+        }
+    }
+
+    /// A state is out: wake the children.
+    fn ring(&self) -> Result<()> {
+        match self {
+            SimWake::Events { notifier, .. } => {
+                notifier.notify().map_err(err("notify"))?;
+            }
+            SimWake::Futex(b) => {
+                b.ring_state();
+            }
+        }
+        Ok(())
+    }
+
+    /// What the answers' count is before a read of the samples.
+    fn seen(&self) -> u32 {
+        match self {
+            SimWake::Events { .. } => 0,
+            SimWake::Futex(b) => b.answers(),
+        }
+    }
+
+    /// Sleeps until an answer (events) or the last expected answer
+    /// (futex), or `deadline`.
+    fn wait(&self, seen: u32, deadline: Instant) {
+        match self {
+            SimWake::Events { listener, waiter, .. } => wait_until(listener, waiter, deadline),
+            SimWake::Futex(b) => b.wait_answers(seen, deadline),
+        }
+    }
+}
+
+/// A child's side of the wake-ups. (one per process, made once: the size of a
+/// variant does not matter)
+#[allow(clippy::large_enum_variant)]
+enum ChildWake {
+    Events {
+        listener: Listener<Ipc>,
+        notifier: Notifier<Ipc>,
+    },
+    Futex(Doorbell),
+}
+
+impl ChildWake {
+    fn seen(&self) -> u32 {
+        match self {
+            ChildWake::Events { .. } => 0,
+            ChildWake::Futex(b) => b.states(),
+        }
+    }
+
+    /// Sleeps until a state is published or 50 ms pass.
+    fn wait(&self, seen: u32) {
+        match self {
+            ChildWake::Events { listener, .. } => {
+                let _ = listener.timed_wait(|_| {}, Duration::from_millis(50));
+            }
+            ChildWake::Futex(b) => b.wait_state(seen, Instant::now() + Duration::from_millis(50)),
+        }
+    }
+
+    /// A command sample is out: tell the sim.
+    fn answered(&self) -> Result<()> {
+        match self {
+            ChildWake::Events { notifier, .. } => {
+                notifier.notify().map_err(err("notify command"))?;
+            }
+            ChildWake::Futex(b) => {
+                b.answered();
+            }
+        }
+        Ok(())
+    }
 }
 
 /// `ticks` ticks of N robots, G per process, paced at `rate_hz` with the
-/// deadline at one period.
-pub fn run(n: usize, g: usize, rate_hz: f64, ticks: u64, exe: &Path) -> Result<Measured> {
+/// deadline at one period, woken by `wakeup`.
+pub fn run(n: usize, g: usize, rate_hz: f64, ticks: u64, exe: &Path, wakeup: Wakeup) -> Result<Measured> {
     let procs = n.div_ceil(g);
     let prefix = unique_prefix();
     let config = transport::config(&prefix)?;
@@ -46,8 +153,14 @@ pub fn run(n: usize, g: usize, rate_hz: f64, ticks: u64, exe: &Path) -> Result<M
         .subscriber_builder()
         .create()
         .map_err(err("command subscriber"))?;
-    let notifier = Services::notifier(&services.state_ready)?;
-    let listener = Services::listener(&services.commands_ready)?;
+    let wake = match wakeup {
+        Wakeup::Events => SimWake::Events {
+            notifier: Services::notifier(&services.state_ready)?,
+            listener: Services::listener(&services.commands_ready)?,
+            waiter: FileDescriptorSet::new(),
+        },
+        Wakeup::Futex => SimWake::Futex(Doorbell::create(&prefix)?),
+    };
     let mut children = Vec::new();
     for p in 0..procs {
         let cfg = ChildConfig {
@@ -56,6 +169,7 @@ pub fn run(n: usize, g: usize, rate_hz: f64, ticks: u64, exe: &Path) -> Result<M
             count: g.min(n - p * g) as u32,
             processes: procs,
             robots: n,
+            wakeup,
         };
         children.push(
             std::process::Command::new(exe)
@@ -67,9 +181,9 @@ pub fn run(n: usize, g: usize, rate_hz: f64, ticks: u64, exe: &Path) -> Result<M
                 .context("start a bare child")?,
         );
     }
-    let result = wait_for_hellos(&cmd_sub, &listener, n).and_then(|()| {
+    let result = wait_for_hellos(&cmd_sub, &wake, n).and_then(|()| {
         let _ = state_pub.update_connections();
-        measure(&state_pub, &cmd_sub, &notifier, &listener, n, rate_hz, ticks)
+        measure(&state_pub, &cmd_sub, &wake, n, procs, rate_hz, ticks)
     });
     // stop the children, then remove what the run left
     if let Ok(s) = state_pub.loan_slice_uninit(0) {
@@ -80,7 +194,7 @@ pub fn run(n: usize, g: usize, rate_hz: f64, ticks: u64, exe: &Path) -> Result<M
         };
         let s = s.write_from_fn(|_| unreachable_sample());
         let _ = s.send();
-        let _ = notifier.notify();
+        let _ = wake.ring();
     }
     let until = Instant::now() + Duration::from_secs(2);
     for c in &mut children {
@@ -91,7 +205,7 @@ pub fn run(n: usize, g: usize, rate_hz: f64, ticks: u64, exe: &Path) -> Result<M
         let _ = c.wait();
     }
     transport::remove_dead_nodes(&config);
-    drop((state_pub, cmd_sub, notifier, listener, services, node));
+    drop((state_pub, cmd_sub, wake, services, node));
     transport::remove_run_files(&prefix);
     result
 }
@@ -147,8 +261,13 @@ fn child_loop(json: &str) -> Result<()> {
         .create()
         .map_err(err("state subscriber"))?;
     let cmd_pub = services.command_publisher(cfg.count as usize)?;
-    let listener = Services::listener(&services.state_ready)?;
-    let notifier = Services::notifier(&services.commands_ready)?;
+    let wake = match cfg.wakeup {
+        Wakeup::Events => ChildWake::Events {
+            listener: Services::listener(&services.state_ready)?,
+            notifier: Services::notifier(&services.commands_ready)?,
+        },
+        Wakeup::Futex => ChildWake::Futex(Doorbell::open(&cfg.prefix)?),
+    };
     let zero = Command::zero();
     let s = cmd_pub
         .loan_slice_uninit(cfg.count as usize)
@@ -159,10 +278,10 @@ fn child_loop(json: &str) -> Result<()> {
         c
     });
     s.send().map_err(err("send hello"))?;
-    notifier.notify().map_err(err("notify hello"))?;
+    wake.answered()?;
     let mut last_rx = Instant::now();
     loop {
-        let _ = listener.timed_wait(|_| {}, Duration::from_millis(50));
+        let seen = wake.seen();
         let mut latest = None;
         while let Some(s) = state_sub.receive().map_err(err("receive"))? {
             latest = Some(s);
@@ -171,6 +290,7 @@ fn child_loop(json: &str) -> Result<()> {
             if last_rx.elapsed() > Duration::from_secs(1) && std::os::unix::process::parent_id() != parent {
                 return Ok(());
             }
+            wake.wait(seen);
             continue;
         };
         last_rx = Instant::now();
@@ -192,12 +312,12 @@ fn child_loop(json: &str) -> Result<()> {
             c
         });
         s.send().map_err(err("send command"))?;
-        notifier.notify().map_err(err("notify command"))?;
+        wake.answered()?;
     }
 }
 
 /// Waits until every robot has said hello (at most 30 s).
-fn wait_for_hellos(cmd_sub: &transport::CommandSubscriber, listener: &Listener<Ipc>, n: usize) -> Result<()> {
+fn wait_for_hellos(cmd_sub: &transport::CommandSubscriber, wake: &SimWake, n: usize) -> Result<()> {
     let mut seen = vec![false; n];
     let mut left = n;
     let started = Instant::now();
@@ -214,7 +334,7 @@ fn wait_for_hellos(cmd_sub: &transport::CommandSubscriber, listener: &Listener<I
                 }
             }
         }
-        let _ = listener.timed_wait(|_| {}, Duration::from_millis(5));
+        wake.wait(wake.seen(), Instant::now() + Duration::from_millis(5));
     }
     Ok(())
 }
@@ -225,13 +345,12 @@ fn wait_for_hellos(cmd_sub: &transport::CommandSubscriber, listener: &Listener<I
 fn measure(
     state_pub: &transport::StatePublisher,
     cmd_sub: &transport::CommandSubscriber,
-    notifier: &Notifier<Ipc>,
-    listener: &Listener<Ipc>,
+    wake: &SimWake,
     n: usize,
+    procs: usize,
     rate_hz: f64,
     ticks: u64,
 ) -> Result<Measured> {
-    let waiter = FileDescriptorSet::new();
     let robots = fixed_robots(n);
     let mut seen = vec![false; n];
     let mut pacer = Pacer::new(rate_hz);
@@ -240,6 +359,7 @@ fn measure(
     for k in 0..ticks {
         pacer.pace();
         let seq = k + 1;
+        wake.expect(procs);
         let mut s = state_pub.loan_slice_uninit(n).map_err(err("loan state"))?;
         let write_ns = transport::monotonic_ns();
         *s.user_header_mut() = StateHeader {
@@ -253,11 +373,12 @@ fn measure(
         s.send().map_err(err("send state"))?;
         let deadline = Instant::now() + Duration::from_nanos(period);
         let deadline_ns = transport::monotonic_ns() + period;
-        notifier.notify().map_err(err("notify"))?;
+        wake.ring()?;
         seen.fill(false);
         let mut got = 0;
         let mut last_in = write_ns;
         loop {
+            let count = wake.seen();
             while let Some(s) = cmd_sub.receive().map_err(err("receive"))? {
                 for c in s.payload() {
                     let i = c.robot as usize;
@@ -273,7 +394,7 @@ fn measure(
             if got == n || Instant::now() >= deadline {
                 break;
             }
-            wait_until(listener, &waiter, deadline);
+            wake.wait(count, deadline);
         }
         let end = if got < n { transport::monotonic_ns() } else { last_in };
         m.record(end.saturating_sub(write_ns), period, (n - got) as u64);

@@ -1,5 +1,5 @@
 //! `latency-bench` (docs/model.md#latency-harness): the round trip of a tick — state
-//! written → last command in — for three transports run by the same
+//! written → last command in — for several transports run by the same
 //! harness in one invocation, configurations interleaved in rounds so the
 //! machine's drift hits all of them alike:
 //!
@@ -7,7 +7,10 @@
 //!   IPC runtime; the robot side is `robot_process::process::process_main`,
 //!   the very body of the `robot-process` binary, run from this executable);
 //! - `bare`: the same fan-out/fan-in over the same iceoryx2 services with no
-//!   law, validation, physics or logging — the transport's floor;
+//!   law, validation, physics or logging, woken by iceoryx2's datagram
+//!   events — the transport's floor as iceoryx2 0.10 wakes;
+//! - `bare-futex` (on request): `bare` woken by the loop's doorbell (one
+//!   shared futex per direction, as `gyroswarm` wakes);
 //! - `uds`: the same simulation and controllers with the state serialized to
 //!   every process over Unix domain sockets;
 //! - `bare-uds` (on request): `bare`'s fan-out/fan-in, no law, over `uds`'s
@@ -54,7 +57,7 @@ struct Args {
     /// beyond p99.9).
     #[arg(long, default_value_t = 100_000)]
     ticks: u64,
-    /// Transports: gyroswarm, bare, uds, bare-uds.
+    /// Transports: gyroswarm, bare, bare-futex, uds, bare-uds.
     #[arg(long, value_delimiter = ',', default_value = "gyroswarm,bare,uds")]
     transports: Vec<String>,
     /// Rounds the ticks are split into (configurations interleaved).
@@ -71,9 +74,10 @@ struct Args {
     /// (`machine.json`, latency.md); 0: no probe.
     #[arg(long, default_value_t = 1.0)]
     probe_s: f64,
-    /// Seconds of a two-process ping-pong over the loop's own iceoryx2
-    /// events, once before the first round: the one-way wake-up this machine
-    /// can do (`machine.json`'s `wake_up`, latency.md); 0: none.
+    /// Seconds of each two-process ping-pong (over iceoryx2 events, then
+    /// over the loop's doorbell), once before the first round: the one-way
+    /// wake-up this machine can do (`machine.json`'s `wake_up` and
+    /// `wake_up_futex`, latency.md); 0: none.
     #[arg(long, default_value_t = 1.0)]
     pingpong_s: f64,
     /// Output folder.
@@ -201,7 +205,8 @@ fn run_one(transport: &str, scn: &Scenario, exe: &Path) -> Result<Measured> {
     let (n, g) = (scn.robots, scn.runtime.robots_per_process);
     let ticks = scn.total_ticks();
     match transport {
-        "bare" => bare::run(n, g, scn.runtime.rate_hz, ticks, exe),
+        "bare" => bare::run(n, g, scn.runtime.rate_hz, ticks, exe, bare::Wakeup::Events),
+        "bare-futex" => bare::run(n, g, scn.runtime.rate_hz, ticks, exe, bare::Wakeup::Futex),
         "bare-uds" => {
             let r = uds::run_bare(uds_configs(scn, &[]), scn.runtime.rate_hz, ticks, exe)?;
             Ok(from_report(&r, ticks))
@@ -232,7 +237,7 @@ fn run_one(transport: &str, scn: &Scenario, exe: &Path) -> Result<Measured> {
             Ok(from_report(r, summary.ticks))
         }
         t => Err(anyhow!(
-            "--transports: unknown transport `{t}` (expected gyroswarm, bare, uds, bare-uds)"
+            "--transports: unknown transport `{t}` (expected gyroswarm, bare, bare-futex, uds, bare-uds)"
         )),
     }
 }
@@ -279,30 +284,41 @@ fn scaling_plots(dir: &Path, rows: &[Row], transports: &[String]) -> Result<()> 
     Ok(())
 }
 
-/// latency.md's wake-up line: the one-way wake-up w of a two-process
-/// ping-pong, and each row's round trip against P wake-ups in series spread
-/// over the CPUs (P·w/CPUs): how far a tick is from waking each of its
-/// robot processes once, as fast as this machine wakes one.
-fn wake_up_markdown(w: &pingpong::WakeUp, rows: &[Row], cpus: usize) -> String {
+/// latency.md's wake-up section: the one-way wake-up w of a two-process
+/// ping-pong over each mechanism, and each row's round trip against P
+/// wake-ups in series spread over the CPUs (P·w/CPUs): how far a tick is
+/// from waking each of its robot processes once, as fast as this machine
+/// wakes one.
+fn wake_up_markdown(events: &pingpong::WakeUp, futex: &pingpong::WakeUp, rows: &[Row], cpus: usize) -> String {
     let mut md = format!(
-        "\n## Wake-ups\n\nTwo processes waking each other over the loop's own iceoryx2 events (select(2) on the listener, as the loop waits): \
-         one-way wake-up w: p50 {:.1} µs, p99 {:.1} µs ({} ping-pongs). A tick wakes its P robot processes once each; P·w/CPUs is that many \
-         wake-ups in series, {cpus} at a time. A ratio below 1 means the wake-ups overlap more than that (a notify does not wait for the woken \
-         process to run): w is a latency, not a cost.\n\n\
-         | N | G | processes | transport | p50 | P·w/CPUs | p50 / (P·w/CPUs) |\n|---|---|---|---|---|---|---|\n",
-        w.one_way_p50_us, w.one_way_p99_us, w.samples
+        "\n## Wake-ups\n\nTwo processes waking each other, one-way wake-up w: over iceoryx2's datagram events (select(2) on the \
+         listener, as `bare` waits) p50 {:.1} µs, p99 {:.1} µs ({} ping-pongs); over the loop's doorbell (a shared futex, as `gyroswarm` \
+         and `bare-futex` wait) p50 {:.1} µs, p99 {:.1} µs ({} ping-pongs). A tick wakes its P robot processes once each; P·w/CPUs is that \
+         many wake-ups in series, {cpus} at a time. A ratio below 1 means the wake-ups overlap more than that (a wake does not wait for the \
+         woken process to run): w is a latency, not a cost.\n\n\
+         | N | G | processes | transport | p50 | P·w/CPUs, events | p50 / that | P·w/CPUs, futex | p50 / that |\n\
+         |---|---|---|---|---|---|---|---|---|\n",
+        events.one_way_p50_us,
+        events.one_way_p99_us,
+        events.samples,
+        futex.one_way_p50_us,
+        futex.one_way_p99_us,
+        futex.samples
     );
     for r in rows {
-        let series = r.processes as f64 * w.one_way_p50_us / cpus as f64;
+        let series = |w: &pingpong::WakeUp| r.processes as f64 * w.one_way_p50_us / cpus as f64;
+        let (se, sf) = (series(events), series(futex));
         md.push_str(&format!(
-            "| {} | {} | {} | {} | {:.1} | {:.1} | {:.2} |\n",
+            "| {} | {} | {} | {} | {:.1} | {:.1} | {:.2} | {:.1} | {:.2} |\n",
             r.robots,
             r.robots_per_process,
             r.processes,
             r.transport,
             r.p50_us,
-            series,
-            r.p50_us / series.max(1e-9)
+            se,
+            r.p50_us / se.max(1e-9),
+            sf,
+            r.p50_us / sf.max(1e-9)
         ));
     }
     md
@@ -387,7 +403,7 @@ fn main() -> ExitCode {
         Some("--bare-child") if argv.len() == 3 => return bare::child(&argv[2]),
         Some("--uds-child") if argv.len() == 4 => return uds::child(&argv[2], &argv[3], false),
         Some("--uds-bare-child") if argv.len() == 4 => return uds::child(&argv[2], &argv[3], true),
-        Some("--pingpong-child") if argv.len() == 3 => return pingpong::child(&argv[2]),
+        Some("--pingpong-child") if argv.len() == 4 => return pingpong::child(&argv[2], &argv[3]),
         _ => {}
     }
     let args = Args::parse();
@@ -427,9 +443,9 @@ fn check(a: &Args) -> Result<Scenario> {
         return Err(anyhow!("--rate-hz: must be in (0, 100000] (got {})", a.rate_hz));
     }
     for t in &a.transports {
-        if !["gyroswarm", "bare", "uds", "bare-uds"].contains(&t.as_str()) {
+        if !["gyroswarm", "bare", "bare-futex", "uds", "bare-uds"].contains(&t.as_str()) {
             return Err(anyhow!(
-                "--transports: unknown transport `{t}` (expected gyroswarm, bare, uds, bare-uds)"
+                "--transports: unknown transport `{t}` (expected gyroswarm, bare, bare-futex, uds, bare-uds)"
             ));
         }
     }
@@ -465,14 +481,19 @@ fn bench(a: Args, base: Scenario) -> Result<()> {
     let steps = a.rounds as usize * configs.len() * a.transports.len();
     let mut step = 0;
     let wake_up = if a.pingpong_s > 0.0 {
-        let w = pingpong::run(&exe, a.pingpong_s).context("the ping-pong")?;
-        eprintln!(
-            "[{:.0} s] ping-pong: one-way wake-up p50 {:.1} µs over {} samples",
-            started.elapsed().as_secs_f64(),
-            w.one_way_p50_us,
-            w.samples
-        );
-        Some(w)
+        let mut both = Vec::new();
+        for (what, wakeup) in [("events", bare::Wakeup::Events), ("futex", bare::Wakeup::Futex)] {
+            let w = pingpong::run(&exe, a.pingpong_s, wakeup).with_context(|| format!("the ping-pong ({what})"))?;
+            eprintln!(
+                "[{:.0} s] ping-pong over {what}: one-way wake-up p50 {:.1} µs over {} samples",
+                started.elapsed().as_secs_f64(),
+                w.one_way_p50_us,
+                w.samples
+            );
+            both.push(w);
+        }
+        let futex = both.pop();
+        both.pop().zip(futex)
     } else {
         None
     };
@@ -522,14 +543,18 @@ fn bench(a: Args, base: Scenario) -> Result<()> {
     if !machine.is_empty() || wake_up.is_some() {
         std::fs::write(
             a.out.join("machine.json"),
-            serde_json::to_string_pretty(&serde_json::json!({ "cpu_gaps": machine, "wake_up": wake_up }))? + "\n",
+            serde_json::to_string_pretty(&serde_json::json!({
+                "cpu_gaps": machine,
+                "wake_up": wake_up.as_ref().map(|w| &w.0),
+                "wake_up_futex": wake_up.as_ref().map(|w| &w.1),
+            }))? + "\n",
         )?;
     }
     if !machine.is_empty() {
         md.push_str(&probe::markdown(&machine));
     }
-    if let Some(w) = &wake_up {
-        md.push_str(&wake_up_markdown(w, &rows, probe::cpus().len().max(1)));
+    if let Some((events, futex)) = &wake_up {
+        md.push_str(&wake_up_markdown(events, futex, &rows, probe::cpus().len().max(1)));
     }
     std::fs::write(a.out.join("latency.md"), &md)?;
     let mut all = Vec::new();

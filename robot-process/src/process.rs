@@ -7,12 +7,10 @@ use crate::controller::faults::{classify, Arrival};
 use crate::controller::group::{GroupConfig, RobotGroup};
 use crate::transport::auth::Key;
 use crate::transport::Ipc;
-use crate::transport::{self, err, Limits, Services, TransportError};
+use crate::transport::{self, err, Doorbell, Limits, Services, TransportError};
 use gyroswarm_law::control::Command;
 use gyroswarm_law::params::{Avoidance, LawParams};
 use gyroswarm_law::DynamicsModel;
-use iceoryx2::port::listener::Listener;
-use iceoryx2::port::notifier::Notifier;
 use iceoryx2::prelude::{Node, PortFactory};
 use serde::{Deserialize, Serialize};
 use shared_types::{CommandSample, Obstacle, CMD_HELLO, STATE_STOP};
@@ -122,9 +120,7 @@ struct Ports {
     obstacle_sub: transport::ObstacleSubscriber,
     index_sub: transport::IndexSubscriber,
     cmd_pub: transport::CommandPublisher,
-    state_listener: Listener<Ipc>,
-    waiter: transport::FileDescriptorSet,
-    cmd_notifier: Notifier<Ipc>,
+    bell: Doorbell,
     services: Services,
     _node: Node<Ipc>,
 }
@@ -156,21 +152,20 @@ impl Ports {
                 .create()
                 .map_err(err("index subscriber"))?,
             cmd_pub: services.command_publisher(cfg.count as usize)?,
-            state_listener: Services::listener(&services.state_ready)?,
-            waiter: transport::FileDescriptorSet::new(),
-            cmd_notifier: Services::notifier(&services.commands_ready)?,
+            bell: Doorbell::open(&cfg.prefix)?,
             services,
             _node: node,
         })
     }
 
-    /// Sends one command sample and wakes the sim; `what` names the loan,
-    /// the send and the notification in an error.
-    fn send(&self, batch: &[CommandSample], what: [&'static str; 3]) -> Result<(), TransportError> {
+    /// Sends one command sample and rings the sim's doorbell (which wakes
+    /// the sim if this was the last answer it waits for); `what` names the
+    /// loan and the send in an error.
+    fn send(&self, batch: &[CommandSample], what: [&'static str; 2]) -> Result<(), TransportError> {
         let s = self.cmd_pub.loan_slice_uninit(batch.len()).map_err(err(what[0]))?;
         let s = s.write_from_fn(|j| batch[j]);
         s.send().map_err(err(what[1]))?;
-        self.cmd_notifier.notify().map_err(err(what[2]))?;
+        self.bell.answered();
         Ok(())
     }
 
@@ -185,7 +180,7 @@ impl Ports {
             })
             .collect();
         key.sign_all(&mut batch, &mut Vec::new());
-        self.send(&batch, ["loan hello", "send hello", "notify hello"])
+        self.send(&batch, ["loan hello", "send hello"])
     }
 
     /// The obstacle table, from the service's history (the sim keeps
@@ -246,12 +241,8 @@ pub fn run_with(
         if stop.load(Ordering::Relaxed) {
             return Ok(End::Interrupted);
         }
-        // A signal interrupts the wait; the loop then sees `stop`.
-        transport::wait_until(
-            &ports.state_listener,
-            &ports.waiter,
-            Instant::now() + Duration::from_millis(50),
-        );
+        // the count before the samples (see Doorbell)
+        let seen = ports.bell.states();
         let mut latest = None;
         while let Some(s) = ports.state_sub.receive().map_err(err("receive state"))? {
             latest = Some(s);
@@ -260,6 +251,8 @@ pub fn run_with(
             if last_rx.elapsed() > Duration::from_secs(1) && ports.sim_gone(parent) {
                 return Ok(End::SimGone);
             }
+            // A signal interrupts the wait; the loop then sees `stop`.
+            ports.bell.wait_state(seen, Instant::now() + Duration::from_millis(50));
             continue;
         };
         let rx_ns = transport::monotonic_ns();
@@ -297,7 +290,7 @@ pub fn run_with(
         group.serve_in(view.as_ref(), &h, robots, delivery_ns, &mut out);
         drop(index);
         drop(sample);
-        ports.send(&out, ["loan command", "send command", "notify command"])?;
+        ports.send(&out, ["loan command", "send command"])?;
         served += 1;
         after_tick(served);
     }

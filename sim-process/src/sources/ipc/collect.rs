@@ -18,6 +18,10 @@ use robot_process::transport::monotonic_ns;
 use shared_types::{CommandSample, CMD_NO_INPUT};
 use std::time::{Duration, Instant};
 
+/// Where between the state's publication and the deadline the sim looks
+/// at the answers that are in even if the last one has not come.
+pub const CHECKPOINT: f64 = 0.75;
+
 /// What became of a command offered to [`Collect::offer`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Offer {
@@ -41,6 +45,7 @@ pub struct Collect {
     write_ns: u64,
     last_in_ns: u64,
     deadline: Instant,
+    checkpoint: Instant,
     deadline_ns: u64,
     after_deadline: usize,
     flood_budget: usize,
@@ -59,6 +64,7 @@ impl Collect {
             write_ns: 0,
             last_in_ns: 0,
             deadline: Instant::now(),
+            checkpoint: Instant::now(),
             deadline_ns: 0,
             after_deadline: 0,
             flood_budget: processes,
@@ -85,6 +91,7 @@ impl Collect {
         self.write_ns = write_ns;
         self.last_in_ns = write_ns;
         self.deadline = published + deadline;
+        self.checkpoint = published + deadline.mul_f64(CHECKPOINT);
         self.deadline_ns = published_ns + deadline.as_nanos() as u64;
         self.after_deadline = 0;
         self.delivery_max_ns = 0;
@@ -93,6 +100,20 @@ impl Collect {
     /// When the tick's deadline falls.
     pub fn deadline(&self) -> Instant {
         self.deadline
+    }
+
+    /// Until when a sim still waiting for answers may sleep, at `now`: the
+    /// checkpoint, then the deadline. The sim is woken by the last answer
+    /// it expects; when one does not come (a stalled process), it still
+    /// reads what is in at the checkpoint instead of everything at the
+    /// deadline, where a flood's samples, which iceoryx2 may hand out
+    /// first, would take the budget the answers need (docs/model.md#wake-ups).
+    pub fn sleep_until(&self, now: Instant) -> Instant {
+        if now < self.checkpoint {
+            self.checkpoint
+        } else {
+            self.deadline
+        }
     }
 
     /// Whether a sample sent at `sent_ns` (0: unknown, then judged by when
@@ -215,6 +236,19 @@ mod tests {
         assert_eq!(c.answers(), 1);
         assert_eq!(c.answered(), &[true, false, false]);
         assert_eq!(got, [true, false, false]);
+    }
+
+    #[test]
+    fn the_sim_sleeps_to_the_checkpoint_then_to_the_deadline() {
+        let mut c = Collect::new(1, 1);
+        let t0 = Instant::now();
+        c.begin(1, true, 0, t0, 0, Duration::from_millis(4));
+        assert_eq!(c.sleep_until(t0), t0 + Duration::from_millis(3));
+        assert_eq!(
+            c.sleep_until(t0 + Duration::from_millis(3)),
+            t0 + Duration::from_millis(4)
+        );
+        assert_eq!(c.deadline(), t0 + Duration::from_millis(4));
     }
 
     #[test]

@@ -5,7 +5,7 @@
 
 use super::collect::Collect;
 use super::pacer::Pacer;
-use super::{gone, run_err, unreachable_sample, FileDescriptorSet, IpcOptions, IpcSource, Ports};
+use super::{gone, run_err, unreachable_sample, IpcOptions, IpcSource, Ports};
 use crate::config::scenario::Scenario;
 use crate::config::{KillAt, Restart, StallAt};
 use crate::observe::latency::Histograms;
@@ -13,7 +13,7 @@ use crate::sources::{RobotFlags, RunError};
 use iceoryx2::port::update_connections::UpdateConnections;
 use robot_process::process::RobotConfig;
 use robot_process::transport::auth::Key;
-use robot_process::transport::{self, err, Limits, Services};
+use robot_process::transport::{self, err, Doorbell, Limits, Services};
 use shared_types::{Obstacle, StateHeader, CMD_HELLO, STATE_STOP};
 use std::io::Write;
 use std::os::unix::process::CommandExt;
@@ -179,7 +179,7 @@ impl IpcSource {
         let prefix = unique_prefix();
         let config = transport::config(&prefix).map_err(run_err)?;
         transport::remove_stale_runs();
-        let ports = Ports::open(&config, n, procs, obstacles)?;
+        let ports = Ports::open(&config, &prefix, n, procs, obstacles)?;
         let mut me = IpcSource {
             flags: RobotFlags::default(),
             prefix,
@@ -401,7 +401,8 @@ impl IpcSource {
                 }
             }
             if left > 0 {
-                let _ = p.cmd_listener.timed_wait(|_| {}, Duration::from_millis(5));
+                p.bell
+                    .wait_answers(p.bell.answers(), Instant::now() + Duration::from_millis(5));
             }
         }
         if let Some(p) = &self.ports {
@@ -436,7 +437,7 @@ impl IpcSource {
             };
             let s = s.write_from_fn(|_| unreachable_sample());
             let _ = s.send();
-            let _ = p.state_notifier.notify();
+            p.bell.ring_state();
         }
         let deadline = Instant::now() + Duration::from_secs(2);
         for p in &mut self.procs {
@@ -471,6 +472,7 @@ impl Ports {
     /// keeps them as history for late joiners).
     fn open(
         config: &iceoryx2::config::Config,
+        prefix: &str,
         n: usize,
         procs: usize,
         obstacles: &[Obstacle],
@@ -498,8 +500,7 @@ impl Ports {
             .subscriber_builder()
             .create()
             .map_err(|e| run_err(err::<_>("command subscriber")(e)))?;
-        let state_notifier = Services::notifier(&services.state_ready).map_err(run_err)?;
-        let cmd_listener = Services::listener(&services.commands_ready).map_err(run_err)?;
+        let bell = Doorbell::create(prefix).map_err(run_err)?;
         let s = obstacle_pub
             .loan_slice_uninit(obstacles.len())
             .map_err(|e| run_err(err::<_>("loan obstacles")(e)))?;
@@ -510,9 +511,7 @@ impl Ports {
             index_pub,
             obstacle_pub,
             cmd_sub,
-            state_notifier,
-            cmd_listener,
-            waiter: FileDescriptorSet::new(),
+            bell,
             _services: services,
             _node: node,
         })

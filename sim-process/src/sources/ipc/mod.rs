@@ -18,7 +18,9 @@ use crate::sources::{CommandSource, ControlInput, RobotFlags, RunError};
 use gyroswarm_law::Command;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
-use robot_process::transport::{self, err, CommandSubscriber, Ipc, ObstaclePublisher, Services, StatePublisher};
+use robot_process::transport::{
+    self, err, CommandSubscriber, Doorbell, Ipc, ObstaclePublisher, Services, StatePublisher,
+};
 pub use robot_process::transport::{wait_until, FileDescriptorSet};
 use shared_types::CMD_HELLO;
 use std::path::PathBuf;
@@ -61,10 +63,8 @@ struct Ports {
     index_pub: Option<robot_process::transport::IndexPublisher>,
     obstacle_pub: ObstaclePublisher,
     cmd_sub: CommandSubscriber,
-    state_notifier: iceoryx2::port::notifier::Notifier<Ipc>,
-    cmd_listener: iceoryx2::port::listener::Listener<Ipc>,
-    /// select(2) on `cmd_listener` (see [`wait_until`]).
-    waiter: FileDescriptorSet,
+    /// The wake-ups, one per tick each way.
+    bell: Doorbell,
     _services: Services,
     _node: Node<Ipc>,
 }
@@ -148,9 +148,10 @@ pub fn unreachable_sample() -> shared_types::RobotSample {
 
 impl IpcSource {
     /// Publishes this tick's state (and, above the small-swarm size, the
-    /// neighbourhood index before it) and wakes the robot processes;
-    /// returns when the state was written and published.
-    fn publish(&mut self, input: &ControlInput) -> Result<(u64, Instant, u64), RunError> {
+    /// neighbourhood index before it) and wakes the robot processes, of
+    /// which `answering` are expected to answer; returns when the state was
+    /// written and published.
+    fn publish(&mut self, input: &ControlInput, answering: usize) -> Result<(u64, Instant, u64), RunError> {
         let seq = self.seq;
         let n = self.robots;
         let Some(p) = self.ports.as_ref() else {
@@ -175,6 +176,7 @@ impl IpcSource {
                 s.send().map_err(|e| run_err(err::<_>("send index")(e)))?;
             }
         }
+        p.bell.expect(answering);
         let sample = p
             .state_pub
             .loan_slice_uninit(n)
@@ -186,9 +188,7 @@ impl IpcSource {
         sample.send().map_err(|e| run_err(err::<_>("send state")(e)))?;
         let published = Instant::now();
         let published_ns = transport::monotonic_ns();
-        p.state_notifier
-            .notify()
-            .map_err(|e| run_err(err::<_>("notify state")(e)))?;
+        p.bell.ring_state();
         Ok((write_ns, published, published_ns))
     }
 
@@ -206,6 +206,8 @@ impl IpcSource {
         let deadline = self.collect.deadline();
         let mut last_check = Instant::now();
         loop {
+            // the count before the samples (see Doorbell)
+            let seen = self.ports.as_ref().ok_or_else(gone)?.bell.answers();
             if self.read_samples(out, got)? || self.collect.answers() >= expected {
                 break;
             }
@@ -217,9 +219,9 @@ impl IpcSource {
                 if now >= deadline {
                     break;
                 }
-                wait_until(&p.cmd_listener, &p.waiter, deadline);
+                p.bell.wait_answers(seen, self.collect.sleep_until(now));
             } else {
-                let _ = p.cmd_listener.timed_wait(|_| {}, Duration::from_millis(5));
+                p.bell.wait_answers(seen, now + Duration::from_millis(5));
                 self.resume_stalled();
                 if now - last_check > Duration::from_millis(100) {
                     last_check = now;
@@ -337,8 +339,14 @@ impl CommandSource for IpcSource {
                 .record_correct(late.max(1), self.pacer.period_ns());
         }
         self.seq += 1;
-        let (write_ns, published, published_ns) = self.publish(input)?;
         let expected = self.lost.iter().filter(|l| !**l).count();
+        let lost = &self.lost;
+        let answering = self
+            .procs
+            .iter()
+            .filter(|p| lost[p.first as usize..(p.first + p.count) as usize].iter().any(|l| !*l))
+            .count();
+        let (write_ns, published, published_ns) = self.publish(input, answering)?;
         self.collect.begin(
             self.seq,
             realtime,
