@@ -380,22 +380,32 @@ impl Neighbourhood {
         if robots.len() <= SMALL_SWARM {
             return robots;
         }
+        // the candidates within reach, then in id order: filtering before
+        // the sort sorts the few robots within reach, not the 27 cells'
+        // worth around them (the sort was most of a robot process's time
+        // in a dense swarm)
+        let reach2 = self.reach2;
+        self.idx.clear();
+        let idx = &mut self.idx;
+        let mut keep = |i: u32| {
+            if robots
+                .get(i as usize)
+                .is_some_and(|r| DVec3::from_array(r.position).distance_squared(x) <= reach2)
+            {
+                idx.push(i);
+            }
+        };
         match index {
-            Some(v) => v.query(x, &mut self.idx),
-            None => self.grid.query(x, &mut self.idx),
+            Some(v) => v.for_each_near(x, &mut keep),
+            None => self.grid.for_each_near(x, &mut keep),
         }
         if self.idx.len() == robots.len() {
             return robots;
         }
+        self.idx.sort_unstable();
         self.buf.clear();
-        let reach2 = self.reach2;
-        self.buf.extend(
-            self.idx
-                .iter()
-                .filter_map(|&i| robots.get(i as usize))
-                .filter(|r| DVec3::from_array(r.position).distance_squared(x) <= reach2)
-                .copied(),
-        );
+        self.buf
+            .extend(self.idx.iter().filter_map(|&i| robots.get(i as usize)).copied());
         &self.buf
     }
 }

@@ -20,6 +20,9 @@ pub struct LocalController {
     model: DynamicsModel,
     obstacles: Vec<Obstacle>,
     grid: Grid,
+    /// The grid's reach squared, a hair wider (rounding never drops an
+    /// obstacle the law would use).
+    reach2: f64,
     hood: Neighbourhood,
     nearby: Vec<u32>,
     goals: Vec<DVec3>,
@@ -29,8 +32,10 @@ impl LocalController {
     /// The law `avoidance` with `params` (mass included) for robots of
     /// `model` among the static `obstacles`.
     pub fn new(params: LawParams, avoidance: Avoidance, model: DynamicsModel, obstacles: Vec<Obstacle>) -> Self {
+        let reach = grid_reach(&obstacles, &params);
         LocalController {
-            grid: Grid::new(&obstacles, grid_reach(&obstacles, &params)),
+            grid: Grid::new(&obstacles, reach),
+            reach2: reach * reach * (1.0 + 1e-9),
             hood: Neighbourhood::new(&params),
             nearby: Vec::with_capacity(obstacles.len().min(4096)),
             params,
@@ -75,7 +80,20 @@ impl LocalController {
     ) -> Command {
         let me = &robots[id as usize];
         let x = DVec3::from_array(me.position);
-        self.grid.query(x, &mut self.nearby);
+        // the obstacles whose centre is within reach (no other can be in
+        // range of the law: R + radius + robot radius ≤ reach), in index
+        // order; filtered before the sort, which then sorts only these
+        self.nearby.clear();
+        let (nearby, obstacles, reach2) = (&mut self.nearby, &self.obstacles, self.reach2);
+        self.grid.for_each_near(x, |k| {
+            if obstacles
+                .get(k as usize)
+                .is_some_and(|o| DVec3::from_array(o.center).distance_squared(x) <= reach2)
+            {
+                nearby.push(k);
+            }
+        });
+        self.nearby.sort_unstable();
         let obs = Observation {
             id,
             position: x,
