@@ -11,6 +11,33 @@ use gyroswarm_law::params::{Avoidance, LawParams};
 use gyroswarm_law::DynamicsModel;
 use shared_types::{Obstacle, RobotSample, SwarmGlobals};
 
+/// Most obstacles a robot's candidate list holds; a robot with more within
+/// the list's radius reads the grid every tick instead.
+const LISTED: usize = 32;
+
+/// A robot's obstacle candidates (a Verlet list): the obstacles whose
+/// centre is within reach + skin of `anchor`, in index order. While the
+/// robot stays within `skin` of `anchor`, every obstacle within reach of it
+/// is in the list (the obstacles do not move), so the grid is read only
+/// when the robot has moved that far.
+#[derive(Debug, Clone, Copy)]
+struct Listed {
+    anchor: DVec3,
+    /// None: not built, or more than [`LISTED`] candidates.
+    len: Option<usize>,
+    ids: [u32; LISTED],
+}
+
+impl Default for Listed {
+    fn default() -> Self {
+        Listed {
+            anchor: DVec3::ZERO,
+            len: None,
+            ids: [0; LISTED],
+        }
+    }
+}
+
 /// The law with the world it runs in; reusable buffers, no allocation once
 /// they have grown.
 #[derive(Debug, Clone)]
@@ -19,10 +46,18 @@ pub struct LocalController {
     avoidance: Avoidance,
     model: DynamicsModel,
     obstacles: Vec<Obstacle>,
+    /// The obstacles, bucketed for reach + skin.
     grid: Grid,
-    /// The grid's reach squared, a hair wider (rounding never drops an
-    /// obstacle the law would use).
+    /// The reach squared (R + largest obstacle radius + robot radius), a
+    /// hair wider: rounding never drops an obstacle the law would use.
     reach2: f64,
+    /// How far a robot may move before its list is rebuilt (= the reach),
+    /// squared.
+    skin2: f64,
+    /// (reach + skin)², a hair wider.
+    listed2: f64,
+    /// Each robot's candidate list, by id.
+    lists: Vec<Listed>,
     hood: Neighbourhood,
     nearby: Vec<u32>,
     goals: Vec<DVec3>,
@@ -33,9 +68,13 @@ impl LocalController {
     /// `model` among the static `obstacles`.
     pub fn new(params: LawParams, avoidance: Avoidance, model: DynamicsModel, obstacles: Vec<Obstacle>) -> Self {
         let reach = grid_reach(&obstacles, &params);
+        let skin = reach;
         LocalController {
-            grid: Grid::new(&obstacles, reach),
+            grid: Grid::new(&obstacles, reach + skin),
             reach2: reach * reach * (1.0 + 1e-9),
+            skin2: skin * skin,
+            listed2: (reach + skin) * (reach + skin) * (1.0 + 1e-9),
+            lists: Vec::new(),
             hood: Neighbourhood::new(&params),
             nearby: Vec::with_capacity(obstacles.len().min(4096)),
             params,
@@ -80,20 +119,7 @@ impl LocalController {
     ) -> Command {
         let me = &robots[id as usize];
         let x = DVec3::from_array(me.position);
-        // the obstacles whose centre is within reach (no other can be in
-        // range of the law: R + radius + robot radius ≤ reach), in index
-        // order; filtered before the sort, which then sorts only these
-        self.nearby.clear();
-        let (nearby, obstacles, reach2) = (&mut self.nearby, &self.obstacles, self.reach2);
-        self.grid.for_each_near(x, |k| {
-            if obstacles
-                .get(k as usize)
-                .is_some_and(|o| DVec3::from_array(o.center).distance_squared(x) <= reach2)
-            {
-                nearby.push(k);
-            }
-        });
-        self.nearby.sort_unstable();
+        self.obstacles_near(id, x);
         let obs = Observation {
             id,
             position: x,
@@ -108,6 +134,50 @@ impl LocalController {
         };
         control(&obs, &self.params, self.avoidance, &self.model, ctrl)
     }
+
+    /// Into `nearby`, in index order: the obstacles whose centre is within
+    /// reach of `x`, robot `id`'s position (no other can be in range of the
+    /// law: R + radius + robot radius ≤ reach), from its candidate list
+    /// while it is valid, else from the grid (the list rebuilt).
+    fn obstacles_near(&mut self, id: u32, x: DVec3) {
+        let i = id as usize;
+        if i >= self.lists.len() {
+            // once per robot served, on its first tick
+            self.lists.resize(i + 1, Listed::default());
+        }
+        let (obstacles, reach2) = (&self.obstacles, self.reach2);
+        let within = |k: u32, r2: f64| {
+            obstacles
+                .get(k as usize)
+                .is_some_and(|o| DVec3::from_array(o.center).distance_squared(x) <= r2)
+        };
+        self.nearby.clear();
+        let list = &mut self.lists[i];
+        let fresh = list.anchor.distance_squared(x) <= self.skin2;
+        if let (Some(len), true) = (list.len, fresh) {
+            let ids = &list.ids[..len];
+            self.nearby.extend(ids.iter().copied().filter(|&k| within(k, reach2)));
+            return;
+        }
+        // rebuild: the candidates within reach + skin, filtered before
+        // the sort, which then sorts only these
+        let listed2 = self.listed2;
+        let nearby = &mut self.nearby;
+        self.grid.for_each_near(x, |k| {
+            if within(k, listed2) {
+                nearby.push(k);
+            }
+        });
+        nearby.sort_unstable();
+        if nearby.len() <= LISTED {
+            list.ids[..nearby.len()].copy_from_slice(nearby);
+            list.len = Some(nearby.len());
+            list.anchor = x;
+        } else {
+            list.len = None;
+        }
+        nearby.retain(|&k| within(k, reach2));
+    }
 }
 
 #[cfg(test)]
@@ -115,6 +185,69 @@ mod tests {
     use super::*;
     use gyroswarm_law::control::control;
     use rand::{Rng, SeedableRng};
+
+    /// A robot's obstacle candidates, from its list or from the grid, are
+    /// at every step exactly the obstacles within reach in index order: on
+    /// walks with steps from far below the skin to beyond it, through a
+    /// sparse field and a cluster denser than a list holds.
+    #[test]
+    fn candidate_lists_give_what_a_scan_of_every_obstacle_gives() {
+        let p = LawParams {
+            sensing_radius: 0.5,
+            ..LawParams::default()
+        };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+        let mut obstacles: Vec<Obstacle> = (0..2000)
+            .map(|k| Obstacle {
+                center: [0, 1, 2].map(|_| rng.random::<f64>() * 20.0 - 10.0),
+                radius: if k % 5 == 0 { 0.3 } else { 0.0 },
+            })
+            .collect();
+        // a cluster of 200 around (2, 2, 2): more than LISTED within reach + skin
+        obstacles.extend((0..200).map(|_| Obstacle {
+            center: [0, 1, 2].map(|_| 2.0 + rng.random::<f64>() * 0.6 - 0.3),
+            radius: 0.0,
+        }));
+        let model = DynamicsModel::Kristiansen {
+            mass: 1.0,
+            orbit_radius: 6.778e6,
+        };
+        let mut local = LocalController::new(p, Avoidance::Gyroscopic, model, obstacles.clone());
+        let reach = grid_reach(&obstacles, &p);
+        let (mut rebuilt, mut listed, mut crowded) = (0, 0, 0);
+        for (walk, step) in [0.004, 0.05, 0.3, 2.5].into_iter().enumerate() {
+            let id = walk as u32 * 3;
+            let mut x = DVec3::splat(-3.0);
+            for _ in 0..3000 {
+                let d = DVec3::from_array([0, 1, 2].map(|_| rng.random::<f64>() - 0.3));
+                x = (x + d.normalize_or_zero() * step).clamp(DVec3::splat(-9.0), DVec3::splat(9.0));
+                let before = local.lists.get(id as usize).map(|l| (l.anchor, l.len));
+                local.obstacles_near(id, x);
+                let after = local.lists.get(id as usize).map(|l| (l.anchor, l.len));
+                let want: Vec<u32> = (0..obstacles.len() as u32)
+                    .filter(|&k| {
+                        DVec3::from_array(obstacles[k as usize].center).distance_squared(x)
+                            <= reach * reach * (1.0 + 1e-9)
+                    })
+                    .collect();
+                assert_eq!(local.nearby, want, "walk {walk} at {x}");
+                match after.and_then(|a| a.1) {
+                    None => crowded += 1,
+                    Some(_) if before == after => listed += 1,
+                    Some(_) => rebuilt += 1,
+                }
+            }
+            // the cluster itself
+            local.obstacles_near(id, DVec3::splat(2.0));
+            assert!(local.lists[id as usize].len.is_none(), "the cluster overflows a list");
+            assert!(local.nearby.len() > LISTED);
+        }
+        // every path was taken
+        assert!(
+            rebuilt > 100 && listed > 1000 && crowded > 0,
+            "{rebuilt} {listed} {crowded}"
+        );
+    }
 
     /// The grids only narrow what the law looks at: for a swarm big enough
     /// to be bucketed, every robot's command equals, bit for bit, the law
