@@ -325,6 +325,7 @@ fn wait_for_hellos(cmd_sub: &transport::CommandSubscriber, wake: &SimWake, n: us
         if started.elapsed() > Duration::from_secs(30) {
             return Err(anyhow!("bare children did not connect within 30 s"));
         }
+        let count = wake.seen();
         while let Some(s) = cmd_sub.receive().map_err(err("receive hello"))? {
             for c in s.payload() {
                 let i = c.robot as usize;
@@ -334,7 +335,7 @@ fn wait_for_hellos(cmd_sub: &transport::CommandSubscriber, wake: &SimWake, n: us
                 }
             }
         }
-        wake.wait(wake.seen(), Instant::now() + Duration::from_millis(5));
+        wake.wait(count, Instant::now() + Duration::from_millis(5));
     }
     Ok(())
 }

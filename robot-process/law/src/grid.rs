@@ -358,9 +358,8 @@ impl Neighbourhood {
         }
     }
 
-    /// The robots within reach of `x` (and perhaps a few just beyond), in
-    /// id order. When the grid finds every robot, the swarm's own slice (no
-    /// copy).
+    /// The robots within reach of `x`, in id order. When every robot is
+    /// within reach, the swarm's own slice (no copy).
     pub fn gather<'a>(
         &'a mut self,
         x: DVec3,

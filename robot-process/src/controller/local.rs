@@ -23,16 +23,28 @@ const LISTED: usize = 32;
 #[derive(Debug, Clone, Copy)]
 struct Listed {
     anchor: DVec3,
-    /// None: not built, or more than [`LISTED`] candidates.
-    len: Option<usize>,
+    kind: ListKind,
     ids: [u32; LISTED],
+}
+
+/// What a robot's [`Listed`] holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum ListKind {
+    /// Nothing yet.
+    Unbuilt,
+    /// The first `n` of `ids`.
+    Listed(usize),
+    /// More than [`LISTED`] candidates around `anchor`: while the robot is
+    /// within the skin of it, the grid is read and filtered to the reach
+    /// directly (no list is tried, nothing beyond the reach sorted).
+    Crowded,
 }
 
 impl Default for Listed {
     fn default() -> Self {
         Listed {
             anchor: DVec3::ZERO,
-            len: None,
+            kind: ListKind::Unbuilt,
             ids: [0; LISTED],
         }
     }
@@ -154,29 +166,39 @@ impl LocalController {
         self.nearby.clear();
         let list = &mut self.lists[i];
         let fresh = list.anchor.distance_squared(x) <= self.skin2;
-        if let (Some(len), true) = (list.len, fresh) {
-            let ids = &list.ids[..len];
-            self.nearby.extend(ids.iter().copied().filter(|&k| within(k, reach2)));
-            return;
-        }
-        // rebuild: the candidates within reach + skin, filtered before
-        // the sort, which then sorts only these
-        let listed2 = self.listed2;
         let nearby = &mut self.nearby;
-        self.grid.for_each_near(x, |k| {
-            if within(k, listed2) {
-                nearby.push(k);
+        match (list.kind, fresh) {
+            (ListKind::Listed(n), true) => {
+                nearby.extend(list.ids[..n].iter().copied().filter(|&k| within(k, reach2)));
             }
-        });
-        nearby.sort_unstable();
-        if nearby.len() <= LISTED {
-            list.ids[..nearby.len()].copy_from_slice(nearby);
-            list.len = Some(nearby.len());
-            list.anchor = x;
-        } else {
-            list.len = None;
+            (ListKind::Crowded, true) => {
+                self.grid.for_each_near(x, |k| {
+                    if within(k, reach2) {
+                        nearby.push(k);
+                    }
+                });
+                nearby.sort_unstable();
+            }
+            _ => {
+                // rebuild: the candidates within reach + skin, filtered
+                // before the sort, which then sorts only these
+                let listed2 = self.listed2;
+                self.grid.for_each_near(x, |k| {
+                    if within(k, listed2) {
+                        nearby.push(k);
+                    }
+                });
+                nearby.sort_unstable();
+                list.anchor = x;
+                list.kind = if nearby.len() <= LISTED {
+                    list.ids[..nearby.len()].copy_from_slice(nearby);
+                    ListKind::Listed(nearby.len())
+                } else {
+                    ListKind::Crowded
+                };
+                nearby.retain(|&k| within(k, reach2));
+            }
         }
-        nearby.retain(|&k| within(k, reach2));
     }
 }
 
@@ -214,16 +236,16 @@ mod tests {
         };
         let mut local = LocalController::new(p, Avoidance::Gyroscopic, model, obstacles.clone());
         let reach = grid_reach(&obstacles, &p);
-        let (mut rebuilt, mut listed, mut crowded) = (0, 0, 0);
+        let (mut rebuilt, mut listed, mut crowded, mut crowded_kept) = (0, 0, 0, 0);
         for (walk, step) in [0.004, 0.05, 0.3, 2.5].into_iter().enumerate() {
             let id = walk as u32 * 3;
             let mut x = DVec3::splat(-3.0);
             for _ in 0..3000 {
                 let d = DVec3::from_array([0, 1, 2].map(|_| rng.random::<f64>() - 0.3));
                 x = (x + d.normalize_or_zero() * step).clamp(DVec3::splat(-9.0), DVec3::splat(9.0));
-                let before = local.lists.get(id as usize).map(|l| (l.anchor, l.len));
+                let before = local.lists.get(id as usize).map(|l| (l.anchor, l.kind));
                 local.obstacles_near(id, x);
-                let after = local.lists.get(id as usize).map(|l| (l.anchor, l.len));
+                let after = local.lists.get(id as usize).map(|l| (l.anchor, l.kind));
                 let want: Vec<u32> = (0..obstacles.len() as u32)
                     .filter(|&k| {
                         DVec3::from_array(obstacles[k as usize].center).distance_squared(x)
@@ -231,21 +253,26 @@ mod tests {
                     })
                     .collect();
                 assert_eq!(local.nearby, want, "walk {walk} at {x}");
-                match after.and_then(|a| a.1) {
-                    None => crowded += 1,
-                    Some(_) if before == after => listed += 1,
-                    Some(_) => rebuilt += 1,
+                match after.map(|a| a.1) {
+                    Some(ListKind::Crowded) if before == after => crowded_kept += 1,
+                    Some(ListKind::Crowded) => crowded += 1,
+                    Some(ListKind::Listed(_)) if before == after => listed += 1,
+                    _ => rebuilt += 1,
                 }
             }
             // the cluster itself
             local.obstacles_near(id, DVec3::splat(2.0));
-            assert!(local.lists[id as usize].len.is_none(), "the cluster overflows a list");
+            assert_eq!(
+                local.lists[id as usize].kind,
+                ListKind::Crowded,
+                "the cluster overflows a list"
+            );
             assert!(local.nearby.len() > LISTED);
         }
         // every path was taken
         assert!(
-            rebuilt > 100 && listed > 1000 && crowded > 0,
-            "{rebuilt} {listed} {crowded}"
+            rebuilt > 100 && listed > 1000 && crowded > 0 && crowded_kept > 0,
+            "{rebuilt} {listed} {crowded} {crowded_kept}"
         );
     }
 

@@ -303,10 +303,20 @@ mod tests {
         assert!(e.contains("open the doorbell"), "{e}");
     }
 
+    /// Unlinks a shared-memory name when dropped (a failing test leaves
+    /// nothing behind).
+    struct Unlink(String);
+    impl Drop for Unlink {
+        fn drop(&mut self) {
+            let _ = rustix::shm::unlink(self.0.as_str());
+        }
+    }
+
     #[test]
     fn a_page_of_another_layout_is_refused() {
         let pre = prefix("size");
         let name = Doorbell::name(&pre);
+        let _gone = Unlink(name.clone());
         let fd = rustix::shm::open(
             name.as_str(),
             rustix::shm::OFlags::CREATE | rustix::shm::OFlags::RDWR,
@@ -317,7 +327,6 @@ mod tests {
         let e = Doorbell::open(&pre).err().unwrap().to_string();
         rustix::fs::ftruncate(&fd, SIZE as u64).unwrap();
         let zeroed = Doorbell::open(&pre).err().unwrap().to_string();
-        rustix::shm::unlink(name.as_str()).unwrap();
         assert!(e.contains("64 bytes"), "{e}");
         assert!(zeroed.contains("magic"), "{zeroed}");
     }

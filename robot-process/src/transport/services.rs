@@ -7,9 +7,13 @@
 //! | `gyroswarm/obstacles` | publish–subscribe, history 1 | `[Obstacle]` | the sim, once (late joiners get it) |
 //! | `gyroswarm/index` | publish–subscribe | [`IndexHeader`] + `[u32]` | the sim, every tick of a swarm above 128 robots: the robots' grid |
 //! | `gyroswarm/commands` | publish–subscribe | `[CommandSample]` | each robot process, every tick |
-//! | `gyroswarm/state-ready` | event | – | the sim wakes the robot processes |
-//! | `gyroswarm/commands-ready` | event | – | a robot process wakes the sim |
+//! | `gyroswarm/state-ready` | event | – | the harness's `bare`: the sim wakes the robot processes |
+//! | `gyroswarm/commands-ready` | event | – | the harness's `bare`: a robot process wakes the sim |
 //!
+//! The loop itself wakes over the run's [`Doorbell`](super::doorbell)
+//! instead (one futex wake for every robot process, one for the sim); the
+//! two events stay for the harness's iceoryx2-event baseline and cost
+//! nothing while unused.
 //! Every run uses its own iceoryx2 file prefix (`Config::global.prefix`), so
 //! two runs, or parallel tests, never meet.
 

@@ -33,12 +33,17 @@ pub fn default_robot_exe() -> PathBuf {
 static RUN_COUNTER: AtomicU64 = AtomicU64::new(0);
 
 /// A file prefix no other run on this machine uses: `gyroswarm_<pid>_<n>_`.
+/// Files already under it were left by a dead process that had this pid
+/// (pids are reused; `remove_stale_runs` skips a live pid, ours included):
+/// they are removed, so creating the run's files cannot fail on them.
 pub fn unique_prefix() -> String {
-    format!(
+    let prefix = format!(
         "gyroswarm_{}_{}_",
         std::process::id(),
         RUN_COUNTER.fetch_add(1, Ordering::Relaxed)
-    )
+    );
+    transport::remove_run_files(&prefix);
+    prefix
 }
 
 /// A robot process that keeps dying is restarted at most this many times;
@@ -383,6 +388,8 @@ impl IpcSource {
             let p = self.ports.as_ref().ok_or_else(gone)?;
             // deliver the obstacle history to subscribers that joined
             let _ = p.obstacle_pub.update_connections();
+            // the count before the samples (see Doorbell)
+            let count = p.bell.answers();
             while let Some(s) = p.cmd_sub.receive().map_err(|e| run_err(err::<_>("receive hello")(e)))? {
                 let cmds = s.payload();
                 let Verdict::Owner(_) = authenticate(&self.procs, self.group, &mut self.mac_buf, cmds) else {
@@ -401,8 +408,7 @@ impl IpcSource {
                 }
             }
             if left > 0 {
-                p.bell
-                    .wait_answers(p.bell.answers(), Instant::now() + Duration::from_millis(5));
+                p.bell.wait_answers(count, Instant::now() + Duration::from_millis(5));
             }
         }
         if let Some(p) = &self.ports {
