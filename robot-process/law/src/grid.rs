@@ -310,15 +310,140 @@ mod tests {
     }
 }
 
+#[cfg(test)]
+mod listed_tests {
+    use super::*;
+    use shared_types::RobotSample;
+
+    fn lcg(s: &mut u64) -> f64 {
+        *s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        (*s >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    /// A moving swarm, served with lists, through the sim's index and
+    /// through its own grid, a robot first served in the middle of an
+    /// epoch, and states served without lists in between: every robot's
+    /// neighbours are at every tick exactly those within reach, in id order.
+    #[test]
+    fn lists_give_what_a_scan_of_the_swarm_gives() {
+        let p = crate::LawParams {
+            comm_radius: 1.5,
+            ..crate::LawParams::default()
+        };
+        let reach = neighbour_reach(&p);
+        let n = 400u32;
+        let mut seed = 3u64;
+        let mut robots: Vec<RobotSample> = (0..n)
+            .map(|id| RobotSample {
+                position: [0; 3].map(|_| lcg(&mut seed) * 12.0),
+                velocity: [0; 3].map(|_| (lcg(&mut seed) - 0.5) * 0.03),
+                fiedler: 0.0,
+                id,
+                status: 0,
+                estimator: Default::default(),
+            })
+            .collect();
+        let mut sim = Neighbourhood::new(&p);
+        let mut with_index = Neighbourhood::new(&p);
+        let mut own = Neighbourhood::new(&p);
+        let (mut epochs, mut served) = (0, 0);
+        for tick in 0..400u64 {
+            for r in robots.iter_mut() {
+                for a in 0..3 {
+                    r.position[a] += r.velocity[a];
+                }
+            }
+            sim.rebuild(&robots);
+            let view = sim.grid().view();
+            let plain = tick % 37 == 5; // now and then a state served without lists
+            if plain {
+                own.rebuild(&robots);
+            } else {
+                with_index.begin_listed(&robots);
+                own.rebuild(&robots);
+                own.begin_listed(&robots);
+                epochs += usize::from(own.epoch_start);
+            }
+            // robot 7 is served only from tick 100 on: its first state is
+            // inside an epoch
+            for id in (0..n).filter(|&id| id != 7 || tick >= 100) {
+                let x = DVec3::from_array(robots[id as usize].position);
+                let want: Vec<u32> = (0..n)
+                    .filter(|&j| {
+                        DVec3::from_array(robots[j as usize].position).distance_squared(x)
+                            <= reach * reach * (1.0 + 1e-9)
+                    })
+                    .collect();
+                let a: Vec<u32> = with_index
+                    .gather_listed(Some(&view), id, x, &robots)
+                    .iter()
+                    .map(|r| r.id)
+                    .collect();
+                let b: Vec<u32> = own.gather_listed(None, id, x, &robots).iter().map(|r| r.id).collect();
+                assert_eq!(a, want, "index, tick {tick}, robot {id}");
+                assert_eq!(b, want, "own grid, tick {tick}, robot {id}");
+                served += 1;
+            }
+        }
+        // the lists were used, and renewed as the swarm moved
+        assert!(epochs > 3 && epochs < 100, "{epochs} epochs");
+        assert!(served > 100_000);
+        assert!(own.lists.iter().filter(|l| l.len.is_some()).count() > 300);
+    }
+}
+
 /// Each robot's neighbourhood among the swarm: the robots within
 /// max(R_s, R + 2 r_robot) — every robot the law can use, in id order, so
 /// the law gives the same bits as with the whole swarm.
+///
+/// Robots of a state served without faults also keep Verlet lists
+/// ([`Neighbourhood::begin_listed`], [`Neighbourhood::gather_listed`]):
+/// each robot's candidates within reach + skin, built on the first state of
+/// an epoch; an epoch lasts while every robot of the swarm stays within
+/// half the skin of where it was at its start, so every robot within reach
+/// of another is in the other's list.
 #[derive(Debug, Clone, Default)]
 pub struct Neighbourhood {
     grid: Grid,
     reach2: f64,
+    /// (reach + skin)², a hair wider.
+    listed2: f64,
+    /// (skin / 2)².
+    half_skin2: f64,
     idx: Vec<u32>,
     buf: Vec<shared_types::RobotSample>,
+    /// Every robot's position at the start of the epoch.
+    anchors: Vec<DVec3>,
+    epoch: u64,
+    /// The current state is the epoch's first (lists are built from it).
+    epoch_start: bool,
+    /// Lists are used for the current state.
+    listing: bool,
+    /// Each robot's list, by id.
+    lists: Vec<RobotList>,
+}
+
+/// Most robots a [`RobotList`] holds; a robot with more candidates uses
+/// the grid for the epoch.
+const LISTED_ROBOTS: usize = 48;
+
+/// One robot's candidates for an epoch, in id order.
+#[derive(Debug, Clone, Copy)]
+struct RobotList {
+    epoch: u64,
+    /// None: more than [`LISTED_ROBOTS`].
+    len: Option<usize>,
+    ids: [u32; LISTED_ROBOTS],
+}
+
+impl Default for RobotList {
+    fn default() -> Self {
+        RobotList {
+            epoch: 0,
+            len: None,
+            ids: [0; LISTED_ROBOTS],
+        }
+    }
 }
 
 /// Up to this many robots a robot scans the whole swarm (the law filters by
@@ -334,13 +459,42 @@ impl Neighbourhood {
     /// For parameters `p`.
     pub fn new(p: &crate::LawParams) -> Self {
         let reach = neighbour_reach(p);
+        let skin = reach / 4.0;
         Neighbourhood {
-            grid: Grid::with_cell(reach),
+            // the grid (and the index the sim publishes from it) finds every
+            // robot within reach + skin, what a list needs
+            grid: Grid::with_cell(reach + skin),
             // a hair wider than the reach: rounding never drops a robot the
             // law would use
             reach2: reach * reach * (1.0 + 1e-9),
-            idx: Vec::new(),
-            buf: Vec::new(),
+            listed2: (reach + skin) * (reach + skin) * (1.0 + 1e-9),
+            half_skin2: skin * skin / 4.0,
+            ..Default::default()
+        }
+    }
+
+    /// Starts serving a state with lists: a new epoch if any robot has
+    /// moved more than half the skin since the last one began (or the
+    /// swarm's size changed, or a position is not finite). Until the next
+    /// [`Neighbourhood::rebuild`], [`Neighbourhood::gather_listed`] uses the
+    /// lists. Allocation-free once the swarm's size is known.
+    pub fn begin_listed(&mut self, robots: &[shared_types::RobotSample]) {
+        self.listing = robots.len() > SMALL_SWARM;
+        if !self.listing {
+            return;
+        }
+        let h = self.half_skin2;
+        let moved = self.anchors.len() != robots.len()
+            || self.anchors.iter().zip(robots).any(|(a, r)| {
+                let d = a.distance_squared(DVec3::from_array(r.position));
+                d > h || d.is_nan()
+            });
+        self.epoch_start = moved;
+        if moved {
+            self.epoch += 1;
+            self.anchors.clear();
+            self.anchors
+                .extend(robots.iter().map(|r| DVec3::from_array(r.position)));
         }
     }
 
@@ -353,6 +507,9 @@ impl Neighbourhood {
     /// Buckets this tick's robots (index = id); small swarms are not
     /// bucketed: scanning them is cheaper than a grid query.
     pub fn rebuild(&mut self, robots: &[shared_types::RobotSample]) {
+        // a state bucketed here is not known to be an epoch's: no lists
+        // until the next begin_listed
+        self.listing = false;
         if robots.len() > SMALL_SWARM {
             self.grid.rebuild(robots.iter().map(|r| DVec3::from_array(r.position)));
         }
@@ -405,6 +562,69 @@ impl Neighbourhood {
         self.buf.clear();
         self.buf
             .extend(self.idx.iter().filter_map(|&i| robots.get(i as usize)).copied());
+        &self.buf
+    }
+
+    /// [`Neighbourhood::gather_in`] for robot `id` at `x`, from its list
+    /// while [`Neighbourhood::begin_listed`] says lists hold for this
+    /// state: the same robots in the same order.
+    pub fn gather_listed<'a>(
+        &'a mut self,
+        index: Option<&GridView>,
+        id: u32,
+        x: DVec3,
+        robots: &'a [shared_types::RobotSample],
+    ) -> &'a [shared_types::RobotSample] {
+        if !self.listing || robots.len() <= SMALL_SWARM {
+            return self.gather_in(index, x, robots);
+        }
+        let i = id as usize;
+        if i >= self.lists.len() {
+            // once per robot served, on its first state
+            self.lists.resize(i + 1, RobotList::default());
+        }
+        let within = |k: u32, r2: f64| {
+            robots
+                .get(k as usize)
+                .is_some_and(|r| DVec3::from_array(r.position).distance_squared(x) <= r2)
+        };
+        let list = &mut self.lists[i];
+        if list.epoch != self.epoch {
+            if !self.epoch_start {
+                // first served after the epoch began: no list this epoch
+                return self.gather_in(index, x, robots);
+            }
+            self.idx.clear();
+            let (idx, listed2) = (&mut self.idx, self.listed2);
+            let mut keep = |k: u32| {
+                if within(k, listed2) {
+                    idx.push(k);
+                }
+            };
+            match index {
+                Some(v) => v.for_each_near(x, &mut keep),
+                None => self.grid.for_each_near(x, &mut keep),
+            }
+            self.idx.sort_unstable();
+            list.epoch = self.epoch;
+            list.len = (self.idx.len() <= LISTED_ROBOTS).then_some(self.idx.len());
+            if let Some(n) = list.len {
+                list.ids[..n].copy_from_slice(&self.idx);
+            }
+        }
+        let Some(n) = list.len else {
+            return self.gather_in(index, x, robots);
+        };
+        let reach2 = self.reach2;
+        self.idx.clear();
+        self.idx
+            .extend(list.ids[..n].iter().copied().filter(|&k| within(k, reach2)));
+        if self.idx.len() == robots.len() {
+            return robots;
+        }
+        self.buf.clear();
+        self.buf
+            .extend(self.idx.iter().filter_map(|&k| robots.get(k as usize)).copied());
         &self.buf
     }
 }

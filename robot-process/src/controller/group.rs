@@ -161,6 +161,7 @@ impl RobotGroup {
         if index.is_none() {
             self.local.begin_tick(robots);
         }
+        self.local.begin_listed(robots);
         for j in 0..self.cfg.count as usize {
             let id = self.cfg.first + j as u32;
             let t0 = self.now();

@@ -102,9 +102,17 @@ impl LocalController {
         self.goals = goals;
     }
 
-    /// Starts a tick: buckets its robots (index = id).
+    /// Starts a tick: buckets its robots (index = id). Neighbour lists are
+    /// off until [`LocalController::begin_listed`].
     pub fn begin_tick(&mut self, robots: &[RobotSample]) {
         self.hood.rebuild(robots);
+    }
+
+    /// Every robot served from now on acts on this very state `robots`
+    /// (no state faults): neighbours come from Verlet lists
+    /// ([`Neighbourhood::begin_listed`]), with the same bits.
+    pub fn begin_listed(&mut self, robots: &[RobotSample]) {
+        self.hood.begin_listed(robots);
     }
 
     /// Robot `id`'s command for this tick's `robots` and `globals`.
@@ -139,7 +147,7 @@ impl LocalController {
             fiedler: me.fiedler,
             globals,
             swarm_size: robots.len(),
-            robots: self.hood.gather_in(index, x, robots),
+            robots: self.hood.gather_listed(index, id, x, robots),
             obstacles: &self.obstacles,
             nearby: &self.nearby,
             goal: self.goals.get(id as usize).copied(),
