@@ -331,12 +331,18 @@ mod listed_tests {
             ..crate::LawParams::default()
         };
         let reach = neighbour_reach(&p);
-        let n = 400u32;
+        let n = 460u32;
         let mut seed = 3u64;
         let mut robots: Vec<RobotSample> = (0..n)
             .map(|id| RobotSample {
-                position: [0; 3].map(|_| lcg(&mut seed) * 12.0),
-                velocity: [0; 3].map(|_| (lcg(&mut seed) - 0.5) * 0.03),
+                // the last 60 in a cluster tighter than the reach: more
+                // candidates than a list holds
+                position: if id < 400 {
+                    [0; 3].map(|_| lcg(&mut seed) * 12.0)
+                } else {
+                    [0; 3].map(|_| 6.0 + lcg(&mut seed) * 0.5)
+                },
+                velocity: [0; 3].map(|_| (lcg(&mut seed) - 0.5) * if id < 400 { 0.03 } else { 0.002 }),
                 fiedler: 0.0,
                 id,
                 status: 0,
@@ -346,7 +352,9 @@ mod listed_tests {
         let mut sim = Neighbourhood::new(&p);
         let mut with_index = Neighbourhood::new(&p);
         let mut own = Neighbourhood::new(&p);
-        let (mut epochs, mut served) = (0, 0);
+        let (mut epochs, mut served, mut crowded) = (0, 0, 0);
+        // robot 7 is first served on a state inside an epoch (not its first)
+        let mut seven_from = None;
         for tick in 0..400u64 {
             for r in robots.iter_mut() {
                 for a in 0..3 {
@@ -357,16 +365,19 @@ mod listed_tests {
             let view = sim.grid().view();
             let plain = tick % 37 == 5; // now and then a state served without lists
             if plain {
+                // as the fault path does: bucketing turns lists off
+                with_index.rebuild(&robots);
                 own.rebuild(&robots);
             } else {
                 with_index.begin_listed(&robots);
                 own.rebuild(&robots);
                 own.begin_listed(&robots);
                 epochs += usize::from(own.epoch_start);
+                if tick >= 100 && seven_from.is_none() && !own.epoch_start && !with_index.epoch_start {
+                    seven_from = Some(tick);
+                }
             }
-            // robot 7 is served only from tick 100 on: its first state is
-            // inside an epoch
-            for id in (0..n).filter(|&id| id != 7 || tick >= 100) {
+            for id in (0..n).filter(|&id| id != 7 || seven_from.is_some()) {
                 let x = DVec3::from_array(robots[id as usize].position);
                 let want: Vec<u32> = (0..n)
                     .filter(|&j| {
@@ -383,12 +394,38 @@ mod listed_tests {
                 assert_eq!(a, want, "index, tick {tick}, robot {id}");
                 assert_eq!(b, want, "own grid, tick {tick}, robot {id}");
                 served += 1;
+                crowded += usize::from(!plain && own.lists[id as usize].len.is_none() && want.len() > LISTED_ROBOTS);
+            }
+            // served from another slice than the one checked: no lists,
+            // the same answer
+            if !plain && tick % 50 == 0 {
+                let copy = robots.clone();
+                let x = DVec3::from_array(copy[3].position);
+                let direct: Vec<u32> = with_index
+                    .gather_in(Some(&view), x, &copy)
+                    .iter()
+                    .map(|r| r.id)
+                    .collect();
+                let other: Vec<u32> = with_index
+                    .gather_listed(Some(&view), 3, x, &copy)
+                    .iter()
+                    .map(|r| r.id)
+                    .collect();
+                assert_eq!(other, direct);
             }
         }
+        assert!(
+            seven_from.is_some_and(|t| t < 300),
+            "robot 7 joined mid-epoch: {seven_from:?}"
+        );
+        assert!(crowded > 1000, "the crowded path: {crowded}");
         // the lists were used, and renewed as the swarm moved
         assert!(epochs > 3 && epochs < 100, "{epochs} epochs");
         assert!(served > 100_000);
-        assert!(own.lists.iter().filter(|l| l.len.is_some()).count() > 300);
+        assert!(
+            own.lists.iter().filter(|l| l.len.is_some()).count() > 300,
+            "most robots listed"
+        );
     }
 }
 
@@ -419,6 +456,9 @@ pub struct Neighbourhood {
     epoch_start: bool,
     /// Lists are used for the current state.
     listing: bool,
+    /// Where the state begin_listed checked lies (lists serve only that
+    /// slice).
+    state_at: usize,
     /// Each robot's list, by id.
     lists: Vec<RobotList>,
 }
@@ -480,6 +520,7 @@ impl Neighbourhood {
     /// lists. Allocation-free once the swarm's size is known.
     pub fn begin_listed(&mut self, robots: &[shared_types::RobotSample]) {
         self.listing = robots.len() > SMALL_SWARM;
+        self.state_at = robots.as_ptr() as usize;
         if !self.listing {
             return;
         }
@@ -567,7 +608,9 @@ impl Neighbourhood {
 
     /// [`Neighbourhood::gather_in`] for robot `id` at `x`, from its list
     /// while [`Neighbourhood::begin_listed`] says lists hold for this
-    /// state: the same robots in the same order.
+    /// state: the same robots in the same order. `robots` must be the
+    /// slice `begin_listed` was given, unchanged (another slice is served
+    /// without lists); a state served otherwise must [`Neighbourhood::rebuild`].
     pub fn gather_listed<'a>(
         &'a mut self,
         index: Option<&GridView>,
@@ -575,7 +618,7 @@ impl Neighbourhood {
         x: DVec3,
         robots: &'a [shared_types::RobotSample],
     ) -> &'a [shared_types::RobotSample] {
-        if !self.listing || robots.len() <= SMALL_SWARM {
+        if !self.listing || robots.as_ptr() as usize != self.state_at || robots.len() != self.anchors.len() {
             return self.gather_in(index, x, robots);
         }
         let i = id as usize;
