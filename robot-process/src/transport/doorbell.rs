@@ -233,7 +233,10 @@ impl Doorbell {
     pub fn answered(&self) -> bool {
         let p = self.page();
         let now = p.answers.0.fetch_add(1, SeqCst).wrapping_add(1);
-        if reached(now, p.target.0.load(SeqCst)) && p.sim_waiting.0.load(SeqCst) != 0 {
+        // the first answer to find the sim asleep takes the flag: later
+        // ones before it sleeps again make no call (as iceoryx2 sends no
+        // datagram to a listener already notified)
+        if reached(now, p.target.0.load(SeqCst)) && p.sim_waiting.0.swap(0, SeqCst) != 0 {
             let _ = futex::wake(&p.answers.0, futex::Flags::empty(), 1);
             return true;
         }
@@ -341,6 +344,8 @@ mod tests {
         assert!(!robot.answered());
         assert!(!robot.answered());
         assert!(robot.answered(), "the third of three rings");
+        assert!(!robot.answered(), "one call per sleep: the ring took the flag");
+        sim.page().sim_waiting.0.store(1, SeqCst);
         assert!(
             robot.answered(),
             "a later one too (a late answer moved the count early)"
