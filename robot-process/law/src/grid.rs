@@ -581,29 +581,8 @@ impl Neighbourhood {
         // the sort sorts the few robots within reach, not the 27 cells'
         // worth around them (the sort was most of a robot process's time
         // in a dense swarm)
-        let reach2 = self.reach2;
-        self.idx.clear();
-        let idx = &mut self.idx;
-        let mut keep = |i: u32| {
-            if robots
-                .get(i as usize)
-                .is_some_and(|r| DVec3::from_array(r.position).distance_squared(x) <= reach2)
-            {
-                idx.push(i);
-            }
-        };
-        match index {
-            Some(v) => v.for_each_near(x, &mut keep),
-            None => self.grid.for_each_near(x, &mut keep),
-        }
-        if self.idx.len() == robots.len() {
-            return robots;
-        }
-        self.idx.sort_unstable();
-        self.buf.clear();
-        self.buf
-            .extend(self.idx.iter().filter_map(|&i| robots.get(i as usize)).copied());
-        &self.buf
+        collect_within(&self.grid, index, x, robots, self.reach2, &mut self.idx);
+        emit(&self.idx, &mut self.buf, robots)
     }
 
     /// [`Neighbourhood::gather_in`] for robot `id` at `x`, from its list
@@ -637,18 +616,7 @@ impl Neighbourhood {
                 // first served after the epoch began: no list this epoch
                 return self.gather_in(index, x, robots);
             }
-            self.idx.clear();
-            let (idx, listed2) = (&mut self.idx, self.listed2);
-            let mut keep = |k: u32| {
-                if within(k, listed2) {
-                    idx.push(k);
-                }
-            };
-            match index {
-                Some(v) => v.for_each_near(x, &mut keep),
-                None => self.grid.for_each_near(x, &mut keep),
-            }
-            self.idx.sort_unstable();
+            collect_within(&self.grid, index, x, robots, self.listed2, &mut self.idx);
             list.epoch = self.epoch;
             list.len = (self.idx.len() <= LISTED_ROBOTS).then_some(self.idx.len());
             if let Some(n) = list.len {
@@ -662,12 +630,47 @@ impl Neighbourhood {
         self.idx.clear();
         self.idx
             .extend(list.ids[..n].iter().copied().filter(|&k| within(k, reach2)));
-        if self.idx.len() == robots.len() {
-            return robots;
-        }
-        self.buf.clear();
-        self.buf
-            .extend(self.idx.iter().filter_map(|&k| robots.get(k as usize)).copied());
-        &self.buf
+        emit(&self.idx, &mut self.buf, robots)
     }
+}
+
+/// Into `idx` (cleared first), in id order: the robots within `r2` (a
+/// squared distance) of `x`, from the sim's `index` or else `grid`.
+fn collect_within(
+    grid: &Grid,
+    index: Option<&GridView>,
+    x: DVec3,
+    robots: &[shared_types::RobotSample],
+    r2: f64,
+    idx: &mut Vec<u32>,
+) {
+    idx.clear();
+    let mut keep = |i: u32| {
+        if robots
+            .get(i as usize)
+            .is_some_and(|r| DVec3::from_array(r.position).distance_squared(x) <= r2)
+        {
+            idx.push(i);
+        }
+    };
+    match index {
+        Some(v) => v.for_each_near(x, &mut keep),
+        None => grid.for_each_near(x, &mut keep),
+    }
+    idx.sort_unstable();
+}
+
+/// The robots `idx` (in id order) of `robots`: the swarm's own slice when
+/// they are all of it, else copied into `buf`.
+fn emit<'a>(
+    idx: &[u32],
+    buf: &'a mut Vec<shared_types::RobotSample>,
+    robots: &'a [shared_types::RobotSample],
+) -> &'a [shared_types::RobotSample] {
+    if idx.len() == robots.len() {
+        return robots;
+    }
+    buf.clear();
+    buf.extend(idx.iter().filter_map(|&i| robots.get(i as usize)).copied());
+    buf
 }
