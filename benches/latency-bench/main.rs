@@ -14,7 +14,13 @@
 //! - `uds`: the same simulation and controllers with the state serialized to
 //!   every process over Unix domain sockets;
 //! - `bare-uds` (on request): `bare`'s fan-out/fan-in, no law, over `uds`'s
-//!   sockets — the copying transport's floor, to compare with `bare`.
+//!   sockets — the copying transport's floor, to compare with `bare`;
+//! - `zenoh` (on request): `gyroswarm` over Zenoh, TCP on loopback
+//!   (docs/zenoh.md);
+//! - `zenoh-netns` (on request, root): `zenoh` with the robot processes in a
+//!   network namespace of their own, across a link shaped by
+//!   `--netns-delay-us`, `--netns-jitter-us` and `--netns-loss`
+//!   (`gyroswarm::netns`).
 //!
 //! Writes `DIR/latency.json`, `DIR/latency.md` (ratios to `gyroswarm`),
 //! `DIR/latency.svg` and one percentile plot per configuration.
@@ -57,9 +63,19 @@ struct Args {
     /// beyond p99.9).
     #[arg(long, default_value_t = 100_000)]
     ticks: u64,
-    /// Transports: gyroswarm, bare, bare-futex, uds, bare-uds.
+    /// Transports: gyroswarm, bare, bare-futex, uds, bare-uds, zenoh,
+    /// zenoh-netns.
     #[arg(long, value_delimiter = ',', default_value = "gyroswarm,bare,uds")]
     transports: Vec<String>,
+    /// `zenoh-netns`: one-way delay of the link to the robots' namespace, µs.
+    #[arg(long, default_value_t = 0)]
+    netns_delay_us: u64,
+    /// `zenoh-netns`: its jitter (uniform, ±), µs.
+    #[arg(long, default_value_t = 0)]
+    netns_jitter_us: u64,
+    /// `zenoh-netns`: the probability that it drops a packet.
+    #[arg(long, default_value_t = 0.0)]
+    netns_loss: f64,
     /// Rounds the ticks are split into (configurations interleaved).
     #[arg(long, default_value_t = 5)]
     rounds: u64,
@@ -201,7 +217,7 @@ fn uds_configs(scn: &Scenario, goals: &[glam::DVec3]) -> Vec<robot_process::proc
         .collect()
 }
 
-fn run_one(transport: &str, scn: &Scenario, exe: &Path) -> Result<Measured> {
+fn run_one(transport: &str, scn: &Scenario, exe: &Path, link: gyroswarm::netns::Shape) -> Result<Measured> {
     let (n, g) = (scn.robots, scn.runtime.robots_per_process);
     let ticks = scn.total_ticks();
     match transport {
@@ -211,13 +227,26 @@ fn run_one(transport: &str, scn: &Scenario, exe: &Path) -> Result<Measured> {
             let r = uds::run_bare(uds_configs(scn, &[]), scn.runtime.rate_hz, ticks, exe)?;
             Ok(from_report(&r, ticks))
         }
-        "gyroswarm" | "uds" => {
+        "gyroswarm" | "uds" | "zenoh" | "zenoh-netns" => {
             let mut sim = Simulation::new(scn, scn.seed)?;
-            if transport == "gyroswarm" {
-                let opts = IpcOptions {
+            // the robots' namespace of `zenoh-netns`, removed after the run
+            let mut pair = None;
+            if transport != "uds" {
+                let mut opts = IpcOptions {
                     robot_exe: exe.to_path_buf(),
                     ..ipc_options(scn)
                 };
+                if transport != "gyroswarm" {
+                    opts.transport = sim_process::config::Transport::Zenoh;
+                }
+                if transport == "zenoh-netns" {
+                    let p = gyroswarm::netns::NetPair::to_here(link, scn.seed)
+                        .map_err(|e| anyhow!("zenoh-netns needs network namespaces (root): {e}"))?;
+                    let port = std::net::TcpListener::bind((p.addr_a, 0))?.local_addr()?.port();
+                    opts.zenoh_listen = Some(format!("tcp/{}:{port}", p.addr_a));
+                    opts.robot_netns = Some(p.b.clone());
+                    pair = Some(p);
+                }
                 let src =
                     IpcSource::launch(scn, scn.seed, sim.obstacles(), sim.goals(), opts).map_err(|e| anyhow!("{e}"))?;
                 sim.set_source(Box::new(src));
@@ -227,6 +256,7 @@ fn run_one(transport: &str, scn: &Scenario, exe: &Path) -> Result<Measured> {
                 sim.set_source(Box::new(src));
             }
             let summary = sim.run(&mut NoSink);
+            drop(pair);
             if let Some(e) = &summary.error {
                 return Err(anyhow!("{transport}: {e}"));
             }
@@ -237,7 +267,7 @@ fn run_one(transport: &str, scn: &Scenario, exe: &Path) -> Result<Measured> {
             Ok(from_report(r, summary.ticks))
         }
         t => Err(anyhow!(
-            "--transports: unknown transport `{t}` (expected gyroswarm, bare, bare-futex, uds, bare-uds)"
+            "--transports: unknown transport `{t}` (expected gyroswarm, bare, bare-futex, uds, bare-uds, zenoh, zenoh-netns)"
         )),
     }
 }
@@ -439,13 +469,29 @@ fn check(a: &Args) -> Result<Scenario> {
     if !(a.probe_s.is_finite() && (0.0..=600.0).contains(&a.probe_s)) {
         return Err(anyhow!("--probe-s: must be in [0, 600] (got {})", a.probe_s));
     }
+    if !(a.netns_loss.is_finite() && (0.0..1.0).contains(&a.netns_loss)) {
+        return Err(anyhow!("--netns-loss: a probability in [0, 1) (got {})", a.netns_loss));
+    }
+    if a.netns_jitter_us > a.netns_delay_us {
+        return Err(anyhow!("--netns-jitter-us: at most --netns-delay-us"));
+    }
     if !(a.rate_hz.is_finite() && a.rate_hz > 0.0 && a.rate_hz <= 100_000.0) {
         return Err(anyhow!("--rate-hz: must be in (0, 100000] (got {})", a.rate_hz));
     }
     for t in &a.transports {
-        if !["gyroswarm", "bare", "bare-futex", "uds", "bare-uds"].contains(&t.as_str()) {
+        if ![
+            "gyroswarm",
+            "bare",
+            "bare-futex",
+            "uds",
+            "bare-uds",
+            "zenoh",
+            "zenoh-netns",
+        ]
+        .contains(&t.as_str())
+        {
             return Err(anyhow!(
-                "--transports: unknown transport `{t}` (expected gyroswarm, bare, bare-futex, uds, bare-uds)"
+                "--transports: unknown transport `{t}` (expected gyroswarm, bare, bare-futex, uds, bare-uds, zenoh, zenoh-netns)"
             ));
         }
     }
@@ -472,6 +518,11 @@ fn bench(a: Args, base: Scenario) -> Result<()> {
             "no configuration: every G exceeds N or needs more than --max-processes"
         ));
     }
+    let link = gyroswarm::netns::Shape {
+        delay: std::time::Duration::from_micros(a.netns_delay_us),
+        jitter: std::time::Duration::from_micros(a.netns_jitter_us),
+        loss: a.netns_loss,
+    };
     let per_round = a.ticks.div_ceil(a.rounds);
     let mut total: Vec<Vec<Measured>> = configs
         .iter()
@@ -519,7 +570,7 @@ fn bench(a: Args, base: Scenario) -> Result<()> {
             let scn = scenario_for(&base, n, g, a.rate_hz, per_round)?;
             for (ti, t) in a.transports.iter().enumerate() {
                 step += 1;
-                let m = run_one(t, &scn, &exe).with_context(|| format!("{t}, N = {n}, G = {g}"))?;
+                let m = run_one(t, &scn, &exe, link).with_context(|| format!("{t}, N = {n}, G = {g}"))?;
                 let p50 = m.hist.value_at_quantile(0.5) as f64 / 1e3;
                 total[ci][ti].add(&m, n);
                 eprintln!(

@@ -12,4 +12,5 @@
 pub mod alloc_count;
 pub mod controller;
 pub mod process;
+pub mod remote;
 pub mod transport;

@@ -50,6 +50,13 @@ pub struct RobotConfig {
     /// Every robot's goal, by id (empty: rendezvous only).
     #[serde(default)]
     pub goals: Vec<[f64; 3]>,
+    /// Reach the sim over Zenoh at this endpoint (`tcp/HOST:PORT`) instead
+    /// of iceoryx2 shared memory (docs/zenoh.md).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub zenoh: Option<String>,
+    /// A Zenoh configuration file to start from (TLS, authentication).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub zenoh_config: Option<std::path::PathBuf>,
 }
 
 impl RobotConfig {
@@ -172,15 +179,7 @@ impl Ports {
     /// Says hello for every robot served, signed: the sim then knows the
     /// process is ready (or a restarted one has rejoined).
     fn hello(&self, cfg: &RobotConfig, key: &Key) -> Result<(), TransportError> {
-        let mut batch: Vec<CommandSample> = (0..cfg.count)
-            .map(|j| {
-                let mut c = to_sample(cfg.first + j, 0, &Command::zero(), 0, 0, 0);
-                c.flags = CMD_HELLO;
-                c
-            })
-            .collect();
-        key.sign_all(&mut batch, &mut Vec::new());
-        self.send(&batch, ["loan hello", "send hello"])
+        self.send(&hello_batch(cfg, key), ["loan hello", "send hello"])
     }
 
     /// The obstacle table, from the service's history (the sim keeps
@@ -222,6 +221,95 @@ pub fn run_with(
     stop: &AtomicBool,
     after_tick: &mut dyn FnMut(u64),
 ) -> Result<End, RuntimeError> {
+    match &cfg.zenoh {
+        Some(endpoint) => crate::remote::run(cfg, endpoint, key, stop, after_tick),
+        None => run_shm(cfg, key, stop, after_tick),
+    }
+}
+
+/// What became of one state sample.
+pub(crate) enum Handled {
+    /// The sim ended the run.
+    Stop,
+    /// Seen before, or older than one acted on: not answered.
+    Skip,
+    /// Answered: the commands are in the caller's buffer.
+    Answered,
+}
+
+/// The robots' side of one state sample, whatever brought it: the stop
+/// flag, the sequence rule, and the law for every robot served (its
+/// commands into `out`, signed).
+pub(crate) struct Served {
+    pub(crate) group: RobotGroup,
+    pub(crate) out: Vec<CommandSample>,
+    last_seq: Option<u64>,
+    first: u32,
+    last: u32,
+}
+
+impl Served {
+    pub(crate) fn new(cfg: &RobotConfig, obstacles: Vec<Obstacle>, key: &Key) -> Self {
+        Served {
+            group: RobotGroup::new(cfg.group(), obstacles, Some(key.clone())),
+            out: Vec::with_capacity(cfg.count as usize),
+            last_seq: None,
+            first: cfg.first,
+            last: cfg.first + cfg.count,
+        }
+    }
+
+    /// Acts on the state `h` + `robots` received at `rx_ns`, with the sim's
+    /// neighbourhood index of that very sample if it sent one.
+    pub(crate) fn on_state(
+        &mut self,
+        h: &shared_types::StateHeader,
+        robots: &[shared_types::RobotSample],
+        view: Option<&gyroswarm_law::grid::GridView<'_>>,
+        rx_ns: u64,
+    ) -> Result<Handled, RuntimeError> {
+        if h.flags & STATE_STOP != 0 {
+            return Ok(Handled::Stop);
+        }
+        // a sample seen before, or older than one acted on, is not answered
+        if classify(self.last_seq, h.seq) != Arrival::Fresh {
+            return Ok(Handled::Skip);
+        }
+        self.last_seq = Some(h.seq);
+        if robots.len() < self.last as usize {
+            return Err(RuntimeError::ShortState {
+                got: robots.len(),
+                first: self.first,
+                last: self.last,
+            });
+        }
+        let delivery_ns = rx_ns.saturating_sub(h.write_ns);
+        self.group.serve_in(view, h, robots, delivery_ns, &mut self.out);
+        Ok(Handled::Answered)
+    }
+}
+
+/// The hello batch of every robot served, signed: the sim then knows the
+/// process is ready (or a restarted one has rejoined).
+pub(crate) fn hello_batch(cfg: &RobotConfig, key: &Key) -> Vec<CommandSample> {
+    let mut batch: Vec<CommandSample> = (0..cfg.count)
+        .map(|j| {
+            let mut c = to_sample(cfg.first + j, 0, &Command::zero(), 0, 0, 0);
+            c.flags = CMD_HELLO;
+            c
+        })
+        .collect();
+    key.sign_all(&mut batch, &mut Vec::new());
+    batch
+}
+
+/// The loop over iceoryx2 shared memory.
+fn run_shm(
+    cfg: &RobotConfig,
+    key: &Key,
+    stop: &AtomicBool,
+    after_tick: &mut dyn FnMut(u64),
+) -> Result<End, RuntimeError> {
     let parent = std::os::unix::process::parent_id();
     let ports = Ports::open(cfg)?;
     // a robot says hello only once it has the obstacle table, so tick 0
@@ -231,11 +319,9 @@ pub fn run_with(
         Err(end) => return Ok(end),
     };
     ports.hello(cfg, key)?;
-    let mut group = RobotGroup::new(cfg.group(), obstacles, Some(key.clone()));
-    let mut out: Vec<CommandSample> = Vec::with_capacity(cfg.count as usize);
-    let mut last_seq: Option<u64> = None;
+    let mut served = Served::new(cfg, obstacles, key);
     let mut last_rx = Instant::now();
-    let mut served = 0u64;
+    let mut ticks = 0u64;
 
     loop {
         if stop.load(Ordering::Relaxed) {
@@ -258,41 +344,31 @@ pub fn run_with(
         let rx_ns = transport::monotonic_ns();
         last_rx = Instant::now();
         let h = *sample.user_header();
-        if h.flags & STATE_STOP != 0 {
-            return Ok(End::Stopped);
-        }
-        // a sample seen before, or older than one acted on, is not answered
-        if classify(last_seq, h.seq) != Arrival::Fresh {
-            continue;
-        }
-        last_seq = Some(h.seq);
         let robots = sample.payload();
-        let last = cfg.first + cfg.count;
-        if robots.len() < last as usize {
-            return Err(RuntimeError::ShortState {
-                got: robots.len(),
-                first: cfg.first,
-                last,
-            });
-        }
-        let delivery_ns = rx_ns.saturating_sub(h.write_ns);
         // the sim's neighbourhood index of this very sample, if it sent one
         // (it sends it before the state)
         let mut index = None;
-        while let Some(s) = ports.index_sub.receive().map_err(err("receive index"))? {
-            if s.user_header().seq == h.seq && s.user_header().robots as usize == robots.len() {
-                index = Some(s);
+        if h.flags & STATE_STOP == 0 {
+            while let Some(s) = ports.index_sub.receive().map_err(err("receive index"))? {
+                if s.user_header().seq == h.seq && s.user_header().robots as usize == robots.len() {
+                    index = Some(s);
+                }
             }
         }
         let view = index
             .as_ref()
             .and_then(|s| gyroswarm_law::grid::GridView::from_index(s.user_header(), s.payload()));
-        group.serve_in(view.as_ref(), &h, robots, delivery_ns, &mut out);
+        let handled = served.on_state(&h, robots, view.as_ref(), rx_ns)?;
         drop(index);
         drop(sample);
-        ports.send(&out, ["loan command", "send command"])?;
-        served += 1;
-        after_tick(served);
+        match handled {
+            Handled::Stop => return Ok(End::Stopped),
+            Handled::Skip => continue,
+            Handled::Answered => {}
+        }
+        ports.send(&served.out, ["loan command", "send command"])?;
+        ticks += 1;
+        after_tick(ticks);
     }
 }
 
@@ -308,10 +384,20 @@ pub fn process_main(
     after_tick: &mut dyn FnMut(u64),
 ) -> (std::process::ExitCode, Option<RobotConfig>) {
     use std::process::ExitCode;
+    if args
+        .iter()
+        .skip(1)
+        .any(|a| a.starts_with("--zenoh-connect") || a.starts_with("--key-file") || a == "--help")
+    {
+        return crate::remote::remote_main(name, args, after_tick);
+    }
     let json = match args {
         [_, flag, json] if flag == "--config" => json,
         _ => {
-            eprintln!("{name}: usage: {name} --config JSON (it is started by `sim-process run --controllers ipc`)");
+            eprintln!(
+                "{name}: usage: {name} --config JSON (started by `sim-process run --controllers ipc`), \
+                 or {name} --zenoh-connect tcp/HOST:PORT --key-file FILE (on another host: docs/zenoh.md)"
+            );
             return (ExitCode::from(2), None);
         }
     };

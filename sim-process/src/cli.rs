@@ -39,6 +39,28 @@ enum Command {
     Faults(FaultsArgs),
     /// Validate only and print the resolved scenario.
     Check(CommonArgs),
+    /// Write the key files of robot processes to be started on other hosts
+    /// (docs/zenoh.md): one per process, mode 0600, in a new folder.
+    Keys(KeysArgs),
+}
+
+#[derive(Debug, Args)]
+struct KeysArgs {
+    /// Scenario file (TOML): N and G of the run.
+    scenario: PathBuf,
+    /// Number of robots N (as the run will have it).
+    #[arg(long)]
+    robots: Option<u64>,
+    /// Robots served by one robot process (as the run will have it).
+    #[arg(long)]
+    robots_per_process: Option<usize>,
+    /// Only the processes serving robots FIRST-LAST are remote (default:
+    /// every process).
+    #[arg(long, value_name = "FIRST-LAST")]
+    remote: Option<String>,
+    /// The folder to create.
+    #[arg(long)]
+    out: PathBuf,
 }
 
 #[derive(Debug, Args)]
@@ -102,6 +124,25 @@ struct RunArgs {
     /// Robots served by one robot-process.
     #[arg(long)]
     robots_per_process: Option<usize>,
+    /// What carries the state and the commands to the robot processes:
+    /// iceoryx2 shared memory, or Zenoh over TCP (docs/zenoh.md).
+    #[arg(long)]
+    transport: Option<crate::config::Transport>,
+    /// Listen for robot processes over Zenoh on this endpoint
+    /// (`tcp/ADDR:PORT`); remote ones connect with `robot-process
+    /// --zenoh-connect`. Implies `--transport zenoh`.
+    #[arg(long, value_name = "tcp/ADDR:PORT")]
+    zenoh_listen: Option<String>,
+    /// The key files (`sim-process keys --out DIR`) of the robot processes
+    /// started by hand on other hosts; the launcher starts the others.
+    /// Needs `--zenoh-listen`.
+    #[arg(long, value_name = "DIR")]
+    remote_keys: Option<PathBuf>,
+    /// A Zenoh configuration file (JSON5) for the sim and its local robot
+    /// processes to start from: TLS certificates, user/password
+    /// (docs/zenoh.md). Implies `--transport zenoh`.
+    #[arg(long, value_name = "FILE")]
+    zenoh_config: Option<PathBuf>,
     /// Run the sim and its robot processes under SCHED_FIFO at this
     /// priority (1–99; needs root, CAP_SYS_NICE or `ulimit -r`).
     #[arg(long, value_name = "P")]
@@ -322,7 +363,52 @@ fn dispatch(cli: Cli) -> Result<ExitCode, Failure> {
         Command::Run(r) => run(*r),
         Command::Montecarlo(m) => montecarlo(m),
         Command::Faults(f) => faults_sweep(f),
+        Command::Keys(k) => write_keys(k),
     }
+}
+
+/// `sim-process keys`: one key file per remote process, and how to use them.
+fn write_keys(k: KeysArgs) -> Result<ExitCode, Failure> {
+    use robot_process::transport::keyfile;
+    let sets: Vec<Override> = k.robots.map(|v| Override::new("robots", v)).into_iter().collect();
+    let scn = load(&k.scenario, &sets).map_err(bad)?;
+    let g = k.robots_per_process.unwrap_or(scn.runtime.robots_per_process);
+    if g == 0 {
+        return Err(bad(anyhow!("--robots-per-process must be at least 1")));
+    }
+    let range = match &k.remote {
+        None => 0..=u32::MAX,
+        Some(r) => {
+            let parsed = r
+                .split_once('-')
+                .and_then(|(a, b)| Some((a.trim().parse::<u32>().ok()?, b.trim().parse::<u32>().ok()?)));
+            match parsed {
+                Some((a, b)) if a <= b => a..=b,
+                _ => return Err(bad(anyhow!("--remote {r:?}: expected FIRST-LAST, e.g. 0-7"))),
+            }
+        }
+    };
+    let run = keyfile::fresh_run_name().map_err(|e| Failure::Failed(anyhow!("{e}")))?;
+    let files = keyfile::write_all(&k.out, &run, scn.robots, g, |first| range.contains(&first))
+        .map_err(|e| Failure::Failed(anyhow!("{e}")))?;
+    if files.is_empty() {
+        return Err(bad(anyhow!(
+            "no process of {} robots in processes of {g} serves robots in {range:?}",
+            scn.robots
+        )));
+    }
+    println!("run {run}: {} key file(s) in {}", files.len(), k.out.display());
+    for f in &files {
+        println!("  {}", f.display());
+    }
+    println!(
+        "sim:    sim-process run {} --robots {} --robots-per-process {g} --zenoh-listen tcp/0.0.0.0:7447 --remote-keys {}",
+        k.scenario.display(),
+        scn.robots,
+        k.out.display()
+    );
+    println!("robots: robot-process --zenoh-connect tcp/SIM_HOST:7447 --key-file FILE   (one per file, on its host)");
+    Ok(ExitCode::SUCCESS)
 }
 
 /// Loads the scenario with the command line's overrides, then `extra`.
@@ -412,6 +498,11 @@ pub fn ipc_options(scn: &Scenario) -> IpcOptions {
         restart: r.restart,
         kill: r.kill_robot.clone(),
         stall: r.stall_robot.clone(),
+        transport: r.transport,
+        zenoh_listen: r.zenoh_listen.clone(),
+        remote_keys: r.remote_keys.clone(),
+        robot_netns: None,
+        zenoh_config: r.zenoh_config.clone(),
     }
 }
 
@@ -685,6 +776,20 @@ impl RunArgs {
         }
         if let Some(v) = self.rt_priority {
             rt.rt_priority = v;
+        }
+        if let Some(t) = self.transport {
+            rt.transport = t;
+        }
+        if let Some(l) = &self.zenoh_listen {
+            rt.transport = crate::config::Transport::Zenoh;
+            rt.zenoh_listen = Some(l.clone());
+        }
+        if let Some(d) = &self.remote_keys {
+            rt.remote_keys = Some(d.clone());
+        }
+        if let Some(f) = &self.zenoh_config {
+            rt.transport = crate::config::Transport::Zenoh;
+            rt.zenoh_config = Some(f.clone());
         }
     }
 }

@@ -26,7 +26,27 @@ pub fn bin(name: &str) -> PathBuf {
             None => "dev".to_string(),
         };
         let target_dir = profile_dir.parent().expect("target dir");
-        let status = Command::new(env!("CARGO"))
+        let mut cargo = Command::new(env!("CARGO"));
+        // what cargo sets for a test is not set for a build from a shell: a
+        // build script that watches one (ring's: CARGO_MANIFEST_DIR) would
+        // rebuild its crate and all above it (rustls, zenoh, both binaries)
+        // every time the two kinds of build alternate
+        for (k, _) in std::env::vars_os() {
+            let k = k.to_string_lossy().to_string();
+            let set_for_tests = [
+                "CARGO_MANIFEST_DIR",
+                "CARGO_MANIFEST_PATH",
+                "CARGO_CRATE_NAME",
+                "CARGO_BIN_NAME",
+                "CARGO_PRIMARY_PACKAGE",
+                "CARGO_TARGET_TMPDIR",
+                "CARGO_RUSTC_CURRENT_DIR",
+            ];
+            if set_for_tests.contains(&k.as_str()) || k.starts_with("CARGO_PKG_") || k.starts_with("CARGO_BIN_EXE_") {
+                cargo.env_remove(&k);
+            }
+        }
+        let status = cargo
             .args([
                 "build",
                 "--quiet",

@@ -36,6 +36,19 @@ pub enum Clock {
     Lockstep,
 }
 
+/// What carries the state and the commands between the sim and its robot
+/// processes (`controllers = ipc`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Transport {
+    /// iceoryx2 shared memory: every robot process on the sim's machine.
+    #[default]
+    Iceoryx2,
+    /// Zenoh over TCP (docs/zenoh.md): the launcher's robot processes
+    /// connect to the sim's endpoint as remote ones do.
+    Zenoh,
+}
+
 /// What the sim applies to a robot without a valid command this tick: its
 /// command missed the deadline, was dropped or rejected, or the robot
 /// answered "no input". A lost robot is braked whatever the policy.
@@ -83,7 +96,7 @@ macro_rules! display_by_name {
     )+};
 }
 
-display_by_name!(Controllers, Clock, MissPolicy, Restart);
+display_by_name!(Controllers, Clock, MissPolicy, Restart, Transport);
 
 /// `ID@TICK`: SIGKILL the process serving robot ID at tick TICK.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -186,6 +199,7 @@ mod tests {
         same_names::<Clock>();
         same_names::<MissPolicy>();
         same_names::<Restart>();
+        same_names::<Transport>();
         same_names::<Goals>();
         for l in Law::value_variants() {
             assert_eq!(

@@ -9,5 +9,5 @@ pub mod choices;
 pub mod scenario;
 
 pub use bounded::{Finite3, NonNegative, Positive};
-pub use choices::{Clock, Controllers, Goals, KillAt, Law, MissPolicy, Restart, StallAt};
+pub use choices::{Clock, Controllers, Goals, KillAt, Law, MissPolicy, Restart, StallAt, Transport};
 pub use scenario::{load, Number, Override, Scenario, ScenarioError};

@@ -84,6 +84,22 @@ pub struct Runtime {
     /// `faults` run in-process on all cores). See [`crate::sources::ipc::sched`].
     #[serde(default, skip_serializing_if = "is_zero")]
     pub rt_priority: u8,
+    /// What carries the samples between the sim and its robot processes.
+    #[serde(default, skip_serializing_if = "is_iceoryx2")]
+    pub transport: crate::config::Transport,
+    /// With `transport = "zenoh"`: the sim's Zenoh endpoint
+    /// (`tcp/ADDR:PORT`), where remote robot processes connect too; none:
+    /// a free port on 127.0.0.1.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub zenoh_listen: Option<String>,
+    /// With `transport = "zenoh"`: the folder of key files (`sim-process
+    /// keys`) of the robot processes the user starts on other hosts.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub remote_keys: Option<std::path::PathBuf>,
+    /// With `transport = "zenoh"`: a Zenoh configuration file (JSON5) the
+    /// sim and its local robot processes start from (TLS, authentication).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub zenoh_config: Option<std::path::PathBuf>,
     /// SIGKILL the process serving robot ID at tick TICK: `"ID@TICK"`.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub kill_robot: Vec<crate::config::KillAt>,
@@ -95,6 +111,10 @@ pub struct Runtime {
 
 fn is_no_goal(g: &Goals) -> bool {
     *g == Goals::None
+}
+
+fn is_iceoryx2(t: &crate::config::Transport) -> bool {
+    *t == crate::config::Transport::Iceoryx2
 }
 
 fn is_zero(v: &u8) -> bool {
@@ -292,6 +312,30 @@ impl Runtime {
                 "runtime.rt_priority",
                 format!("must be 0 (default scheduling) or 1..=99 (got {})", self.rt_priority),
             ));
+        }
+        if let Some(l) = &self.zenoh_listen {
+            if self.transport != crate::config::Transport::Zenoh {
+                return Err(bad("runtime.zenoh_listen", "needs runtime.transport = \"zenoh\""));
+            }
+            let addr = l.strip_prefix("tcp/").or_else(|| l.strip_prefix("tls/"));
+            if addr.is_none_or(|a| a.parse::<std::net::SocketAddr>().is_err()) {
+                return Err(bad(
+                    "runtime.zenoh_listen",
+                    format!("must be tcp/ADDR:PORT or tls/ADDR:PORT with a numeric address (got {l:?})"),
+                ));
+            }
+            if l.starts_with("tls/") && self.zenoh_config.is_none() {
+                return Err(bad(
+                    "runtime.zenoh_listen",
+                    "a tls/ endpoint needs runtime.zenoh_config (--zenoh-config) with its certificates (docs/zenoh.md)",
+                ));
+            }
+        }
+        if self.zenoh_config.is_some() && self.transport != crate::config::Transport::Zenoh {
+            return Err(bad("runtime.zenoh_config", "needs runtime.transport = \"zenoh\""));
+        }
+        if self.remote_keys.is_some() && self.transport != crate::config::Transport::Zenoh {
+            return Err(bad("runtime.remote_keys", "needs runtime.transport = \"zenoh\""));
         }
         let kills = self.kill_robot.iter().map(|k| ("runtime.kill_robot", k.robot));
         let stalls = self.stall_robot.iter().map(|k| ("runtime.stall_robot", k.robot));

@@ -5,16 +5,17 @@
 
 use super::collect::Collect;
 use super::pacer::Pacer;
-use super::{gone, run_err, unreachable_sample, IpcOptions, IpcSource, Ports};
+use super::ports::Ports;
+use super::{run_err, IpcOptions, IpcSource};
 use crate::config::scenario::Scenario;
-use crate::config::{KillAt, Restart, StallAt};
+use crate::config::{KillAt, Restart, StallAt, Transport};
 use crate::observe::latency::Histograms;
 use crate::sources::{RobotFlags, RunError};
-use iceoryx2::port::update_connections::UpdateConnections;
 use robot_process::process::RobotConfig;
 use robot_process::transport::auth::Key;
-use robot_process::transport::{self, err, Doorbell, Limits, Services};
-use shared_types::{Obstacle, StateHeader, CMD_HELLO, STATE_STOP};
+use robot_process::transport::keyfile::{self, KeyFile};
+use robot_process::transport::{self, zenoh_link};
+use shared_types::{Obstacle, CMD_HELLO};
 use std::io::Write;
 use std::os::unix::process::CommandExt;
 use std::path::PathBuf;
@@ -67,6 +68,9 @@ pub(super) struct Proc {
     pub(super) started: Option<Instant>,
     /// SIGCONT due at this time (stalled).
     pub(super) stalled_until: Option<Instant>,
+    /// On another host: its key file (the user starts it; it is never a
+    /// child of the sim's).
+    pub(super) remote: Option<PathBuf>,
 }
 
 /// Whose a command sample is.
@@ -109,13 +113,21 @@ pub(super) fn authenticate(
 
 /// Starts `robot-process --config JSON` in its own process group and hands
 /// it `key` over its stdin.
-fn spawn(exe: &std::path::Path, json: &str) -> Result<Child, RunError> {
+fn spawn(exe: &std::path::Path, json: &str, netns: Option<&str>) -> Result<Child, RunError> {
     // Its own process group: a terminal's Ctrl-C reaches the sim only, and
     // the sim stops the robot processes in order. Its key goes down stdin
     // once it has said (on stdout) that it is non-dumpable: before that,
     // another process of the user could open /proc/PID/fd/0 and read it.
-    std::process::Command::new(exe)
-        .arg("--config")
+    let mut c = match netns {
+        // ip execs the program: the child is the robot process itself
+        Some(ns) => {
+            let mut c = std::process::Command::new("ip");
+            c.args(["netns", "exec", ns]).arg(exe);
+            c
+        }
+        None => std::process::Command::new(exe),
+    };
+    c.arg("--config")
         .arg(json)
         .stdin(Stdio::piped())
         .stdout(Stdio::piped())
@@ -184,7 +196,43 @@ impl IpcSource {
         let prefix = unique_prefix();
         let config = transport::config(&prefix).map_err(run_err)?;
         transport::remove_stale_runs();
-        let ports = Ports::open(&config, &prefix, n, procs, obstacles)?;
+        let remote = match &opts.remote_keys {
+            Some(dir) if opts.transport == Transport::Zenoh => remote_keys(dir, n, g, &opts)?,
+            Some(_) => {
+                return Err(RunError(
+                    "--remote-keys needs --transport zenoh (or --zenoh-listen)".into(),
+                ))
+            }
+            None => Vec::new(),
+        };
+        let ports = match opts.transport {
+            Transport::Iceoryx2 => Ports::open_shm(&config, &prefix, n, procs, obstacles)?,
+            Transport::Zenoh => {
+                let listen = match &opts.zenoh_listen {
+                    Some(l) => l.clone(),
+                    None => format!("tcp/127.0.0.1:{}", zenoh_link::free_loopback_port().map_err(run_err)?),
+                };
+                // remote processes know the run by their key files' name
+                let run = remote.first().map_or(prefix.as_str(), |r| r.0.run.as_str());
+                let configs = remote
+                    .iter()
+                    .map(|(f, _, _)| {
+                        let cfg = robot_config(scn, seed, run, f.first, f.count, procs, goals);
+                        serde_json::to_string(&cfg).map(|j| (f.first, j)).map_err(run_err)
+                    })
+                    .collect::<Result<Vec<_>, _>>()?;
+                Ports::open_zenoh(
+                    run,
+                    &listen,
+                    opts.zenoh_config.as_deref(),
+                    n,
+                    procs,
+                    g.min(n),
+                    obstacles,
+                    configs,
+                )?
+            }
+        };
         let mut me = IpcSource {
             flags: RobotFlags::default(),
             prefix,
@@ -199,6 +247,7 @@ impl IpcSource {
             lost: vec![false; n],
             mac_buf: Vec::with_capacity(256 * g),
             rejoined: Vec::with_capacity(procs),
+            departed: Vec::with_capacity(procs),
             hood: gyroswarm_law::grid::Neighbourhood::new(&scn.law_params()),
             last_child_check: Instant::now(),
             hist: Histograms::default(),
@@ -214,7 +263,7 @@ impl IpcSource {
             stopped: false,
             opts,
         };
-        me.start_processes(scn, seed, procs, goals)?;
+        me.start_processes(scn, seed, procs, goals, remote)?;
         me.wait_for_hellos()?;
         Ok(me)
     }
@@ -227,15 +276,36 @@ impl IpcSource {
         seed: u64,
         procs: usize,
         goals: &[glam::DVec3],
+        remote: Vec<(KeyFile, Key, PathBuf)>,
     ) -> Result<(), RunError> {
         let (n, g) = (self.robots, self.group);
+        let mut remote = remote.into_iter().peekable();
         for p in 0..procs {
             let first = (p * g) as u32;
             let count = g.min(n - p * g) as u32;
-            let cfg = robot_config(scn, seed, &self.prefix, first, count, procs, goals);
+            if let Some((_, key, path)) = remote.next_if(|r| r.0.first == first) {
+                // the user starts it on its host, with its key file
+                self.json.push(String::new());
+                self.procs.push(Proc {
+                    first,
+                    count,
+                    child: None,
+                    key,
+                    old_key: None,
+                    restarts: 0,
+                    key_sent: true,
+                    started: None,
+                    stalled_until: None,
+                    remote: Some(path),
+                });
+                continue;
+            }
+            let mut cfg = robot_config(scn, seed, &self.prefix, first, count, procs, goals);
+            cfg.zenoh = self.ports.as_ref().and_then(Ports::local_endpoint);
+            cfg.zenoh_config = self.opts.zenoh_config.clone().filter(|_| cfg.zenoh.is_some());
             let json = serde_json::to_string(&cfg).map_err(run_err)?;
             let key = Key::random().map_err(run_err)?;
-            let child = spawn(&self.opts.robot_exe, &json)?;
+            let child = spawn(&self.opts.robot_exe, &json, self.opts.robot_netns.as_deref())?;
             self.json.push(json);
             self.procs.push(Proc {
                 first,
@@ -247,6 +317,7 @@ impl IpcSource {
                 key_sent: false,
                 started: None,
                 stalled_until: None,
+                remote: None,
             });
         }
         Ok(())
@@ -285,6 +356,24 @@ impl IpcSource {
     /// iceoryx2 resources removed, and — with `restart = on-failure` — a
     /// new process started for them.
     pub(super) fn reap_children(&mut self) -> Result<(), RunError> {
+        // a remote process is gone when its liveliness token is
+        let mut departed = std::mem::take(&mut self.departed);
+        if let Some(p) = self.ports.as_mut() {
+            p.departed(&mut departed);
+        }
+        for first in departed.drain(..) {
+            let k = self.owner(first);
+            let lost = self.lost[first as usize];
+            if self
+                .procs
+                .get(k)
+                .is_some_and(|p| p.remote.is_some() && p.first == first)
+                && !lost
+            {
+                self.lose(k)?;
+            }
+        }
+        self.departed = departed;
         for k in 0..self.procs.len() {
             let died = match &mut self.procs[k].child {
                 Some(child) => matches!(child.try_wait(), Ok(Some(_))),
@@ -311,9 +400,14 @@ impl IpcSource {
             }
         }
         transport::remove_dead_nodes(&self.config);
+        if self.procs[k].remote.is_some() {
+            // it may come back: its hello then rejoins it
+            self.procs[k].started = Some(Instant::now());
+            return Ok(());
+        }
         if self.opts.restart == Restart::OnFailure && self.procs[k].restarts < MAX_RESTARTS {
             let key = Key::random().map_err(run_err)?;
-            let child = spawn(&self.opts.robot_exe, &self.json[k])?;
+            let child = spawn(&self.opts.robot_exe, &self.json[k], self.opts.robot_netns.as_deref())?;
             let p = &mut self.procs[k];
             p.old_key = Some(std::mem::replace(&mut p.key, key));
             p.child = Some(child);
@@ -377,21 +471,34 @@ impl IpcSource {
         let mut left = self.robots;
         while left > 0 {
             if started.elapsed() > self.opts.startup_timeout {
-                let missing: Vec<usize> = seen.iter().enumerate().filter(|s| !*s.1).map(|s| s.0).take(8).collect();
+                let missing: Vec<String> = self
+                    .procs
+                    .iter()
+                    .filter(|p| !seen[p.first as usize])
+                    .map(|p| {
+                        let ids = format!("robots {}..{}", p.first, p.first + p.count);
+                        match &p.remote {
+                            Some(f) => format!("{ids} (remote, key file {})", f.display()),
+                            None => ids,
+                        }
+                    })
+                    .take(8)
+                    .collect();
                 return Err(RunError(format!(
-                    "robot processes did not connect within {:?} (robots {missing:?}… missing)",
-                    self.opts.startup_timeout
+                    "robot processes did not connect within {:?}: {}",
+                    self.opts.startup_timeout,
+                    missing.join(", ")
                 )));
             }
             self.check_children()?;
             self.deliver_keys()?;
-            let p = self.ports.as_ref().ok_or_else(gone)?;
+            let p = super::ports::ports(&mut self.ports)?;
             // deliver the obstacle history to subscribers that joined
-            let _ = p.obstacle_pub.update_connections();
+            p.refresh_obstacles();
             // the count before the samples (see Doorbell)
-            let count = p.bell.answers();
-            while let Some(s) = p.cmd_sub.receive().map_err(|e| run_err(err::<_>("receive hello")(e)))? {
-                let cmds = s.payload();
+            let count = p.answers();
+            while let Some(s) = p.next_batch()? {
+                let cmds = s.cmds();
                 let Verdict::Owner(_) = authenticate(&self.procs, self.group, &mut self.mac_buf, cmds) else {
                     self.unauthenticated += cmds.len() as u64;
                     continue;
@@ -408,11 +515,11 @@ impl IpcSource {
                 }
             }
             if left > 0 {
-                p.bell.wait_answers(count, Instant::now() + Duration::from_millis(5));
+                p.wait_answers(count, Instant::now() + Duration::from_millis(5))?;
             }
         }
         if let Some(p) = &self.ports {
-            let _ = p.state_pub.update_connections();
+            p.refresh_state();
         }
         Ok(())
     }
@@ -424,27 +531,10 @@ impl IpcSource {
             return;
         }
         self.stopped = true;
-        let Some(p) = self.ports.as_ref() else {
+        let Some(p) = self.ports.as_mut() else {
             return;
         };
-        if let Ok(s) = p.state_pub.loan_slice_uninit(0) {
-            let mut s = s;
-            *s.user_header_mut() = StateHeader {
-                seq: self.seq + 1,
-                tick: self.ticks,
-                sim_time: 0.0,
-                write_ns: transport::monotonic_ns(),
-                globals: shared_types::SwarmGlobals {
-                    lambda2: 0.0,
-                    potential: 0.0,
-                },
-                robots: 0,
-                flags: STATE_STOP,
-            };
-            let s = s.write_from_fn(|_| unreachable_sample());
-            let _ = s.send();
-            p.bell.ring_state();
-        }
+        p.stop(self.seq + 1, self.ticks);
         let deadline = Instant::now() + Duration::from_secs(2);
         for p in &mut self.procs {
             let Some(child) = &mut p.child else {
@@ -472,56 +562,62 @@ impl IpcSource {
     }
 }
 
-impl Ports {
-    /// The sim's node, services and ports for `n` robots in `procs`
-    /// processes, with the static obstacles published once (the service
-    /// keeps them as history for late joiners).
-    fn open(
-        config: &iceoryx2::config::Config,
-        prefix: &str,
-        n: usize,
-        procs: usize,
-        obstacles: &[Obstacle],
-    ) -> Result<Self, RunError> {
-        let node = transport::node(config, "sim").map_err(run_err)?;
-        let limits = Limits {
-            processes: procs,
-            robots: n,
-        };
-        let services = Services::open_or_create(&node, limits, true).map_err(run_err)?;
-        let state_pub = services.state_publisher(n).map_err(run_err)?;
-        let index_pub = if n > gyroswarm_law::grid::SMALL_SWARM {
-            Some(services.index_publisher(n).map_err(run_err)?)
-        } else {
-            None
-        };
-        let obstacle_pub = services
-            .obstacles
-            .publisher_builder()
-            .initial_max_slice_len(obstacles.len().max(1))
-            .create()
-            .map_err(|e| run_err(err::<_>("obstacle publisher")(e)))?;
-        let cmd_sub = services
-            .commands
-            .subscriber_builder()
-            .create()
-            .map_err(|e| run_err(err::<_>("command subscriber")(e)))?;
-        let bell = Doorbell::create(prefix).map_err(run_err)?;
-        let s = obstacle_pub
-            .loan_slice_uninit(obstacles.len())
-            .map_err(|e| run_err(err::<_>("loan obstacles")(e)))?;
-        let s = s.write_from_slice(obstacles);
-        s.send().map_err(|e| run_err(err::<_>("send obstacles")(e)))?;
-        Ok(Ports {
-            state_pub,
-            index_pub,
-            obstacle_pub,
-            cmd_sub,
-            bell,
-            _services: services,
-            _node: node,
-        })
+/// The key files of the remote processes in `dir`, checked against the
+/// run's split of `n` robots into processes of `g` (each file one process
+/// of it, all of one run) and against the process faults (a remote process
+/// cannot be killed or stopped by the sim).
+fn remote_keys(
+    dir: &std::path::Path,
+    n: usize,
+    g: usize,
+    opts: &IpcOptions,
+) -> Result<Vec<(KeyFile, Key, PathBuf)>, RunError> {
+    let all = keyfile::read_all(dir).map_err(|e| RunError(format!("--remote-keys: {e}")))?;
+    if all.is_empty() {
+        return Err(RunError(format!("--remote-keys: no *.key file in {}", dir.display())));
     }
+    for (f, _, path) in &all {
+        let first = f.first as usize;
+        let expect = if first.is_multiple_of(g) && first < n {
+            g.min(n - first)
+        } else {
+            0
+        };
+        if f.count as usize != expect {
+            return Err(RunError(format!(
+                "--remote-keys: {} is for robots {}..{}, not one process of {n} robots in processes of {g} \
+                 (write the keys with the run's --robots and --robots-per-process)",
+                path.display(),
+                f.first,
+                f.first + f.count
+            )));
+        }
+        if f.run != all[0].0.run {
+            return Err(RunError(format!(
+                "--remote-keys: {} is of run {}, {} of run {}",
+                path.display(),
+                f.run,
+                all[0].2.display(),
+                all[0].0.run
+            )));
+        }
+    }
+    let faulted = opts
+        .kill
+        .iter()
+        .map(|k| k.robot)
+        .chain(opts.stall.iter().map(|s| s.robot));
+    for robot in faulted {
+        if all
+            .iter()
+            .any(|(f, _, _)| (f.first..f.first + f.count).contains(&robot))
+        {
+            return Err(RunError(format!(
+                "robot {robot} is served by a remote process: the sim cannot kill or stop it"
+            )));
+        }
+    }
+    Ok(all)
 }
 
 /// The configuration of the robot process serving robots `first ..
@@ -551,5 +647,7 @@ pub fn robot_config(
         substeps: scn.substeps,
         faults: scn.faults,
         goals: goals.iter().map(|g| g.to_array()).collect(),
+        zenoh: None,
+        zenoh_config: None,
     }
 }

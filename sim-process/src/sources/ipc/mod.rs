@@ -10,17 +10,14 @@
 pub mod collect;
 pub mod launcher;
 pub mod pacer;
+mod ports;
 pub mod sched;
 
-use crate::config::{Clock, KillAt, Restart, StallAt};
+use crate::config::{Clock, KillAt, Restart, StallAt, Transport};
 use crate::observe::latency::{DeadlineReport, Histograms, IpcReport};
 use crate::sources::{CommandSource, ControlInput, RobotFlags, RunError};
 use gyroswarm_law::Command;
-use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
-use robot_process::transport::{
-    self, err, CommandSubscriber, Doorbell, Ipc, ObstaclePublisher, Services, StatePublisher,
-};
 pub use robot_process::transport::{wait_until, FileDescriptorSet};
 use shared_types::CMD_HELLO;
 use std::path::PathBuf;
@@ -30,6 +27,7 @@ use collect::{Collect, Offer};
 use launcher::{authenticate, Proc, Verdict};
 pub use launcher::{default_robot_exe, robot_config, unique_prefix, MAX_RESTARTS};
 pub use pacer::Pacer;
+use ports::Ports;
 
 /// Options of a multi-process run.
 #[derive(Debug, Clone)]
@@ -54,19 +52,20 @@ pub struct IpcOptions {
     pub kill: Vec<KillAt>,
     /// SIGSTOP the process serving a robot at a tick, for a while.
     pub stall: Vec<StallAt>,
-}
-
-/// The sim's iceoryx2 ports (dropped before the run's files are removed).
-struct Ports {
-    state_pub: StatePublisher,
-    /// The neighbourhood index (swarms above `grid::SMALL_SWARM` robots).
-    index_pub: Option<robot_process::transport::IndexPublisher>,
-    obstacle_pub: ObstaclePublisher,
-    cmd_sub: CommandSubscriber,
-    /// The wake-ups, one per tick each way.
-    bell: Doorbell,
-    _services: Services,
-    _node: Node<Ipc>,
+    /// What carries the samples.
+    pub transport: Transport,
+    /// With Zenoh: the endpoint to listen on (None: a free port on
+    /// 127.0.0.1).
+    pub zenoh_listen: Option<String>,
+    /// With Zenoh: the key files of the robot processes the user starts on
+    /// other hosts (`sim-process keys`); the launcher starts the others.
+    pub remote_keys: Option<PathBuf>,
+    /// Start the launcher's robot processes inside this network namespace
+    /// (`ip netns exec`; the latency harness's `zenoh-netns`).
+    pub robot_netns: Option<String>,
+    /// With Zenoh: the configuration file the sim and its local robot
+    /// processes start from.
+    pub zenoh_config: Option<PathBuf>,
 }
 
 fn gone() -> RunError {
@@ -90,6 +89,8 @@ pub struct IpcSource {
     lost: Vec<bool>,
     mac_buf: Vec<u8>,
     rejoined: Vec<usize>,
+    /// Remote processes whose liveliness token went (by first robot).
+    departed: Vec<u32>,
     /// The robots' grid, as every robot process would build it.
     hood: gyroswarm_law::grid::Neighbourhood,
     last_child_check: Instant,
@@ -152,44 +153,13 @@ impl IpcSource {
     /// which `answering` are expected to answer; returns when the state was
     /// written and published.
     fn publish(&mut self, input: &ControlInput, answering: usize) -> Result<(u64, Instant, u64), RunError> {
-        let seq = self.seq;
-        let n = self.robots;
-        let Some(p) = self.ports.as_ref() else {
-            return Err(gone());
-        };
-        if self.procs.iter().any(|q| q.started.is_some()) {
+        let restarting = self.procs.iter().any(|q| q.started.is_some());
+        let p = ports::ports(&mut self.ports)?;
+        if restarting {
             // a restarted process gets the obstacle table from the history
-            let _ = p.obstacle_pub.update_connections();
+            p.refresh_obstacles();
         }
-        if let Some(ip) = &p.index_pub {
-            // the neighbourhood index of this state, before the state: built
-            // once here instead of once in every robot process
-            self.hood.rebuild(input.samples);
-            let v = self.hood.grid().view();
-            if v.words() <= gyroswarm_law::grid::index_words_max(n) {
-                let s = ip
-                    .loan_slice_uninit(v.words())
-                    .map_err(|e| run_err(err::<_>("loan index")(e)))?;
-                let mut s = s;
-                *s.user_header_mut() = v.header(seq);
-                let s = s.write_from_fn(|k| v.word(k));
-                s.send().map_err(|e| run_err(err::<_>("send index")(e)))?;
-            }
-        }
-        p.bell.expect(answering);
-        let sample = p
-            .state_pub
-            .loan_slice_uninit(n)
-            .map_err(|e| run_err(err::<_>("loan state")(e)))?;
-        let mut sample = sample;
-        let write_ns = transport::monotonic_ns();
-        *sample.user_header_mut() = input.header(seq, write_ns);
-        let sample = sample.write_from_slice(input.samples);
-        sample.send().map_err(|e| run_err(err::<_>("send state")(e)))?;
-        let published = Instant::now();
-        let published_ns = transport::monotonic_ns();
-        p.bell.ring_state();
-        Ok((write_ns, published, published_ns))
+        p.publish(&mut self.hood, input, self.seq, answering)
     }
 
     /// Reads command samples until every live robot answered, the deadline
@@ -207,21 +177,19 @@ impl IpcSource {
         let mut last_check = Instant::now();
         loop {
             // the count before the samples (see Doorbell)
-            let seen = self.ports.as_ref().ok_or_else(gone)?.bell.answers();
+            let seen = ports::ports(&mut self.ports)?.answers();
             if self.read_samples(out, got)? || self.collect.answers() >= expected {
                 break;
             }
-            let Some(p) = self.ports.as_ref() else {
-                return Err(gone());
-            };
+            let p = ports::ports(&mut self.ports)?;
             let now = Instant::now();
             if realtime {
                 if now >= deadline {
                     break;
                 }
-                p.bell.wait_answers(seen, self.collect.sleep_until(now));
+                p.wait_answers(seen, self.collect.sleep_until(now))?;
             } else {
-                p.bell.wait_answers(seen, now + Duration::from_millis(5));
+                p.wait_answers(seen, now + Duration::from_millis(5))?;
                 self.resume_stalled();
                 if now - last_check > Duration::from_millis(100) {
                     last_check = now;
@@ -247,19 +215,19 @@ impl IpcSource {
     /// Reads every command sample waiting; true when the flood bound says
     /// the tick must stop reading.
     fn read_samples(&mut self, out: &mut [Command], got: &mut [bool]) -> Result<bool, RunError> {
-        let Some(p) = self.ports.as_ref() else {
-            return Err(gone());
-        };
-        while let Some(s) = p
-            .cmd_sub
-            .receive()
-            .map_err(|e| run_err(err::<_>("receive commands")(e)))?
-        {
-            let cmds = s.payload();
+        let p = ports::ports(&mut self.ports)?;
+        while let Some(s) = p.next_batch()? {
+            let cmds = s.cmds();
             match authenticate(&self.procs, self.group, &mut self.mac_buf, cmds) {
                 Verdict::Owner(k) => {
-                    // one send time per sample
-                    let sent_late = self.collect.sent_late(cmds[0].sent_ns);
+                    // one send time per sample; another host's clock is not
+                    // ours: its commands are on time when read in time
+                    let sent_ns = if self.procs[k].remote.is_some() {
+                        0
+                    } else {
+                        cmds[0].sent_ns
+                    };
+                    let sent_late = self.collect.sent_late(sent_ns);
                     for c in cmds {
                         if c.flags & CMD_HELLO != 0 {
                             // a restarted process rejoins from the next tick on
