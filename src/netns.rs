@@ -194,6 +194,12 @@ impl Drop for NetPair {
     fn drop(&mut self) {
         if let Some(w) = self.wire.take() {
             w.stop.store(true, Ordering::Relaxed);
+            // the devices go first: a reader blocked on one gets an error and
+            // ends, its writer with it, and their file descriptors close (an
+            // open TUN device would keep its namespace alive)
+            for ns in [&self.a, &self.b] {
+                let _ = ip_in(ns, &["link", "del", &self.dev]);
+            }
         }
         if self.a.is_empty() {
             // the root end of a veth pair goes with its peer; a TUN device

@@ -75,10 +75,10 @@ fn a_realtime_run_over_zenoh_counts_its_deadline_and_loses_a_killed_process() {
     // the two surviving robots answered (state delivery is counted on their side)
     let delivered = s["latency_us"]["state_delivery"]["count"].as_u64().unwrap();
     assert!(delivered >= 1000, "state deliveries {delivered}");
-    // every tick of the two lost robots after the kill is lost, not missed:
-    // missed counts only the live ones' misses, at most all of them
+    // the two lost robots' 700 ticks after the kill are lost, not missed:
+    // counting them as missed would give at least 1400
     let missed = s["deadline"]["missed"].as_u64().unwrap();
-    assert!(missed <= 300 * 4 + 700 * 2, "missed {missed}");
+    assert!(missed < 700 * 2, "missed {missed}");
     let rt = &s["latency_us"]["round_trip"];
     assert!(rt["p50"].as_f64().unwrap() > 0.0, "{rt}");
 }

@@ -28,22 +28,19 @@ impl Drop for Procs {
     }
 }
 
-fn keys(dir: &std::path::Path) {
+/// `sim-process keys` for 8 robots in processes of 4 into `dir`, with
+/// `extra` options.
+fn keys_with(dir: &std::path::Path, extra: &[&str]) {
     let p = scenario_path("paper.toml").display().to_string();
-    let out = sim_process(
-        &[
-            "keys",
-            &p,
-            "--robots",
-            "8",
-            "--robots-per-process",
-            "4",
-            "--out",
-            &dir.display().to_string(),
-        ],
-        Duration::from_secs(60),
-    );
+    let d = dir.display().to_string();
+    let mut args = vec!["keys", &p, "--robots", "8", "--robots-per-process", "4", "--out", &d];
+    args.extend_from_slice(extra);
+    let out = sim_process(&args, Duration::from_secs(60));
     assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+}
+
+fn keys(dir: &std::path::Path) {
+    keys_with(dir, &[]);
 }
 
 #[test]
@@ -128,12 +125,19 @@ fn eight_robots_in_two_remote_processes_across_a_lossy_link() {
     let status = wait_with_timeout(&mut sims.0[0], Duration::from_secs(240));
     let err = std::fs::read_to_string(d.path().join("sim.err")).unwrap_or_default();
     assert!(status.success(), "sim-process: {status}: {err}");
-    // the robot processes end with the run (the sim's stop sample)
-    let mut all_exited = true;
+    // the robot processes end with the run (the sim's stop sample): exit 0
     for r in &mut robots.0 {
-        all_exited &= wait_until(Duration::from_secs(15), || matches!(r.try_wait(), Ok(Some(_))));
+        let mut code = None;
+        wait_until(Duration::from_secs(15), || {
+            code = r.try_wait().ok().flatten();
+            code.is_some()
+        });
+        assert_eq!(
+            code.map(|c| c.code()),
+            Some(Some(0)),
+            "a robot process ends with the run"
+        );
     }
-    assert!(all_exited, "robot processes exit at the end of the run");
     let s = summary(&run_dir);
     assert_eq!(s["ticks"], 1500);
     assert_eq!(s["processes"], 2);
@@ -150,6 +154,12 @@ fn eight_robots_in_two_remote_processes_across_a_lossy_link() {
             rt >= 3000.0,
             "round trip p50 {rt} µs across a 2 ± 0.5 ms link ({:?})",
             p.kind
+        );
+        // ~60 of ~6000 packets dropped: TCP's retransmissions stall the
+        // stream past the deadline (none would mean no loss was applied)
+        assert!(
+            missed > 0,
+            "no command missed across a link that drops 1 % of its packets"
         );
         let (carried, dropped) = p.wire_counts();
         eprintln!(
@@ -219,31 +229,34 @@ fn free_port() -> u16 {
 }
 
 #[test]
-fn a_killed_remote_process_has_its_robots_lost() {
+fn a_killed_remote_process_has_its_robots_lost_beside_a_local_one() {
     let d = tempfile::tempdir().unwrap();
     let keys_dir = d.path().join("keys");
-    keys(&keys_dir);
+    // robots 0-3 remote; the sim starts a local process for 4-7 (same run)
+    keys_with(&keys_dir, &["--remote", "0-3"]);
     let port = free_port();
-    // 1500 ticks at the scenario's 100 Hz: 15 s; the second process is
+    // 1500 ticks at the scenario's 100 Hz: 15 s; the remote process is
     // SIGKILLed about 4 s in
     let mut sim = Procs(vec![remote_sim(d.path(), &keys_dir, port, "1500")]);
-    let mut robots = Procs(vec![
-        remote_robot(&keys_dir, "robots-0-3.key", port),
-        remote_robot(&keys_dir, "robots-4-7.key", port),
-    ]);
+    let mut robots = Procs(vec![remote_robot(&keys_dir, "robots-0-3.key", port)]);
     std::thread::sleep(Duration::from_secs(4));
     assert!(
-        matches!(robots.0[1].try_wait(), Ok(None)),
+        matches!(robots.0[0].try_wait(), Ok(None)),
         "the process ran until killed"
     );
-    let _ = robots.0[1].kill();
-    let _ = robots.0[1].wait();
+    let _ = robots.0[0].kill();
+    let _ = robots.0[0].wait();
     let status = wait_with_timeout(&mut sim.0[0], Duration::from_secs(120));
     let err = std::fs::read_to_string(d.path().join("sim.err")).unwrap_or_default();
     assert!(status.success(), "{status}: {err}");
     let s = summary(&d.path().join("run"));
     assert_eq!(s["faults"]["robots_lost"], 4, "its liveliness token went: {s}");
+    assert_eq!(s["processes"], 2);
     assert_eq!(s["collisions"], 0);
+    // the local process served to the end: at least 9/10 of its 4 robots'
+    // 1500 ticks (the remote one's before the kill come on top)
+    let taken = s["latency_us"]["robot_compute"]["count"].as_u64().unwrap();
+    assert!(taken >= 4 * 1500 * 9 / 10, "commands taken {taken}");
     drop(robots);
 }
 

@@ -259,6 +259,12 @@ impl Served {
         }
     }
 
+    /// Whether `h` would be acted on (not the stop, not seen before, not
+    /// older than one acted on).
+    pub(crate) fn fresh(&self, h: &shared_types::StateHeader) -> bool {
+        h.flags & STATE_STOP == 0 && classify(self.last_seq, h.seq) == Arrival::Fresh
+    }
+
     /// Acts on the state `h` + `robots` received at `rx_ns`, with the sim's
     /// neighbourhood index of that very sample if it sent one.
     pub(crate) fn on_state(
@@ -348,7 +354,7 @@ fn run_shm(
         // the sim's neighbourhood index of this very sample, if it sent one
         // (it sends it before the state)
         let mut index = None;
-        if h.flags & STATE_STOP == 0 {
+        if served.fresh(&h) {
             while let Some(s) = ports.index_sub.receive().map_err(err("receive index"))? {
                 if s.user_header().seq == h.seq && s.user_header().robots as usize == robots.len() {
                     index = Some(s);

@@ -167,7 +167,8 @@ fn run_on(
     link.send(&hello, "send hello")?;
     let mut hello_at = Some(Instant::now());
     let mut served = Served::new(cfg, obstacles, key);
-    let mut robots: Vec<RobotSample> = Vec::with_capacity(cfg.robots);
+    // the configuration came over the network: no more than a million robots
+    let mut robots: Vec<RobotSample> = Vec::with_capacity(cfg.robots.min(1 << 20));
     let mut last_rx = Instant::now();
     let mut last_alive_check = Instant::now();
     let mut ticks = 0u64;
@@ -209,6 +210,11 @@ fn run_on(
         let Ok(h) = zenoh_link::decode_state(&bytes, &mut robots, cfg.robots) else {
             continue;
         };
+        // nor one too short for the robots served (shared memory's is the
+        // sim's own and an error; this one may be anyone's)
+        if h.flags & shared_types::STATE_STOP == 0 && robots.len() < (cfg.first + cfg.count) as usize {
+            continue;
+        }
         drop(bytes);
         drop(sample);
         match served.on_state(&h, &robots, None, rx_ns)? {

@@ -91,11 +91,16 @@ impl KeyFile {
             path: path.to_path_buf(),
             msg: e.to_string(),
         })?;
-        if f.count == 0 {
-            return Err(KeyFileError::Malformed {
-                path: path.to_path_buf(),
-                msg: "count is 0".into(),
-            });
+        let bad = |msg: &str| KeyFileError::Malformed {
+            path: path.to_path_buf(),
+            msg: msg.into(),
+        };
+        if f.count == 0 || f.first.checked_add(f.count).is_none() {
+            return Err(bad("count is 0, or first + count overflows"));
+        }
+        // the run name becomes a level of the Zenoh keys: no wildcards, no '/'
+        if f.run.is_empty() || !f.run.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_') {
+            return Err(bad("run must be letters, digits and '_'"));
         }
         let key = f.key(path)?;
         Ok((f, key))

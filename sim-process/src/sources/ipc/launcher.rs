@@ -263,7 +263,9 @@ impl IpcSource {
             stopped: false,
             opts,
         };
-        me.start_processes(scn, seed, procs, goals, remote)?;
+        // over Zenoh, local processes use the remote ones' run name too
+        let run = remote.first().map(|r| r.0.run.clone());
+        me.start_processes(scn, seed, procs, goals, remote, run.as_deref())?;
         me.wait_for_hellos()?;
         Ok(me)
     }
@@ -277,6 +279,7 @@ impl IpcSource {
         procs: usize,
         goals: &[glam::DVec3],
         remote: Vec<(KeyFile, Key, PathBuf)>,
+        run: Option<&str>,
     ) -> Result<(), RunError> {
         let (n, g) = (self.robots, self.group);
         let mut remote = remote.into_iter().peekable();
@@ -300,7 +303,7 @@ impl IpcSource {
                 });
                 continue;
             }
-            let mut cfg = robot_config(scn, seed, &self.prefix, first, count, procs, goals);
+            let mut cfg = robot_config(scn, seed, run.unwrap_or(&self.prefix), first, count, procs, goals);
             cfg.zenoh = self.ports.as_ref().and_then(Ports::local_endpoint);
             cfg.zenoh_config = self.opts.zenoh_config.clone().filter(|_| cfg.zenoh.is_some());
             let json = serde_json::to_string(&cfg).map_err(run_err)?;
@@ -362,14 +365,13 @@ impl IpcSource {
             p.departed(&mut departed);
         }
         for first in departed.drain(..) {
+            // any peer can declare a token: only a remote process's counts
             let k = self.owner(first);
-            let lost = self.lost[first as usize];
-            if self
+            let remote = self
                 .procs
                 .get(k)
-                .is_some_and(|p| p.remote.is_some() && p.first == first)
-                && !lost
-            {
+                .is_some_and(|p| p.remote.is_some() && p.first == first);
+            if remote && !self.lost[first as usize] {
                 self.lose(k)?;
             }
         }
@@ -536,6 +538,20 @@ impl IpcSource {
         };
         p.stop(self.seq + 1, self.ticks);
         let deadline = Instant::now() + Duration::from_secs(2);
+        // remote processes: until their tokens go (they read the stop and
+        // closed their sessions), so that the stop is sent before ours closes
+        let mut remote: Vec<u32> = self
+            .procs
+            .iter()
+            .filter(|q| q.remote.is_some() && !self.lost[q.first as usize])
+            .map(|q| q.first)
+            .collect();
+        while !remote.is_empty() && Instant::now() < deadline {
+            p.departed(&mut self.departed);
+            remote.retain(|f| !self.departed.contains(f));
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        self.departed.clear();
         for p in &mut self.procs {
             let Some(child) = &mut p.child else {
                 continue;
@@ -575,6 +591,21 @@ fn remote_keys(
     let all = keyfile::read_all(dir).map_err(|e| RunError(format!("--remote-keys: {e}")))?;
     if all.is_empty() {
         return Err(RunError(format!("--remote-keys: no *.key file in {}", dir.display())));
+    }
+    if opts.zenoh_listen.is_none() {
+        return Err(RunError(
+            "--remote-keys needs --zenoh-listen tcp/ADDR:PORT (an address the robot hosts can reach)".into(),
+        ));
+    }
+    for w in all.windows(2) {
+        if w[0].0.first == w[1].0.first {
+            return Err(RunError(format!(
+                "--remote-keys: {} and {} are both for robot {}",
+                w[0].2.display(),
+                w[1].2.display(),
+                w[0].0.first
+            )));
+        }
     }
     for (f, _, path) in &all {
         let first = f.first as usize;
