@@ -276,3 +276,33 @@ fn a_remote_process_that_never_joins_is_named_with_its_key_file() {
         "{err}"
     );
 }
+
+#[test]
+fn a_remote_process_started_again_rejoins() {
+    let d = tempfile::tempdir().unwrap();
+    let keys_dir = d.path().join("keys");
+    keys_with(&keys_dir, &["--remote", "0-3"]);
+    let port = free_port();
+    // 2000 ticks at 100 Hz: 20 s; the remote process is killed about 4 s
+    // in and started again (same key file, as its host would) 2 s later
+    let mut sim = Procs(vec![remote_sim(d.path(), &keys_dir, port, "2000")]);
+    let mut first = Procs(vec![remote_robot(&keys_dir, "robots-0-3.key", port)]);
+    std::thread::sleep(Duration::from_secs(4));
+    assert!(matches!(first.0[0].try_wait(), Ok(None)), "ran until killed");
+    drop(first);
+    std::thread::sleep(Duration::from_secs(2));
+    let _again = Procs(vec![remote_robot(&keys_dir, "robots-0-3.key", port)]);
+    let status = wait_with_timeout(&mut sim.0[0], Duration::from_secs(120));
+    let err = std::fs::read_to_string(d.path().join("sim.err")).unwrap_or_default();
+    assert!(status.success(), "{status}: {err}");
+    let s = summary(&d.path().join("run"));
+    assert_eq!(s["faults"]["robots_lost"], 4, "lost when killed: {s}");
+    let rejoin = s["faults"]["rejoin_ms_max"].as_f64();
+    assert!(rejoin.is_some_and(|ms| ms > 0.0), "rejoined: {s}");
+    // commanded again after the rejoin: the remote robots' commands taken
+    // reach well past what they sent before the kill (≈ 4 × 400)
+    let taken = s["latency_us"]["robot_compute"]["count"].as_u64().unwrap();
+    eprintln!("rejoined after {rejoin:?} ms; commands taken {taken}");
+    assert!(taken >= 4 * 2000 * 9 / 10 + 4 * 1000, "commands taken {taken}");
+    assert_eq!(s["collisions"], 0);
+}
