@@ -4,7 +4,7 @@
 //! iceoryx2 shared memory. The law, the sequence rule, the tags and the
 //! timestamps are the same code.
 
-use crate::process::{hello_batch, End, Handled, RobotConfig, RuntimeError, Served};
+use crate::serving::{hello_batch, End, Handled, RobotConfig, RuntimeError, Served};
 use crate::transport::auth::Key;
 use crate::transport::zenoh_link::{self, Keys, QUERY_TIMEOUT};
 use crate::transport::{self, err, TransportError};
@@ -377,16 +377,6 @@ pub fn remote_main(
     cfg.zenoh = Some(a.zenoh_connect.clone());
     cfg.zenoh_config = a.zenoh_config.clone();
     let ids = format!("{}..{}", cfg.first, cfg.first + cfg.count);
-    let code = match run_on(session, &cfg, &key, &stop, after_tick, None) {
-        Ok(End::Stopped) | Ok(End::Interrupted) => ExitCode::SUCCESS,
-        Ok(End::SimGone) => {
-            eprintln!("{name} {ids}: the sim is gone; exiting");
-            ExitCode::from(1)
-        }
-        Err(e) => {
-            eprintln!("{name} {ids}: error: {e}");
-            ExitCode::from(1)
-        }
-    };
+    let code = crate::serving::exit_code(name, &ids, run_on(session, &cfg, &key, &stop, after_tick, None));
     (code, Some(cfg))
 }
