@@ -222,10 +222,7 @@ fn run_on(
             Handled::Skip => continue,
             Handled::Answered => {}
         }
-        let out = std::mem::take(&mut served.out);
-        let sent = link.send(&out, "send command");
-        served.out = out;
-        sent?;
+        link.send(&served.out, "send command")?;
         ticks += 1;
         after_tick(ticks);
     }
