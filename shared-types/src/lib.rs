@@ -32,7 +32,9 @@ const _: () = assert!(core::mem::align_of::<Obstacle>() == 8);
 /// It travels with the robot's command sample and reaches the neighbours
 /// with the next state sample (a one-tick link).
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, ZeroCopySend)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, ZeroCopySend, bytemuck::Pod, bytemuck::Zeroable,
+)]
 #[type_name("gyroswarm::EstimatorMessage")]
 pub struct EstimatorMessage {
     /// x_i, the robot's component of the (unnormalised) eigenvector estimate.
@@ -171,7 +173,7 @@ const _: () = assert!(core::mem::align_of::<IndexHeader>() == 8);
 /// One robot's answer to a state sample: the applied input and every term
 /// of the law (so the sim can trace and check it), with timing.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ZeroCopySend, bytemuck::Pod, bytemuck::Zeroable)]
 #[type_name("gyroswarm::CommandSample")]
 pub struct CommandSample {
     /// The state sample's sequence number this answers.
