@@ -4,7 +4,11 @@
 //!   bucketing of the robots, O(N);
 //! - the physics step (RK4 of eq 1 with u held) against N;
 //! - a whole in-process tick (globals, the law for every robot, metrics,
-//!   physics) of 1024 robots among 10 000 obstacles, on one core.
+//!   physics) of 1024 robots among 10 000 obstacles, on one core;
+//! - a robot process's tick without the transport (the sim's index with
+//!   its lists' epoch, the lookups, the law, the command samples, the tag)
+//!   beside the law alone on the same neighbourhoods: what the work around
+//!   the law costs (README, "Where a robot process's time goes").
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use glam::DVec3;
@@ -147,5 +151,144 @@ fn bench_tick(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, bench_neighbourhood, bench_physics, bench_tick);
+/// The 64 robots of swarm-1024's 8th robot process (448..512) after 200
+/// ticks in process: what their robot process does for a state, but the
+/// transport and the wake-up (`serve`: lookups through the sim's index,
+/// the law, the command samples, the clock reads, the tag), the same
+/// without the tag and the clock reads (`serve_untimed_unsigned`), and the
+/// law alone on neighbourhoods found beforehand (`law`). Per robot.
+fn bench_robot_process(c: &mut Criterion) {
+    use gyroswarm_law::control::{control, ControllerState, Observation};
+    use robot_process::controller::group::{GroupConfig, RobotGroup};
+    use robot_process::transport::auth::Key;
+    use shared_types::{RobotStatus, StateHeader, SwarmGlobals};
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/swarm-1024.toml");
+    let mut scn = sim_process::config::scenario::load(std::path::Path::new(path), &[]).expect("swarm-1024 loads");
+    scn.controllers = sim_process::config::Controllers::Inproc;
+    scn.ticks = Some(u64::MAX / 2);
+    let mut sim = Simulation::new(&scn, scn.seed).expect("world");
+    for _ in 0..200 {
+        sim.step(&mut NoSink);
+    }
+    let robots: Vec<RobotSample> = sim
+        .states()
+        .iter()
+        .enumerate()
+        .map(|(id, s)| RobotSample {
+            position: s.x.to_array(),
+            velocity: s.v.to_array(),
+            fiedler: 0.0,
+            id: id as u32,
+            status: RobotStatus::Active.code(),
+            estimator: Default::default(),
+        })
+        .collect();
+    let obstacles = sim.obstacles().to_vec();
+    let header = StateHeader {
+        seq: 201,
+        tick: 200,
+        sim_time: sim.time(),
+        write_ns: 0,
+        globals: SwarmGlobals::default(),
+        robots: robots.len() as u32,
+        flags: 0,
+    };
+    // the sim's index of this state, with the lists' epoch it checked
+    let params = scn.law_params();
+    let mut sim_hood = Neighbourhood::new(&params);
+    sim_hood.rebuild(&robots);
+    sim_hood.begin_listed(&robots);
+    let view = sim_hood.grid().view().with_epoch(sim_hood.epoch());
+    let (first, count) = (448u32, 64u32);
+    let cfg = |timed| GroupConfig {
+        time_compute: timed,
+        goals: sim.goals().iter().map(|g| g.to_array()).collect(),
+        ..sim_process::sources::inproc::group_config(&scn, scn.seed, first, count)
+    };
+    let key = Key::random().expect("a key");
+    let mut signed = RobotGroup::new(cfg(true), obstacles.clone(), Some(key));
+    let mut plain = RobotGroup::new(cfg(false), obstacles.clone(), None);
+    let mut out = Vec::with_capacity(count as usize);
+    // the law's own inputs, found once: the robots and obstacles in reach
+    let reach = gyroswarm_law::grid::neighbour_reach(&params);
+    let obstacle_reach = gyroswarm_law::grid::grid_reach(&obstacles, &params);
+    let hoods: Vec<(Vec<RobotSample>, Vec<u32>)> = (first..first + count)
+        .map(|id| {
+            let x = DVec3::from_array(robots[id as usize].position);
+            let near = |p: [f64; 3], r: f64| DVec3::from_array(p).distance_squared(x) <= r * r * (1.0 + 1e-9);
+            let rs = robots.iter().filter(|r| near(r.position, reach)).copied().collect();
+            let os = (0..obstacles.len() as u32)
+                .filter(|&k| near(obstacles[k as usize].center, obstacle_reach))
+                .collect();
+            (rs, os)
+        })
+        .collect();
+    let goals = sim.goals();
+    let observe = |j: usize| {
+        let me = &robots[first as usize + j];
+        Observation {
+            id: me.id,
+            position: DVec3::from_array(me.position),
+            velocity: DVec3::from_array(me.velocity),
+            fiedler: me.fiedler,
+            globals: header.globals,
+            swarm_size: robots.len(),
+            robots: &hoods[j].0,
+            obstacles: &obstacles,
+            nearby: &hoods[j].1,
+            goal: goals.get(me.id as usize).copied(),
+        }
+    };
+    let mut states: Vec<ControllerState> = (first..first + count)
+        .map(|id| ControllerState::new(scn.seed, id))
+        .collect();
+    let mut g = c.benchmark_group("robot_process_64_of_1024");
+    g.throughput(Throughput::Elements(u64::from(count)));
+    g.bench_function("serve", |b| {
+        b.iter(|| {
+            signed.serve_in(Some(&view), &header, &robots, 0, &mut out);
+            black_box(&out);
+        })
+    });
+    g.bench_function("serve_untimed_unsigned", |b| {
+        b.iter(|| {
+            plain.serve_in(Some(&view), &header, &robots, 0, &mut out);
+            black_box(&out);
+        })
+    });
+    g.bench_function("law", |b| {
+        b.iter(|| {
+            for j in 0..hoods.len() {
+                black_box(control(
+                    &observe(j),
+                    &params,
+                    scn.avoidance,
+                    &scn.dynamics,
+                    &mut states[j],
+                ));
+            }
+        })
+    });
+    g.finish();
+    // the law alone gives the serve's commands (the same inputs)
+    let mut fresh: Vec<ControllerState> = (first..first + count)
+        .map(|id| ControllerState::new(scn.seed, id))
+        .collect();
+    let mut check = RobotGroup::new(cfg(false), obstacles.clone(), None);
+    check.serve_in(Some(&view), &header, &robots, 0, &mut out);
+    for (j, c) in out.iter().enumerate() {
+        let u = control(&observe(j), &params, scn.avoidance, &scn.dynamics, &mut fresh[j])
+            .u
+            .to_array();
+        assert_eq!(u.map(f64::to_bits), c.u.map(f64::to_bits), "robot {}", c.robot);
+    }
+}
+
+criterion_group!(
+    benches,
+    bench_neighbourhood,
+    bench_physics,
+    bench_tick,
+    bench_robot_process
+);
 criterion_main!(benches);

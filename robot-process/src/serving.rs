@@ -50,6 +50,9 @@ pub struct RobotConfig {
     /// Every robot's goal, by id (empty: rendezvous only).
     #[serde(default)]
     pub goals: Vec<[f64; 3]>,
+    /// Send the law's terms with each command (the sim writes a trace or a
+    /// recording).
+    pub terms: bool,
     /// Reach the sim over Zenoh at this endpoint (`tcp/HOST:PORT`) instead
     /// of iceoryx2 shared memory (docs/zenoh.md).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -78,6 +81,7 @@ impl RobotConfig {
             substeps: self.substeps,
             faults: self.faults,
             time_compute: true,
+            terms: self.terms,
             goals: self.goals.clone(),
         }
     }

@@ -165,13 +165,25 @@ pub struct IndexHeader {
     pub cells: u32,
     /// Robots indexed (N).
     pub robots: u32,
+    /// The neighbour lists' epoch of this state as the sim checked it (0:
+    /// not checked; each robot process checks for itself). An epoch lasts
+    /// while every robot stays within half the lists' skin of where it was
+    /// at the epoch's first state.
+    pub epoch: u64,
+    /// 1: this state is the epoch's first (lists are built from it).
+    pub epoch_start: u32,
+    /// 0.
+    pub reserved: u32,
 }
 
-const _: () = assert!(core::mem::size_of::<IndexHeader>() == 80);
+const _: () = assert!(core::mem::size_of::<IndexHeader>() == 96);
 const _: () = assert!(core::mem::align_of::<IndexHeader>() == 8);
 
-/// One robot's answer to a state sample: the applied input and every term
-/// of the law (so the sim can trace and check it), with timing.
+/// One robot's answer to a state sample: the applied input, δ, u^o and
+/// the timing the physics and the metrics need, and — when [`CMD_TERMS`]
+/// is set — the law's other terms, for traces and recordings (the sim asks
+/// for them only when it writes one). The terms come last, so the bytes a
+/// tag covers are one run either way.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ZeroCopySend, bytemuck::Pod, bytemuck::Zeroable)]
 #[type_name("gyroswarm::CommandSample")]
@@ -180,30 +192,19 @@ pub struct CommandSample {
     pub seq: u64,
     /// The robot commanded.
     pub robot: u32,
-    /// [`CMD_HELLO`], [`CMD_SIGMA`], [`CMD_HAS_DELTA`], [`CMD_PREDICTED`], [`CMD_NO_INPUT`], [`CMD_FALLBACK`].
+    /// [`CMD_HELLO`], [`CMD_SIGMA`], [`CMD_HAS_DELTA`], [`CMD_PREDICTED`],
+    /// [`CMD_NO_INPUT`], [`CMD_FALLBACK`], [`CMD_TERMS`].
     pub flags: u32,
     /// u_i, N.
     pub u: [f64; 3],
-    /// u^d_i, N.
-    pub ud: [f64; 3],
-    /// σ u^a_i, N.
-    pub ua: [f64; 3],
-    /// σ b_i, N.
-    pub b: [f64; 3],
-    /// u^o_i, N.
+    /// u^o_i, N (the run's figures plot its largest component).
     pub uo: [f64; 3],
-    /// g(q_i), N.
-    pub gravity: [f64; 3],
     /// δ of eq (79) when [`CMD_HAS_DELTA`] is set.
     pub delta: f64,
     /// Time the law took with its neighbourhood lookup, ns (0 in process).
     pub compute_ns: u64,
     /// CLOCK_MONOTONIC from the state's write to its receipt, ns.
     pub delivery_ns: u64,
-    /// |A_i| or |S_i|.
-    pub active: u32,
-    /// Which branch of eqs (29)–(33) produced u^g (0 none, 1..=5 as `GyroCase`).
-    pub gyro_case: u32,
     /// Tick of the state sample the law acted on (older than the tick
     /// answered when samples were dropped or delayed).
     pub state_tick: u64,
@@ -214,11 +215,29 @@ pub struct CommandSample {
     /// The robot's estimator message after this tick's update (`rounds ==
     /// 0`: none), relayed by the sim to its neighbours with the next state.
     pub estimator: EstimatorMessage,
-    /// Keyed BLAKE3 of every other field under the key the launcher gave
-    /// this robot's process (first 16 bytes, little endian): the sim drops
-    /// a command whose tag does not verify.
+    /// u^d_i, N ([`CMD_TERMS`]; else 0).
+    pub ud: [f64; 3],
+    /// σ u^a_i, N ([`CMD_TERMS`]; else 0).
+    pub ua: [f64; 3],
+    /// σ b_i, N ([`CMD_TERMS`]; else 0).
+    pub b: [f64; 3],
+    /// g(q_i), N ([`CMD_TERMS`]; else 0).
+    pub gravity: [f64; 3],
+    /// |A_i| or |S_i| ([`CMD_TERMS`]; else 0).
+    pub active: u32,
+    /// Which branch of eqs (29)–(33) produced u^g (0 none, 1..=5 as
+    /// `GyroCase`; [`CMD_TERMS`], else 0).
+    pub gyro_case: u32,
+    /// Keyed BLAKE3 of the fields before it — the terms only when
+    /// [`CMD_TERMS`] is set — under the key the launcher gave this robot's
+    /// process (first 16 bytes, little endian): the sim drops a command
+    /// whose tag does not verify.
     pub mac: [u64; 2],
 }
+
+/// Where a [`CommandSample`]'s terms ([`CMD_TERMS`]) begin: the bytes before
+/// are the part every command carries.
+pub const COMMAND_TERMS_AT: usize = core::mem::offset_of!(CommandSample, ud);
 
 const _: () = assert!(core::mem::size_of::<CommandSample>() == 272);
 const _: () = assert!(core::mem::align_of::<CommandSample>() == 8);
@@ -239,6 +258,10 @@ pub const CMD_NO_INPUT: u32 = 16;
 /// [`CommandSample::flags`]: ORCA or the CBF found no input meeting every
 /// constraint and sent the one whose worst violation is least.
 pub const CMD_FALLBACK: u32 = 32;
+/// [`CommandSample::flags`]: the law's terms (`ud`, `ua`, `b`, `gravity`,
+/// `active`, `gyro_case`) are filled in and tagged; without it they are 0
+/// and a reader ignores them.
+pub const CMD_TERMS: u32 = 64;
 
 #[cfg(test)]
 mod tests {

@@ -684,6 +684,8 @@ fn run(r: RunArgs) -> Result<ExitCode, Failure> {
     // the world first: a run that fails or is killed still leaves it
     write_world(&dir.join("world.json"), &scn, seed, &world)?;
     let mut recorder = start_recorder(&r, &scn, seed, &world.obstacles)?;
+    // the law's terms travel with each command only for what reads them
+    scn.runtime.law_terms = r.trace || recorder.is_some();
     let mut trace = match r.trace {
         true => {
             let path = dir.join("trace.csv");

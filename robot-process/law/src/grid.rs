@@ -135,6 +135,7 @@ impl Grid {
             dims: self.dims,
             start: &self.start,
             items: &self.items,
+            epoch: None,
         }
     }
 
@@ -177,6 +178,9 @@ pub struct GridView<'a> {
     /// `start[c] .. start[c + 1]` indexes `items` for cell c.
     start: &'a [u32],
     items: &'a [u32],
+    /// The neighbour lists' epoch of the state indexed and whether the
+    /// state is its first, when the publisher checked it.
+    epoch: Option<(u64, bool)>,
 }
 
 impl<'a> GridView<'a> {
@@ -196,7 +200,20 @@ impl<'a> GridView<'a> {
             dims: h.dims,
             start,
             items,
+            epoch: (h.epoch > 0).then_some((h.epoch, h.epoch_start == 1)),
         })
+    }
+
+    /// This view with the lists' epoch of the state it indexes
+    /// ([`Neighbourhood::epoch`]), for publishing.
+    pub fn with_epoch(self, epoch: Option<(u64, bool)>) -> Self {
+        GridView { epoch, ..self }
+    }
+
+    /// The lists' epoch of the state indexed, and whether the state is its
+    /// first, when the publisher checked it.
+    pub fn epoch(&self) -> Option<(u64, bool)> {
+        self.epoch
     }
 
     /// The header describing this grid (for publishing), with `seq`.
@@ -209,6 +226,9 @@ impl<'a> GridView<'a> {
             dims: self.dims,
             cells: (self.start.len().saturating_sub(1)) as u32,
             robots: self.items.len() as u32,
+            epoch: self.epoch.map_or(0, |e| e.0),
+            epoch_start: self.epoch.map_or(0, |e| u32::from(e.1)),
+            reserved: 0,
         }
     }
 
@@ -318,6 +338,96 @@ mod listed_tests {
     fn lcg(s: &mut u64) -> f64 {
         *s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
         (*s >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    /// Lists under epochs another process checked (the sim's, published
+    /// with the index) give what a scan gives: for a process that sees
+    /// every state, one that misses some (an epoch's first among them), and
+    /// one that switches now and then to checking for itself (a state sent
+    /// without its epoch) and back.
+    #[test]
+    fn given_epochs_give_the_robots_a_scan_gives() {
+        let p = crate::LawParams {
+            comm_radius: 1.0,
+            sensing_radius: 0.4,
+            ..crate::LawParams::default()
+        };
+        let reach = neighbour_reach(&p);
+        let n = 600u32;
+        let mut seed = 11u64;
+        let mut robots: Vec<RobotSample> = (0..n)
+            .map(|id| RobotSample {
+                position: [0; 3].map(|_| lcg(&mut seed) * 10.0),
+                velocity: [0; 3].map(|_| (lcg(&mut seed) - 0.5) * 0.04),
+                fiedler: 0.0,
+                id,
+                status: 0,
+                estimator: Default::default(),
+            })
+            .collect();
+        let mut sim = Neighbourhood::new(&p);
+        // every state, some states, switching to its own check and back
+        let mut procs = [Neighbourhood::new(&p), Neighbourhood::new(&p), Neighbourhood::new(&p)];
+        let (mut sim_epochs, mut missed_starts, mut own_checks, mut listed) = (0, 0, 0, [0; 3]);
+        for tick in 0..500u64 {
+            for r in robots.iter_mut() {
+                for a in 0..3 {
+                    r.position[a] += r.velocity[a];
+                }
+            }
+            sim.rebuild(&robots);
+            sim.begin_listed(&robots);
+            let Some(epoch) = sim.epoch() else {
+                panic!("a swarm of {n} is checked")
+            };
+            sim_epochs += usize::from(epoch.1);
+            let view = sim.grid().view().with_epoch(Some(epoch));
+            for (k, hood) in procs.iter_mut().enumerate() {
+                let served = match k {
+                    0 => true,
+                    _ => lcg(&mut seed) < 0.6,
+                };
+                if !served {
+                    missed_starts += usize::from(epoch.1);
+                    continue;
+                }
+                if k == 2 && tick % 23 < 4 {
+                    own_checks += 1;
+                    hood.begin_listed(&robots);
+                } else {
+                    let Some((e, start)) = view.epoch() else {
+                        panic!("the view carries the epoch")
+                    };
+                    hood.begin_listed_given(&robots, e, start);
+                }
+                for id in (0..n).step_by(7) {
+                    let x = DVec3::from_array(robots[id as usize].position);
+                    let want: Vec<u32> = (0..n)
+                        .filter(|&j| {
+                            DVec3::from_array(robots[j as usize].position).distance_squared(x)
+                                <= reach * reach * (1.0 + 1e-9)
+                        })
+                        .collect();
+                    let got: Vec<u32> = hood
+                        .gather_listed(Some(&view), id, x, &robots)
+                        .iter()
+                        .map(|r| r.id)
+                        .collect();
+                    assert_eq!(got, want, "process {k}, tick {tick}, robot {id}");
+                    let used = hood.lists.get(id as usize).is_some_and(|l| l.epoch == hood.epoch);
+                    listed[k] += usize::from(used);
+                }
+            }
+        }
+        assert!(sim_epochs > 3 && sim_epochs < 200, "{sim_epochs} epochs");
+        assert!(missed_starts > 0 && own_checks > 20, "{missed_starts} {own_checks}");
+        // lists serve nearly every state, the ones after a missed epoch
+        // start included: 86 robots served per state
+        let served = [500.0, 300.0, 300.0];
+        for k in 0..3 {
+            let share = listed[k] as f64 / (86.0 * served[k]);
+            assert!(share > 0.9, "process {k}: lists served {share:.3} of the robots");
+        }
     }
 
     /// A moving swarm, served with lists, through the sim's index and
@@ -449,8 +559,13 @@ pub struct Neighbourhood {
     half_skin2: f64,
     idx: Vec<u32>,
     buf: Vec<shared_types::RobotSample>,
-    /// Every robot's position at the start of the epoch.
+    /// Every robot's position at the start of the epoch (empty while the
+    /// epochs are given: [`Neighbourhood::begin_listed_given`]).
     anchors: Vec<DVec3>,
+    /// The swarm's size at the epoch's start.
+    swarm: usize,
+    /// The given epoch the current one is (None: checked here).
+    given: Option<u64>,
     epoch: u64,
     /// The current state is the epoch's first (lists are built from it).
     epoch_start: bool,
@@ -525,18 +640,64 @@ impl Neighbourhood {
             return;
         }
         let h = self.half_skin2;
+        // after given epochs the anchors are empty: a new epoch
         let moved = self.anchors.len() != robots.len()
             || self.anchors.iter().zip(robots).any(|(a, r)| {
                 let d = a.distance_squared(DVec3::from_array(r.position));
                 d > h || d.is_nan()
             });
         self.epoch_start = moved;
+        self.given = None;
         if moved {
             self.epoch += 1;
+            self.swarm = robots.len();
             self.anchors.clear();
             self.anchors
                 .extend(robots.iter().map(|r| DVec3::from_array(r.position)));
         }
+    }
+
+    /// [`Neighbourhood::begin_listed`] with the epoch another process
+    /// checked on this very state by the same rule (the sim, once for every
+    /// robot process: [`Neighbourhood::epoch`] there, published with the
+    /// neighbourhood index): `epoch` and whether the state is its first. A
+    /// given epoch whose first state this process served is a new one here
+    /// (lists are built from that state) and lasts as long as the given
+    /// one; the check over the whole swarm is not made. One whose first
+    /// state it missed cannot carry lists (they are valid only from the
+    /// epoch's first state on): until the next given epoch this process
+    /// checks for itself, as [`Neighbourhood::begin_listed`].
+    pub fn begin_listed_given(&mut self, robots: &[shared_types::RobotSample], epoch: u64, start: bool) {
+        if self.given == Some(epoch) && self.swarm == robots.len() {
+            self.listing = robots.len() > SMALL_SWARM;
+            self.state_at = robots.as_ptr() as usize;
+            self.epoch_start = false;
+            return;
+        }
+        if !start {
+            self.begin_listed(robots);
+            return;
+        }
+        self.listing = robots.len() > SMALL_SWARM;
+        self.state_at = robots.as_ptr() as usize;
+        if !self.listing {
+            return;
+        }
+        // a number not used before: no list of an earlier epoch, given or
+        // checked here, is taken for this one's
+        self.epoch += 1;
+        self.given = Some(epoch);
+        self.swarm = robots.len();
+        self.epoch_start = true;
+        // the next check here starts an epoch of its own
+        self.anchors.clear();
+    }
+
+    /// The epoch of the state [`Neighbourhood::begin_listed`] last checked
+    /// and whether that state is its first (None before the first check,
+    /// for a swarm served without lists, and after given epochs).
+    pub fn epoch(&self) -> Option<(u64, bool)> {
+        (self.listing && self.given.is_none() && self.epoch > 0).then_some((self.epoch, self.epoch_start))
     }
 
     /// The grid robots are bucketed in (the sim builds the same one to
@@ -597,7 +758,7 @@ impl Neighbourhood {
         x: DVec3,
         robots: &'a [shared_types::RobotSample],
     ) -> &'a [shared_types::RobotSample] {
-        if !self.listing || robots.as_ptr() as usize != self.state_at || robots.len() != self.anchors.len() {
+        if !self.listing || robots.as_ptr() as usize != self.state_at || robots.len() != self.swarm {
             return self.gather_in(index, x, robots);
         }
         let i = id as usize;

@@ -4,11 +4,12 @@
 use glam::DVec3;
 use gyroswarm_law::gyroscopic::GyroCase;
 use gyroswarm_law::Command;
-use shared_types::{CommandSample, CMD_FALLBACK, CMD_HAS_DELTA, CMD_SIGMA};
+use shared_types::{CommandSample, CMD_FALLBACK, CMD_HAS_DELTA, CMD_SIGMA, CMD_TERMS};
 
-/// The [`CommandSample`] of a [`Command`].
+/// The [`CommandSample`] of a [`Command`], every term included
+/// ([`CMD_TERMS`]; [`without_terms`] leaves them out).
 pub fn to_sample(id: u32, seq: u64, c: &Command, compute_ns: u64, delivery_ns: u64, state_tick: u64) -> CommandSample {
-    let mut flags = 0;
+    let mut flags = CMD_TERMS;
     if c.sigma {
         flags |= CMD_SIGMA;
     }
@@ -47,19 +48,35 @@ pub fn to_sample(id: u32, seq: u64, c: &Command, compute_ns: u64, delivery_ns: u
     }
 }
 
-/// The [`Command`] of a [`CommandSample`] (exact: every f64 is copied).
+/// The sample without the law's terms (`ud`, `ua`, `b`, `gravity`,
+/// `active`, `gyro_case` zeroed, [`CMD_TERMS`] cleared): what a run that
+/// writes no trace or recording needs, and a shorter tag.
+pub fn without_terms(s: &mut CommandSample) {
+    s.flags &= !CMD_TERMS;
+    s.ud = [0.0; 3];
+    s.ua = [0.0; 3];
+    s.b = [0.0; 3];
+    s.gravity = [0.0; 3];
+    s.active = 0;
+    s.gyro_case = 0;
+}
+
+/// The [`Command`] of a [`CommandSample`] (exact: every f64 is copied);
+/// without [`CMD_TERMS`], its terms are 0 whatever the sample holds.
 pub fn from_sample(s: &CommandSample) -> Command {
+    let terms = s.flags & CMD_TERMS != 0;
+    let term = |v: [f64; 3]| if terms { DVec3::from_array(v) } else { DVec3::ZERO };
     Command {
-        ud: DVec3::from_array(s.ud),
-        ua: DVec3::from_array(s.ua),
-        b: DVec3::from_array(s.b),
+        ud: term(s.ud),
+        ua: term(s.ua),
+        b: term(s.b),
         uo: DVec3::from_array(s.uo),
-        gravity: DVec3::from_array(s.gravity),
+        gravity: term(s.gravity),
         u: DVec3::from_array(s.u),
         sigma: s.flags & CMD_SIGMA != 0,
         delta: (s.flags & CMD_HAS_DELTA != 0).then_some(s.delta),
-        active: s.active,
-        gyro_case: match s.gyro_case {
+        active: if terms { s.active } else { 0 },
+        gyro_case: match if terms { s.gyro_case } else { 0 } {
             1 => Some(GyroCase::NoDesire),
             2 => Some(GyroCase::Velocity),
             3 => Some(GyroCase::AtRest),

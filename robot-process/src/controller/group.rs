@@ -6,7 +6,7 @@
 //! processes run this same code, so a lockstep multi-process run with
 //! faults gives the in-process run's bits.
 
-use crate::controller::codec::to_sample;
+use crate::controller::codec::{to_sample, without_terms};
 use crate::controller::faults::{classify, plan, Arrival, Detected, FaultRates, TickFaults};
 use crate::controller::local::LocalController;
 use crate::transport::auth::Key;
@@ -44,6 +44,9 @@ pub struct GroupConfig {
     pub faults: FaultRates,
     /// Time each robot's law (`compute_ns`) and stamp `sent_ns`.
     pub time_compute: bool,
+    /// Send the law's terms with each command (`CMD_TERMS`: a trace or a
+    /// recording reads them); without, u, δ, u^o and the timing only.
+    pub terms: bool,
     /// Every robot's goal, by id (empty: no goals, rendezvous only).
     pub goals: Vec<[f64; 3]>,
 }
@@ -161,7 +164,7 @@ impl RobotGroup {
         if index.is_none() {
             self.local.begin_tick(robots);
         }
-        self.local.begin_listed(robots);
+        self.local.begin_listed(robots, index.and_then(GridView::epoch));
         for j in 0..self.cfg.count as usize {
             let id = self.cfg.first + j as u32;
             let t0 = self.now();
@@ -171,6 +174,9 @@ impl RobotGroup {
             let compute_ns = self.now().saturating_sub(t0);
             self.last_sent[j] = c.u;
             let mut s = to_sample(id, header.seq, &c, compute_ns, delivery_ns, header.tick);
+            if !self.cfg.terms {
+                without_terms(&mut s);
+            }
             if faults_any {
                 corrupt(plan(&self.cfg.faults, self.cfg.seed, id, header.tick), &mut s);
             }
@@ -218,6 +224,9 @@ impl RobotGroup {
             self.sent[j * h as usize + (k % h) as usize] = (k, c.u);
             self.last_sent[j] = c.u;
             let mut sample = to_sample(id, header.seq, &c, compute_ns, delivery_ns, s);
+            if !self.cfg.terms {
+                without_terms(&mut sample);
+            }
             if predict {
                 sample.flags |= CMD_PREDICTED;
             }
@@ -381,6 +390,7 @@ mod tests {
             substeps: 1,
             faults,
             time_compute: false,
+            terms: true,
             goals: Vec::new(),
         }
     }
@@ -437,6 +447,67 @@ mod tests {
                 [x[0], x[1], x[2], v[0], v[1], v[2]].map(f64::to_bits)
             })
             .collect()
+    }
+
+    /// Without the terms a command carries the same input, δ, u^o, flags
+    /// and timing, and zeros where the terms were; faults or not.
+    #[test]
+    fn commands_without_the_terms_carry_the_rest_unchanged() {
+        use shared_types::CMD_TERMS;
+        for faults in [
+            FaultRates::default(),
+            FaultRates {
+                delay_state: 3,
+                drop_state: 0.3,
+                ..FaultRates::default()
+            },
+        ] {
+            let mut full = RobotGroup::new(config(faults), Vec::new(), None);
+            let mut short = RobotGroup::new(
+                GroupConfig {
+                    terms: false,
+                    ..config(faults)
+                },
+                Vec::new(),
+                None,
+            );
+            let (mut a, mut b) = (Vec::new(), Vec::new());
+            let mut moved = 0;
+            for k in 0..200u64 {
+                let h = StateHeader {
+                    seq: k + 1,
+                    tick: k,
+                    ..StateHeader::default()
+                };
+                let robots = [RobotSample {
+                    position: [1.0 + 0.01 * k as f64, -2.0, 0.5],
+                    velocity: [0.1, 0.05, -0.1],
+                    fiedler: 0.0,
+                    id: 0,
+                    status: RobotStatus::Active.code(),
+                    estimator: Default::default(),
+                }];
+                full.serve(&h, &robots, 7, &mut a);
+                short.serve(&h, &robots, 7, &mut b);
+                let (x, y) = (a[0], b[0]);
+                assert_eq!(x.flags & !CMD_TERMS, y.flags);
+                assert_ne!(x.flags & CMD_TERMS, 0);
+                let bits = |v: [f64; 3]| v.map(f64::to_bits);
+                assert_eq!(bits(x.u), bits(y.u));
+                assert_eq!(bits(x.uo), bits(y.uo));
+                assert_eq!(x.delta.to_bits(), y.delta.to_bits());
+                assert_eq!(
+                    (x.seq, x.robot, x.state_tick, x.delivery_ns, x.estimator),
+                    (y.seq, y.robot, y.state_tick, y.delivery_ns, y.estimator)
+                );
+                assert_eq!(
+                    (y.ud, y.ua, y.b, y.gravity, y.active, y.gyro_case),
+                    ([0.0; 3], [0.0; 3], [0.0; 3], [0.0; 3], 0, 0)
+                );
+                moved += usize::from(x.ud != [0.0; 3] && x.gravity != [0.0; 3]);
+            }
+            assert!(moved > 100, "the full commands have terms: {moved}");
+        }
     }
 
     #[test]

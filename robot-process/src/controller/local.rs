@@ -110,9 +110,15 @@ impl LocalController {
 
     /// Every robot served from now on acts on this very state `robots`
     /// (no state faults): neighbours come from Verlet lists
-    /// ([`Neighbourhood::begin_listed`]), with the same bits.
-    pub fn begin_listed(&mut self, robots: &[RobotSample]) {
-        self.hood.begin_listed(robots);
+    /// ([`Neighbourhood::begin_listed`]), with the same bits. `epoch`: the
+    /// lists' epoch of this state and whether it is the epoch's first, as
+    /// the sim checked it ([`Neighbourhood::begin_listed_given`]); None:
+    /// checked here.
+    pub fn begin_listed(&mut self, robots: &[RobotSample], epoch: Option<(u64, bool)>) {
+        match epoch {
+            Some((e, start)) => self.hood.begin_listed_given(robots, e, start),
+            None => self.hood.begin_listed(robots),
+        }
     }
 
     /// Robot `id`'s command for this tick's `robots` and `globals`.

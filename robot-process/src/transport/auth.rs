@@ -12,12 +12,14 @@
 //! command service (it can open it: same user, same files) is rejected, and
 //! a replayed command answers an old sequence number.
 
-use shared_types::CommandSample;
+use shared_types::{CommandSample, CMD_TERMS, COMMAND_TERMS_AT};
 
-/// The bytes of a [`CommandSample`] its tag covers: all but the tag, which
-/// is the last field.
+/// The bytes of a [`CommandSample`] its tag covers with the law's terms
+/// ([`CMD_TERMS`]): all but the tag, which is the last field; without
+/// them, the first [`COMMAND_TERMS_AT`].
 const TAGGED: usize = core::mem::offset_of!(CommandSample, mac);
 const _: () = assert!(TAGGED + 16 == core::mem::size_of::<CommandSample>());
+const _: () = assert!(COMMAND_TERMS_AT < TAGGED);
 
 /// A robot process's key.
 #[derive(Clone, PartialEq, Eq)]
@@ -71,14 +73,20 @@ impl Key {
         Ok(Key(k))
     }
 
-    /// Every field but the tag, in declaration order, little endian: on a
-    /// little-endian host the sample's own bytes up to the tag (its layout
-    /// has no padding, which `bytemuck::Pod` checks when compiled), copied
-    /// in one go instead of field by field (the field-by-field copy was 8 %
-    /// of a robot process's CPU at 64 robots).
+    /// Every field before the tag in declaration order, little endian, the
+    /// law's terms only when [`CMD_TERMS`] is set: on a little-endian host
+    /// the sample's own bytes (its layout has no padding, which
+    /// `bytemuck::Pod` checks when compiled), copied in one go instead of
+    /// field by field (the field-by-field copy was 8 % of a robot process's
+    /// CPU at 64 robots).
     fn put(c: &CommandSample, buf: &mut Vec<u8>) {
         if cfg!(target_endian = "little") {
-            buf.extend_from_slice(&bytemuck::bytes_of(c)[..TAGGED]);
+            let n = if c.flags & CMD_TERMS != 0 {
+                TAGGED
+            } else {
+                COMMAND_TERMS_AT
+            };
+            buf.extend_from_slice(&bytemuck::bytes_of(c)[..n]);
         } else {
             Self::put_fields(c, buf);
         }
@@ -86,27 +94,31 @@ impl Key {
 
     /// [`Key::put`] field by field.
     fn put_fields(c: &CommandSample, buf: &mut Vec<u8>) {
-        buf.extend_from_slice(&c.seq.to_le_bytes());
-        buf.extend_from_slice(&c.robot.to_le_bytes());
-        buf.extend_from_slice(&c.flags.to_le_bytes());
-        for v in [c.u, c.ud, c.ua, c.b, c.uo, c.gravity] {
+        let f64s = |buf: &mut Vec<u8>, v: &[f64]| {
             for x in v {
                 buf.extend_from_slice(&x.to_bits().to_le_bytes());
             }
+        };
+        buf.extend_from_slice(&c.seq.to_le_bytes());
+        buf.extend_from_slice(&c.robot.to_le_bytes());
+        buf.extend_from_slice(&c.flags.to_le_bytes());
+        f64s(buf, &c.u);
+        f64s(buf, &c.uo);
+        f64s(buf, &[c.delta]);
+        for w in [c.compute_ns, c.delivery_ns, c.state_tick, c.sent_ns] {
+            buf.extend_from_slice(&w.to_le_bytes());
         }
-        buf.extend_from_slice(&c.delta.to_bits().to_le_bytes());
-        buf.extend_from_slice(&c.compute_ns.to_le_bytes());
-        buf.extend_from_slice(&c.delivery_ns.to_le_bytes());
-        buf.extend_from_slice(&c.active.to_le_bytes());
-        buf.extend_from_slice(&c.gyro_case.to_le_bytes());
-        buf.extend_from_slice(&c.state_tick.to_le_bytes());
-        buf.extend_from_slice(&c.sent_ns.to_le_bytes());
         let e = &c.estimator;
-        for x in [e.x, e.y1, e.w1, e.y2, e.w2] {
-            buf.extend_from_slice(&x.to_bits().to_le_bytes());
-        }
+        f64s(buf, &[e.x, e.y1, e.w1, e.y2, e.w2]);
         buf.extend_from_slice(&e.degree.to_le_bytes());
         buf.extend_from_slice(&e.rounds.to_le_bytes());
+        if c.flags & CMD_TERMS != 0 {
+            for v in [c.ud, c.ua, c.b, c.gravity] {
+                f64s(buf, &v);
+            }
+            buf.extend_from_slice(&c.active.to_le_bytes());
+            buf.extend_from_slice(&c.gyro_case.to_le_bytes());
+        }
     }
 
     /// The tag of a batch: one keyed hash over all its commands (BLAKE3
@@ -214,11 +226,44 @@ mod tests {
             rounds: 12,
         };
         c.mac = [u64::MAX; 2];
-        let (mut fast, mut fields) = (Vec::new(), Vec::new());
-        Key::put(&c, &mut fast);
-        Key::put_fields(&c, &mut fields);
-        assert_eq!(fields.len(), TAGGED);
-        assert_eq!(fast, fields);
+        for (flags, len) in [(CMD_TERMS | 2, TAGGED), (2, COMMAND_TERMS_AT)] {
+            c.flags = flags;
+            let (mut fast, mut fields) = (Vec::new(), Vec::new());
+            Key::put(&c, &mut fast);
+            Key::put_fields(&c, &mut fields);
+            assert_eq!(fields.len(), len);
+            assert_eq!(fast, fields);
+        }
+    }
+
+    /// Without [`CMD_TERMS`] the tag leaves the terms out (the sim reads
+    /// them as 0); with it, a changed term does not verify, and neither
+    /// does the flag set or cleared after signing.
+    #[test]
+    fn the_terms_are_tagged_when_they_travel() {
+        let k = Key::random().unwrap();
+        let mut buf = Vec::new();
+        let mut with = [sample()];
+        with[0].flags = CMD_TERMS;
+        with[0].ud = [1.0, 2.0, 3.0];
+        k.sign_all(&mut with, &mut buf);
+        let mut changed = with;
+        changed[0].ud[1] = 2.5;
+        assert!(!k.verify_all(&changed, &mut buf), "a changed term");
+        let mut dropped = with;
+        dropped[0].flags &= !CMD_TERMS;
+        assert!(!k.verify_all(&dropped, &mut buf), "the terms dropped");
+        let mut without = [sample()];
+        k.sign_all(&mut without, &mut buf);
+        let mut scribbled = without;
+        scribbled[0].gravity = [9.0; 3];
+        scribbled[0].gyro_case = 3;
+        assert!(k.verify_all(&scribbled, &mut buf), "untagged bytes");
+        let decoded = crate::controller::codec::from_sample(&scribbled[0]);
+        assert_eq!((decoded.gravity, decoded.gyro_case), (glam::DVec3::ZERO, None));
+        let mut added = without;
+        added[0].flags |= CMD_TERMS;
+        assert!(!k.verify_all(&added, &mut buf), "terms claimed after signing");
     }
 
     #[test]

@@ -107,6 +107,16 @@ pub struct Runtime {
     /// `"ID@TICK:MS"`.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub stall_robot: Vec<crate::config::StallAt>,
+    /// Whether the law's terms (u^d, σu^a, σb, g, |A|, the gyroscopic
+    /// case) travel with each command: a trace or a recording reads them,
+    /// nothing else does. Not a scenario key: `run` sets it (on unless it
+    /// writes neither); on by default.
+    #[serde(skip, default = "law_terms_default")]
+    pub law_terms: bool,
+}
+
+fn law_terms_default() -> bool {
+    true
 }
 
 fn is_no_goal(g: &Goals) -> bool {

@@ -30,6 +30,7 @@ pub fn group_config(scn: &Scenario, seed: u64, first: u32, count: u32) -> GroupC
         substeps: scn.substeps,
         faults: scn.faults,
         time_compute: false,
+        terms: scn.runtime.law_terms,
         goals: Vec::new(),
     }
 }

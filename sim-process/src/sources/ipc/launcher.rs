@@ -678,6 +678,7 @@ pub fn robot_config(
         substeps: scn.substeps,
         faults: scn.faults,
         goals: goals.iter().map(|g| g.to_array()).collect(),
+        terms: scn.runtime.law_terms,
         zenoh: None,
         zenoh_config: None,
     }

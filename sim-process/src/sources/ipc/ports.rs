@@ -276,7 +276,10 @@ impl Ports {
                     // state: built once here instead of once in every
                     // robot process
                     hood.rebuild(input.samples);
-                    let v = hood.grid().view();
+                    // and the lists' epoch, checked once here over the
+                    // whole swarm instead of in every robot process
+                    hood.begin_listed(input.samples);
+                    let v = hood.grid().view().with_epoch(hood.epoch());
                     if v.words() <= gyroswarm_law::grid::index_words_max(n) {
                         let s = ip
                             .loan_slice_uninit(v.words())
