@@ -258,14 +258,8 @@ fn bench_robot_process(c: &mut Criterion) {
     });
     g.bench_function("law", |b| {
         b.iter(|| {
-            for j in 0..hoods.len() {
-                black_box(control(
-                    &observe(j),
-                    &params,
-                    scn.avoidance,
-                    &scn.dynamics,
-                    &mut states[j],
-                ));
+            for (j, st) in states.iter_mut().enumerate() {
+                black_box(control(&observe(j), &params, scn.avoidance, &scn.dynamics, st));
             }
         })
     });
