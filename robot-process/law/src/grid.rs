@@ -340,6 +340,15 @@ mod listed_tests {
         (*s >> 11) as f64 / (1u64 << 53) as f64
     }
 
+    /// The robots within `reach` of `x`, in id order, from a scan of all.
+    fn scan(robots: &[RobotSample], x: DVec3, reach: f64) -> Vec<u32> {
+        robots
+            .iter()
+            .filter(|r| DVec3::from_array(r.position).distance_squared(x) <= reach * reach * (1.0 + 1e-9))
+            .map(|r| r.id)
+            .collect()
+    }
+
     /// Lists under epochs another process checked (the sim's, published
     /// with the index) give what a scan gives: for a process that sees
     /// every state, one that misses some (an epoch's first among them), and
@@ -402,12 +411,7 @@ mod listed_tests {
                 }
                 for id in (0..n).step_by(7) {
                     let x = DVec3::from_array(robots[id as usize].position);
-                    let want: Vec<u32> = (0..n)
-                        .filter(|&j| {
-                            DVec3::from_array(robots[j as usize].position).distance_squared(x)
-                                <= reach * reach * (1.0 + 1e-9)
-                        })
-                        .collect();
+                    let want = scan(&robots, x, reach);
                     let got: Vec<u32> = hood
                         .gather_listed(Some(&view), id, x, &robots)
                         .iter()
@@ -489,12 +493,7 @@ mod listed_tests {
             }
             for id in (0..n).filter(|&id| id != 7 || seven_from.is_some()) {
                 let x = DVec3::from_array(robots[id as usize].position);
-                let want: Vec<u32> = (0..n)
-                    .filter(|&j| {
-                        DVec3::from_array(robots[j as usize].position).distance_squared(x)
-                            <= reach * reach * (1.0 + 1e-9)
-                    })
-                    .collect();
+                let want = scan(&robots, x, reach);
                 let a: Vec<u32> = with_index
                     .gather_listed(Some(&view), id, x, &robots)
                     .iter()
