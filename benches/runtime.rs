@@ -154,9 +154,11 @@ fn bench_tick(c: &mut Criterion) {
 /// The 64 robots of swarm-1024's 8th robot process (448..512) after 200
 /// ticks in process: what their robot process does for a state, but the
 /// transport and the wake-up (`serve`: lookups through the sim's index,
-/// the law, the command samples, the clock reads, the tag), the same
-/// without the tag and the clock reads (`serve_untimed_unsigned`), and the
-/// law alone on neighbourhoods found beforehand (`law`). Per robot.
+/// the law, the command samples without the law's terms, the clock reads,
+/// the tag), the same with the terms filled in and tagged as for a trace
+/// (`serve_with_terms`), without the tag and the clock reads
+/// (`serve_untimed_unsigned`), and the law alone on neighbourhoods found
+/// beforehand (`law`). Per robot.
 fn bench_robot_process(c: &mut Criterion) {
     use gyroswarm_law::control::{control, ControllerState, Observation};
     use robot_process::controller::group::{GroupConfig, RobotGroup};
@@ -200,14 +202,17 @@ fn bench_robot_process(c: &mut Criterion) {
     sim_hood.begin_listed(&robots);
     let view = sim_hood.grid().view().with_epoch(sim_hood.epoch());
     let (first, count) = (448u32, 64u32);
-    let cfg = |timed| GroupConfig {
+    // terms: false as in a run that writes no trace or recording
+    let cfg = |timed, terms| GroupConfig {
         time_compute: timed,
+        terms,
         goals: sim.goals().iter().map(|g| g.to_array()).collect(),
         ..sim_process::sources::inproc::group_config(&scn, scn.seed, first, count)
     };
     let key = Key::random().expect("a key");
-    let mut signed = RobotGroup::new(cfg(true), obstacles.clone(), Some(key));
-    let mut plain = RobotGroup::new(cfg(false), obstacles.clone(), None);
+    let mut signed = RobotGroup::new(cfg(true, false), obstacles.clone(), Some(key.clone()));
+    let mut traced = RobotGroup::new(cfg(true, true), obstacles.clone(), Some(key));
+    let mut plain = RobotGroup::new(cfg(false, false), obstacles.clone(), None);
     let mut out = Vec::with_capacity(count as usize);
     // the law's own inputs, found once: the robots and obstacles in reach
     let reach = gyroswarm_law::grid::neighbour_reach(&params);
@@ -250,6 +255,12 @@ fn bench_robot_process(c: &mut Criterion) {
             black_box(&out);
         })
     });
+    g.bench_function("serve_with_terms", |b| {
+        b.iter(|| {
+            traced.serve_in(Some(&view), &header, &robots, 0, &mut out);
+            black_box(&out);
+        })
+    });
     g.bench_function("serve_untimed_unsigned", |b| {
         b.iter(|| {
             plain.serve_in(Some(&view), &header, &robots, 0, &mut out);
@@ -268,7 +279,7 @@ fn bench_robot_process(c: &mut Criterion) {
     let mut fresh: Vec<ControllerState> = (first..first + count)
         .map(|id| ControllerState::new(scn.seed, id))
         .collect();
-    let mut check = RobotGroup::new(cfg(false), obstacles.clone(), None);
+    let mut check = RobotGroup::new(cfg(false, false), obstacles.clone(), None);
     check.serve_in(Some(&view), &header, &robots, 0, &mut out);
     for (j, c) in out.iter().enumerate() {
         let u = control(&observe(j), &params, scn.avoidance, &scn.dynamics, &mut fresh[j])

@@ -51,7 +51,8 @@ pub struct RobotConfig {
     #[serde(default)]
     pub goals: Vec<[f64; 3]>,
     /// Send the law's terms with each command (the sim writes a trace or a
-    /// recording).
+    /// recording; absent: on).
+    #[serde(default = "terms_default")]
     pub terms: bool,
     /// Reach the sim over Zenoh at this endpoint (`tcp/HOST:PORT`) instead
     /// of iceoryx2 shared memory (docs/zenoh.md).
@@ -60,6 +61,10 @@ pub struct RobotConfig {
     /// A Zenoh configuration file to start from (TLS, authentication).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub zenoh_config: Option<std::path::PathBuf>,
+}
+
+fn terms_default() -> bool {
+    true
 }
 
 impl RobotConfig {

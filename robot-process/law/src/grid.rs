@@ -377,7 +377,8 @@ mod listed_tests {
         let mut sim = Neighbourhood::new(&p);
         // every state, some states, switching to its own check and back
         let mut procs = [Neighbourhood::new(&p), Neighbourhood::new(&p), Neighbourhood::new(&p)];
-        let (mut sim_epochs, mut missed_starts, mut own_checks, mut listed) = (0, 0, 0, [0; 3]);
+        let (mut sim_epochs, mut missed_starts, mut own_checks) = (0, 0, 0);
+        let (mut listed, mut states) = ([0usize; 3], [0usize; 3]);
         for tick in 0..500u64 {
             for r in robots.iter_mut() {
                 for a in 0..3 {
@@ -400,6 +401,7 @@ mod listed_tests {
                     missed_starts += usize::from(epoch.1);
                     continue;
                 }
+                states[k] += 1;
                 if k == 2 && tick % 23 < 4 {
                     own_checks += 1;
                     hood.begin_listed(&robots);
@@ -418,18 +420,22 @@ mod listed_tests {
                         .map(|r| r.id)
                         .collect();
                     assert_eq!(got, want, "process {k}, tick {tick}, robot {id}");
-                    let used = hood.lists.get(id as usize).is_some_and(|l| l.epoch == hood.epoch);
+                    // served from its list (not from the grid)
+                    let used = hood.listing
+                        && hood
+                            .lists
+                            .get(id as usize)
+                            .is_some_and(|l| l.epoch == hood.epoch && l.len.is_some());
                     listed[k] += usize::from(used);
                 }
             }
         }
         assert!(sim_epochs > 3 && sim_epochs < 200, "{sim_epochs} epochs");
         assert!(missed_starts > 0 && own_checks > 20, "{missed_starts} {own_checks}");
-        // lists serve nearly every state, the ones after a missed epoch
-        // start included: 86 robots served per state
-        let served = [500.0, 300.0, 300.0];
+        // lists serve nearly every robot of every state, after a missed
+        // epoch start too: 86 robots served per state
         for k in 0..3 {
-            let share = listed[k] as f64 / (86.0 * served[k]);
+            let share = listed[k] as f64 / (86 * states[k]) as f64;
             assert!(share > 0.9, "process {k}: lists served {share:.3} of the robots");
         }
     }

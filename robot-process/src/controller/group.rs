@@ -212,6 +212,9 @@ impl RobotGroup {
                 // the tick of the stale state it has, if any
                 let stale = self.accepted[j].unwrap_or(k);
                 let mut sample = to_sample(id, header.seq, &Command::zero(), 0, delivery_ns, stale);
+                if !self.cfg.terms {
+                    without_terms(&mut sample);
+                }
                 sample.flags |= CMD_NO_INPUT;
                 corrupt(f, &mut sample);
                 out.push(sample);
@@ -454,11 +457,18 @@ mod tests {
     #[test]
     fn commands_without_the_terms_carry_the_rest_unchanged() {
         use shared_types::CMD_TERMS;
+        let (mut moved, mut silent) = (0, 0);
         for faults in [
             FaultRates::default(),
             FaultRates {
                 delay_state: 3,
                 drop_state: 0.3,
+                ..FaultRates::default()
+            },
+            // mostly no state young enough: "no input" answers
+            FaultRates {
+                drop_state: 0.9,
+                max_state_age: 1,
                 ..FaultRates::default()
             },
         ] {
@@ -472,7 +482,6 @@ mod tests {
                 None,
             );
             let (mut a, mut b) = (Vec::new(), Vec::new());
-            let mut moved = 0;
             for k in 0..200u64 {
                 let h = StateHeader {
                     seq: k + 1,
@@ -505,9 +514,11 @@ mod tests {
                     ([0.0; 3], [0.0; 3], [0.0; 3], [0.0; 3], 0, 0)
                 );
                 moved += usize::from(x.ud != [0.0; 3] && x.gravity != [0.0; 3]);
+                silent += usize::from(y.flags & CMD_NO_INPUT != 0);
             }
-            assert!(moved > 100, "the full commands have terms: {moved}");
         }
+        assert!(moved > 300, "the full commands have terms: {moved}");
+        assert!(silent > 100, "\"no input\" answers compared too: {silent}");
     }
 
     #[test]
