@@ -249,24 +249,18 @@ fn bench_robot_process(c: &mut Criterion) {
         .collect();
     let mut g = c.benchmark_group("robot_process_64_of_1024");
     g.throughput(Throughput::Elements(u64::from(count)));
-    g.bench_function("serve", |b| {
-        b.iter(|| {
-            signed.serve_in(Some(&view), &header, &robots, 0, &mut out);
-            black_box(&out);
-        })
-    });
-    g.bench_function("serve_with_terms", |b| {
-        b.iter(|| {
-            traced.serve_in(Some(&view), &header, &robots, 0, &mut out);
-            black_box(&out);
-        })
-    });
-    g.bench_function("serve_untimed_unsigned", |b| {
-        b.iter(|| {
-            plain.serve_in(Some(&view), &header, &robots, 0, &mut out);
-            black_box(&out);
-        })
-    });
+    for (name, group) in [
+        ("serve", &mut signed),
+        ("serve_with_terms", &mut traced),
+        ("serve_untimed_unsigned", &mut plain),
+    ] {
+        g.bench_function(name, |b| {
+            b.iter(|| {
+                group.serve_in(Some(&view), &header, &robots, 0, &mut out);
+                black_box(&out);
+            })
+        });
+    }
     g.bench_function("law", |b| {
         b.iter(|| {
             for (j, st) in states.iter_mut().enumerate() {

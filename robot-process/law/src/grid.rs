@@ -673,19 +673,15 @@ impl Neighbourhood {
     /// epoch's first state on): until the next given epoch this process
     /// checks for itself, as [`Neighbourhood::begin_listed`].
     pub fn begin_listed_given(&mut self, robots: &[shared_types::RobotSample], epoch: u64, start: bool) {
-        if self.given == Some(epoch) && self.swarm == robots.len() {
-            self.listing = robots.len() > SMALL_SWARM;
-            self.state_at = robots.as_ptr() as usize;
-            self.epoch_start = false;
-            return;
-        }
-        if !start {
+        let known = self.given == Some(epoch) && self.swarm == robots.len();
+        if !known && !start {
             self.begin_listed(robots);
             return;
         }
         self.listing = robots.len() > SMALL_SWARM;
         self.state_at = robots.as_ptr() as usize;
-        if !self.listing {
+        if known || !self.listing {
+            self.epoch_start = false;
             return;
         }
         // a number not used before: no list of an earlier epoch, given or

@@ -173,10 +173,7 @@ impl RobotGroup {
                 .command_in(index, id, robots, header.globals, &mut self.controllers[j]);
             let compute_ns = self.now().saturating_sub(t0);
             self.last_sent[j] = c.u;
-            let mut s = to_sample(id, header.seq, &c, compute_ns, delivery_ns, header.tick);
-            if !self.cfg.terms {
-                without_terms(&mut s);
-            }
+            let mut s = self.sample(id, header.seq, &c, compute_ns, delivery_ns, header.tick);
             if faults_any {
                 corrupt(plan(&self.cfg.faults, self.cfg.seed, id, header.tick), &mut s);
             }
@@ -211,10 +208,7 @@ impl RobotGroup {
                 self.detected.stale += 1;
                 // the tick of the stale state it has, if any
                 let stale = self.accepted[j].unwrap_or(k);
-                let mut sample = to_sample(id, header.seq, &Command::zero(), 0, delivery_ns, stale);
-                if !self.cfg.terms {
-                    without_terms(&mut sample);
-                }
+                let mut sample = self.sample(id, header.seq, &Command::zero(), 0, delivery_ns, stale);
                 sample.flags |= CMD_NO_INPUT;
                 corrupt(f, &mut sample);
                 out.push(sample);
@@ -226,10 +220,7 @@ impl RobotGroup {
             let compute_ns = self.now().saturating_sub(t0);
             self.sent[j * h as usize + (k % h) as usize] = (k, c.u);
             self.last_sent[j] = c.u;
-            let mut sample = to_sample(id, header.seq, &c, compute_ns, delivery_ns, s);
-            if !self.cfg.terms {
-                without_terms(&mut sample);
-            }
+            let mut sample = self.sample(id, header.seq, &c, compute_ns, delivery_ns, s);
             if predict {
                 sample.flags |= CMD_PREDICTED;
             }
@@ -309,6 +300,24 @@ impl RobotGroup {
         self.scratch[id as usize] = saved;
         self.detected.predicted += 1;
         c
+    }
+
+    /// The command sample of robot `id`'s command `c`, with the law's terms
+    /// when the group sends them.
+    fn sample(
+        &self,
+        id: u32,
+        seq: u64,
+        c: &Command,
+        compute_ns: u64,
+        delivery_ns: u64,
+        state_tick: u64,
+    ) -> CommandSample {
+        let mut s = to_sample(id, seq, c, compute_ns, delivery_ns, state_tick);
+        if !self.cfg.terms {
+            without_terms(&mut s);
+        }
+        s
     }
 
     fn now(&self) -> u64 {
