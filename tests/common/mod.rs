@@ -27,6 +27,11 @@ pub fn bin(name: &str) -> PathBuf {
         };
         let target_dir = profile_dir.parent().expect("target dir");
         let mut cargo = Command::new(env!("CARGO"));
+        // the selection is `cargo test --workspace`'s (examples need the
+        // dev-dependencies, as tests do), so the features unify as they
+        // do for the tests and the dependencies built for them are reused;
+        // `-p sim-process -p robot-process --bins` unified differently and
+        // built Zenoh and about 150 crates a second time (about 8 min of CI)
         // what cargo sets for a test is not set for a build from a shell: a
         // build script that watches one (ring's: CARGO_MANIFEST_DIR) would
         // rebuild its crate and all above it (rustls, zenoh, both binaries)
@@ -52,11 +57,9 @@ pub fn bin(name: &str) -> PathBuf {
                 "--quiet",
                 "--profile",
                 &profile,
-                "-p",
-                "sim-process",
-                "-p",
-                "robot-process",
+                "--workspace",
                 "--bins",
+                "--examples",
             ])
             .env("CARGO_TARGET_DIR", target_dir)
             .current_dir(env!("CARGO_MANIFEST_DIR"))
