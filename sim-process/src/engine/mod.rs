@@ -2,13 +2,14 @@
 //! law for every robot, metrics, then the physics over one held period.
 
 pub mod oracle;
+pub mod pairs;
 pub mod physics;
 pub mod screen;
 
 use crate::config::scenario::Scenario;
 use crate::config::MissPolicy;
 use crate::engine::physics::{step_zoh, State};
-use crate::observe::metrics::Metrics;
+use crate::observe::metrics::{self, Metrics};
 use crate::observe::summary::Faults;
 use crate::observe::summary::RunSummary;
 use crate::observe::{Sink, TickView};
@@ -56,11 +57,14 @@ pub struct Simulation {
     stopped_on_collision: bool,
     fail_on_collision: bool,
     interrupted: bool,
-    pair_grid: gyroswarm_law::grid::Grid,
+    /// The near pairs of a large swarm (U_r and the clearances), None
+    /// where all pairs are summed.
+    near: Option<pairs::NearPairs>,
     goals: Vec<DVec3>,
 }
 
-/// Above this many robots U_r is summed through a grid instead of all pairs.
+/// Above this many robots U_r is summed over the near pairs' lists
+/// ([`pairs::NearPairs`]) instead of all pairs: the same bits.
 pub const LARGE_SWARM: usize = 256;
 
 impl Simulation {
@@ -77,6 +81,14 @@ impl Simulation {
         let source = Box::new(InProc::new(scn, seed, &obstacles, &goals, false));
         let mut metrics = Metrics::default();
         metrics.goals.clone_from(&goals);
+        let r_robot = scn.law.robot_radius;
+        let near = (n > LARGE_SWARM || !Metrics::all_pairs(n, obstacles.len())).then(|| {
+            pairs::NearPairs::new(
+                scn.law.comm_radius.max(metrics::robot_reach(r_robot)),
+                metrics::obstacle_reach(&obstacles, r_robot),
+                &obstacles,
+            )
+        });
 
         Simulation {
             scn: scn.clone(),
@@ -106,7 +118,7 @@ impl Simulation {
             stopped_on_collision: false,
             fail_on_collision: false,
             interrupted: false,
-            pair_grid: gyroswarm_law::grid::Grid::with_cell(scn.law.comm_radius),
+            near,
         }
     }
 
@@ -166,12 +178,20 @@ impl Simulation {
         &self.metrics
     }
 
-    /// λ₂, the Fiedler vector (into `self.fiedler`) and U^d of the current state.
-    fn globals(&mut self) -> SwarmGlobals {
-        let p = &self.params;
+    /// The robots' positions (and the near pairs' lists) of the current state.
+    fn track_positions(&mut self) {
         for (x, s) in self.positions.iter_mut().zip(&self.states) {
             *x = s.x;
         }
+        if let Some(near) = &mut self.near {
+            near.update(&self.positions, &self.obstacles);
+        }
+    }
+
+    /// λ₂, the Fiedler vector (into `self.fiedler`) and U^d of the current state.
+    fn globals(&mut self) -> SwarmGlobals {
+        self.track_positions();
+        let p = &self.params;
         let n = self.positions.len();
         // λ₂ only when the law uses it: dense O(N³) up to 128 robots, then
         // Lanczos on the sparse Laplacian, warm-started from the last vector
@@ -184,29 +204,22 @@ impl Simulation {
         };
         let rs2 = p.comm_radius * p.comm_radius;
         let mut potential = 0.0;
-        if n <= LARGE_SWARM {
-            for i in 0..n {
-                for j in (i + 1)..n {
-                    let d2 = self.positions[i].distance_squared(self.positions[j]);
-                    if d2 <= rs2 {
-                        potential += pair_potential(p.k_r, d2);
+        let positions = &self.positions;
+        let mut add = |i: usize, j: usize| {
+            let d2 = positions[i].distance_squared(positions[j]);
+            if d2 <= rs2 {
+                potential += pair_potential(p.k_r, d2);
+            }
+        };
+        match &self.near {
+            // every pair within R_s, in all-pairs order: the same sum
+            Some(near) if n > LARGE_SWARM => near.for_each_pair(add),
+            _ => {
+                for i in 0..n {
+                    for j in (i + 1)..n {
+                        add(i, j);
                     }
                 }
-            }
-        } else {
-            // pairs within R_s through a grid of R_s cells: O(N · neighbours)
-            self.pair_grid.rebuild(self.positions.iter().copied());
-            let positions = &self.positions;
-            for (i, &x) in positions.iter().enumerate() {
-                // in the grid's cell order: deterministic, no sort needed
-                self.pair_grid.for_each_near(x, |j| {
-                    if j as usize > i {
-                        let d2 = x.distance_squared(positions[j as usize]);
-                        if d2 <= rs2 {
-                            potential += pair_potential(p.k_r, d2);
-                        }
-                    }
-                });
             }
         }
         if p.connectivity && n >= 2 {
@@ -381,9 +394,12 @@ impl Simulation {
         }
         self.screen_commands();
         let t = self.time();
-        let distances = self
-            .metrics
-            .observe_state(&self.states, &self.obstacles, self.params.robot_radius);
+        let distances = self.metrics.observe_state(
+            &self.states,
+            &self.obstacles,
+            self.params.robot_radius,
+            self.near.as_ref(),
+        );
         self.metrics
             .observe_tick(t, &self.states, &self.commands, &self.scn.convergence);
         self.metrics.observe_energy(energy);
@@ -446,8 +462,13 @@ impl Simulation {
             self.observe_sample(sample, true);
         }
         // the final state counts for distances and collisions too
-        self.metrics
-            .observe_state(&self.states, &self.obstacles, self.params.robot_radius);
+        self.track_positions();
+        self.metrics.observe_state(
+            &self.states,
+            &self.obstacles,
+            self.params.robot_radius,
+            self.near.as_ref(),
+        );
         let final_max_speed = self.states.iter().map(|s| s.v.length()).fold(0.0, f64::max);
         let report = self.source.finish();
         let mut summary = RunSummary::from_metrics(

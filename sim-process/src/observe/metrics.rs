@@ -1,6 +1,7 @@
 //! What a run measures: distortion δ (79), distances, collisions,
 //! convergence and settling (docs/model.md#convergence), total energy U^d + K.
 
+use crate::engine::pairs::NearPairs;
 use crate::engine::physics::State;
 use glam::DVec3;
 use gyroswarm_law::Command;
@@ -91,7 +92,6 @@ pub struct Metrics {
     pub lambda2: Lambda2Track,
     contacts: Vec<Contact>,
     contacts_next: Vec<Contact>,
-    big: Option<Box<BigSwarm>>,
     /// Each robot's goal (empty: rendezvous, converged near the centroid).
     pub goals: Vec<DVec3>,
 }
@@ -149,19 +149,26 @@ impl Lambda2Track {
     }
 }
 
-/// Grids for swarms too large for an all-pairs scan each tick.
-#[derive(Debug, Clone)]
-struct BigSwarm {
-    obstacles: gyroswarm_law::grid::Grid,
-    robots: gyroswarm_law::grid::Grid,
+/// Above this many robot–obstacle (or robot–robot) pairs, distances are
+/// taken over the near pairs' lists ([`NearPairs`]: the pairs within
+/// [`robot_reach`] and [`obstacle_reach`], and some beyond): exact for
+/// contacts and for any minimum below the reach.
+pub const ALL_PAIRS_LIMIT: usize = 50_000;
+/// Least reach of the large-swarm distances, m.
+pub const NEIGHBOURHOOD_CELL: f64 = 0.5;
+
+/// Centre distance within which robot pairs count for the large-swarm
+/// clearances, m.
+pub fn robot_reach(r_robot: f64) -> f64 {
+    NEIGHBOURHOOD_CELL.max(2.0 * r_robot)
 }
 
-/// Above this many robot–obstacle (or robot–robot) pairs, distances are
-/// taken over each robot's neighbourhood (within [`NEIGHBOURHOOD_CELL`]):
-/// exact for contacts and for any minimum below it.
-pub const ALL_PAIRS_LIMIT: usize = 50_000;
-/// Reach of the large-swarm distance grids, m.
-pub const NEIGHBOURHOOD_CELL: f64 = 0.5;
+/// Centre distance within which robot–obstacle pairs count for the
+/// large-swarm clearances, m.
+pub fn obstacle_reach(obstacles: &[shared_types::Obstacle], r_robot: f64) -> f64 {
+    let max_r = obstacles.iter().map(|o| o.radius).fold(0.0, f64::max);
+    NEIGHBOURHOOD_CELL.max(max_r + r_robot)
+}
 
 impl Metrics {
     /// Tick at `t`: the exact λ₂, the estimators' (least, largest) λ̂₂ if
@@ -223,7 +230,6 @@ impl Default for Metrics {
             lambda2: Lambda2Track::default(),
             contacts: Vec::with_capacity(16),
             contacts_next: Vec::with_capacity(16),
-            big: None,
             goals: Vec::new(),
         }
     }
@@ -241,58 +247,70 @@ pub struct Distances {
 }
 
 impl Metrics {
-    /// Distances and collisions of a state.
-    pub fn observe_state(&mut self, states: &[State], obstacles: &[shared_types::Obstacle], r_robot: f64) -> Distances {
+    /// Whether `robots` robots among `obstacles` obstacles are few enough
+    /// for the clearances of all pairs each tick.
+    pub fn all_pairs(robots: usize, obstacles: usize) -> bool {
+        robots * obstacles <= ALL_PAIRS_LIMIT && robots * robots <= ALL_PAIRS_LIMIT
+    }
+
+    /// Distances and collisions of a state: over all pairs, or over `near`'s
+    /// lists (kept up to this state) where [`Metrics::all_pairs`] says no.
+    pub fn observe_state(
+        &mut self,
+        states: &[State],
+        obstacles: &[shared_types::Obstacle],
+        r_robot: f64,
+        near: Option<&NearPairs>,
+    ) -> Distances {
         let mut ro = f64::INFINITY;
         let mut rr = f64::INFINITY;
         self.contacts_next.clear();
         let n = states.len();
-        if n * obstacles.len() <= ALL_PAIRS_LIMIT && n * n <= ALL_PAIRS_LIMIT {
-            for (i, s) in states.iter().enumerate() {
-                for (k, o) in obstacles.iter().enumerate() {
-                    let c = DVec3::from_array(o.center).distance(s.x) - o.radius - r_robot;
-                    ro = ro.min(c);
-                    if c < 0.0 {
-                        self.contacts_next.push((i as u32, k as u32));
-                    }
-                }
-                for (j, t) in states.iter().enumerate().skip(i + 1) {
-                    let c = s.x.distance(t.x) - 2.0 * r_robot;
-                    rr = rr.min(c);
-                    if c < 0.0 {
-                        self.contacts_next.push((i as u32, u32::MAX - j as u32));
-                    }
-                }
-            }
-        } else {
-            let max_r = obstacles.iter().map(|o| o.radius).fold(0.0, f64::max);
-            let big = self.big.get_or_insert_with(|| {
-                Box::new(BigSwarm {
-                    obstacles: gyroswarm_law::grid::Grid::new(obstacles, NEIGHBOURHOOD_CELL.max(max_r + r_robot)),
-                    robots: gyroswarm_law::grid::Grid::with_cell(NEIGHBOURHOOD_CELL.max(2.0 * r_robot)),
-                })
-            });
-            big.robots.rebuild(states.iter().map(|s| s.x));
-            // a minimum is order-independent: visit, no sorting
-            let contacts = &mut self.contacts_next;
-            for (i, s) in states.iter().enumerate() {
-                big.obstacles.for_each_near(s.x, |k| {
-                    let o = &obstacles[k as usize];
-                    let c = DVec3::from_array(o.center).distance(s.x) - o.radius - r_robot;
-                    ro = ro.min(c);
-                    if c < 0.0 {
-                        contacts.push((i as u32, k));
-                    }
-                });
-                big.robots.for_each_near(s.x, |j| {
-                    if j as usize > i {
-                        let c = s.x.distance(states[j as usize].x) - 2.0 * r_robot;
-                        rr = rr.min(c);
+        match near {
+            Some(near) if !Self::all_pairs(n, obstacles.len()) => {
+                // a minimum is order-independent; contacts are sorted below
+                let contacts = &mut self.contacts_next;
+                near.for_each_obstacle(|i, k| {
+                    if let (Some(s), Some(o)) = (states.get(i), obstacles.get(k)) {
+                        let c = DVec3::from_array(o.center).distance(s.x) - o.radius - r_robot;
+                        ro = ro.min(c);
                         if c < 0.0 {
-                            contacts.push((i as u32, u32::MAX - j));
+                            contacts.push((i as u32, k as u32));
                         }
                     }
                 });
+                // the least √d² − 2r is √(least d²) − 2r, bit for bit (both
+                // roundings are monotone): one root a tick, not one a pair
+                let touch2 = 4.0 * r_robot * r_robot * (1.0 + 1e-6);
+                let mut d2_min = f64::INFINITY;
+                near.for_each_pair(|i, j| {
+                    if let (Some(s), Some(t)) = (states.get(i), states.get(j)) {
+                        let d2 = s.x.distance_squared(t.x);
+                        d2_min = d2_min.min(d2);
+                        if d2 <= touch2 && d2.sqrt() - 2.0 * r_robot < 0.0 {
+                            contacts.push((i as u32, u32::MAX - j as u32));
+                        }
+                    }
+                });
+                rr = d2_min.sqrt() - 2.0 * r_robot;
+            }
+            _ => {
+                for (i, s) in states.iter().enumerate() {
+                    for (k, o) in obstacles.iter().enumerate() {
+                        let c = DVec3::from_array(o.center).distance(s.x) - o.radius - r_robot;
+                        ro = ro.min(c);
+                        if c < 0.0 {
+                            self.contacts_next.push((i as u32, k as u32));
+                        }
+                    }
+                    for (j, t) in states.iter().enumerate().skip(i + 1) {
+                        let c = s.x.distance(t.x) - 2.0 * r_robot;
+                        rr = rr.min(c);
+                        if c < 0.0 {
+                            self.contacts_next.push((i as u32, u32::MAX - j as u32));
+                        }
+                    }
+                }
             }
         }
         self.contacts_next.sort_unstable();
@@ -387,6 +405,62 @@ impl Metrics {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A clustered swarm among obstacles, moving, with contacts begun and
+    /// ended: the near pairs' lists give all pairs' contacts and new
+    /// collisions, and their minima wherever those are below the reach.
+    #[test]
+    fn near_pairs_give_the_all_pairs_clearances() {
+        let r = 0.05;
+        let mut seed = 3u64;
+        let mut lcg = move || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let obstacles: Vec<shared_types::Obstacle> = (0..300)
+            .map(|k| shared_types::Obstacle {
+                center: [lcg() * 6.0, lcg() * 6.0, lcg() * 6.0],
+                radius: if k % 3 == 0 { 0.2 } else { 0.0 },
+            })
+            .collect();
+        let mut states: Vec<State> = (0..400)
+            .map(|i| State {
+                x: DVec3::new(lcg(), lcg(), lcg()) * if i % 4 == 0 { 6.0 } else { 1.2 },
+                v: (DVec3::new(lcg(), lcg(), lcg()) - 0.5) * 0.01,
+            })
+            .collect();
+        assert!(!Metrics::all_pairs(states.len(), obstacles.len()));
+        let mut near = NearPairs::new(robot_reach(r), obstacle_reach(&obstacles, r), &obstacles);
+        let (mut all, mut listed) = (Metrics::default(), Metrics::default());
+        let (mut below_reach, mut contacts) = ((0, 0), 0);
+        for _ in 0..200 {
+            for s in states.iter_mut() {
+                s.x += s.v;
+            }
+            let x: Vec<DVec3> = states.iter().map(|s| s.x).collect();
+            near.update(&x, &obstacles);
+            let a = all.observe_state(&states, &obstacles, r, None);
+            let b = listed.observe_state(&states, &obstacles, r, Some(&near));
+            assert_eq!(a.new_collisions, b.new_collisions);
+            assert_eq!(all.contacts, listed.contacts);
+            contacts += all.contacts.len();
+            // a clearance c is of a centre distance c + radius + r
+            if a.robot_obstacle < obstacle_reach(&obstacles, r) - 0.2 - r {
+                assert_eq!(a.robot_obstacle.to_bits(), b.robot_obstacle.to_bits());
+                below_reach.0 += 1;
+            }
+            if a.robot_robot < robot_reach(r) - 2.0 * r {
+                assert_eq!(a.robot_robot.to_bits(), b.robot_robot.to_bits());
+                below_reach.1 += 1;
+            }
+        }
+        assert_eq!(
+            (all.collisions_robot_obstacle, all.collisions_robot_robot),
+            (listed.collisions_robot_obstacle, listed.collisions_robot_robot)
+        );
+        assert!(all.collisions_robot_obstacle > 0 && all.collisions_robot_robot > 0 && contacts > 0);
+        assert_eq!(below_reach, (200, 200), "every tick's minima are below the reach");
+    }
 
     #[test]
     fn moments_keep_a_small_spread_on_a_large_mean() {
