@@ -44,6 +44,8 @@ pub struct Collect {
     realtime: bool,
     write_ns: u64,
     last_in_ns: u64,
+    /// A command of the sample being read was taken.
+    taken_in_sample: bool,
     deadline: Instant,
     checkpoint: Instant,
     deadline_ns: u64,
@@ -63,6 +65,7 @@ impl Collect {
             realtime: false,
             write_ns: 0,
             last_in_ns: 0,
+            taken_in_sample: false,
             deadline: Instant::now(),
             checkpoint: Instant::now(),
             deadline_ns: 0,
@@ -90,6 +93,7 @@ impl Collect {
         self.realtime = realtime;
         self.write_ns = write_ns;
         self.last_in_ns = write_ns;
+        self.taken_in_sample = false;
         self.deadline = published + deadline;
         self.checkpoint = published + deadline.mul_f64(CHECKPOINT);
         self.deadline_ns = published_ns + deadline.as_nanos() as u64;
@@ -147,7 +151,7 @@ impl Collect {
         }
         self.answered[i] = true;
         self.answers += 1;
-        self.last_in_ns = monotonic_ns();
+        self.taken_in_sample = true;
         if c.flags & CMD_NO_INPUT == 0 {
             out[i] = from_sample(c);
             got[i] = true;
@@ -156,6 +160,17 @@ impl Collect {
         let _ = hist.state_delivery.record(c.delivery_ns.max(1));
         self.delivery_max_ns = self.delivery_max_ns.max(c.delivery_ns);
         Offer::Taken
+    }
+
+    /// Ends the sample whose commands were offered: if one was taken, the
+    /// tick's last answer came in now (one clock read a sample, not one a
+    /// command; the round trip ends after the sample's last command, as
+    /// before, rather than at it: tens of ns later at most).
+    pub fn end_sample(&mut self) {
+        if self.taken_in_sample {
+            self.last_in_ns = monotonic_ns();
+            self.taken_in_sample = false;
+        }
     }
 
     /// Counts one sample read, whatever became of it; true when the tick
@@ -236,6 +251,32 @@ mod tests {
         assert_eq!(c.answers(), 1);
         assert_eq!(c.answered(), &[true, false, false]);
         assert_eq!(got, [true, false, false]);
+    }
+
+    /// The round trip ends when the sample of the last answer taken has
+    /// been read (one clock read a sample); a sample with nothing taken
+    /// does not move it.
+    #[test]
+    fn the_round_trip_ends_with_the_last_sample_taken() {
+        let mut c = Collect::new(2, 1);
+        let (mut out, mut got, mut h) = ([Command::zero(); 2], [false; 2], Histograms::default());
+        let t0 = monotonic_ns();
+        c.begin(3, false, t0, Instant::now(), t0, Duration::from_millis(10));
+        assert_eq!(
+            c.offer(&cmd(0, 3, 0), false, false, &mut out, &mut got, &mut h),
+            Offer::Taken
+        );
+        std::thread::sleep(Duration::from_millis(2));
+        c.end_sample();
+        let rt = c.round_trip_ns(1);
+        assert!(rt >= 2_000_000 && rt <= monotonic_ns() - t0, "{rt} ns");
+        std::thread::sleep(Duration::from_millis(2));
+        assert_eq!(
+            c.offer(&cmd(0, 3, 0), false, false, &mut out, &mut got, &mut h),
+            Offer::Again
+        );
+        c.end_sample();
+        assert_eq!(c.round_trip_ns(1), rt, "nothing taken: the round trip stays");
     }
 
     #[test]

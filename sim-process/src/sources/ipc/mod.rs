@@ -245,6 +245,7 @@ impl IpcSource {
                             Offer::Again => {}
                         }
                     }
+                    self.collect.end_sample();
                 }
                 Verdict::Stale => self.late += cmds.len() as u64,
                 Verdict::Forged => self.unauthenticated += cmds.len() as u64,
