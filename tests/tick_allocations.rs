@@ -16,6 +16,7 @@ mod common;
 use gyroswarm_law::Avoidance;
 use robot_process::alloc_count::{thread_allocations, CountingAllocator};
 use sim_process::cli::ipc_options;
+use sim_process::config::scenario::load;
 use sim_process::config::Clock;
 use sim_process::engine::Simulation;
 use sim_process::observe::NoSink;
@@ -59,6 +60,35 @@ fn in_process_tick_allocates_nothing() {
     let s = scenario();
     let mut sim = Simulation::new(&s, 3).unwrap();
     assert_eq!(steady_state_allocations(&mut sim), 0);
+}
+
+/// A swarm above `LARGE_SWARM`, among 2000 obstacles: U_r and the
+/// clearances come from the near pairs' lists, rebuilt at each epoch on
+/// the buffers of the last one — nothing allocated in steady state.
+#[test]
+fn in_process_tick_of_a_large_swarm_allocates_nothing() {
+    let _turn = one_at_a_time();
+    let mut s = load(&common::scenario_path("swarm-1024.toml"), &[]).unwrap();
+    s.robots = sim_process::engine::LARGE_SWARM + 44;
+    s.controllers = sim_process::config::Controllers::Inproc;
+    s.ticks = Some(100_000);
+    // a hundred times the rendezvous gain: the robots move far enough for
+    // new epochs within the ticks counted (6 of them: ticks 1000–2000 hold
+    // the 7th to the 12th; the swarm clusters, and later epochs are rare)
+    s.law.k_r *= 100.0;
+    s.validate().unwrap();
+    let mut sim = Simulation::new(&s, 3).unwrap();
+    for _ in 0..1000 {
+        assert!(sim.step(&mut NoSink), "{:?}", sim.error());
+    }
+    let (epochs, before) = (sim.near_pair_epochs(), thread_allocations());
+    for _ in 0..1000 {
+        assert!(sim.step(&mut NoSink), "{:?}", sim.error());
+    }
+    let allocated = thread_allocations() - before;
+    let epochs = sim.near_pair_epochs() - epochs;
+    assert_eq!(allocated, 0, "{allocated} allocations in 1000 ticks");
+    assert!(epochs >= 5, "{epochs} epochs begun in the ticks counted");
 }
 
 /// With `--lambda2 estimated` every robot's estimator round runs in the law

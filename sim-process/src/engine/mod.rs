@@ -173,6 +173,12 @@ impl Simulation {
         self.tick as f64 * self.scn.dt
     }
 
+    /// Epochs of the near pairs' lists begun so far (0: all pairs are
+    /// summed).
+    pub fn near_pair_epochs(&self) -> u64 {
+        self.near.as_ref().map_or(0, pairs::NearPairs::epochs)
+    }
+
     /// The metrics so far.
     pub fn metrics(&self) -> &Metrics {
         &self.metrics
