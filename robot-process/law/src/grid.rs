@@ -451,12 +451,12 @@ mod listed_tests {
             ..crate::LawParams::default()
         };
         let reach = neighbour_reach(&p);
-        let n = 460u32;
+        // the last LISTED_ROBOTS + 12 in a cluster tighter than the reach:
+        // more candidates than a list holds
+        let n = 400 + LISTED_ROBOTS as u32 + 12;
         let mut seed = 3u64;
         let mut robots: Vec<RobotSample> = (0..n)
             .map(|id| RobotSample {
-                // the last 60 in a cluster tighter than the reach: more
-                // candidates than a list holds
                 position: if id < 400 {
                     [0; 3].map(|_| lcg(&mut seed) * 12.0)
                 } else {
@@ -585,7 +585,7 @@ pub struct Neighbourhood {
 
 /// Most robots a [`RobotList`] holds; a robot with more candidates uses
 /// the grid for the epoch.
-const LISTED_ROBOTS: usize = 48;
+const LISTED_ROBOTS: usize = 128;
 
 /// One robot's candidates for an epoch, in id order.
 #[derive(Debug, Clone, Copy)]
