@@ -85,6 +85,7 @@ impl Simulation {
         let near = (n > LARGE_SWARM || !Metrics::all_pairs(n, obstacles.len())).then(|| {
             pairs::NearPairs::new(
                 scn.law.comm_radius.max(metrics::robot_reach(r_robot)),
+                metrics::robot_reach(r_robot),
                 metrics::obstacle_reach(&obstacles, r_robot),
                 &obstacles,
             )

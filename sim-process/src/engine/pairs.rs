@@ -22,6 +22,8 @@ use shared_types::Obstacle;
 pub struct NearPairs {
     /// (pair_reach + skin)², a hair wider.
     pairs2: f64,
+    /// (close_reach + skin)², a hair wider.
+    close2: f64,
     /// (obstacle_reach + skin / 2)², a hair wider.
     obstacles2: f64,
     /// (skin / 2)².
@@ -32,6 +34,9 @@ pub struct NearPairs {
     /// The robots j > i listed with robot i: `js[starts[i]..starts[i + 1]]`.
     starts: Vec<u32>,
     js: Vec<u32>,
+    /// Those within close reach: `close_js[close_starts[i]..close_starts[i + 1]]`.
+    close_starts: Vec<u32>,
+    close_js: Vec<u32>,
     /// The obstacles listed with robot i: `ks[k_starts[i]..k_starts[i + 1]]`.
     k_starts: Vec<u32>,
     ks: Vec<u32>,
@@ -40,16 +45,19 @@ pub struct NearPairs {
 }
 
 impl NearPairs {
-    /// Lists for pairs of robots within `pair_reach` and robot–obstacle
+    /// Lists for pairs of robots within `pair_reach`, a shorter list of
+    /// those within `close_reach` (at most `pair_reach`), and robot–obstacle
     /// pairs (centre to centre) within `obstacle_reach`, with a skin of
     /// `pair_reach / 4` (as the robot processes' lists). Nothing is listed
     /// before the first [`NearPairs::update`].
-    pub fn new(pair_reach: f64, obstacle_reach: f64, obstacles: &[Obstacle]) -> Self {
+    pub fn new(pair_reach: f64, close_reach: f64, obstacle_reach: f64, obstacles: &[Obstacle]) -> Self {
         let skin = pair_reach / 4.0;
         let hair = 1.0 + 1e-9;
         let o_reach = obstacle_reach + skin / 2.0;
+        let close = close_reach.min(pair_reach) + skin;
         NearPairs {
             pairs2: (pair_reach + skin) * (pair_reach + skin) * hair,
+            close2: close * close * hair,
             obstacles2: o_reach * o_reach * hair,
             half_skin2: skin * skin / 4.0,
             anchors: Vec::new(),
@@ -57,6 +65,8 @@ impl NearPairs {
             obstacle_grid: Grid::new(obstacles, o_reach),
             starts: Vec::new(),
             js: Vec::new(),
+            close_starts: Vec::new(),
+            close_js: Vec::new(),
             k_starts: Vec::new(),
             ks: Vec::new(),
             scratch: Vec::new(),
@@ -87,6 +97,9 @@ impl NearPairs {
         self.robot_grid.rebuild(positions.iter().copied());
         self.starts.clear();
         self.js.clear();
+        self.close_starts.clear();
+        self.close_js.clear();
+        self.close_starts.push(0);
         self.k_starts.clear();
         self.ks.clear();
         self.starts.push(0);
@@ -102,6 +115,14 @@ impl NearPairs {
             scratch.sort_unstable();
             self.js.extend_from_slice(scratch);
             self.starts.push(self.js.len() as u32);
+            let close2 = self.close2;
+            self.close_js.extend(
+                scratch
+                    .iter()
+                    .copied()
+                    .filter(|&j| positions[j as usize].distance_squared(x) <= close2),
+            );
+            self.close_starts.push(self.close_js.len() as u32);
             let (scratch, obstacles2) = (&mut self.scratch, self.obstacles2);
             scratch.clear();
             self.obstacle_grid.for_each_near(x, |k| {
@@ -122,6 +143,18 @@ impl NearPairs {
     pub fn for_each_pair(&self, mut f: impl FnMut(usize, usize)) {
         for (i, w) in self.starts.windows(2).enumerate() {
             if let Some(js) = self.js.get(w[0] as usize..w[1] as usize) {
+                for &j in js {
+                    f(i, j as usize);
+                }
+            }
+        }
+    }
+
+    /// Every pair (i, j), j > i, listed within close reach, in the same
+    /// order: every pair within `close_reach` now, and some beyond.
+    pub fn for_each_close_pair(&self, mut f: impl FnMut(usize, usize)) {
+        for (i, w) in self.close_starts.windows(2).enumerate() {
+            if let Some(js) = self.close_js.get(w[0] as usize..w[1] as usize) {
                 for &j in js {
                     f(i, j as usize);
                 }
@@ -167,7 +200,7 @@ mod tests {
     /// begin now and then, not every tick.
     #[test]
     fn listed_pairs_within_reach_are_an_all_pairs_scans() {
-        let (reach, o_reach) = (1.0, 0.3);
+        let (reach, close, o_reach) = (1.0, 0.4, 0.3);
         let mut seed = 5u64;
         let obstacles: Vec<Obstacle> = (0..400)
             .map(|_| Obstacle {
@@ -185,7 +218,7 @@ mod tests {
         let v: Vec<DVec3> = (0..x.len())
             .map(|_| (DVec3::new(lcg(&mut seed), lcg(&mut seed), lcg(&mut seed)) - 0.5) * 0.02)
             .collect();
-        let mut near = NearPairs::new(reach, o_reach, &obstacles);
+        let mut near = NearPairs::new(reach, close, o_reach, &obstacles);
         let (mut pairs_seen, mut obstacles_seen) = (0usize, 0usize);
         for _ in 0..300 {
             for (x, v) in x.iter_mut().zip(&v) {
@@ -208,6 +241,21 @@ mod tests {
             });
             assert_eq!(got, want, "the pairs within reach, in all-pairs order");
             pairs_seen += want.len();
+            let close_want: Vec<(usize, usize)> = want
+                .iter()
+                .copied()
+                .filter(|&(i, j)| x[i].distance_squared(x[j]) <= close * close)
+                .collect();
+            let mut got = Vec::new();
+            near.for_each_close_pair(|i, j| {
+                if x[i].distance_squared(x[j]) <= close * close {
+                    got.push((i, j));
+                }
+            });
+            assert_eq!(got, close_want, "the pairs within close reach");
+            let mut listed = 0;
+            near.for_each_close_pair(|_, _| listed += 1);
+            assert!(listed < near.listed_pairs(), "a shorter list");
             let mut want = Vec::new();
             for (i, xi) in x.iter().enumerate() {
                 for (k, o) in obstacles.iter().enumerate() {
@@ -244,7 +292,7 @@ mod tests {
     /// no pair within reach; the others' pairs are still found.
     #[test]
     fn a_position_that_is_not_finite_is_in_no_pair() {
-        let mut near = NearPairs::new(1.0, 0.5, &[]);
+        let mut near = NearPairs::new(1.0, 1.0, 0.5, &[]);
         let x = [DVec3::ZERO, DVec3::new(0.5, 0.0, 0.0), DVec3::splat(f64::NAN)];
         for tick in 1..=3 {
             near.update(&x, &[]);

@@ -151,8 +151,8 @@ impl Lambda2Track {
 
 /// Above this many robot–obstacle (or robot–robot) pairs, distances are
 /// taken over the near pairs' lists ([`NearPairs`]: the pairs within
-/// [`robot_reach`] and [`obstacle_reach`], and some beyond): exact for
-/// contacts and for any minimum below the reach.
+/// [`robot_reach`] (the close list) and [`obstacle_reach`], and some
+/// beyond): exact for contacts and for any minimum below the reach.
 pub const ALL_PAIRS_LIMIT: usize = 50_000;
 /// Least reach of the large-swarm distances, m.
 pub const NEIGHBOURHOOD_CELL: f64 = 0.5;
@@ -283,7 +283,7 @@ impl Metrics {
                 // roundings are monotone): one root a tick, not one a pair
                 let touch2 = 4.0 * r_robot * r_robot * (1.0 + 1e-6);
                 let mut d2_min = f64::INFINITY;
-                near.for_each_pair(|i, j| {
+                near.for_each_close_pair(|i, j| {
                     if let (Some(s), Some(t)) = (states.get(i), states.get(j)) {
                         let d2 = s.x.distance_squared(t.x);
                         d2_min = d2_min.min(d2);
@@ -430,7 +430,7 @@ mod tests {
             })
             .collect();
         assert!(!Metrics::all_pairs(states.len(), obstacles.len()));
-        let mut near = NearPairs::new(robot_reach(r), obstacle_reach(&obstacles, r), &obstacles);
+        let mut near = NearPairs::new(1.0, robot_reach(r), obstacle_reach(&obstacles, r), &obstacles);
         let (mut all, mut listed) = (Metrics::default(), Metrics::default());
         let (mut below_reach, mut contacts) = ((0, 0), 0);
         for _ in 0..200 {
