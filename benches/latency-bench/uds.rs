@@ -293,6 +293,7 @@ impl CommandSource for UdsSource {
                         let late = self.collect.sent_late(c.sent_ns);
                         let _: Offer = self.collect.offer(c, late, false, out, got, &mut self.hist);
                     }
+                    self.collect.end_sample();
                 }
             }
             if self.collect.answers() >= n || left.is_zero() {

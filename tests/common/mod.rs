@@ -31,7 +31,9 @@ pub fn bin(name: &str) -> PathBuf {
         // dev-dependencies, as tests do), so the features unify as they
         // do for the tests and the dependencies built for them are reused;
         // `-p sim-process -p robot-process --bins` unified differently and
-        // built Zenoh and about 150 crates a second time (about 8 min of CI)
+        // built Zenoh and about 150 crates a second time (about 8 min of CI);
+        // a test run of one package (`cargo test -p X`) still unifies its
+        // own way and may build some dependencies again
         // what cargo sets for a test is not set for a build from a shell: a
         // build script that watches one (ring's: CARGO_MANIFEST_DIR) would
         // rebuild its crate and all above it (rustls, zenoh, both binaries)

@@ -191,7 +191,7 @@ impl Simulation {
             *x = s.x;
         }
         if let Some(near) = &mut self.near {
-            near.update(&self.positions, &self.obstacles);
+            near.update(&self.positions);
         }
     }
 
@@ -509,5 +509,58 @@ impl Simulation {
             summary.ipc = Some(r);
         }
         summary
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::observe::Sink;
+
+    /// Each tick's published U^d and the positions it was computed from.
+    struct Potentials(Vec<(f64, Vec<DVec3>)>);
+
+    impl Sink for Potentials {
+        fn tick(&mut self, view: &TickView) {
+            self.0
+                .push((view.globals.potential, view.states.iter().map(|s| s.x).collect()));
+        }
+    }
+
+    /// Above LARGE_SWARM the published U^d (here U_r alone: no
+    /// connectivity, no goals) is the all-pairs sum, bit for bit, through
+    /// the epochs of the near pairs' lists.
+    #[test]
+    fn a_large_swarms_u_r_is_the_all_pairs_sum() {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/swarm-1024.toml");
+        let mut s = crate::config::scenario::load(&path, &[]).expect("swarm-1024.toml loads");
+        s.robots = LARGE_SWARM + 44;
+        s.controllers = crate::config::Controllers::Inproc;
+        s.law.k_r *= 100.0; // the robots move: several epochs
+        s.ticks = Some(1200);
+        s.validate().expect("valid");
+        assert!(!s.law.connectivity);
+        let mut sim = Simulation::new(&s, 5).expect("world");
+        assert!(sim.goals().is_empty());
+        let mut sink = Potentials(Vec::new());
+        while sim.step(&mut sink) {}
+        assert!(sim.near_pair_epochs() >= 5, "{} epochs", sim.near_pair_epochs());
+        let p = s.law_params();
+        let rs2 = p.comm_radius * p.comm_radius;
+        let mut in_range = 0usize;
+        for (k, (published, x)) in sink.0.iter().enumerate() {
+            let mut u = 0.0;
+            for i in 0..x.len() {
+                for j in (i + 1)..x.len() {
+                    let d2 = x[i].distance_squared(x[j]);
+                    if d2 <= rs2 {
+                        u += pair_potential(p.k_r, d2);
+                        in_range += 1;
+                    }
+                }
+            }
+            assert_eq!(published.to_bits(), u.to_bits(), "tick {k}: {published} against {u}");
+        }
+        assert!(in_range > 50_000, "{in_range} pair-ticks within R_s");
     }
 }

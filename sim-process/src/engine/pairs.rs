@@ -31,6 +31,8 @@ pub struct NearPairs {
     anchors: Vec<DVec3>,
     robot_grid: Grid,
     obstacle_grid: Grid,
+    /// The obstacles' centres, by index.
+    obstacle_centres: Vec<DVec3>,
     /// The robots j > i listed with robot i: `js[starts[i]..starts[i + 1]]`.
     starts: Vec<u32>,
     js: Vec<u32>,
@@ -48,21 +50,27 @@ impl NearPairs {
     /// Lists for pairs of robots within `pair_reach`, a shorter list of
     /// those within `close_reach` (at most `pair_reach`), and robot–obstacle
     /// pairs (centre to centre) within `obstacle_reach`, with a skin of
-    /// `pair_reach / 4` (as the robot processes' lists). Nothing is listed
-    /// before the first [`NearPairs::update`].
+    /// `pair_reach / 4` (as the robot processes' lists) for all three: with a
+    /// large `pair_reach` the short lists reach further than they need (never
+    /// wrongly). The obstacles are those the lists are for, fixed. Nothing is
+    /// listed before the first [`NearPairs::update`].
     pub fn new(pair_reach: f64, close_reach: f64, obstacle_reach: f64, obstacles: &[Obstacle]) -> Self {
         let skin = pair_reach / 4.0;
         let hair = 1.0 + 1e-9;
         let o_reach = obstacle_reach + skin / 2.0;
         let close = close_reach.min(pair_reach) + skin;
+        // the grids' query boxes a hair wider too: rounding in the epoch
+        // check never leaves a pair the lists need outside them
+        let reach = pair_reach + skin;
         NearPairs {
             pairs2: (pair_reach + skin) * (pair_reach + skin) * hair,
             close2: close * close * hair,
             obstacles2: o_reach * o_reach * hair,
             half_skin2: skin * skin / 4.0,
             anchors: Vec::new(),
-            robot_grid: Grid::with_cell(pair_reach + skin),
-            obstacle_grid: Grid::new(obstacles, o_reach),
+            robot_grid: Grid::with_cell(reach * hair),
+            obstacle_grid: Grid::new(obstacles, o_reach * hair),
+            obstacle_centres: obstacles.iter().map(|o| DVec3::from_array(o.center)).collect(),
             starts: Vec::new(),
             js: Vec::new(),
             close_starts: Vec::new(),
@@ -78,7 +86,7 @@ impl NearPairs {
     /// moved more than half the skin from its anchor (or the swarm's size
     /// changed, or a position is not finite). Allocation-free unless the
     /// swarm is denser than at any epoch before.
-    pub fn update(&mut self, positions: &[DVec3], obstacles: &[Obstacle]) {
+    pub fn update(&mut self, positions: &[DVec3]) {
         let h = self.half_skin2;
         let moved = self.anchors.len() != positions.len()
             || self.anchors.iter().zip(positions).any(|(a, x)| {
@@ -86,11 +94,11 @@ impl NearPairs {
                 d > h || d.is_nan()
             });
         if moved {
-            self.begin(positions, obstacles);
+            self.begin(positions);
         }
     }
 
-    fn begin(&mut self, positions: &[DVec3], obstacles: &[Obstacle]) {
+    fn begin(&mut self, positions: &[DVec3]) {
         self.epochs += 1;
         self.anchors.clear();
         self.anchors.extend_from_slice(positions);
@@ -123,12 +131,12 @@ impl NearPairs {
                     .filter(|&j| positions[j as usize].distance_squared(x) <= close2),
             );
             self.close_starts.push(self.close_js.len() as u32);
-            let (scratch, obstacles2) = (&mut self.scratch, self.obstacles2);
+            let (scratch, obstacles2, centres) = (&mut self.scratch, self.obstacles2, &self.obstacle_centres);
             scratch.clear();
             self.obstacle_grid.for_each_near(x, |k| {
-                if obstacles
+                if centres
                     .get(k as usize)
-                    .is_some_and(|o| DVec3::from_array(o.center).distance_squared(x) <= obstacles2)
+                    .is_some_and(|o| o.distance_squared(x) <= obstacles2)
                 {
                     scratch.push(k);
                 }
@@ -224,7 +232,7 @@ mod tests {
             for (x, v) in x.iter_mut().zip(&v) {
                 *x += *v;
             }
-            near.update(&x, &obstacles);
+            near.update(&x);
             let mut want = Vec::new();
             for i in 0..x.len() {
                 for j in (i + 1)..x.len() {
@@ -295,7 +303,7 @@ mod tests {
         let mut near = NearPairs::new(1.0, 1.0, 0.5, &[]);
         let x = [DVec3::ZERO, DVec3::new(0.5, 0.0, 0.0), DVec3::splat(f64::NAN)];
         for tick in 1..=3 {
-            near.update(&x, &[]);
+            near.update(&x);
             assert_eq!(near.epochs(), tick);
             let mut got = Vec::new();
             near.for_each_pair(|i, j| {

@@ -438,7 +438,7 @@ mod tests {
                 s.x += s.v;
             }
             let x: Vec<DVec3> = states.iter().map(|s| s.x).collect();
-            near.update(&x, &obstacles);
+            near.update(&x);
             let a = all.observe_state(&states, &obstacles, r, None);
             let b = listed.observe_state(&states, &obstacles, r, Some(&near));
             assert_eq!(a.new_collisions, b.new_collisions);

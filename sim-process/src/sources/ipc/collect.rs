@@ -164,8 +164,10 @@ impl Collect {
 
     /// Ends the sample whose commands were offered: if one was taken, the
     /// tick's last answer came in now (one clock read a sample, not one a
-    /// command; the round trip ends after the sample's last command, as
-    /// before, rather than at it: tens of ns later at most).
+    /// command; the round trip ends after the sample's last command rather
+    /// than at the last one taken: the rest of the sample's commands
+    /// later). Call it after each sample's offers; a sample not ended
+    /// ends when the round trip is read.
     pub fn end_sample(&mut self) {
         if self.taken_in_sample {
             self.last_in_ns = monotonic_ns();
@@ -202,7 +204,9 @@ impl Collect {
     /// taken, or to now when fewer than `expected` answered (a tick with
     /// misses lasted until the deadline).
     pub fn round_trip_ns(&self, expected: usize) -> u64 {
-        let end = if self.answers < expected {
+        // a sample whose answer was taken but not ended (no end_sample)
+        // ends now: later than it came in, never before
+        let end = if self.answers < expected || self.taken_in_sample {
             monotonic_ns()
         } else {
             self.last_in_ns
@@ -277,6 +281,15 @@ mod tests {
         );
         c.end_sample();
         assert_eq!(c.round_trip_ns(1), rt, "nothing taken: the round trip stays");
+        // a sample not ended ends when the round trip is read
+        let t0 = monotonic_ns();
+        c.begin(4, false, t0, Instant::now(), t0, Duration::from_millis(10));
+        assert_eq!(
+            c.offer(&cmd(1, 4, 0), false, false, &mut out, &mut got, &mut h),
+            Offer::Taken
+        );
+        std::thread::sleep(Duration::from_millis(2));
+        assert!(c.round_trip_ns(1) >= 2_000_000);
     }
 
     #[test]
