@@ -42,8 +42,8 @@ pub const B_MAX: f64 = 0.08;
 /// Per-round gains, from [`LawParams`] by the rule of docs/model.md#estimator.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Gains {
-    /// a = h k₂: the Laplacian step. Stability of the x-update needs
-    /// a λ_max(L) < 2, which a · (largest weighted degree) < 1 ensures.
+    /// a = h k₂: the Laplacian step of every robot no denser than D
+    /// ([`Gains::x_step`] is a robot's own).
     pub a: f64,
     /// b = h k₁ = h k₃ = h γ = a κ.
     pub b: f64,
@@ -58,16 +58,41 @@ pub struct Gains {
 
 impl Gains {
     /// a = min(0.9/D, [`B_MAX`]/κ) with D = `estimator_degree_bound`,
-    /// b = a κ, K_P = 1, K_I = 0.6.
+    /// b = a κ, K_P = 1, K_I = 0.6; a robot denser than D steps x with
+    /// [`Gains::x_step`].
     pub fn of(p: &LawParams) -> Self {
         let kappa = p.estimator_kappa;
-        let a = (0.9 / p.estimator_degree_bound).min(B_MAX / kappa);
+        let a = (STEP_DEGREE / p.estimator_degree_bound).min(B_MAX / kappa);
         Gains {
             a,
             b: a * kappa,
             kp: 1.0,
             ki: 0.6,
             kappa,
+        }
+    }
+}
+
+/// The most a robot's x-step may weigh its neighbours: a_i · Σ_j a_ij ≤
+/// 0.9 for every robot puts every eigenvalue of diag(a_i) L in [0, 1.8]
+/// (Gershgorin: row i's disc is centred at a_i Σ_j a_ij with that radius),
+/// inside the 2 that forward Euler allows.
+pub const STEP_DEGREE: f64 = 0.9;
+
+impl Gains {
+    /// Robot i's x-step (a_i, b_i) at weighted degree `weighted` = Σ_j a_ij
+    /// over the neighbours it heard: (a, b) while a · weighted ≤
+    /// [`STEP_DEGREE`] (every robot of a graph no denser than
+    /// `estimator_degree_bound`), else a_i = 0.9/weighted and b_i = a_i κ.
+    /// b_i/a_i = κ either way, so a fixed point is the same (L x = λ x with
+    /// λ = κ (1 − ȳ²)) whatever steps the robots take; the consensus keeps
+    /// the common b, so its averages stay unweighted.
+    pub fn x_step(&self, weighted: f64) -> (f64, f64) {
+        if self.a * weighted <= STEP_DEGREE {
+            (self.a, self.b)
+        } else {
+            let a = STEP_DEGREE / weighted;
+            (a, a * self.kappa)
         }
     }
 }
@@ -131,6 +156,7 @@ impl Estimator {
         let s = self.state;
         let rs2 = p.comm_radius * p.comm_radius;
         let (mut lap, mut d1, mut e1, mut d2, mut e2) = (0.0, 0.0, 0.0, 0.0, 0.0);
+        let mut weighted = 0.0;
         let mut degree = 0u32;
         for (x_j, m) in neighbours {
             let dist2 = x_i.distance_squared(x_j);
@@ -142,15 +168,18 @@ impl Estimator {
             if m.rounds == 0 {
                 continue;
             }
-            lap += edge_weight(dist2, p) * (s.x - m.x);
+            let a_ij = edge_weight(dist2, p);
+            weighted += a_ij;
+            lap += a_ij * (s.x - m.x);
             let c = 1.0 / (1.0 + f64::from(s.degree.max(m.degree)));
             d1 += c * (s.y1 - m.y1);
             e1 += c * (s.w1 - m.w1);
             d2 += c * (s.y2 - m.y2);
             e2 += c * (s.w2 - m.w2);
         }
+        let (a, b) = g.x_step(weighted);
         let next = EstimatorMessage {
-            x: s.x - g.b * s.y1 - g.a * lap - g.b * (s.y2 - 1.0) * s.x,
+            x: s.x - b * s.y1 - a * lap - b * (s.y2 - 1.0) * s.x,
             y1: s.y1 + g.b * (s.x - s.y1) - g.kp * d1 + g.ki * e1,
             w1: s.w1 - g.ki * d1,
             y2: s.y2 + g.b * (s.x * s.x - s.y2) - g.kp * d2 + g.ki * e2,
@@ -443,6 +472,88 @@ mod tests {
             let l = e.lambda2(&g);
             assert!(
                 l.is_finite() && l <= g.kappa * (1.0 + 1e-9) && l >= 0.98 * g.kappa,
+                "{l} vs κ {}",
+                g.kappa
+            );
+        }
+    }
+
+    /// A dense core (48 robots in a 1.2 m cube, weighted degrees ≈ 40) with
+    /// a sparse tail (a chain of 4 robots 2 m apart leading away from it):
+    /// λ₂ is the tail's, small, while the core is many times denser than the
+    /// tail — the shape of a contracting swarm with stragglers.
+    fn core_and_tail() -> Vec<DVec3> {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let mut xs: Vec<DVec3> = (0..48)
+            .map(|_| DVec3::new(rng.random(), rng.random(), rng.random()) * 1.2)
+            .collect();
+        xs.extend((1..=4).map(|k| DVec3::new(1.2 + 2.0 * f64::from(k), 0.6, 0.6)));
+        xs
+    }
+
+    /// `rounds` rounds at κ = `kappa` and degree bound `degree`: the worst
+    /// error after each round, against the exact λ₂, and the estimators.
+    fn rounds_at(xs: &[DVec3], kappa: f64, degree: f64, rounds: usize) -> (Vec<f64>, f64, Vec<Estimator>) {
+        let p = params(3.0, kappa, degree);
+        let g = Gains::of(&p);
+        let mut v = vec![0.0; xs.len()];
+        let lambda2 = fiedler(xs, &p, &mut v);
+        let mut est: Vec<Estimator> = (0..xs.len() as u32).map(|i| Estimator::new(3, i)).collect();
+        let errors = (0..rounds)
+            .map(|_| {
+                round(&mut est, xs, &g, &p);
+                worst_error(&est, &g, lambda2)
+            })
+            .collect();
+        (errors, lambda2, est)
+    }
+
+    #[test]
+    fn a_core_denser_than_the_degree_bound_still_converges_exactly() {
+        let xs = core_and_tail();
+        let probe = params(3.0, 1.0, 1.0);
+        let core = max_degree(&xs[..48], &probe);
+        // D a quarter of the core's degree: with one step a = 0.9/D for all,
+        // the core is unstable (a λ_max ≥ a · its degree = 3.6 > 2; the
+        // estimate never comes within 5 %); robot by robot a_i Σ_j a_ij ≤ 0.9
+        let degree = core / 4.0;
+        assert!(degree > 2.0 * max_degree(&xs[48..], &probe), "core {core}");
+        let mut v = vec![0.0; xs.len()];
+        let lambda2 = fiedler(&xs, &probe, &mut v);
+        let (errors, lambda2_again, est) = rounds_at(&xs, 3.0 * lambda2, degree, 60_000);
+        assert_eq!(lambda2, lambda2_again);
+        let first = errors.iter().position(|e| *e <= 0.05);
+        let end = errors[errors.len() - 1];
+        // measured: 5 % after 22 469 rounds, 7.2e-5 after 60 000
+        assert!(
+            first.is_some() && end < 1e-3,
+            "λ₂ {lambda2}: 5 % after {first:?}, end {end:e}"
+        );
+        let x: Vec<f64> = est.iter().map(|e| e.state.x).collect();
+        let norm = x.iter().map(|a| a * a).sum::<f64>().sqrt();
+        let cos = x.iter().zip(&v).map(|(a, b)| a * b).sum::<f64>().abs() / norm;
+        assert!(cos > 0.999_99, "|cos(x, v₂)| = {cos}");
+    }
+
+    #[test]
+    fn a_dense_swarm_beyond_the_degree_bound_saturates_at_kappa() {
+        // the core alone, shrunk to a 0.72 m cube (weighted degrees ≈ 43), κ
+        // far below λ₂ and D = 16, as swarm-1024-connected's robots have once
+        // they have gathered: the estimate settles at κ and stays finite
+        let xs: Vec<DVec3> = core_and_tail().into_iter().take(48).map(|x| x * 0.6).collect();
+        let (errors, lambda2, est) = rounds_at(&xs, 0.15, 16.0, 5_000);
+        assert!(lambda2 > 10.0 * 0.15, "λ₂ {lambda2}");
+        let g = Gains::of(&params(3.0, 0.15, 16.0));
+        // every round: 0 ≤ λ̂₂ < 2 λ₂ (a diverging state passes through
+        // ȳ² ≫ 1 before it starts over from zero, at λ̂₂ = κ)
+        let worst = errors.iter().fold(0.0f64, |a, e| a.max(*e));
+        assert!(worst <= 1.0, "worst error {worst:e} (λ₂ {lambda2})");
+        for e in &est {
+            let s = e.state;
+            assert!([s.x, s.y1, s.w1, s.y2, s.w2].iter().all(|v| v.is_finite()), "{s:?}");
+            let l = e.lambda2(&g);
+            assert!(
+                l <= g.kappa * (1.0 + 1e-9) && l >= 0.98 * g.kappa,
                 "{l} vs κ {}",
                 g.kappa
             );
