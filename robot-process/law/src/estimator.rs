@@ -478,7 +478,7 @@ mod tests {
         }
     }
 
-    /// A dense core (48 robots in a 1.2 m cube, weighted degrees ≈ 40) with
+    /// A dense core (48 robots in a 1.2 m cube, weighted degrees up to ≈ 38) with
     /// a sparse tail (a chain of 4 robots 2 m apart leading away from it):
     /// λ₂ is the tail's, small, while the core is many times denser than the
     /// tail — the shape of a contracting swarm with stragglers.
@@ -517,7 +517,17 @@ mod tests {
         // the core is unstable (a λ_max ≥ a · its degree = 3.6 > 2; the
         // estimate never comes within 5 %); robot by robot a_i Σ_j a_ij ≤ 0.9
         let degree = core / 4.0;
-        assert!(degree > 2.0 * max_degree(&xs[48..], &probe), "core {core}");
+        // and the tail's robots, their edges to the core counted, below D:
+        // both steps are taken
+        let tail = (48..xs.len())
+            .map(|i| {
+                (0..xs.len())
+                    .filter(|&j| j != i)
+                    .map(|j| edge_weight(xs[i].distance_squared(xs[j]), &probe))
+                    .sum::<f64>()
+            })
+            .fold(0.0, f64::max);
+        assert!(tail < degree, "core {core}, tail {tail}");
         let mut v = vec![0.0; xs.len()];
         let lambda2 = fiedler(&xs, &probe, &mut v);
         let (errors, lambda2_again, est) = rounds_at(&xs, 3.0 * lambda2, degree, 60_000);

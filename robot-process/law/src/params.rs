@@ -180,11 +180,11 @@ pub struct LawParams {
     /// barrier acts. Default 1.
     #[serde(default = "defaults::estimator_kappa")]
     pub estimator_kappa: f64,
-    /// D, a bound on every robot's weighted degree Σ_j a_ij (the
-    /// estimator's step a = min(0.9/D, 0.08/κ) is stable while the true
-    /// largest degree stays below D/0.9). Rule: the most neighbours a
-    /// robot has within R_s in the densest configuration the run reaches.
-    /// Default 16.
+    /// D, the weighted degree Σ_j a_ij up to which every robot takes the
+    /// estimator's common step a = min(0.9/D, 0.08/κ); a denser robot takes
+    /// its own, smaller one (`estimator::Gains::x_step`), which keeps the
+    /// estimate stable whatever D is, but slower. Rule: the most neighbours
+    /// a robot has within R_s where the estimate must be fast. Default 16.
     #[serde(default = "defaults::estimator_degree_bound")]
     pub estimator_degree_bound: f64,
     /// Estimator rounds before the desired control acts (the robots hold
