@@ -56,13 +56,18 @@ struct Args {
     /// --max-processes processes, is left out).
     #[arg(long, value_delimiter = ',', default_value = "1,8,64")]
     robots_per_process: Vec<usize>,
-    /// Control ticks per second; the deadline is one period.
-    #[arg(long, default_value_t = 1000.0)]
-    rate_hz: f64,
+    /// Processes P instead of --robots-per-process: every N in P processes
+    /// of ⌈N/P⌉ robots (the scaling sweep: `--processes 16`).
+    #[arg(long, value_delimiter = ',')]
+    processes: Vec<usize>,
+    /// Control ticks per second; the deadline is one period. One value for
+    /// every N, or one per --robots entry (lower rates for large N).
+    #[arg(long, value_delimiter = ',', default_value = "1000")]
+    rate_hz: Vec<f64>,
     /// Ticks per configuration and transport (100 000 puts 100 samples
-    /// beyond p99.9).
-    #[arg(long, default_value_t = 100_000)]
-    ticks: u64,
+    /// beyond p99.9). One value for every N, or one per --robots entry.
+    #[arg(long, value_delimiter = ',', default_value = "100000")]
+    ticks: Vec<u64>,
     /// Transports: gyroswarm, bare, bare-futex, uds, bare-uds, zenoh,
     /// zenoh-netns.
     #[arg(long, value_delimiter = ',', default_value = "gyroswarm,bare,uds")]
@@ -180,9 +185,39 @@ struct Row {
     state_delivery_p99_us: f64,
 }
 
-fn scenario_for(base: &Scenario, n: usize, g: usize, rate_hz: f64, ticks: u64) -> Result<Scenario> {
+/// `--rate-hz` or `--ticks` for the `i`-th of `robots` swarm sizes: its
+/// one value, or the `i`-th.
+fn per_n<T: Copy>(values: &[T], i: usize) -> T {
+    if values.len() == 1 {
+        values[0]
+    } else {
+        values[i]
+    }
+}
+
+/// The base scenario at `n` robots: above the base's N, its world and the
+/// cube the robots start in grow by (n/N)^(1/3) and the obstacles by n/N,
+/// so that robots and obstacles keep the base's densities (swarm-1024's
+/// 40 m cube cannot hold 65 536 robots 1 m apart).
+fn scaled_world(base: &Scenario, n: usize) -> Result<Scenario> {
     let mut s = base.clone();
     s.robots = n;
+    if n > base.robots && base.robots > 0 && base.initial.is_empty() {
+        let ratio = n as f64 / base.robots as f64;
+        let grow = ratio.cbrt();
+        s.world_size = positive(base.world_size.get() * grow)?;
+        s.init_size = positive(base.init_size.get() * grow)?;
+        s.obstacles = (base.obstacles as f64 * ratio).round() as usize;
+    }
+    Ok(s)
+}
+
+fn positive(v: f64) -> Result<sim_process::config::Positive> {
+    sim_process::config::Positive::try_from(v).map_err(|e| anyhow!("{e}"))
+}
+
+fn scenario_for(base: &Scenario, n: usize, g: usize, rate_hz: f64, ticks: u64) -> Result<Scenario> {
+    let mut s = scaled_world(base, n)?;
     s.initial.clear();
     s.ticks = Some(ticks);
     s.controllers = Controllers::Ipc;
@@ -272,45 +307,65 @@ fn run_one(transport: &str, scn: &Scenario, exe: &Path, link: gyroswarm::netns::
     }
 }
 
-/// `scaling-G{g}.svg` for every G run at two or more N: round trip and
-/// state delivery against N, one curve per transport, log–log.
+/// `scaling-G{g}.svg` for every G, and `scaling-P{p}.svg` for every
+/// process count P, run at two or more N: round trip and state delivery
+/// against N, one curve per transport, log–log.
 fn scaling_plots(dir: &Path, rows: &[Row], transports: &[String]) -> Result<()> {
-    use sim_process::report::plots::{loglog_panels, Curve};
-    let mut gs: Vec<usize> = rows.iter().map(|r| r.robots_per_process).collect();
-    gs.sort_unstable();
-    gs.dedup();
-    for g in gs {
-        let mine: Vec<&Row> = rows.iter().filter(|r| r.robots_per_process == g).collect();
-        let mut ns: Vec<usize> = mine.iter().map(|r| r.robots).collect();
-        ns.sort_unstable();
-        ns.dedup();
-        if ns.len() < 2 {
-            continue;
+    type Key = fn(&Row) -> usize;
+    let groups: [(&str, Key, &str); 2] = [
+        ("G", |r| r.robots_per_process, "robots per process"),
+        ("P", |r| r.processes, "processes"),
+    ];
+    for (tag, key, what) in groups {
+        let mut ks: Vec<usize> = rows.iter().map(key).collect();
+        ks.sort_unstable();
+        ks.dedup();
+        for k in ks {
+            let mine: Vec<&Row> = rows.iter().filter(|r| key(r) == k).collect();
+            scaling_plot(
+                &dir.join(format!("scaling-{tag}{k}.svg")),
+                &format!("Against N, {tag} = {k} {what}"),
+                &mine,
+                transports,
+            )?;
         }
-        let curves = |f: fn(&Row) -> f64| -> Vec<Curve> {
-            transports
-                .iter()
-                .map(|t| Curve {
-                    label: t,
-                    points: mine
-                        .iter()
-                        .filter(|r| &r.transport == t)
-                        .map(|r| (r.robots as f64, f(r)))
-                        .collect(),
-                })
-                .collect()
-        };
-        loglog_panels(
-            &dir.join(format!("scaling-G{g}.svg")),
-            &format!("Against N, G = {g} robots per process"),
-            "N (robots)",
-            &[
-                ("round trip p50 (µs)", curves(|r| r.p50_us)),
-                ("round trip p99 (µs)", curves(|r| r.p99_us)),
-                ("state delivery p50 (µs)", curves(|r| r.state_delivery_p50_us)),
-            ],
-        )?;
     }
+    Ok(())
+}
+
+/// One scaling plot of `mine`, if it holds two or more N.
+fn scaling_plot(path: &Path, title: &str, mine: &[&Row], transports: &[String]) -> Result<()> {
+    use sim_process::report::plots::{loglog_panels, Curve};
+    let mut ns: Vec<usize> = mine.iter().map(|r| r.robots).collect();
+    ns.sort_unstable();
+    ns.dedup();
+    if ns.len() < 2 {
+        return Ok(());
+    }
+    let curves = |f: fn(&Row) -> f64| -> Vec<Curve> {
+        transports
+            .iter()
+            .map(|t| Curve {
+                label: t,
+                points: mine
+                    .iter()
+                    .filter(|r| &r.transport == t)
+                    .map(|r| (r.robots as f64, f(r)))
+                    .collect(),
+            })
+            .collect()
+    };
+    loglog_panels(
+        path,
+        title,
+        "N (robots)",
+        &[
+            ("round trip p50 (µs)", curves(|r| r.p50_us)),
+            ("round trip p99 (µs)", curves(|r| r.p99_us)),
+            ("state delivery p50 (µs)", curves(|r| r.state_delivery_p50_us)),
+            ("state delivery p99 (µs)", curves(|r| r.state_delivery_p99_us)),
+        ],
+    )?;
     Ok(())
 }
 
@@ -456,12 +511,16 @@ fn main() -> ExitCode {
 
 /// The options and the scenario, checked before anything runs.
 fn check(a: &Args) -> Result<Scenario> {
-    if a.rounds == 0 || a.ticks < a.rounds {
-        return Err(anyhow!(
-            "--ticks must be at least --rounds (got {} and {})",
-            a.ticks,
-            a.rounds
-        ));
+    for (what, len) in [("--rate-hz", a.rate_hz.len()), ("--ticks", a.ticks.len())] {
+        if len != 1 && len != a.robots.len() {
+            return Err(anyhow!(
+                "{what}: one value, or one per --robots entry ({} of them; got {len})",
+                a.robots.len()
+            ));
+        }
+    }
+    if let Some(t) = a.ticks.iter().find(|t| a.rounds == 0 || **t < a.rounds) {
+        return Err(anyhow!("--ticks must be at least --rounds (got {t} and {})", a.rounds));
     }
     if !(a.pingpong_s.is_finite() && (0.0..=600.0).contains(&a.pingpong_s)) {
         return Err(anyhow!("--pingpong-s: must be in [0, 600] (got {})", a.pingpong_s));
@@ -475,8 +534,12 @@ fn check(a: &Args) -> Result<Scenario> {
     if a.netns_jitter_us > a.netns_delay_us {
         return Err(anyhow!("--netns-jitter-us: at most --netns-delay-us"));
     }
-    if !(a.rate_hz.is_finite() && a.rate_hz > 0.0 && a.rate_hz <= 100_000.0) {
-        return Err(anyhow!("--rate-hz: must be in (0, 100000] (got {})", a.rate_hz));
+    if let Some(r) = a
+        .rate_hz
+        .iter()
+        .find(|r| !(r.is_finite() && **r > 0.0 && **r <= 100_000.0))
+    {
+        return Err(anyhow!("--rate-hz: must be in (0, 100000] (got {r})"));
     }
     for t in &a.transports {
         if ![
@@ -495,8 +558,8 @@ fn check(a: &Args) -> Result<Scenario> {
             ));
         }
     }
-    if a.robots.contains(&0) || a.robots_per_process.contains(&0) {
-        return Err(anyhow!("--robots and --robots-per-process: at least 1"));
+    if a.robots.contains(&0) || a.robots_per_process.contains(&0) || a.processes.contains(&0) {
+        return Err(anyhow!("--robots, --robots-per-process and --processes: at least 1"));
     }
     load(&a.scenario, &[]).map_err(|e| anyhow!("{e}"))
 }
@@ -505,11 +568,17 @@ fn bench(a: Args, base: Scenario) -> Result<()> {
     robot_process::transport::quiet_logs();
     let exe = std::env::current_exe().context("where is this executable")?;
     std::fs::create_dir_all(&a.out).with_context(|| format!("create {}", a.out.display()))?;
-    let mut configs: Vec<(usize, usize)> = Vec::new();
-    for &n in &a.robots {
-        for &g in &a.robots_per_process {
-            if g <= n && n.div_ceil(g) <= a.max_processes && !configs.contains(&(n, g)) {
-                configs.push((n, g));
+    // (N, G, the index of N in --robots)
+    let mut configs: Vec<(usize, usize, usize)> = Vec::new();
+    for (i, &n) in a.robots.iter().enumerate() {
+        let gs: Vec<usize> = if a.processes.is_empty() {
+            a.robots_per_process.clone()
+        } else {
+            a.processes.iter().map(|&p| n.div_ceil(p.min(n))).collect()
+        };
+        for g in gs {
+            if g <= n && n.div_ceil(g) <= a.max_processes && !configs.iter().any(|c| (c.0, c.1) == (n, g)) {
+                configs.push((n, g, i));
             }
         }
     }
@@ -523,7 +592,6 @@ fn bench(a: Args, base: Scenario) -> Result<()> {
         jitter: std::time::Duration::from_micros(a.netns_jitter_us),
         loss: a.netns_loss,
     };
-    let per_round = a.ticks.div_ceil(a.rounds);
     let mut total: Vec<Vec<Measured>> = configs
         .iter()
         .map(|_| a.transports.iter().map(|_| Measured::new()).collect())
@@ -566,8 +634,9 @@ fn bench(a: Args, base: Scenario) -> Result<()> {
                 cpus.len()
             );
         }
-        for (ci, &(n, g)) in configs.iter().enumerate() {
-            let scn = scenario_for(&base, n, g, a.rate_hz, per_round)?;
+        for (ci, &(n, g, i)) in configs.iter().enumerate() {
+            let per_round = per_n(&a.ticks, i).div_ceil(a.rounds);
+            let scn = scenario_for(&base, n, g, per_n(&a.rate_hz, i), per_round)?;
             for (ti, t) in a.transports.iter().enumerate() {
                 step += 1;
                 let m = run_one(t, &scn, &exe, link).with_context(|| format!("{t}, N = {n}, G = {g}"))?;
@@ -584,9 +653,9 @@ fn bench(a: Args, base: Scenario) -> Result<()> {
         }
     }
     let mut rows = Vec::new();
-    for (ci, &(n, g)) in configs.iter().enumerate() {
+    for (ci, &(n, g, i)) in configs.iter().enumerate() {
         for (ti, t) in a.transports.iter().enumerate() {
-            rows.push(row(t, n, g, a.rate_hz, &total[ci][ti]));
+            rows.push(row(t, n, g, per_n(&a.rate_hz, i), &total[ci][ti]));
         }
     }
     std::fs::write(a.out.join("latency.json"), serde_json::to_string_pretty(&rows)? + "\n")?;
@@ -609,7 +678,7 @@ fn bench(a: Args, base: Scenario) -> Result<()> {
     }
     std::fs::write(a.out.join("latency.md"), &md)?;
     let mut all = Vec::new();
-    for (ci, &(n, g)) in configs.iter().enumerate() {
+    for (ci, &(n, g, _)) in configs.iter().enumerate() {
         let series: Vec<(String, &Histogram<u64>)> = a
             .transports
             .iter()
@@ -662,6 +731,63 @@ mod tests {
             "{}",
             r.lost_period_ratio
         );
+    }
+
+    fn args(extra: &[&str]) -> Args {
+        let mut argv = vec!["latency-bench", "--out", "/nonexistent/latency"];
+        argv.extend_from_slice(extra);
+        Args::parse_from(argv)
+    }
+
+    #[test]
+    fn rates_and_ticks_are_one_value_or_one_per_n() {
+        let ok = args(&[
+            "--robots",
+            "256,4096",
+            "--rate-hz",
+            "500,50",
+            "--ticks",
+            "2000,200",
+            "--processes",
+            "16",
+        ]);
+        assert!(check(&ok).is_ok());
+        assert_eq!((per_n(&ok.rate_hz, 1), per_n(&ok.ticks, 0)), (50.0, 2000));
+        let one = args(&["--robots", "256,4096", "--rate-hz", "100"]);
+        assert_eq!(per_n(&one.rate_hz, 1), 100.0);
+        for bad in [
+            &["--robots", "256,4096", "--rate-hz", "500,50,5"][..],
+            &["--robots", "256,4096", "--ticks", "10,20,30"],
+            &["--robots", "256", "--processes", "0"],
+            &["--robots", "256", "--rate-hz", "0"],
+            &["--robots", "256", "--ticks", "3", "--rounds", "5"],
+        ] {
+            let e = check(&args(bad)).err();
+            assert!(e.is_some(), "{bad:?} was accepted");
+        }
+    }
+
+    #[test]
+    fn a_larger_swarm_gets_a_world_of_the_same_densities() {
+        let base = load(
+            Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/swarm-1024.toml")),
+            &[],
+        )
+        .unwrap();
+        let same = scaled_world(&base, 1024).unwrap();
+        assert_eq!(
+            (same.world_size, same.init_size, same.obstacles),
+            (base.world_size, base.init_size, base.obstacles)
+        );
+        let small = scaled_world(&base, 256).unwrap();
+        assert_eq!((small.world_size, small.obstacles), (base.world_size, base.obstacles));
+        let big = scaled_world(&base, 65_536).unwrap();
+        let density = |s: &Scenario| s.robots as f64 / s.init_size.get().powi(3);
+        let obstacles = |s: &Scenario| s.obstacles as f64 / s.world_size.get().powi(3);
+        assert_eq!(big.robots, 65_536);
+        assert!((density(&big) / density(&base) - 1.0).abs() < 1e-9);
+        assert!((obstacles(&big) / obstacles(&base) - 1.0).abs() < 1e-9);
+        assert!(big.validate().is_ok());
     }
 
     #[test]
