@@ -33,7 +33,7 @@ mod uds;
 use anyhow::{anyhow, Context, Result};
 use clap::Parser;
 use hdrhistogram::Histogram;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use sim_process::cli::ipc_options;
 use sim_process::config::scenario::{load, Scenario};
 use sim_process::config::Clock;
@@ -101,6 +101,9 @@ struct Args {
     /// `wake_up_futex`, latency.md); 0: none.
     #[arg(long, default_value_t = 1.0)]
     pingpong_s: f64,
+    /// Run nothing: draw the scaling plots again from `OUT/latency.json`.
+    #[arg(long)]
+    replot: bool,
     /// Output folder.
     #[arg(long)]
     out: PathBuf,
@@ -155,7 +158,7 @@ impl Measured {
 }
 
 /// A row of `latency.json`.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 struct Row {
     transport: String,
     robots: usize,
@@ -564,7 +567,27 @@ fn check(a: &Args) -> Result<Scenario> {
     load(&a.scenario, &[]).map_err(|e| anyhow!("{e}"))
 }
 
+/// `--replot`: the scaling plots of the rows in `dir/latency.json`, one
+/// curve per transport in the order they first appear.
+fn replot(dir: &Path) -> Result<()> {
+    let path = dir.join("latency.json");
+    let text = std::fs::read_to_string(&path).with_context(|| format!("read {}", path.display()))?;
+    let rows: Vec<Row> = serde_json::from_str(&text).with_context(|| format!("parse {}", path.display()))?;
+    let mut transports: Vec<String> = Vec::new();
+    for r in &rows {
+        if !transports.contains(&r.transport) {
+            transports.push(r.transport.clone());
+        }
+    }
+    scaling_plots(dir, &rows, &transports)?;
+    println!("replotted {}", dir.display());
+    Ok(())
+}
+
 fn bench(a: Args, base: Scenario) -> Result<()> {
+    if a.replot {
+        return replot(&a.out);
+    }
     robot_process::transport::quiet_logs();
     let exe = std::env::current_exe().context("where is this executable")?;
     std::fs::create_dir_all(&a.out).with_context(|| format!("create {}", a.out.display()))?;
@@ -788,6 +811,30 @@ mod tests {
         assert!((density(&big) / density(&base) - 1.0).abs() < 1e-9);
         assert!((obstacles(&big) / obstacles(&base) - 1.0).abs() < 1e-9);
         assert!(big.validate().is_ok());
+    }
+
+    #[test]
+    fn replot_draws_a_plot_per_process_count_from_latency_json() {
+        // 4 robots in 2 processes and 8 in 2: one P = 2 plot, and no G plot
+        // (each G has one N)
+        let d = tempfile::tempdir().unwrap();
+        let mut m = measured(4, &[0, 1, 0, 0], 0);
+        // state deliveries of 150 µs (a log-log panel leaves out zeros)
+        m.delivery.record(150_000).unwrap();
+        let rows: Vec<Row> = [(4, 2), (8, 4)]
+            .iter()
+            .flat_map(|&(n, g)| ["bare", "gyroswarm"].map(|t| row(t, n, g, 500.0, &m)))
+            .collect();
+        std::fs::write(d.path().join("latency.json"), serde_json::to_string(&rows).unwrap()).unwrap();
+        replot(d.path()).unwrap();
+        assert!(d.path().join("scaling-P2.svg").is_file());
+        assert!(!d.path().join("scaling-G2.svg").exists() && !d.path().join("scaling-G4.svg").exists());
+        let svg = std::fs::read_to_string(d.path().join("scaling-P2.svg")).unwrap();
+        assert!(
+            svg.contains("gyroswarm") && svg.contains("state delivery p99"),
+            "{}",
+            &svg[..svg.len().min(400)]
+        );
     }
 
     #[test]
