@@ -56,9 +56,11 @@ struct Args {
     /// --max-processes processes, is left out).
     #[arg(long, value_delimiter = ',', default_value = "1,8,64")]
     robots_per_process: Vec<usize>,
-    /// Processes P instead of --robots-per-process: every N in P processes
-    /// of ⌈N/P⌉ robots (the scaling sweep: `--processes 16`).
-    #[arg(long, value_delimiter = ',')]
+    /// Processes P instead of --robots-per-process: every N with ⌈N/P⌉
+    /// robots per process, which is P processes where P divides N (fewer
+    /// otherwise; each row gives its count). The scaling sweep:
+    /// `--processes 16`.
+    #[arg(long, value_delimiter = ',', conflicts_with = "robots_per_process")]
     processes: Vec<usize>,
     /// Control ticks per second; the deadline is one period. One value for
     /// every N, or one per --robots entry (lower rates for large N).
@@ -182,9 +184,11 @@ struct Row {
     /// Samples above p99.9 (at least 100 for a p99.9 to trust).
     samples_beyond_p999: u64,
     /// State delivery (a robot's receipt of the state minus its write),
-    /// over every command taken, µs.
+    /// over every command taken, µs (0 in files written before it was).
+    #[serde(default)]
     state_delivery_p50_us: f64,
     /// See `state_delivery_p50_us`.
+    #[serde(default)]
     state_delivery_p99_us: f64,
 }
 
@@ -205,7 +209,7 @@ fn per_n<T: Copy>(values: &[T], i: usize) -> T {
 fn scaled_world(base: &Scenario, n: usize) -> Result<Scenario> {
     let mut s = base.clone();
     s.robots = n;
-    if n > base.robots && base.robots > 0 && base.initial.is_empty() {
+    if n > base.robots && base.robots > 0 {
         let ratio = n as f64 / base.robots as f64;
         let grow = ratio.cbrt();
         s.world_size = positive(base.world_size.get() * grow)?;
@@ -564,7 +568,13 @@ fn check(a: &Args) -> Result<Scenario> {
     if a.robots.contains(&0) || a.robots_per_process.contains(&0) || a.processes.contains(&0) {
         return Err(anyhow!("--robots, --robots-per-process and --processes: at least 1"));
     }
-    load(&a.scenario, &[]).map_err(|e| anyhow!("{e}"))
+    let base = load(&a.scenario, &[]).map_err(|e| anyhow!("{e}"))?;
+    // every N's scenario, before anything runs (e.g. more robots than a run
+    // takes)
+    for (i, &n) in a.robots.iter().enumerate() {
+        scenario_for(&base, n, n, per_n(&a.rate_hz, i), per_n(&a.ticks, i)).with_context(|| format!("--robots {n}"))?;
+    }
+    Ok(base)
 }
 
 /// `--replot`: the scaling plots of the rows in `dir/latency.json`, one
@@ -584,14 +594,11 @@ fn replot(dir: &Path) -> Result<()> {
     Ok(())
 }
 
-fn bench(a: Args, base: Scenario) -> Result<()> {
-    if a.replot {
-        return replot(&a.out);
-    }
-    robot_process::transport::quiet_logs();
-    let exe = std::env::current_exe().context("where is this executable")?;
-    std::fs::create_dir_all(&a.out).with_context(|| format!("create {}", a.out.display()))?;
-    // (N, G, the index of N in --robots)
+/// The configurations (N, G, the index of N in `--robots`): every N with
+/// every G of `--robots-per-process`, or with ⌈N/P⌉ for every P of
+/// `--processes`; those with G > N or more than `--max-processes`
+/// processes left out, repeats once.
+fn configurations(a: &Args) -> Vec<(usize, usize, usize)> {
     let mut configs: Vec<(usize, usize, usize)> = Vec::new();
     for (i, &n) in a.robots.iter().enumerate() {
         let gs: Vec<usize> = if a.processes.is_empty() {
@@ -600,11 +607,22 @@ fn bench(a: Args, base: Scenario) -> Result<()> {
             a.processes.iter().map(|&p| n.div_ceil(p.min(n))).collect()
         };
         for g in gs {
-            if g <= n && n.div_ceil(g) <= a.max_processes && !configs.iter().any(|c| (c.0, c.1) == (n, g)) {
+            if g <= n && n.div_ceil(g) <= a.max_processes && !configs.contains(&(n, g, i)) {
                 configs.push((n, g, i));
             }
         }
     }
+    configs
+}
+
+fn bench(a: Args, base: Scenario) -> Result<()> {
+    if a.replot {
+        return replot(&a.out);
+    }
+    robot_process::transport::quiet_logs();
+    let exe = std::env::current_exe().context("where is this executable")?;
+    std::fs::create_dir_all(&a.out).with_context(|| format!("create {}", a.out.display()))?;
+    let configs = configurations(&a);
     if configs.is_empty() {
         return Err(anyhow!(
             "no configuration: every G exceeds N or needs more than --max-processes"
@@ -784,10 +802,50 @@ mod tests {
             &["--robots", "256", "--processes", "0"],
             &["--robots", "256", "--rate-hz", "0"],
             &["--robots", "256", "--ticks", "3", "--rounds", "5"],
+            &["--robots", "1000000"],
         ] {
             let e = check(&args(bad)).err();
             assert!(e.is_some(), "{bad:?} was accepted");
         }
+    }
+
+    #[test]
+    fn processes_give_each_n_its_robots_per_process() {
+        // 256 = 16 × 16; 100 robots in 16 processes of 7 (15 processes: the
+        // row says so); 8 robots: one each; a repeated N with its own rate
+        // stays
+        let a = args(&[
+            "--robots",
+            "256,100,8,256",
+            "--processes",
+            "16",
+            "--rate-hz",
+            "500,500,500,50",
+        ]);
+        assert_eq!(
+            configurations(&a),
+            vec![(256, 16, 0), (100, 7, 1), (8, 1, 2), (256, 16, 3)]
+        );
+        assert_eq!(100usize.div_ceil(7), 15);
+        let g = args(&[
+            "--robots",
+            "16,256",
+            "--robots-per-process",
+            "1,64",
+            "--max-processes",
+            "16",
+        ]);
+        assert_eq!(configurations(&g), vec![(16, 1, 0), (256, 64, 1)]);
+        assert!(Args::try_parse_from([
+            "latency-bench",
+            "--out",
+            "x",
+            "--processes",
+            "16",
+            "--robots-per-process",
+            "4"
+        ])
+        .is_err());
     }
 
     #[test]
