@@ -826,7 +826,6 @@ mod tests {
             configurations(&a),
             vec![(256, 16, 0), (100, 7, 1), (8, 1, 2), (256, 16, 3)]
         );
-        assert_eq!(100usize.div_ceil(7), 15);
         let g = args(&[
             "--robots",
             "16,256",

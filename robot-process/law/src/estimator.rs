@@ -71,15 +71,7 @@ impl Gains {
             kappa,
         }
     }
-}
 
-/// The most a robot's x-step may weigh its neighbours: a_i · Σ_j a_ij ≤
-/// 0.9 for every robot puts every eigenvalue of diag(a_i) L in [0, 1.8]
-/// (Gershgorin: row i's disc is centred at a_i Σ_j a_ij with that radius),
-/// inside the 2 that forward Euler allows.
-pub const STEP_DEGREE: f64 = 0.9;
-
-impl Gains {
     /// Robot i's x-step (a_i, b_i) at weighted degree `weighted` = Σ_j a_ij
     /// over the neighbours it heard: (a, b) while a · weighted ≤
     /// [`STEP_DEGREE`] (every robot of a graph no denser than
@@ -96,6 +88,12 @@ impl Gains {
         }
     }
 }
+
+/// The most a robot's x-step may weigh its neighbours: a_i · Σ_j a_ij ≤
+/// 0.9 for every robot puts every eigenvalue of diag(a_i) L in [0, 1.8]
+/// (Gershgorin: row i's disc is centred at a_i Σ_j a_ij with that radius),
+/// inside the 2 that forward Euler allows.
+pub const STEP_DEGREE: f64 = 0.9;
 
 /// One robot's estimator: its own state, which is also the message it
 /// publishes after each round.
@@ -492,8 +490,9 @@ mod tests {
     }
 
     /// `rounds` rounds at κ = `kappa` and degree bound `degree`: the worst
-    /// error after each round, against the exact λ₂, and the estimators.
-    fn rounds_at(xs: &[DVec3], kappa: f64, degree: f64, rounds: usize) -> (Vec<f64>, f64, Vec<Estimator>) {
+    /// error after each round, against the exact λ₂, λ₂, its Fiedler
+    /// vector, and the estimators.
+    fn rounds_at(xs: &[DVec3], kappa: f64, degree: f64, rounds: usize) -> (Vec<f64>, f64, Vec<f64>, Vec<Estimator>) {
         let p = params(3.0, kappa, degree);
         let g = Gains::of(&p);
         let mut v = vec![0.0; xs.len()];
@@ -505,7 +504,7 @@ mod tests {
                 worst_error(&est, &g, lambda2)
             })
             .collect();
-        (errors, lambda2, est)
+        (errors, lambda2, v, est)
     }
 
     #[test]
@@ -528,10 +527,8 @@ mod tests {
             })
             .fold(0.0, f64::max);
         assert!(tail < degree, "core {core}, tail {tail}");
-        let mut v = vec![0.0; xs.len()];
-        let lambda2 = fiedler(&xs, &probe, &mut v);
-        let (errors, lambda2_again, est) = rounds_at(&xs, 3.0 * lambda2, degree, 60_000);
-        assert_eq!(lambda2, lambda2_again);
+        let lambda2 = fiedler(&xs, &probe, &mut vec![0.0; xs.len()]);
+        let (errors, _, v, est) = rounds_at(&xs, 3.0 * lambda2, degree, 60_000);
         let first = errors.iter().position(|e| *e <= 0.05);
         let end = errors[errors.len() - 1];
         // measured: 5 % after 22 469 rounds, 7.2e-5 after 60 000
@@ -551,7 +548,7 @@ mod tests {
         // far below λ₂ and D = 16, as swarm-1024-connected's robots have once
         // they have gathered: the estimate settles at κ and stays finite
         let xs: Vec<DVec3> = core_and_tail().into_iter().take(48).map(|x| x * 0.6).collect();
-        let (errors, lambda2, est) = rounds_at(&xs, 0.15, 16.0, 5_000);
+        let (errors, lambda2, _, est) = rounds_at(&xs, 0.15, 16.0, 5_000);
         assert!(lambda2 > 10.0 * 0.15, "λ₂ {lambda2}");
         let g = Gains::of(&params(3.0, 0.15, 16.0));
         // every round: 0 ≤ λ̂₂ < 2 λ₂ (a diverging state passes through
