@@ -45,6 +45,18 @@ fn out_of_range_value_names_the_key() {
 }
 
 #[test]
+fn estimator_rounds_out_of_range_names_the_key() {
+    let dir = tempfile::tempdir().unwrap();
+    let f = bad_file(&dir, "estimator_rounds = 1", "estimator_rounds = 17");
+    assert_bad_input(&["check", &f], &["bad.toml", "law.estimator_rounds", "1..=16", "17"]);
+    let paper = scenario_path("paper.toml").display().to_string();
+    assert_bad_input(
+        &["check", &paper, "--estimator-rounds", "0"],
+        &["paper.toml", "law.estimator_rounds", "1..=16", "got 0"],
+    );
+}
+
+#[test]
 fn wrong_type_names_the_key() {
     let dir = tempfile::tempdir().unwrap();
     let f = bad_file(&dir, "robots = 4", "robots = \"four\"");

@@ -51,6 +51,44 @@ fn lockstep_robot_processes_give_the_in_process_bits_with_the_estimator() {
     }
 }
 
+/// `--estimator-rounds 2`: one exchange of messages only before each
+/// command. Lockstep robot processes still give the in-process bits; every
+/// round message came; and the estimate, two rounds a tick, is within 5 %
+/// sooner than with one (the warm-up, 500 rounds, is 250 ticks).
+#[test]
+fn two_estimator_rounds_a_tick_converge_sooner_with_the_same_bits_in_robot_processes() {
+    let d = tempfile::tempdir().unwrap();
+    let two = ["--estimator-rounds", "2"];
+    let inproc = run(
+        &d.path().join("inproc"),
+        &[&two[..], &["--controllers", "inproc"]].concat(),
+    );
+    let ipc = run(&d.path().join("ipc"), &[&two[..], &lockstep_ipc("2")].concat());
+    let one = run(&d.path().join("one"), &["--controllers", "inproc"]);
+    assert!(inproc.len() > 100_000);
+    assert!(ipc == inproc, "lockstep over shared memory differs from in process");
+    assert!(one != inproc, "the second round changes the run");
+    let within = |dir: &str| {
+        let s = summary(&d.path().join(dir));
+        assert_eq!(s["faults"]["commands_rejected"], 0, "{dir}");
+        assert_eq!(s["lambda2"]["connectivity_lost"], false, "{dir}");
+        s["lambda2"]["error"]["first_within_5pct_s"].as_f64().unwrap()
+    };
+    for dir in ["inproc", "ipc"] {
+        let r = &summary(&d.path().join(dir))["lambda2"]["rounds"];
+        assert_eq!(r["per_tick"], 2, "{dir}: {r}");
+        // one extra round a tick for each of the 4 robots
+        assert_eq!(r["messages"], 4 * 1500, "{dir}: {r}");
+        assert_eq!(r["missed"], 0, "{dir}: {r}");
+    }
+    assert!(summary(&d.path().join("one"))["lambda2"].get("rounds").is_none());
+    let (t1, t2) = (within("one"), within("inproc"));
+    assert!(
+        t2 < 0.75 * t1,
+        "within 5 % at {t2} s with 2 rounds a tick, {t1} s with 1"
+    );
+}
+
 #[test]
 fn the_robots_hold_still_while_the_estimator_warms_up() {
     let d = tempfile::tempdir().unwrap();

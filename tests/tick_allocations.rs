@@ -104,6 +104,20 @@ fn in_process_tick_with_the_estimator_allocates_nothing() {
     assert_eq!(steady_state_allocations(&mut sim), 0);
 }
 
+/// Two estimator rounds a tick (`law.estimator_rounds` = 2): the extra
+/// round's exchange allocates nothing either.
+#[test]
+fn in_process_tick_with_two_estimator_rounds_allocates_nothing() {
+    let _turn = one_at_a_time();
+    let mut s = scenario();
+    s.law.lambda2 = gyroswarm_law::Lambda2Source::Estimated;
+    s.law.estimator_degree_bound = 5.0;
+    s.law.estimator_rounds = 2;
+    s.validate().unwrap();
+    let mut sim = Simulation::new(&s, 3).unwrap();
+    assert_eq!(steady_state_allocations(&mut sim), 0);
+}
+
 /// The metrics' λ₂ solver off the control thread: offering it snapshots
 /// allocates nothing on the offering thread, whether the solver is idle or
 /// busy, once its one spare buffer exists.

@@ -424,6 +424,7 @@ pub fn run_bare(cfgs: Vec<RobotConfig>, rate_hz: f64, ticks: u64, exe: &Path) ->
             samples: &samples,
             states: &[],
             obstacles: &[],
+            round: false,
         };
         got.fill(false);
         src.commands(&input, &mut out, &mut got).map_err(|e| anyhow!("{e}"))?;

@@ -13,7 +13,7 @@ use gyroswarm_law::control::Command;
 use gyroswarm_law::params::{Avoidance, LawParams};
 use gyroswarm_law::DynamicsModel;
 use serde::{Deserialize, Serialize};
-use shared_types::{CommandSample, Obstacle, CMD_HELLO, STATE_STOP};
+use shared_types::{CommandSample, Obstacle, CMD_HELLO, STATE_ROUND, STATE_STOP};
 use std::process::ExitCode;
 use std::time::Duration;
 
@@ -187,7 +187,11 @@ impl Served {
             });
         }
         let delivery_ns = rx_ns.saturating_sub(h.write_ns);
-        self.group.serve_in(view, h, robots, delivery_ns, &mut self.out);
+        if h.flags & STATE_ROUND != 0 {
+            self.group.serve_round(h, robots, delivery_ns, &mut self.out);
+        } else {
+            self.group.serve_in(view, h, robots, delivery_ns, &mut self.out);
+        }
         Ok(Handled::Answered)
     }
 }

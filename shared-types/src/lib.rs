@@ -141,6 +141,11 @@ const _: () = assert!(core::mem::align_of::<StateHeader>() == 8);
 
 /// [`StateHeader::flags`]: the run is over; robot processes exit.
 pub const STATE_STOP: u32 = 1;
+/// [`StateHeader::flags`]: an estimator round, not a control tick
+/// (`law.estimator_rounds` > 1): the same positions as the tick's state,
+/// the neighbours' newest messages; each robot steps its estimator only and
+/// answers with a [`CMD_ROUND`] sample carrying its message.
+pub const STATE_ROUND: u32 = 2;
 
 /// Header of the neighbourhood index the sim writes with each state sample
 /// of a large swarm: a uniform grid over the robots' positions. The
@@ -262,6 +267,10 @@ pub const CMD_FALLBACK: u32 = 32;
 /// `active`, `gyro_case`) are filled in and tagged; without it they are 0
 /// and a reader ignores them.
 pub const CMD_TERMS: u32 = 64;
+/// [`CommandSample::flags`]: the answer to an estimator round
+/// ([`STATE_ROUND`]): only `estimator` (and the timing) means anything; u is
+/// 0 and is not a command.
+pub const CMD_ROUND: u32 = 128;
 
 #[cfg(test)]
 mod tests {

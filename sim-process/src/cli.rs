@@ -87,6 +87,11 @@ struct CommonArgs {
     /// always use the exact value).
     #[arg(long, value_enum)]
     lambda2: Option<gyroswarm_law::Lambda2Source>,
+    /// Estimator rounds per control tick (the scenario's
+    /// `law.estimator_rounds`): K − 1 message exchanges before each
+    /// command, each a wake-up of every robot process.
+    #[arg(long)]
+    estimator_rounds: Option<u32>,
 }
 
 #[derive(Debug, Args)]
@@ -429,6 +434,9 @@ fn resolve(c: &CommonArgs, extra: Option<Override>) -> Result<Scenario, Failure>
     }
     if let Some(l) = c.lambda2 {
         scn.law.lambda2 = l;
+    }
+    if let Some(k) = c.estimator_rounds {
+        scn.law.estimator_rounds = k;
     }
     scn.validate()
         .map_err(|e| bad(anyhow!("{}: command line: {e}", c.scenario.display())))?;

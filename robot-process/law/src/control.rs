@@ -268,6 +268,18 @@ fn is_connected_peer_ref(r: &&RobotSample) -> bool {
     is_connected_peer(r)
 }
 
+/// One round of robot i's λ₂ estimator from its neighbours' messages in
+/// `obs` (the connected robots it sees; those beyond R_s are skipped):
+/// the step `control` takes after the law, and the whole of an extra round
+/// of `law.estimator_rounds`. Returns the message the neighbours get.
+pub fn estimator_round(obs: &Observation, p: &LawParams, state: &mut ControllerState) -> EstimatorMessage {
+    let heard = others(obs)
+        .filter(is_connected_peer_ref)
+        .map(|r| (DVec3::from_array(r.position), &r.estimator));
+    state.estimator.update(obs.position, heard, &Gains::of(p), p);
+    state.estimator.message()
+}
+
 /// u_i for robot i, eq (9).
 pub fn control<D: Dynamics>(
     obs: &Observation,
@@ -288,14 +300,11 @@ pub fn control<D: Dynamics>(
     };
     let ud_norm = ud.length();
     let delta = (ud_norm > DELTA_MIN_UD).then(|| (ud + a.uo).length() / ud_norm);
-    let mut estimator = EstimatorMessage::default();
-    if p.uses_estimator() {
-        let heard = others(obs)
-            .filter(is_connected_peer_ref)
-            .map(|r| (DVec3::from_array(r.position), &r.estimator));
-        state.estimator.update(obs.position, heard, &Gains::of(p), p);
-        estimator = state.estimator.message();
-    }
+    let estimator = if p.uses_estimator() {
+        estimator_round(obs, p, state)
+    } else {
+        EstimatorMessage::default()
+    };
     Command {
         ud,
         ua: a.ua,

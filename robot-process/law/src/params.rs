@@ -188,9 +188,18 @@ pub struct LawParams {
     #[serde(default = "defaults::estimator_degree_bound")]
     pub estimator_degree_bound: f64,
     /// Estimator rounds before the desired control acts (the robots hold
-    /// still, u_d = −K_d x', while it converges), ticks. Default 0.
+    /// still, u_d = −K_d x', while it converges); with `estimator_rounds`
+    /// = K per tick they take W/K ticks. Default 0.
     #[serde(default)]
     pub estimator_warmup: u32,
+    /// Estimator rounds per control tick K: K − 1 exchanges of messages
+    /// only, on the tick's positions, before the tick's command (which
+    /// carries the K-th). Each costs a wake-up of every robot process and
+    /// a share of the tick's deadline (docs/model.md, "Rounds per tick").
+    /// Rule: 1 unless the estimate must keep up with a faster motion.
+    /// Default 1.
+    #[serde(default = "defaults::estimator_rounds")]
+    pub estimator_rounds: u32,
     /// The relative error e the barrier allows for: it acts on λ̂₂/(1 + e),
     /// below the true λ₂ while |λ̂₂ − λ₂| ≤ e λ₂. Rule: the measured p95
     /// error (summary.json `lambda2.error`). Default 0.1.
@@ -219,6 +228,9 @@ mod defaults {
     }
     pub fn estimator_error_bound() -> f64 {
         0.1
+    }
+    pub fn estimator_rounds() -> u32 {
+        1
     }
 }
 
@@ -253,6 +265,7 @@ impl Default for LawParams {
             estimator_kappa: defaults::estimator_kappa(),
             estimator_degree_bound: defaults::estimator_degree_bound(),
             estimator_warmup: 0,
+            estimator_rounds: defaults::estimator_rounds(),
             estimator_error_bound: defaults::estimator_error_bound(),
         }
     }
@@ -263,6 +276,16 @@ impl LawParams {
     /// connectivity maintenance on, with `lambda2 = estimated`.
     pub fn uses_estimator(&self) -> bool {
         self.connectivity && self.lambda2 == Lambda2Source::Estimated
+    }
+
+    /// The extra estimator rounds each tick takes before its command: K − 1
+    /// with the estimator, else 0.
+    pub fn extra_rounds(&self) -> u32 {
+        if self.uses_estimator() {
+            self.estimator_rounds.saturating_sub(1)
+        } else {
+            0
+        }
     }
 
     /// ν² of eq (75), from exp(−R_s²/(2ν²)) = Δ, m².

@@ -17,7 +17,7 @@ use gyroswarm_law::dynamics::{step_zoh, State};
 use gyroswarm_law::grid::GridView;
 use gyroswarm_law::params::{Avoidance, LawParams};
 use gyroswarm_law::DynamicsModel;
-use shared_types::{CommandSample, Obstacle, RobotSample, StateHeader, CMD_NO_INPUT, CMD_PREDICTED};
+use shared_types::{CommandSample, Obstacle, RobotSample, StateHeader, CMD_NO_INPUT, CMD_PREDICTED, CMD_ROUND};
 
 /// What a group serves and how.
 #[derive(Debug, Clone)]
@@ -147,6 +147,51 @@ impl RobotGroup {
             self.serve_fresh(index, header, robots, delivery_ns, out);
         } else {
             self.serve_through_faults(header, robots, delivery_ns, out);
+        }
+        self.sign(out);
+    }
+
+    /// Answers an estimator round ([`shared_types::STATE_ROUND`]: the
+    /// tick's positions with the neighbours' newest messages): each robot
+    /// steps its estimator only and sends its message in a
+    /// [`shared_types::CMD_ROUND`] sample (u = 0). A robot whose state this
+    /// tick the fault plan drops or delays hears no round either: it
+    /// answers [`CMD_NO_INPUT`] and its message holds.
+    pub fn serve_round(
+        &mut self,
+        header: &StateHeader,
+        robots: &[RobotSample],
+        delivery_ns: u64,
+        out: &mut Vec<CommandSample>,
+    ) {
+        out.clear();
+        // the grid query, not the lists: a round leaves the tick's epochs
+        // (given by the sim or checked here) as they were
+        self.local.begin_tick(robots);
+        let faults = self.cfg.faults;
+        for j in 0..self.cfg.count as usize {
+            let id = self.cfg.first + j as u32;
+            if faults.state_faults() {
+                let f = plan(&faults, self.cfg.seed, id, header.tick);
+                if f.drop_state || f.delay > 0 {
+                    let mut s = to_sample(id, header.seq, &Command::zero(), 0, delivery_ns, header.tick);
+                    without_terms(&mut s);
+                    s.flags |= CMD_ROUND | CMD_NO_INPUT;
+                    out.push(s);
+                    continue;
+                }
+            }
+            let t0 = self.now();
+            let message = self.local.estimator_round(id, robots, &mut self.controllers[j]);
+            let compute_ns = self.now().saturating_sub(t0);
+            let c = Command {
+                estimator: message,
+                ..Command::zero()
+            };
+            let mut s = to_sample(id, header.seq, &c, compute_ns, delivery_ns, header.tick);
+            without_terms(&mut s);
+            s.flags |= CMD_ROUND;
+            out.push(s);
         }
         self.sign(out);
     }

@@ -4,7 +4,7 @@
 //! different things.
 
 use glam::DVec3;
-use gyroswarm_law::control::{control, Command, ControllerState, Observation};
+use gyroswarm_law::control::{control, estimator_round, Command, ControllerState, Observation};
 use gyroswarm_law::grid::grid_reach;
 use gyroswarm_law::grid::{Grid, GridView, Neighbourhood};
 use gyroswarm_law::params::{Avoidance, LawParams};
@@ -159,6 +159,36 @@ impl LocalController {
             goal: self.goals.get(id as usize).copied(),
         };
         control(&obs, &self.params, self.avoidance, &self.model, ctrl)
+    }
+
+    /// Robot `id`'s estimator round on `robots` (an extra round of
+    /// `law.estimator_rounds`: its neighbourhood as the law would see it,
+    /// the estimator stepped, nothing else), after [`Self::begin_tick`] on
+    /// the same robots. Returns its message.
+    pub fn estimator_round(
+        &mut self,
+        id: u32,
+        robots: &[RobotSample],
+        ctrl: &mut ControllerState,
+    ) -> shared_types::EstimatorMessage {
+        let me = &robots[id as usize];
+        let x = DVec3::from_array(me.position);
+        let obs = Observation {
+            id,
+            position: x,
+            velocity: DVec3::from_array(me.velocity),
+            fiedler: me.fiedler,
+            globals: SwarmGlobals {
+                lambda2: f64::NAN,
+                potential: f64::NAN,
+            },
+            swarm_size: robots.len(),
+            robots: self.hood.gather_listed(None, id, x, robots),
+            obstacles: &self.obstacles,
+            nearby: &[],
+            goal: None,
+        };
+        estimator_round(&obs, &self.params, ctrl)
     }
 
     /// Into `nearby`, in index order: the obstacles whose centre is within

@@ -270,6 +270,10 @@ fn check_dynamics(d: &DynamicsModel) -> Result<(), InvalidKey> {
     }
 }
 
+/// The most estimator rounds a tick may take (each one a wake-up of every
+/// robot process).
+pub const MAX_ESTIMATOR_ROUNDS: u32 = 16;
+
 fn check_law(l: &LawParams) -> Result<(), InvalidKey> {
     for (key, v) in [
         ("law.k_r", l.k_r),
@@ -295,6 +299,12 @@ fn check_law(l: &LawParams) -> Result<(), InvalidKey> {
         positive(key, v)?;
     }
     non_negative("law.estimator_error_bound", l.estimator_error_bound)?;
+    if !(1..=MAX_ESTIMATOR_ROUNDS).contains(&l.estimator_rounds) {
+        return Err(bad(
+            "law.estimator_rounds",
+            format!("must be in 1..={MAX_ESTIMATOR_ROUNDS} (got {})", l.estimator_rounds),
+        ));
+    }
     if !(l.delta > 0.0 && l.delta < 1.0) {
         return Err(bad("law.delta", format!("must be in (0, 1) (got {})", l.delta)));
     }

@@ -47,6 +47,9 @@ pub struct Simulation {
     error: Option<RunError>,
     commands: Vec<Command>,
     got: Vec<bool>,
+    /// An extra estimator round's answers (`law.estimator_rounds` > 1).
+    round_out: Vec<Command>,
+    round_got: Vec<bool>,
     last: Vec<Command>,
     have_last: Vec<bool>,
     faults: Faults,
@@ -108,6 +111,12 @@ impl Simulation {
             error: None,
             commands: vec![Command::zero(); n],
             got: vec![false; n],
+            round_out: if scn.law_params().extra_rounds() > 0 {
+                vec![Command::zero(); n]
+            } else {
+                Vec::new()
+            },
+            round_got: vec![false; if scn.law_params().extra_rounds() > 0 { n } else { 0 }],
             last: vec![Command::zero(); n],
             have_last: vec![false; n],
             faults: Faults::default(),
@@ -257,7 +266,9 @@ impl Simulation {
         let p = &self.params;
         let estimate = (!estimate.0.is_nan()).then_some(estimate);
         // the error counts from the tick the law uses the estimate on
-        let warm = t >= f64::from(p.estimator_warmup) * self.scn.dt - 0.5 * self.scn.dt;
+        // at tick k the law acts on k K + K − 1 rounds (K a tick)
+        let tick = (t / self.scn.dt).round().max(0.0) as u64;
+        let warm = (tick + 1) * u64::from(p.estimator_rounds.max(1)) > u64::from(p.estimator_warmup);
         let used = estimate.filter(|_| warm);
         if from_oracle {
             self.last_exact = exact;
@@ -339,6 +350,47 @@ impl Simulation {
         }
     }
 
+    /// One extra estimator round on this tick's samples: the robots step
+    /// their estimators on the newest messages, and each message that came
+    /// (in time, from a live robot, not dropped by the command faults of
+    /// this tick: the same plan as the tick's command) replaces the robot's
+    /// in the samples; the others hold. False when the source failed.
+    fn estimator_round(&mut self, published: SwarmGlobals) -> bool {
+        let input = ControlInput {
+            tick: self.tick,
+            t: self.time(),
+            globals: published,
+            samples: &self.samples,
+            states: &self.states,
+            obstacles: &self.obstacles,
+            round: true,
+        };
+        self.round_got.fill(false);
+        if let Err(e) = self
+            .source
+            .estimator_round(&input, &mut self.round_out, &mut self.round_got)
+        {
+            self.error = Some(e);
+            return false;
+        }
+        let lost = self.source.lost();
+        for i in 0..self.states.len() {
+            if lost.get(i).copied().unwrap_or(false) {
+                continue;
+            }
+            let dropped = self.rates.any() && plan(&self.rates, self.seed, i as u32, self.tick).drop_command;
+            let m = self.round_out[i].estimator;
+            if self.round_got[i] && !dropped && m.rounds > 0 {
+                self.messages[i] = m;
+                self.samples[i].estimator = m;
+            } else {
+                self.metrics.lambda2.round_messages_missed += 1;
+            }
+        }
+        self.metrics.lambda2.round_messages += self.states.len() as u64 - lost.iter().filter(|l| **l).count() as u64;
+        true
+    }
+
     /// Runs one control tick; returns false once the run is over.
     pub fn step(&mut self, sink: &mut dyn Sink) -> bool {
         if self.is_finished() {
@@ -360,9 +412,6 @@ impl Simulation {
         // with the estimator the law reads nothing global: what the sim
         // publishes of λ₂, v and U^d is NaN (a law that read it would fail)
         let estimated = self.params.uses_estimator();
-        // what the robots' laws act on this tick: the messages published
-        // with this state (the robots' states after their last round)
-        let estimate = estimated.then(|| self.estimate());
         let published = if estimated {
             SwarmGlobals {
                 lambda2: f64::NAN,
@@ -386,6 +435,14 @@ impl Simulation {
                 estimator: self.messages[i],
             });
         }
+        for _ in 0..self.params.extra_rounds() {
+            if !self.estimator_round(published) {
+                return false;
+            }
+        }
+        // what the robots' laws act on this tick: the messages published
+        // with this state (the robots' states after their last round)
+        let estimate = estimated.then(|| self.estimate());
         let input = ControlInput {
             tick: self.tick,
             t: self.time(),
@@ -393,6 +450,7 @@ impl Simulation {
             samples: &self.samples,
             states: &self.states,
             obstacles: &self.obstacles,
+            round: false,
         };
         self.got.fill(false);
         if let Err(e) = self.source.commands(&input, &mut self.commands, &mut self.got) {

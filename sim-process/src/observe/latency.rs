@@ -35,6 +35,9 @@ pub struct Histograms {
     pub robot_compute: Histogram<u64>,
     /// Tick start − scheduled start (realtime clock).
     pub tick_jitter: Histogram<u64>,
+    /// An extra estimator round's state written → its last answer in
+    /// (`law.estimator_rounds` > 1; empty otherwise).
+    pub estimator_round: Histogram<u64>,
 }
 
 #[allow(clippy::expect_used)]
@@ -50,6 +53,7 @@ impl Default for Histograms {
             state_delivery: hist(),
             robot_compute: hist(),
             tick_jitter: hist(),
+            estimator_round: hist(),
         }
     }
 }
@@ -91,6 +95,10 @@ pub struct LatencyReport {
     pub state_delivery: Percentiles,
     /// Tick start lateness (realtime clock only).
     pub tick_jitter: Percentiles,
+    /// An extra estimator round, state written → last answer in
+    /// (`law.estimator_rounds` > 1 only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub estimator_round: Option<Percentiles>,
 }
 
 /// `deadline` of `summary.json`.
@@ -141,18 +149,24 @@ impl IpcReport {
             robot_compute: percentiles(&h.robot_compute),
             state_delivery: percentiles(&h.state_delivery),
             tick_jitter: percentiles(&h.tick_jitter),
+            estimator_round: (!h.estimator_round.is_empty()).then(|| percentiles(&h.estimator_round)),
         }
     }
 
-    /// The series by name.
-    pub fn series(&self) -> [(&'static str, &Histogram<u64>); 4] {
+    /// The series by name (`estimator_round` only when a run had extra
+    /// estimator rounds).
+    pub fn series(&self) -> Vec<(&'static str, &Histogram<u64>)> {
         let h = &self.histograms;
-        [
+        let mut v = vec![
             ("round_trip", &h.round_trip),
             ("state_delivery", &h.state_delivery),
             ("robot_compute", &h.robot_compute),
             ("tick_jitter", &h.tick_jitter),
-        ]
+        ];
+        if !h.estimator_round.is_empty() {
+            v.push(("estimator_round", &h.estimator_round));
+        }
+        v
     }
 
     /// The table printed at the end of a run.

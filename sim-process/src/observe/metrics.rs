@@ -120,6 +120,12 @@ pub struct Lambda2Track {
     pub error_undefined: u64,
     /// When every robot's estimate was first within 5 % of λ₂, s.
     pub within_5pct_s: Option<f64>,
+    /// Robot-rounds of the extra estimator rounds (`law.estimator_rounds`
+    /// > 1), live robots only.
+    pub round_messages: u64,
+    /// Of those, the ones whose message did not come (late, dropped, no
+    /// state): the robot's message held.
+    pub round_messages_missed: u64,
 }
 
 /// Largest error the histogram resolves (relative); above it, clamped.
@@ -138,6 +144,8 @@ impl Default for Lambda2Track {
             saturated_ticks: 0,
             error_undefined: 0,
             within_5pct_s: None,
+            round_messages: 0,
+            round_messages_missed: 0,
         }
     }
 }

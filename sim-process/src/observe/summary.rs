@@ -49,6 +49,22 @@ pub struct Lambda2Report {
     /// The estimate's error (`estimated` only).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub error: Option<EstimateError>,
+    /// The extra estimator rounds (`law.estimator_rounds` > 1).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rounds: Option<RoundsReport>,
+}
+
+/// The extra estimator rounds of a run (`law.estimator_rounds` = K > 1):
+/// K − 1 message exchanges before each tick's command.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct RoundsReport {
+    /// K.
+    pub per_tick: u32,
+    /// Robot-rounds of the extra rounds (live robots).
+    pub messages: u64,
+    /// Of those, the messages that did not come (late, dropped, no state):
+    /// the robot's message held.
+    pub missed: u64,
 }
 
 /// The worst robot's relative error |λ̂₂,i − λ₂|/λ₂, over the ticks at
@@ -219,6 +235,11 @@ fn lambda2_report(scn: &Scenario, m: &Metrics) -> Option<Lambda2Report> {
             first_within_5pct_s: l.within_5pct_s,
             undefined_ticks: l.error_undefined,
             saturated_ticks: l.saturated_ticks,
+        }),
+        rounds: (estimated && scn.law.estimator_rounds > 1).then_some(RoundsReport {
+            per_tick: scn.law.estimator_rounds,
+            messages: l.round_messages,
+            missed: l.round_messages_missed,
         }),
     })
 }

@@ -68,6 +68,19 @@ impl CommandSource for InProc {
         Ok(())
     }
 
+    fn estimator_round(&mut self, input: &ControlInput, out: &mut [Command], got: &mut [bool]) -> Result<(), RunError> {
+        let header = input.header(input.tick + 1, 0);
+        self.group.serve_round(&header, input.samples, 0, &mut self.answers);
+        for a in &self.answers {
+            if a.flags & CMD_NO_INPUT == 0 {
+                let i = a.robot as usize;
+                out[i] = from_sample(a);
+                got[i] = true;
+            }
+        }
+        Ok(())
+    }
+
     fn robot_flags(&self) -> RobotFlags {
         self.flags
     }

@@ -12,6 +12,7 @@ use crate::engine::physics::State;
 use gyroswarm_law::Command;
 use shared_types::{
     CommandSample, Obstacle, RobotSample, StateHeader, SwarmGlobals, CMD_FALLBACK, CMD_NO_INPUT, CMD_PREDICTED,
+    STATE_ROUND,
 };
 
 /// A tick's control could not be obtained (the runtime failed).
@@ -34,6 +35,8 @@ pub struct ControlInput<'a> {
     pub states: &'a [State],
     /// The static obstacles.
     pub obstacles: &'a [Obstacle],
+    /// An estimator round, not the tick's command ([`STATE_ROUND`]).
+    pub round: bool,
 }
 
 impl ControlInput<'_> {
@@ -47,7 +50,7 @@ impl ControlInput<'_> {
             write_ns,
             globals: self.globals,
             robots: self.samples.len() as u32,
-            flags: 0,
+            flags: if self.round { STATE_ROUND } else { 0 },
         }
     }
 }
@@ -59,6 +62,16 @@ pub trait CommandSource {
     /// robot whose controller proposed an input; the others get the miss
     /// policy. `got` arrives all false.
     fn commands(&mut self, input: &ControlInput, out: &mut [Command], got: &mut [bool]) -> Result<(), RunError>;
+
+    /// One extra estimator round on `input` (`input.round`: the tick's
+    /// positions, the newest messages): sets `got[i]` and `out[i].estimator`
+    /// for each robot whose round answer came (in time); the others' messages
+    /// hold. `got` arrives all false. A source that exchanges one round a
+    /// tick (the latency harness's baselines) refuses.
+    fn estimator_round(&mut self, input: &ControlInput, out: &mut [Command], got: &mut [bool]) -> Result<(), RunError> {
+        let _ = (input, out, got);
+        Err(RunError("this command source runs one estimator round per tick".into()))
+    }
 
     /// What the robots said of their own commands so far (from the flags of
     /// the commands accepted): answered from a predicted state, or "no

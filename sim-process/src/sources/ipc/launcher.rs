@@ -261,6 +261,12 @@ impl IpcSource {
             pacer: Pacer::new(opts.rate_hz),
             ticks: 0,
             stopped: false,
+            tick_begun: None,
+            tick_published: Instant::now(),
+            rounds_in_tick: 0,
+            rounds_per_tick: scn.law_params().extra_rounds() + 1,
+            in_round: false,
+            round_scratch: Histograms::default(),
             opts,
         };
         // over Zenoh, local processes use the remote ones' run name too

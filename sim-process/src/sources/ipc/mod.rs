@@ -19,7 +19,7 @@ use crate::sources::{CommandSource, ControlInput, RobotFlags, RunError};
 use gyroswarm_law::Command;
 use iceoryx2::prelude::*;
 pub use robot_process::transport::{wait_until, FileDescriptorSet};
-use shared_types::CMD_HELLO;
+use shared_types::{CMD_HELLO, CMD_ROUND};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
@@ -105,6 +105,22 @@ pub struct IpcSource {
     pacer: Pacer,
     ticks: u64,
     stopped: bool,
+    /// The tick whose first exchange was published (paced and
+    /// faults injected once a tick, whatever its rounds).
+    tick_begun: Option<u64>,
+    /// When that first exchange was published: the tick's deadline runs
+    /// from it.
+    tick_published: Instant,
+    /// Extra estimator rounds done this tick.
+    rounds_in_tick: u32,
+    /// Estimator rounds per tick K (the tick's command is the K-th).
+    rounds_per_tick: u32,
+    /// Collecting an extra round's answers (their times go to the round's
+    /// histogram).
+    in_round: bool,
+    /// Where a round's answers' compute and delivery times go (not
+    /// reported: the tick's histograms are the commands').
+    round_scratch: Histograms,
 }
 
 fn run_err(e: impl std::fmt::Display) -> RunError {
@@ -239,10 +255,24 @@ impl IpcSource {
                             continue;
                         }
                         let refuse = self.lost[c.robot as usize];
-                        match self.collect.offer(c, sent_late, refuse, out, got, &mut self.hist) {
-                            Offer::Taken => self.flags.count(c),
-                            Offer::Late => self.late += 1,
-                            Offer::Again => {}
+                        // a round answers a round, a command a tick: the
+                        // sequence numbers differ, and so do the flags
+                        let is_round = c.flags & CMD_ROUND != 0;
+                        if is_round != self.in_round {
+                            // a late command counts as one; a late round
+                            // answer is only a message that held
+                            self.late += u64::from(!is_round);
+                            continue;
+                        }
+                        let hist = if self.in_round {
+                            &mut self.round_scratch
+                        } else {
+                            &mut self.hist
+                        };
+                        match self.collect.offer(c, sent_late, refuse, out, got, hist) {
+                            Offer::Taken if !self.in_round => self.flags.count(c),
+                            Offer::Late if !self.in_round => self.late += 1,
+                            _ => {}
                         }
                     }
                     self.collect.end_sample();
@@ -293,20 +323,37 @@ impl IpcSource {
     }
 }
 
-impl CommandSource for IpcSource {
-    fn commands(&mut self, input: &ControlInput, out: &mut [Command], got: &mut [bool]) -> Result<(), RunError> {
-        let realtime = self.opts.clock == Clock::Realtime;
-        self.inject(input.tick)?;
+impl IpcSource {
+    /// Starts tick `tick` at its first exchange (an extra estimator round
+    /// or the command): the process faults, the keys, the pacer — once a
+    /// tick, however many rounds it has.
+    fn begin_tick(&mut self, tick: u64) -> Result<(), RunError> {
+        if self.tick_begun == Some(tick) {
+            return Ok(());
+        }
+        self.tick_begun = Some(tick);
+        self.rounds_in_tick = 0;
+        self.inject(tick)?;
         if self.procs.iter().any(|p| !p.key_sent) {
             self.deliver_keys()?;
         }
-        if realtime {
+        if self.opts.clock == Clock::Realtime {
             let late = self.pacer.pace();
             let _ = self
                 .hist
                 .tick_jitter
                 .record_correct(late.max(1), self.pacer.period_ns());
         }
+        Ok(())
+    }
+
+    /// Publishes `input` and collects its answers until its deadline: the
+    /// tick's deadline D runs from the tick's first exchange; with K rounds
+    /// a tick, extra round r (1-based) ends at r D / K, the command at D
+    /// (K = 1: D after the command's own publication, as always). Returns
+    /// the robots expected to answer.
+    fn exchange(&mut self, input: &ControlInput, out: &mut [Command], got: &mut [bool]) -> Result<usize, RunError> {
+        let realtime = self.opts.clock == Clock::Realtime;
         self.seq += 1;
         let expected = self.lost.iter().filter(|l| !**l).count();
         let lost = &self.lost;
@@ -315,17 +362,47 @@ impl CommandSource for IpcSource {
             .iter()
             .filter(|p| lost[p.first as usize..(p.first + p.count) as usize].iter().any(|l| !*l))
             .count();
+        let first = self.rounds_in_tick == 0 && (input.round || self.rounds_per_tick == 1);
         let (write_ns, published, published_ns) = self.publish(input, answering)?;
+        if first {
+            self.tick_published = published;
+        }
+        let d = self.opts.deadline;
+        let end = if input.round {
+            let r = self.rounds_in_tick + 1;
+            self.tick_published + d.mul_f64(f64::from(r) / f64::from(self.rounds_per_tick))
+        } else {
+            self.tick_published + d
+        };
         self.collect.begin(
             self.seq,
             realtime,
             write_ns,
             published,
             published_ns,
-            self.opts.deadline,
+            end.saturating_duration_since(published),
         );
-        self.collect_until_done(expected, published, out, got)?;
+        self.in_round = input.round;
+        let done = self.collect_until_done(expected, published, out, got);
+        self.in_round = false;
+        done.map(|_| expected)
+    }
+}
+
+impl CommandSource for IpcSource {
+    fn commands(&mut self, input: &ControlInput, out: &mut [Command], got: &mut [bool]) -> Result<(), RunError> {
+        self.begin_tick(input.tick)?;
+        let expected = self.exchange(input, out, got)?;
         self.end_tick(expected)
+    }
+
+    fn estimator_round(&mut self, input: &ControlInput, out: &mut [Command], got: &mut [bool]) -> Result<(), RunError> {
+        self.begin_tick(input.tick)?;
+        let expected = self.exchange(input, out, got)?;
+        self.rounds_in_tick += 1;
+        let rt = self.collect.round_trip_ns(expected);
+        let _ = self.hist.estimator_round.record(rt);
+        Ok(())
     }
 
     fn lost(&self) -> &[bool] {

@@ -271,7 +271,8 @@ impl Ports {
         let n = input.samples.len();
         match self {
             Ports::Shm(p) => {
-                if let Some(ip) = &p.index_pub {
+                // a round's robots query their own grid (no index)
+                if let Some(ip) = p.index_pub.as_ref().filter(|_| !input.round) {
                     // the neighbourhood index of this state, before the
                     // state: built once here instead of once in every
                     // robot process
