@@ -119,3 +119,61 @@ fn the_robots_hold_still_while_the_estimator_warms_up() {
     assert!(before >= 4 * 400, "{before} rows in the warm-up");
     assert!(after_differs > 1000, "the desired control acts after the warm-up");
 }
+
+/// Two rounds a tick above 128 robots (the sim's neighbourhood index for
+/// the commands, the robots' own grids for the rounds) and with state
+/// drops, random delays and command drops: lockstep robot processes still
+/// give the in-process bits, and the faults take round messages too.
+#[test]
+fn estimator_rounds_with_faults_in_a_large_swarm_keep_the_bits() {
+    let d = tempfile::tempdir().unwrap();
+    let text = std::fs::read_to_string(scenario_path("swarm-1024-connected.toml")).unwrap();
+    let mut small = text.clone();
+    // 200 robots at the scenario's density, warmed up within the run
+    for (from, to) in [
+        ("robots = 1024", "robots = 200"),
+        ("init_size = 16.0", "init_size = 9.3"),
+        ("estimator_warmup = 2500", "estimator_warmup = 200"),
+    ] {
+        assert!(small.contains(from), "{from}");
+        small = small.replacen(from, to, 1);
+    }
+    assert!(small.contains("estimator_rounds = 2"));
+    let path = d.path().join("small.toml");
+    std::fs::write(&path, small).unwrap();
+    let p = path.display().to_string();
+    let run = |dir: &std::path::Path, extra: &[&str]| -> Vec<u8> {
+        let mut args = vec![
+            "run",
+            &p,
+            "--ticks",
+            "300",
+            "--drop-state",
+            "0.2",
+            "--delay-state",
+            "3",
+            "--delay-random",
+            "--drop-commands",
+            "0.1",
+        ];
+        args.extend_from_slice(extra);
+        trace_of(&args, dir, T)
+    };
+    let inproc = run(&d.path().join("inproc"), &["--controllers", "inproc"]);
+    let ipc = run(&d.path().join("ipc"), &lockstep_ipc("100"));
+    assert!(inproc.len() > 1_000_000);
+    assert!(
+        ipc == inproc,
+        "lockstep with rounds and faults = in-process, bit for bit"
+    );
+    let (a, b) = (summary(&d.path().join("inproc")), summary(&d.path().join("ipc")));
+    assert_eq!(a["faults"], b["faults"]);
+    assert_eq!(a["lambda2"]["rounds"], b["lambda2"]["rounds"]);
+    let r = &a["lambda2"]["rounds"];
+    assert_eq!(r["messages"], 200 * 300, "{r}");
+    // a round is missed where the state was dropped or delayed, or the
+    // tick's command dropped: about 1 − 0.8 · (1 − delayed) · 0.9 of them
+    let missed = r["missed"].as_f64().unwrap() / 60_000.0;
+    assert!(missed > 0.25 && missed < 0.9, "{r}");
+    assert_eq!(b["faults"]["commands_unauthenticated"], 0);
+}

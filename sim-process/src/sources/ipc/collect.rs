@@ -55,8 +55,9 @@ pub struct Collect {
 }
 
 impl Collect {
-    /// For `robots` robots whose commands come from `processes` processes
-    /// (the flood budget).
+    /// For `robots` robots whose answers come in at most `processes`
+    /// authentic samples an exchange (the flood budget: robot processes ×
+    /// exchanges a tick).
     pub fn new(robots: usize, processes: usize) -> Self {
         Collect {
             answered: vec![false; robots],

@@ -243,7 +243,9 @@ impl IpcSource {
             json: Vec::with_capacity(procs),
             ports: Some(ports),
             seq: 0,
-            collect: Collect::new(n, procs),
+            // each process answers every exchange of a tick, so with K
+            // rounds a tick K samples of one process may wait after a deadline
+            collect: Collect::new(n, procs * (scn.law_params().extra_rounds() as usize + 1)),
             lost: vec![false; n],
             mac_buf: Vec::with_capacity(256 * g),
             rejoined: Vec::with_capacity(procs),
@@ -262,6 +264,7 @@ impl IpcSource {
             ticks: 0,
             stopped: false,
             tick_begun: None,
+            first_pending: false,
             tick_published: Instant::now(),
             rounds_in_tick: 0,
             rounds_per_tick: scn.law_params().extra_rounds() + 1,

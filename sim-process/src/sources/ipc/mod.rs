@@ -108,6 +108,9 @@ pub struct IpcSource {
     /// The tick whose first exchange was published (paced and
     /// faults injected once a tick, whatever its rounds).
     tick_begun: Option<u64>,
+    /// The tick's first exchange is still to be published (its
+    /// publication starts the tick's deadline).
+    first_pending: bool,
     /// When that first exchange was published: the tick's deadline runs
     /// from it.
     tick_published: Instant,
@@ -277,7 +280,9 @@ impl IpcSource {
                     }
                     self.collect.end_sample();
                 }
-                Verdict::Stale => self.late += cmds.len() as u64,
+                // a replaced process's commands are late ones; its round
+                // answers only messages that held
+                Verdict::Stale => self.late += cmds.iter().filter(|c| c.flags & CMD_ROUND == 0).count() as u64,
                 Verdict::Forged => self.unauthenticated += cmds.len() as u64,
             }
             // every sample read counts against the flood bound, forged and
@@ -333,6 +338,7 @@ impl IpcSource {
         }
         self.tick_begun = Some(tick);
         self.rounds_in_tick = 0;
+        self.first_pending = true;
         self.inject(tick)?;
         if self.procs.iter().any(|p| !p.key_sent) {
             self.deliver_keys()?;
@@ -362,9 +368,8 @@ impl IpcSource {
             .iter()
             .filter(|p| lost[p.first as usize..(p.first + p.count) as usize].iter().any(|l| !*l))
             .count();
-        let first = self.rounds_in_tick == 0 && (input.round || self.rounds_per_tick == 1);
         let (write_ns, published, published_ns) = self.publish(input, answering)?;
-        if first {
+        if std::mem::take(&mut self.first_pending) {
             self.tick_published = published;
         }
         let d = self.opts.deadline;
