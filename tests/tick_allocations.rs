@@ -92,30 +92,21 @@ fn in_process_tick_of_a_large_swarm_allocates_nothing() {
 }
 
 /// With `--lambda2 estimated` every robot's estimator round runs in the law
-/// each tick, its message relayed by the sim: still nothing allocated.
+/// each tick, its message relayed by the sim, with one round a tick and with
+/// two (`law.estimator_rounds`: an extra exchange of messages only): still
+/// nothing allocated.
 #[test]
 fn in_process_tick_with_the_estimator_allocates_nothing() {
     let _turn = one_at_a_time();
-    let mut s = scenario();
-    s.law.lambda2 = gyroswarm_law::Lambda2Source::Estimated;
-    s.law.estimator_degree_bound = 5.0;
-    s.validate().unwrap();
-    let mut sim = Simulation::new(&s, 3).unwrap();
-    assert_eq!(steady_state_allocations(&mut sim), 0);
-}
-
-/// Two estimator rounds a tick (`law.estimator_rounds` = 2): the extra
-/// round's exchange allocates nothing either.
-#[test]
-fn in_process_tick_with_two_estimator_rounds_allocates_nothing() {
-    let _turn = one_at_a_time();
-    let mut s = scenario();
-    s.law.lambda2 = gyroswarm_law::Lambda2Source::Estimated;
-    s.law.estimator_degree_bound = 5.0;
-    s.law.estimator_rounds = 2;
-    s.validate().unwrap();
-    let mut sim = Simulation::new(&s, 3).unwrap();
-    assert_eq!(steady_state_allocations(&mut sim), 0);
+    for rounds in [1, 2] {
+        let mut s = scenario();
+        s.law.lambda2 = gyroswarm_law::Lambda2Source::Estimated;
+        s.law.estimator_degree_bound = 5.0;
+        s.law.estimator_rounds = rounds;
+        s.validate().unwrap();
+        let mut sim = Simulation::new(&s, 3).unwrap();
+        assert_eq!(steady_state_allocations(&mut sim), 0, "{rounds} rounds a tick");
+    }
 }
 
 /// The metrics' λ₂ solver off the control thread: offering it snapshots

@@ -47,9 +47,6 @@ pub struct Simulation {
     error: Option<RunError>,
     commands: Vec<Command>,
     got: Vec<bool>,
-    /// An extra estimator round's answers (`law.estimator_rounds` > 1).
-    round_out: Vec<Command>,
-    round_got: Vec<bool>,
     last: Vec<Command>,
     have_last: Vec<bool>,
     faults: Faults,
@@ -111,12 +108,6 @@ impl Simulation {
             error: None,
             commands: vec![Command::zero(); n],
             got: vec![false; n],
-            round_out: if scn.law_params().extra_rounds() > 0 {
-                vec![Command::zero(); n]
-            } else {
-                Vec::new()
-            },
-            round_got: vec![false; if scn.law_params().extra_rounds() > 0 { n } else { 0 }],
             last: vec![Command::zero(); n],
             have_last: vec![false; n],
             faults: Faults::default(),
@@ -350,12 +341,11 @@ impl Simulation {
         }
     }
 
-    /// One extra estimator round on this tick's samples: the robots step
-    /// their estimators on the newest messages, and each message that came
-    /// (in time, from a live robot, not dropped by the command faults of
-    /// this tick: the same plan as the tick's command) replaces the robot's
-    /// in the samples; the others hold. False when the source failed.
-    fn estimator_round(&mut self, published: SwarmGlobals) -> bool {
+    /// Hands this tick's samples to the source, as an extra estimator
+    /// round (`round`) or for the tick's commands, into `commands` and
+    /// `got` (a round's answers there are overwritten by the command
+    /// exchange that follows). False when the source failed.
+    fn exchange(&mut self, published: SwarmGlobals, round: bool) -> bool {
         let input = ControlInput {
             tick: self.tick,
             t: self.time(),
@@ -363,14 +353,28 @@ impl Simulation {
             samples: &self.samples,
             states: &self.states,
             obstacles: &self.obstacles,
-            round: true,
+            round,
         };
-        self.round_got.fill(false);
-        if let Err(e) = self
-            .source
-            .estimator_round(&input, &mut self.round_out, &mut self.round_got)
-        {
+        self.got.fill(false);
+        let done = if round {
+            self.source.estimator_round(&input, &mut self.commands, &mut self.got)
+        } else {
+            self.source.commands(&input, &mut self.commands, &mut self.got)
+        };
+        if let Err(e) = done {
             self.error = Some(e);
+            return false;
+        }
+        true
+    }
+
+    /// One extra estimator round on this tick's samples: the robots step
+    /// their estimators on the newest messages, and each message that came
+    /// (in time, from a live robot, not dropped by the command faults of
+    /// this tick: the same plan as the tick's command) replaces the robot's
+    /// in the samples; the others hold. False when the source failed.
+    fn estimator_round(&mut self, published: SwarmGlobals) -> bool {
+        if !self.exchange(published, true) {
             return false;
         }
         let lost = self.source.lost();
@@ -379,8 +383,8 @@ impl Simulation {
                 continue;
             }
             let dropped = self.rates.any() && plan(&self.rates, self.seed, i as u32, self.tick).drop_command;
-            let m = self.round_out[i].estimator;
-            if self.round_got[i] && !dropped && m.rounds > 0 {
+            let m = self.commands[i].estimator;
+            if self.got[i] && !dropped && m.rounds > 0 {
                 self.messages[i] = m;
                 self.samples[i].estimator = m;
             } else {
@@ -443,18 +447,7 @@ impl Simulation {
         // what the robots' laws act on this tick: the messages published
         // with this state (the robots' states after their last round)
         let estimate = estimated.then(|| self.estimate());
-        let input = ControlInput {
-            tick: self.tick,
-            t: self.time(),
-            globals: published,
-            samples: &self.samples,
-            states: &self.states,
-            obstacles: &self.obstacles,
-            round: false,
-        };
-        self.got.fill(false);
-        if let Err(e) = self.source.commands(&input, &mut self.commands, &mut self.got) {
-            self.error = Some(e);
+        if !self.exchange(published, false) {
             return false;
         }
         self.screen_commands();

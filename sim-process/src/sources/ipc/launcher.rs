@@ -264,7 +264,6 @@ impl IpcSource {
             ticks: 0,
             stopped: false,
             tick_begun: None,
-            first_pending: false,
             tick_published: Instant::now(),
             rounds_in_tick: 0,
             rounds_per_tick: scn.law_params().extra_rounds() + 1,

@@ -108,9 +108,6 @@ pub struct IpcSource {
     /// The tick whose first exchange was published (paced and
     /// faults injected once a tick, whatever its rounds).
     tick_begun: Option<u64>,
-    /// The tick's first exchange is still to be published (its
-    /// publication starts the tick's deadline).
-    first_pending: bool,
     /// When that first exchange was published: the tick's deadline runs
     /// from it.
     tick_published: Instant,
@@ -338,7 +335,6 @@ impl IpcSource {
         }
         self.tick_begun = Some(tick);
         self.rounds_in_tick = 0;
-        self.first_pending = true;
         self.inject(tick)?;
         if self.procs.iter().any(|p| !p.key_sent) {
             self.deliver_keys()?;
@@ -369,7 +365,9 @@ impl IpcSource {
             .filter(|p| lost[p.first as usize..(p.first + p.count) as usize].iter().any(|l| !*l))
             .count();
         let (write_ns, published, published_ns) = self.publish(input, answering)?;
-        if std::mem::take(&mut self.first_pending) {
+        // the tick's first exchange (its first round, or its command when
+        // it has none) starts the tick's deadline
+        if self.rounds_in_tick == 0 {
             self.tick_published = published;
         }
         let d = self.opts.deadline;
