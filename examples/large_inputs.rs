@@ -161,6 +161,10 @@ fn main() -> anyhow::Result<()> {
         }
         process_history.push_back(missed_by_process);
     }
+    // streaks still running when the recording ends
+    for &n in streak.iter().filter(|&&n| n > 0) {
+        *streaks.entry(n).or_default() += 1;
+    }
     episodes.extend(open.into_iter().flatten());
     episodes.sort_by_key(|e| e.tick);
 
