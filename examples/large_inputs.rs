@@ -14,6 +14,9 @@
 //! 20 ticks before (`.` free, `a` avoiding, `b` braking, `M` missed, `L`
 //! lost), how many of its process's robots missed in each of them, and the
 //! distribution of miss streaks over the whole run.
+//!
+//! It reads the whole file into memory: a recording of 100 s of 1024
+//! robots at 100 Hz is about 2 GB and takes about 45 s.
 
 use prost_reflect::{DescriptorPool, DynamicMessage, MessageDescriptor, ReflectMessage, Value};
 use std::collections::{BTreeMap, VecDeque};
