@@ -291,7 +291,7 @@ impl CommandSource for UdsSource {
                     for c in &cmds {
                         // the sim's rules: sent within the deadline, first answer
                         let late = self.collect.sent_late(c.sent_ns);
-                        let _: Offer = self.collect.offer(c, late, false, out, got, &mut self.hist);
+                        let _: Offer = self.collect.offer(c, late, false, out, got, Some(&mut self.hist));
                     }
                     self.collect.end_sample();
                 }

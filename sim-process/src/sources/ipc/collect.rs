@@ -133,7 +133,8 @@ impl Collect {
 
     /// Offers command `c`, sent late if `sent_late`, refused if `refuse`
     /// (its robot is lost): a taken command goes into `out`/`got` (unless it
-    /// says "no input") and its compute and delivery times into `hist`.
+    /// says "no input") and its compute and delivery times into `hist`, if
+    /// given (an estimator round's answers are not the tick's).
     pub fn offer(
         &mut self,
         c: &CommandSample,
@@ -141,7 +142,7 @@ impl Collect {
         refuse: bool,
         out: &mut [Command],
         got: &mut [bool],
-        hist: &mut Histograms,
+        hist: Option<&mut Histograms>,
     ) -> Offer {
         let i = c.robot as usize;
         if c.seq != self.seq || i >= self.answered.len() || refuse || sent_late {
@@ -157,8 +158,10 @@ impl Collect {
             out[i] = from_sample(c);
             got[i] = true;
         }
-        let _ = hist.robot_compute.record(c.compute_ns.max(1));
-        let _ = hist.state_delivery.record(c.delivery_ns.max(1));
+        if let Some(hist) = hist {
+            let _ = hist.robot_compute.record(c.compute_ns.max(1));
+            let _ = hist.state_delivery.record(c.delivery_ns.max(1));
+        }
         self.delivery_max_ns = self.delivery_max_ns.max(c.delivery_ns);
         Offer::Taken
     }
@@ -236,21 +239,21 @@ mod tests {
         c.begin(7, true, 100, now, 1_000, Duration::from_millis(10));
         // 1_000 + 10 ms = 10_001_000 ns is the deadline
         assert_eq!(
-            c.offer(&cmd(0, 7, 10_001_000), false, false, &mut out, &mut got, &mut h),
+            c.offer(&cmd(0, 7, 10_001_000), false, false, &mut out, &mut got, Some(&mut h)),
             Offer::Taken
         );
         assert_eq!(
-            c.offer(&cmd(0, 7, 5_000), false, false, &mut out, &mut got, &mut h),
+            c.offer(&cmd(0, 7, 5_000), false, false, &mut out, &mut got, Some(&mut h)),
             Offer::Again
         );
         assert_eq!(
-            c.offer(&cmd(1, 6, 5_000), false, false, &mut out, &mut got, &mut h),
+            c.offer(&cmd(1, 6, 5_000), false, false, &mut out, &mut got, Some(&mut h)),
             Offer::Late
         );
         assert!(c.sent_late(10_001_001));
         assert!(!c.sent_late(10_001_000));
         assert_eq!(
-            c.offer(&cmd(2, 7, 5_000), false, true, &mut out, &mut got, &mut h),
+            c.offer(&cmd(2, 7, 5_000), false, true, &mut out, &mut got, Some(&mut h)),
             Offer::Late
         );
         assert_eq!(c.answers(), 1);
@@ -268,7 +271,7 @@ mod tests {
         let t0 = monotonic_ns();
         c.begin(3, false, t0, Instant::now(), t0, Duration::from_millis(10));
         assert_eq!(
-            c.offer(&cmd(0, 3, 0), false, false, &mut out, &mut got, &mut h),
+            c.offer(&cmd(0, 3, 0), false, false, &mut out, &mut got, Some(&mut h)),
             Offer::Taken
         );
         std::thread::sleep(Duration::from_millis(2));
@@ -277,7 +280,7 @@ mod tests {
         assert!(rt >= 2_000_000 && rt <= monotonic_ns() - t0, "{rt} ns");
         std::thread::sleep(Duration::from_millis(2));
         assert_eq!(
-            c.offer(&cmd(0, 3, 0), false, false, &mut out, &mut got, &mut h),
+            c.offer(&cmd(0, 3, 0), false, false, &mut out, &mut got, Some(&mut h)),
             Offer::Again
         );
         c.end_sample();
@@ -286,7 +289,7 @@ mod tests {
         let t0 = monotonic_ns();
         c.begin(4, false, t0, Instant::now(), t0, Duration::from_millis(10));
         assert_eq!(
-            c.offer(&cmd(1, 4, 0), false, false, &mut out, &mut got, &mut h),
+            c.offer(&cmd(1, 4, 0), false, false, &mut out, &mut got, Some(&mut h)),
             Offer::Taken
         );
         std::thread::sleep(Duration::from_millis(2));

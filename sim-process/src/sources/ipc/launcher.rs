@@ -268,7 +268,6 @@ impl IpcSource {
             rounds_in_tick: 0,
             rounds_per_tick: scn.law_params().extra_rounds() + 1,
             in_round: false,
-            round_scratch: Histograms::default(),
             opts,
         };
         // over Zenoh, local processes use the remote ones' run name too

@@ -118,9 +118,6 @@ pub struct IpcSource {
     /// Collecting an extra round's answers (their times go to the round's
     /// histogram).
     in_round: bool,
-    /// Where a round's answers' compute and delivery times go (not
-    /// reported: the tick's histograms are the commands').
-    round_scratch: Histograms,
 }
 
 fn run_err(e: impl std::fmt::Display) -> RunError {
@@ -264,11 +261,7 @@ impl IpcSource {
                             self.late += u64::from(!is_round);
                             continue;
                         }
-                        let hist = if self.in_round {
-                            &mut self.round_scratch
-                        } else {
-                            &mut self.hist
-                        };
+                        let hist = (!self.in_round).then_some(&mut self.hist);
                         match self.collect.offer(c, sent_late, refuse, out, got, hist) {
                             Offer::Taken if !self.in_round => self.flags.count(c),
                             Offer::Late if !self.in_round => self.late += 1,
