@@ -4,12 +4,12 @@
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use glam::DVec3;
-use gyroswarm_law::{control, Avoidance, ControllerState, DynamicsModel, LawParams};
+use gyroswarm_law::{control, Avoidance, ControllerState, DynamicsModel, Lambda2Source, LawParams};
 use std::hint::black_box;
 
 #[path = "support/world.rs"]
 mod world;
-use world::world;
+use world::{dense, world};
 
 fn bench_law(c: &mut Criterion) {
     let p = LawParams::default();
@@ -30,6 +30,47 @@ fn bench_law(c: &mut Criterion) {
                 })
             });
         }
+    }
+    g.finish();
+}
+
+/// The gyroscopic law on its own λ₂ estimate in a dense neighbourhood
+/// (swarm-1024-connected: ~28 neighbours within R_s at the start, up to
+/// ~110 as the swarm gathers), with 5 obstacles in range: the
+/// neighbour-by-neighbour work (rendezvous, connectivity gradient, U^d's
+/// own share, the estimator's round, the robots in R) that the obstacle
+/// counts above leave out.
+fn bench_dense(c: &mut Criterion) {
+    let p = LawParams {
+        comm_radius: 3.0,
+        connectivity: true,
+        lambda2: Lambda2Source::Estimated,
+        estimator_kappa: 0.15,
+        estimator_degree_bound: 16.0,
+        estimator_warmup: 0,
+        ..LawParams::default()
+    };
+    let model = DynamicsModel::Kristiansen {
+        mass: 1.0,
+        orbit_radius: 6.778e6,
+    };
+    let (obstacles, _) = world(5, &p);
+    let nearby: Vec<u32> = (0..5).collect();
+    let mut g = c.benchmark_group("law_dense");
+    for n in [30usize, 110] {
+        let robots = dense(n, &p);
+        let mut state = ControllerState::new(1, 0);
+        state.estimator.state = robots[0].estimator;
+        let own = state.estimator.state;
+        g.bench_with_input(BenchmarkId::new("gyroscopic_estimated", n), &n, |b, _| {
+            b.iter(|| {
+                // the same round every iteration, not a drifting one
+                state.estimator.state = own;
+                let mut obs = world::observation(black_box(&robots), black_box(&obstacles), &nearby);
+                obs.swarm_size = 1024;
+                black_box(control(&obs, &p, Avoidance::Gyroscopic, &model, &mut state))
+            })
+        });
     }
     g.finish();
 }
@@ -101,5 +142,5 @@ fn bench_vector_libs(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, bench_law, bench_vector_libs);
+criterion_group!(benches, bench_law, bench_dense, bench_vector_libs);
 criterion_main!(benches);

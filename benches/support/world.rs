@@ -57,3 +57,58 @@ pub fn observation<'a>(robots: &'a [RobotSample], obstacles: &'a [Obstacle], nea
         goal: None,
     }
 }
+
+/// A dense neighbourhood, as in swarm-1024-connected: robot 0 at the
+/// origin (moving as [`observation`] has it) among `n` other robots
+/// within R_s of it, uniform in the ball, two of them within the sensing
+/// radius, each with an estimator message (so the connectivity gradient
+/// and the estimator's round both use every neighbour); robot 0's own
+/// estimator has run, past any warm-up.
+#[allow(dead_code)] // examples/law_calls.rs uses only `world`
+pub fn dense(n: usize, p: &LawParams) -> Vec<RobotSample> {
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let mut robots = vec![RobotSample {
+        position: [0.0; 3],
+        velocity: [0.3, 0.2, -0.1],
+        fiedler: 0.0,
+        id: 0,
+        status: 0,
+        estimator: message(&mut rng),
+    }];
+    while robots.len() <= n {
+        let c = DVec3::new(rng.random(), rng.random(), rng.random()) * 2.0 - DVec3::ONE;
+        let c = c * p.comm_radius;
+        let close = robots.len() <= 2;
+        let d = c.length();
+        let wanted = if close {
+            d > 2.0 * p.robot_radius + 0.05 && d < p.sensing_radius
+        } else {
+            d > p.sensing_radius + 2.0 * p.robot_radius && d <= p.comm_radius
+        };
+        if wanted {
+            robots.push(RobotSample {
+                position: c.to_array(),
+                velocity: [0.0, 0.01, 0.0],
+                fiedler: 0.0,
+                id: robots.len() as u32,
+                status: 0,
+                estimator: message(&mut rng),
+            });
+        }
+    }
+    robots
+}
+
+/// An estimator message with a state near a converged one.
+fn message(rng: &mut ChaCha8Rng) -> shared_types::EstimatorMessage {
+    let x = rng.random::<f64>() * 0.2 + 0.9;
+    shared_types::EstimatorMessage {
+        x,
+        y1: 0.01,
+        w1: 0.0,
+        y2: 0.8,
+        w2: 0.0,
+        degree: 60,
+        rounds: 5000,
+    }
+}
