@@ -53,17 +53,28 @@ pub fn connectivity_force(
     neighbours: impl Iterator<Item = (DVec3, f64)>,
     p: &LawParams,
 ) -> DVec3 {
-    let nu2 = p.nu2();
     let mut grad = DVec3::ZERO;
     for (x_j, v_j) in neighbours {
-        let d = x_i - x_j;
-        let a = edge_weight(d.length_squared(), p);
+        let a = edge_weight((x_i - x_j).length_squared(), p);
         if a > 0.0 {
-            let dv = v_i - v_j;
-            grad += a * dv * dv * d;
+            grad += gradient_term(x_i, v_i, x_j, v_j, a);
         }
     }
-    let dlambda = -grad / nu2;
+    connectivity_force_of(grad, lambda2, p)
+}
+
+/// Neighbour j's term of Σ_j a_ij (v_i − v_j)² (x_i − x_j), the sum
+/// [`connectivity_force_of`] takes; a_ij as [`edge_weight`] gives it.
+pub fn gradient_term(x_i: DVec3, v_i: f64, x_j: DVec3, v_j: f64, a_ij: f64) -> DVec3 {
+    let d = x_i - x_j;
+    let dv = v_i - v_j;
+    a_ij * dv * dv * d
+}
+
+/// u_c,i from `grad` = Σ_j a_ij (v_i − v_j)² (x_i − x_j) over the
+/// neighbours (each term from [`gradient_term`]), N.
+pub fn connectivity_force_of(grad: DVec3, lambda2: f64, p: &LawParams) -> DVec3 {
+    let dlambda = -grad / p.nu2();
     let s = margin(lambda2, p).sinh();
     p.k_c / (s * s) * dlambda
 }

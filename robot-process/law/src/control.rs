@@ -12,15 +12,15 @@ use crate::active::{is_active, is_approaching, ActiveMemory, ObstacleKey};
 use crate::apf::apf_term;
 use crate::braking::braking_term;
 use crate::cbf::{constraint, Barrier};
-use crate::connectivity::{connectivity_force, connectivity_potential};
+use crate::connectivity::{connectivity_force_of, connectivity_potential, edge_weight, gradient_term};
 use crate::dynamics::Dynamics;
-use crate::estimator::{Estimator, Gains};
+use crate::estimator::{Estimator, Gains, RoundSums};
 use crate::geometry::clearance;
 use crate::gyroscopic::{gyroscopic_force, GyroCase, GyroInput};
 use crate::halfspace::Solver;
 use crate::orca::{half_space, safe_velocity, Neighbour, OrcaInput};
 use crate::params::{Activation, Avoidance, BrakingEnergy, LawParams};
-use crate::rendezvous::{pair_potential, rendezvous_force};
+use crate::rendezvous::{pair_potential, rendezvous_force_of};
 use glam::DVec3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -160,12 +160,6 @@ fn is_connected_peer(r: &RobotSample) -> bool {
     r.status == RobotStatus::Active.code()
 }
 
-fn in_comm_range<'a>(obs: &'a Observation<'a>, p: &LawParams) -> impl Iterator<Item = &'a RobotSample> + 'a {
-    let x = obs.position;
-    let rs2 = p.comm_radius * p.comm_radius;
-    others(obs).filter(move |r| is_connected_peer(r) && DVec3::from_array(r.position).distance_squared(x) <= rs2)
-}
-
 /// λ₂ and the Fiedler vector as robot i's law uses them this tick.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Connectivity {
@@ -219,25 +213,81 @@ impl Connectivity {
     }
 }
 
+/// Robot i's sums over its neighbours for one tick, from one pass over the
+/// robots it sees ([`NeighbourSums::of`]): rendezvous, the connectivity
+/// gradient, U^d's own share and the estimator's round each used to make a
+/// pass of its own, and each edge weight's exponential was taken twice.
+/// Each sum adds the same terms in the same order as its own pass did, so
+/// the bits are the same.
+#[derive(Debug, Clone, Copy)]
+struct NeighbourSums {
+    /// Σ (x_i − x_j) over the connected robots within R_s (eq 13).
+    rendezvous: DVec3,
+    /// Σ ½ K_r ‖x_i − x_j‖² over them (U^d's own share, eq 12).
+    pairs: f64,
+    /// Σ a_ij (v_i − v_j)² (x_i − x_j) over those with a Fiedler
+    /// component (eq 76); summed only where u^d uses it.
+    gradient: DVec3,
+    /// The estimator's round (`lambda2 = estimated`).
+    round: RoundSums,
+}
+
+impl NeighbourSums {
+    /// The sums for robot i at this tick; with `est` (its estimator as it
+    /// stands before this tick's round), the round's too.
+    fn of(obs: &Observation, p: &LawParams, conn: &Connectivity, est: Option<&Estimator>) -> Self {
+        let x = obs.position;
+        let rs2 = p.comm_radius * p.comm_radius;
+        let gradient = p.connectivity && conn.gradient && conn.ready;
+        let mut sums = NeighbourSums {
+            rendezvous: DVec3::ZERO,
+            // as f64's Sum starts
+            pairs: -0.0,
+            gradient: DVec3::ZERO,
+            round: RoundSums::default(),
+        };
+        for r in others(obs).filter(is_connected_peer_ref) {
+            let x_j = DVec3::from_array(r.position);
+            let d2 = x_j.distance_squared(x);
+            if d2 <= rs2 {
+                sums.rendezvous += x - x_j;
+                sums.pairs += 0.5 * pair_potential(p.k_r, d2);
+            }
+            // a NaN distance counts for the estimator's degree, as in
+            // Estimator::update; its weight is 0
+            if d2 > rs2 || !(gradient || est.is_some()) {
+                continue;
+            }
+            let a = edge_weight(d2, p);
+            if gradient && a > 0.0 {
+                if let Some(v_j) = conn.component(r) {
+                    sums.gradient += gradient_term(x, conn.v_i, x_j, v_j, a);
+                }
+            }
+            if let Some(est) = est {
+                est.hear(&mut sums.round, a, &r.estimator);
+            }
+        }
+        sums
+    }
+}
+
 /// The desired control u^d_i (10)–(13), (75)–(77), with λ₂ and the Fiedler
 /// vector from `conn`. While `conn` is not ready, only the damping −K_d x'.
 pub fn desired(obs: &Observation, p: &LawParams, conn: &Connectivity) -> DVec3 {
+    desired_from(obs, p, conn, &NeighbourSums::of(obs, p, conn, None))
+}
+
+/// [`desired`] from this tick's [`NeighbourSums`].
+fn desired_from(obs: &Observation, p: &LawParams, conn: &Connectivity, sums: &NeighbourSums) -> DVec3 {
     let x = obs.position;
     if !conn.ready {
         return -p.k_d * obs.velocity;
     }
-    let ur = rendezvous_force(p.k_r, x, in_comm_range(obs, p).map(|r| DVec3::from_array(r.position)));
+    let ur = rendezvous_force_of(p.k_r, sums.rendezvous);
     let mut uc = DVec3::ZERO;
     if p.connectivity && conn.gradient {
-        uc = connectivity_force(
-            x,
-            conn.v_i,
-            conn.lambda2,
-            others(obs)
-                .filter(is_connected_peer_ref)
-                .filter_map(|r| Some((DVec3::from_array(r.position), conn.component(r)?))),
-            p,
-        );
+        uc = connectivity_force_of(sums.gradient, conn.lambda2, p);
     }
     let ug = obs.goal.map_or(DVec3::ZERO, |g| -p.k_goal * (x - g));
     ur + uc + ug - p.k_d * obs.velocity
@@ -252,9 +302,21 @@ pub fn goal_potential(k_goal: f64, x: DVec3, goal: DVec3) -> f64 {
 /// pairs and 1/N of U_c (at the λ₂ `lambda2` its law uses).
 pub fn own_share(obs: &Observation, p: &LawParams, lambda2: f64) -> f64 {
     let x = obs.position;
-    let mut own: f64 = in_comm_range(obs, p)
-        .map(|r| 0.5 * pair_potential(p.k_r, DVec3::from_array(r.position).distance_squared(x)))
+    let rs2 = p.comm_radius * p.comm_radius;
+    let pairs = others(obs)
+        .filter(is_connected_peer_ref)
+        .map(|r| DVec3::from_array(r.position).distance_squared(x))
+        .filter(|&d2| d2 <= rs2)
+        .map(|d2| 0.5 * pair_potential(p.k_r, d2))
         .sum();
+    own_share_from(obs, p, lambda2, pairs)
+}
+
+/// [`own_share`] from `pairs`, the sum of its rendezvous pairs' halves
+/// ([`NeighbourSums`]).
+fn own_share_from(obs: &Observation, p: &LawParams, lambda2: f64, pairs: f64) -> f64 {
+    let x = obs.position;
+    let mut own = pairs;
     if p.connectivity {
         own += connectivity_potential(lambda2, p) / obs.swarm_size.max(1) as f64;
     }
@@ -290,18 +352,21 @@ pub fn control<D: Dynamics>(
 ) -> Command {
     let gravity = model.gravity(obs.position);
     let conn = Connectivity::of(obs, p, &state.estimator);
-    let ud = desired(obs, p, &conn);
+    let sums = NeighbourSums::of(obs, p, &conn, p.uses_estimator().then_some(&state.estimator));
+    let ud = desired_from(obs, p, &conn, &sums);
     let a = match avoidance {
         Avoidance::None => Avoiding::default(),
         Avoidance::Apf => apf(obs, p),
-        Avoidance::Gyroscopic => gyroscopic(obs, p, ud, conn.lambda2, state),
+        Avoidance::Gyroscopic => gyroscopic(obs, p, ud, conn.lambda2, sums.pairs, state),
         Avoidance::Orca => orca(obs, p, ud, model, &mut state.solver),
         Avoidance::Cbf => cbf(obs, p, ud, model, &mut state.solver),
     };
     let ud_norm = ud.length();
     let delta = (ud_norm > DELTA_MIN_UD).then(|| (ud + a.uo).length() / ud_norm);
     let estimator = if p.uses_estimator() {
-        estimator_round(obs, p, state)
+        // estimator_round's round, from the neighbours the sums heard
+        state.estimator.finish_round(sums.round, &Gains::of(p));
+        state.estimator.message()
     } else {
         EstimatorMessage::default()
     };
@@ -365,7 +430,15 @@ fn apf(obs: &Observation, p: &LawParams) -> Avoiding {
 /// about their braking-weighted normal.
 /// `lambda2` is the λ₂ the law uses (for Ū_i's share of U_c); with the
 /// estimator, Ū_i is always the own share (U^d is global).
-fn gyroscopic(obs: &Observation, p: &LawParams, ud: DVec3, lambda2: f64, state: &mut ControllerState) -> Avoiding {
+/// `pairs`: the own share's rendezvous half-pairs ([`NeighbourSums`]).
+fn gyroscopic(
+    obs: &Observation,
+    p: &LawParams,
+    ud: DVec3,
+    lambda2: f64,
+    pairs: f64,
+    state: &mut ControllerState,
+) -> Avoiding {
     let (x, v, r, rr) = (obs.position, obs.velocity, p.sensing_radius, p.robot_radius);
     let mut a = Avoiding::default();
     let energy = if p.uses_estimator() {
@@ -375,7 +448,7 @@ fn gyroscopic(obs: &Observation, p: &LawParams, ud: DVec3, lambda2: f64, state: 
     };
     let u_bar_now = match energy {
         BrakingEnergy::Total => obs.globals.potential,
-        BrakingEnergy::OwnShare => own_share(obs, p, lambda2),
+        BrakingEnergy::OwnShare => own_share_from(obs, p, lambda2, pairs),
     };
     let k_bar = p.k_bar();
     let mut n_i = DVec3::ZERO;

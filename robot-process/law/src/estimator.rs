@@ -95,6 +95,18 @@ impl Gains {
 /// inside the 2 that forward Euler allows.
 pub const STEP_DEGREE: f64 = 0.9;
 
+/// A round's sums over the neighbours heard so far ([`Estimator::hear`]).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct RoundSums {
+    lap: f64,
+    d1: f64,
+    e1: f64,
+    d2: f64,
+    e2: f64,
+    weighted: f64,
+    degree: u32,
+}
+
 /// One robot's estimator: its own state, which is also the message it
 /// publishes after each round.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -151,30 +163,52 @@ impl Estimator {
         g: &Gains,
         p: &LawParams,
     ) {
-        let s = self.state;
         let rs2 = p.comm_radius * p.comm_radius;
-        let (mut lap, mut d1, mut e1, mut d2, mut e2) = (0.0, 0.0, 0.0, 0.0, 0.0);
-        let mut weighted = 0.0;
-        let mut degree = 0u32;
+        let mut sums = RoundSums::default();
         for (x_j, m) in neighbours {
             let dist2 = x_i.distance_squared(x_j);
             if dist2 > rs2 {
                 continue;
             }
-            // the degree is the graph's; a neighbour's terms need its message
-            degree += 1;
-            if m.rounds == 0 {
-                continue;
-            }
-            let a_ij = edge_weight(dist2, p);
-            weighted += a_ij;
-            lap += a_ij * (s.x - m.x);
-            let c = 1.0 / (1.0 + f64::from(s.degree.max(m.degree)));
-            d1 += c * (s.y1 - m.y1);
-            e1 += c * (s.w1 - m.w1);
-            d2 += c * (s.y2 - m.y2);
-            e2 += c * (s.w2 - m.w2);
+            self.hear(&mut sums, edge_weight(dist2, p), m);
         }
+        self.finish_round(sums, g);
+    }
+
+    /// Adds neighbour j, within R_s with edge weight `a_ij` ([`edge_weight`])
+    /// and its last message `m`, to a round's `sums`: it counts for the
+    /// degree, and for the sums once it has sent a message. A round is
+    /// [`Estimator::hear`] for each neighbour in turn, then
+    /// [`Estimator::finish_round`] (the law hears them in its own pass
+    /// over the neighbourhood).
+    pub fn hear(&self, sums: &mut RoundSums, a_ij: f64, m: &EstimatorMessage) {
+        let s = &self.state;
+        // the degree is the graph's; a neighbour's terms need its message
+        sums.degree += 1;
+        if m.rounds == 0 {
+            return;
+        }
+        sums.weighted += a_ij;
+        sums.lap += a_ij * (s.x - m.x);
+        let c = 1.0 / (1.0 + f64::from(s.degree.max(m.degree)));
+        sums.d1 += c * (s.y1 - m.y1);
+        sums.e1 += c * (s.w1 - m.w1);
+        sums.d2 += c * (s.y2 - m.y2);
+        sums.e2 += c * (s.w2 - m.w2);
+    }
+
+    /// Ends the round whose neighbours [`Estimator::hear`] added to `sums`.
+    pub fn finish_round(&mut self, sums: RoundSums, g: &Gains) {
+        let s = self.state;
+        let RoundSums {
+            lap,
+            d1,
+            e1,
+            d2,
+            e2,
+            weighted,
+            degree,
+        } = sums;
         let (a, b) = g.x_step(weighted);
         let next = EstimatorMessage {
             x: s.x - b * s.y1 - a * lap - b * (s.y2 - 1.0) * s.x,

@@ -15,7 +15,12 @@ pub fn rendezvous_force(k_r: f64, x_i: DVec3, neighbours: impl Iterator<Item = D
     for x_j in neighbours {
         s += x_i - x_j;
     }
-    -2.0 * k_r * s
+    rendezvous_force_of(k_r, s)
+}
+
+/// The rendezvous force from `sum` = Σ_{j∈N_i} (x_i − x_j), N.
+pub fn rendezvous_force_of(k_r: f64, sum: DVec3) -> DVec3 {
+    -2.0 * k_r * sum
 }
 
 /// One pair's contribution to U_r, J.
