@@ -421,11 +421,7 @@ mod listed_tests {
                         .collect();
                     assert_eq!(got, want, "process {k}, tick {tick}, robot {id}");
                     // served from its list (not from the grid)
-                    let used = hood.listing
-                        && hood
-                            .lists
-                            .get(id as usize)
-                            .is_some_and(|l| l.epoch == hood.epoch && l.len.is_some());
+                    let used = hood.listing && hood.lists.get(id as usize).is_some_and(|l| l.epoch == hood.epoch);
                     listed[k] += usize::from(used);
                 }
             }
@@ -451,9 +447,9 @@ mod listed_tests {
             ..crate::LawParams::default()
         };
         let reach = neighbour_reach(&p);
-        // the last LISTED_ROBOTS + 12 in a cluster tighter than the reach:
-        // more candidates than a list holds
-        let n = 400 + LISTED_ROBOTS as u32 + 12;
+        // the last 140 in a cluster tighter than the reach: more candidates
+        // than the fixed lists of 128 before held
+        let n = 400 + 140;
         let mut seed = 3u64;
         let mut robots: Vec<RobotSample> = (0..n)
             .map(|id| RobotSample {
@@ -509,7 +505,8 @@ mod listed_tests {
                 assert_eq!(a, want, "index, tick {tick}, robot {id}");
                 assert_eq!(b, want, "own grid, tick {tick}, robot {id}");
                 served += 1;
-                crowded += usize::from(!plain && own.lists[id as usize].len.is_none() && want.len() > LISTED_ROBOTS);
+                let list = own.lists[id as usize];
+                crowded += usize::from(!plain && list.epoch == own.epoch && want.len() > 128 && list.len > 128);
             }
             // served from another slice than the one checked: no lists,
             // the same answer
@@ -533,13 +530,13 @@ mod listed_tests {
             seven_from.is_some_and(|t| t < 300),
             "robot 7 joined mid-epoch: {seven_from:?}"
         );
-        assert!(crowded > 1000, "the crowded path: {crowded}");
+        assert!(crowded > 1000, "robots listed with more than 128 candidates: {crowded}");
         // the lists were used, and renewed as the swarm moved
         assert!(epochs > 3 && epochs < 100, "{epochs} epochs");
         assert!(served > 100_000);
         assert!(
-            own.lists.iter().filter(|l| l.len.is_some()).count() > 300,
-            "most robots listed"
+            own.lists.iter().filter(|l| l.epoch == own.epoch).count() > 300,
+            "most robots listed this epoch"
         );
     }
 }
@@ -581,29 +578,24 @@ pub struct Neighbourhood {
     state_at: usize,
     /// Each robot's list, by id.
     lists: Vec<RobotList>,
+    /// The current epoch's lists, one after another (emptied when an
+    /// epoch's first list is made: older lists are never read). It only
+    /// grows, so a robot of any density keeps a list (a fixed list of 128
+    /// sent the densest robots of swarm-1024-connected, up to 215
+    /// candidates, to a grid query every tick).
+    pool: Vec<u32>,
+    /// The epoch the pool's lists are of.
+    pool_epoch: u64,
 }
 
-/// Most robots a [`RobotList`] holds; a robot with more candidates uses
-/// the grid for the epoch.
-const LISTED_ROBOTS: usize = 128;
-
-/// One robot's candidates for an epoch, in id order.
-#[derive(Debug, Clone, Copy)]
+/// One robot's candidates for an epoch, in id order:
+/// `pool[start..start + len]` of the [`Neighbourhood`] while `epoch` is
+/// the current one.
+#[derive(Debug, Clone, Copy, Default)]
 struct RobotList {
     epoch: u64,
-    /// None: more than [`LISTED_ROBOTS`].
-    len: Option<usize>,
-    ids: [u32; LISTED_ROBOTS],
-}
-
-impl Default for RobotList {
-    fn default() -> Self {
-        RobotList {
-            epoch: 0,
-            len: None,
-            ids: [0; LISTED_ROBOTS],
-        }
-    }
+    start: u32,
+    len: u32,
 }
 
 /// Up to this many robots a robot scans the whole swarm (the law filters by
@@ -779,19 +771,21 @@ impl Neighbourhood {
                 return self.gather_in(index, x, robots);
             }
             collect_within(&self.grid, index, x, robots, self.listed2, &mut self.idx);
-            list.epoch = self.epoch;
-            list.len = (self.idx.len() <= LISTED_ROBOTS).then_some(self.idx.len());
-            if let Some(n) = list.len {
-                list.ids[..n].copy_from_slice(&self.idx);
+            if self.pool_epoch != self.epoch {
+                self.pool.clear();
+                self.pool_epoch = self.epoch;
             }
+            *list = RobotList {
+                epoch: self.epoch,
+                start: self.pool.len() as u32,
+                len: self.idx.len() as u32,
+            };
+            self.pool.extend_from_slice(&self.idx);
         }
-        let Some(n) = list.len else {
-            return self.gather_in(index, x, robots);
-        };
+        let ids = &self.pool[list.start as usize..(list.start + list.len) as usize];
         let reach2 = self.reach2;
         self.idx.clear();
-        self.idx
-            .extend(list.ids[..n].iter().copied().filter(|&k| within(k, reach2)));
+        self.idx.extend(ids.iter().copied().filter(|&k| within(k, reach2)));
         emit(&self.idx, &mut self.buf, robots)
     }
 }
