@@ -82,6 +82,11 @@ struct CommonArgs {
     /// Run exactly T control ticks (overrides --duration).
     #[arg(long)]
     ticks: Option<u64>,
+    /// Control period dt, s (the scenario's `dt`). With robot processes on
+    /// the wall clock, 1/dt ticks a second is real time: pair it with
+    /// `--rate-hz`.
+    #[arg(long)]
+    dt: Option<f64>,
     /// Connectivity from the robots' decentralized estimator, or from the
     /// sim's exact eigen-solve (the scenario's `law.lambda2`; metrics
     /// always use the exact value).
@@ -423,6 +428,7 @@ fn resolve(c: &CommonArgs, extra: Option<Override>) -> Result<Scenario, Failure>
         c.obstacles.map(|v| Override::new("obstacles", v)),
         c.seed.map(|v| Override::new("seed", v)),
         c.duration.map(|v| Override::new("duration", v)),
+        c.dt.map(|v| Override::new("dt", v)),
         extra,
     ]
     .into_iter()
