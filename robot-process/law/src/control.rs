@@ -230,7 +230,17 @@ struct NeighbourSums {
     gradient: DVec3,
     /// The estimator's round (`lambda2 = estimated`).
     round: RoundSums,
+    /// Indices in `robots` of the other robots, of any status, within
+    /// R + 2 r_robot: the only ones the gyroscopic law's rejection test can
+    /// pass; the first [`CLOSE_MAX`] of `n_close`.
+    close: [u32; CLOSE_MAX],
+    n_close: usize,
 }
+
+/// Robots the gyroscopic law's scan takes from [`NeighbourSums`]; with more
+/// within R + 2 r_robot (one or two in swarm-1024-connected's gathered
+/// swarm, against ~110 within R_s) it scans the whole neighbourhood.
+const CLOSE_MAX: usize = 16;
 
 impl NeighbourSums {
     /// The sums for robot i at this tick; with `est` (its estimator as it
@@ -239,16 +249,33 @@ impl NeighbourSums {
         let x = obs.position;
         let rs2 = p.comm_radius * p.comm_radius;
         let gradient = p.connectivity && conn.gradient && conn.ready;
+        // as the gyroscopic law's rejection test has it
+        let reach = p.sensing_radius + p.robot_radius + p.robot_radius;
+        let close2 = reach * reach;
         let mut sums = NeighbourSums {
             rendezvous: DVec3::ZERO,
             // as f64's Sum starts
             pairs: -0.0,
             gradient: DVec3::ZERO,
             round: RoundSums::default(),
+            close: [0; CLOSE_MAX],
+            n_close: 0,
         };
-        for r in others(obs).filter(is_connected_peer_ref) {
+        for (k, r) in obs.robots.iter().enumerate() {
+            if r.id == obs.id {
+                continue;
+            }
             let x_j = DVec3::from_array(r.position);
             let d2 = x_j.distance_squared(x);
+            if d2 <= close2 {
+                if let Some(slot) = sums.close.get_mut(sums.n_close) {
+                    *slot = k as u32;
+                }
+                sums.n_close += 1;
+            }
+            if !is_connected_peer(r) {
+                continue;
+            }
             if d2 <= rs2 {
                 sums.rendezvous += x - x_j;
                 sums.pairs += 0.5 * pair_potential(p.k_r, d2);
@@ -357,7 +384,7 @@ pub fn control<D: Dynamics>(
     let a = match avoidance {
         Avoidance::None => Avoiding::default(),
         Avoidance::Apf => apf(obs, p),
-        Avoidance::Gyroscopic => gyroscopic(obs, p, ud, conn.lambda2, sums.pairs, state),
+        Avoidance::Gyroscopic => gyroscopic(obs, p, ud, conn.lambda2, &sums, state),
         Avoidance::Orca => orca(obs, p, ud, model, &mut state.solver),
         Avoidance::Cbf => cbf(obs, p, ud, model, &mut state.solver),
     };
@@ -430,13 +457,14 @@ fn apf(obs: &Observation, p: &LawParams) -> Avoiding {
 /// about their braking-weighted normal.
 /// `lambda2` is the λ₂ the law uses (for Ū_i's share of U_c); with the
 /// estimator, Ū_i is always the own share (U^d is global).
-/// `pairs`: the own share's rendezvous half-pairs ([`NeighbourSums`]).
+/// `sums`: this tick's, for the own share's rendezvous half-pairs and the
+/// robots close enough to be active.
 fn gyroscopic(
     obs: &Observation,
     p: &LawParams,
     ud: DVec3,
     lambda2: f64,
-    pairs: f64,
+    sums: &NeighbourSums,
     state: &mut ControllerState,
 ) -> Avoiding {
     let (x, v, r, rr) = (obs.position, obs.velocity, p.sensing_radius, p.robot_radius);
@@ -448,7 +476,7 @@ fn gyroscopic(
     };
     let u_bar_now = match energy {
         BrakingEnergy::Total => obs.globals.potential,
-        BrakingEnergy::OwnShare => own_share_from(obs, p, lambda2, pairs),
+        BrakingEnergy::OwnShare => own_share_from(obs, p, lambda2, sums.pairs),
     };
     let k_bar = p.k_bar();
     let mut n_i = DVec3::ZERO;
@@ -486,13 +514,22 @@ fn gyroscopic(
             }
         }
     }
-    for other in others(obs) {
+    let mut robot = |other: &RobotSample| {
         let center = DVec3::from_array(other.position);
         if may_be_active(center, rr) {
             if let Some(c) = clearance(x, center, rr, rr) {
                 each(ObstacleKey::robot(other.id), c);
             }
         }
+    };
+    // the others that can pass the test, in the same order; all of them
+    // when too many were close to list
+    match sums.close.get(..sums.n_close) {
+        Some(close) => close
+            .iter()
+            .filter_map(|&k| obs.robots.get(k as usize))
+            .for_each(&mut robot),
+        None => others(obs).for_each(&mut robot),
     }
     mem.finish();
     a.sigma = a.active > 0;
@@ -737,5 +774,85 @@ mod estimated_tests {
             &mut ControllerState::new(1, 0),
         );
         assert!(c.u.is_nan(), "{c:?}");
+    }
+}
+
+#[cfg(test)]
+mod close_robot_tests {
+    use super::*;
+    use crate::DynamicsModel;
+
+    /// The gyroscopic law's scan of the robots takes the close ones from
+    /// the neighbourhood pass, or scans them all when more than
+    /// [`CLOSE_MAX`] are close: both give the same command. Robots behind
+    /// robot 0 (x'ᵀ(c − x) < 0) are never active, so adding enough of them
+    /// to overflow the list changes nothing (rendezvous and connectivity
+    /// off: they would count them).
+    #[test]
+    fn a_crowd_of_close_robots_is_scanned_whole_with_the_same_result() {
+        let p = LawParams {
+            k_r: 0.0,
+            connectivity: false,
+            ..LawParams::default()
+        };
+        let model = DynamicsModel::DoubleIntegrator {
+            mass: 1.0,
+            damping: 0.0,
+        };
+        let v = DVec3::new(0.3, 0.1, 0.0);
+        let sample = |id: u32, x: DVec3| RobotSample {
+            position: x.to_array(),
+            velocity: [0.0; 3],
+            fiedler: 0.0,
+            id,
+            status: 0,
+            estimator: EstimatorMessage::default(),
+        };
+        // ahead of robot 0, within R: active
+        let ahead: Vec<RobotSample> = (1..=4u32)
+            .map(|i| {
+                sample(
+                    i,
+                    DVec3::new(0.25 + 0.05 * f64::from(i), 0.1 * f64::from(i) - 0.25, 0.05),
+                )
+            })
+            .collect();
+        // behind it, as close: never active
+        let behind: Vec<RobotSample> = (0..CLOSE_MAX as u32)
+            .map(|i| {
+                let a = f64::from(i) * 0.4;
+                sample(10 + i, DVec3::new(-0.3, 0.3 * a.cos(), 0.3 * a.sin()))
+            })
+            .collect();
+        let command = |robots: &[RobotSample]| {
+            let obs = Observation {
+                id: 0,
+                position: DVec3::ZERO,
+                velocity: v,
+                fiedler: 0.0,
+                globals: SwarmGlobals::default(),
+                swarm_size: robots.len() + 1,
+                robots,
+                obstacles: &[],
+                nearby: &[],
+                goal: None,
+            };
+            let sums = NeighbourSums::of(&obs, &p, &Connectivity::of(&obs, &p, &Estimator::new(1, 0)), None);
+            let mut state = ControllerState::new(1, 0);
+            (
+                control(&obs, &p, Avoidance::Gyroscopic, &model, &mut state),
+                sums.n_close,
+            )
+        };
+        let (listed, n_listed) = command(&ahead);
+        let crowd: Vec<RobotSample> = ahead.iter().chain(&behind).copied().collect();
+        let (scanned, n_crowd) = command(&crowd);
+        assert_eq!(n_listed, ahead.len());
+        assert!(n_crowd > CLOSE_MAX, "{n_crowd} close");
+        assert_eq!(listed.active, 4, "every robot ahead is active");
+        assert_eq!(listed.b, scanned.b);
+        assert_eq!(listed.ua, scanned.ua);
+        assert_eq!(listed.u, scanned.u);
+        assert_eq!(listed.active, scanned.active);
     }
 }
