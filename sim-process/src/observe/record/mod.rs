@@ -413,7 +413,7 @@ fn writer(
     if period.is_some() {
         // a deadline to protect: only the CPU time nothing else wants (a
         // run without one waits for the writer instead, at normal priority)
-        crate::sources::ipc::sched::set_idle();
+        crate::sources::ipc::sched::set_idle_or_warn("the recording's writer thread");
     }
     let cpu_at_start = thread_cpu();
     // one context for the file and one for the live view: the file gets

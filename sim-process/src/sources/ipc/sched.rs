@@ -31,13 +31,27 @@ pub fn set_fifo(priority: u8) -> Result<(), String> {
 /// Puts the calling thread under SCHED_IDLE (whatever it inherited, even
 /// SCHED_FIFO under `--rt-priority`): it runs only on CPU time nothing else
 /// wants (the recording's writer and its live view, the metrics' λ₂).
-pub fn set_idle() {
+///
+/// SCHED_IDLE takes only the static priority 0 (`ThreadPriority::Min`
+/// for it). Until 2026-12-20 this asked for `Crossplatform(0)`, which the
+/// crate maps to nice 19, out of SCHED_IDLE's range: every call failed,
+/// unreported, and those threads ran under SCHED_OTHER (or SCHED_FIFO).
+pub fn set_idle() -> Result<(), String> {
     use thread_priority::NormalThreadSchedulePolicy;
-    let _ = set_thread_priority_and_policy(
+    set_thread_priority_and_policy(
         thread_native_id(),
-        ThreadPriority::Crossplatform(0u8.try_into().unwrap_or_default()),
+        ThreadPriority::Min,
         ThreadSchedulePolicy::Normal(NormalThreadSchedulePolicy::Idle),
-    );
+    )
+    .map_err(|e| format!("SCHED_IDLE was refused: {e:?}"))
+}
+
+/// [`set_idle`] for a helper thread named `what`: a refusal is reported
+/// (the thread then competes with the control loop) and the thread goes on.
+pub fn set_idle_or_warn(what: &str) {
+    if let Err(e) = set_idle() {
+        eprintln!("warning: {what}: {e}; it competes with the control loop for the CPU");
+    }
 }
 
 /// The calling thread's policy and priority, for the summary: `SCHED_FIFO
@@ -53,5 +67,18 @@ pub fn current() -> String {
         Ok((ThreadSchedulePolicy::Realtime(_), p)) => format!("realtime {}", p.sched_priority),
         Ok((ThreadSchedulePolicy::Normal(n), _)) => format!("SCHED_{}", format!("{n:?}").to_uppercase()),
         Err(e) => format!("unknown ({e:?})"),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The thread really runs under SCHED_IDLE afterwards (no privilege
+    /// needed to lower one's own policy).
+    #[test]
+    fn set_idle_puts_the_thread_under_sched_idle() {
+        let got = std::thread::spawn(|| (set_idle(), current())).join().unwrap();
+        assert_eq!(got, (Ok(()), "SCHED_IDLE".to_string()));
     }
 }
