@@ -4,8 +4,9 @@
 //! `lambda2 = exact`. A real-time run of more than
 //! [`gyroswarm_law::connectivity::DENSE_MAX`] robots cannot afford that (a
 //! Lanczos solve at N = 1024 takes ~20 ms, five periods at 250 Hz), so a
-//! SCHED_IDLE thread solves the newest snapshot whenever it is free and the
-//! metrics take the λ₂ of those ticks (`lambda2.sampled_ticks`). The law's
+//! SCHED_IDLE thread solves the newest snapshot whenever it is free (and
+//! has rested: [`REST_PER_SOLVE`]) and the metrics take the λ₂ of those
+//! ticks (`lambda2.sampled_ticks`). The law's
 //! trajectory does not depend on which ticks they are.
 
 use glam::DVec3;
@@ -13,6 +14,16 @@ use gyroswarm_law::connectivity::FiedlerSolver;
 use gyroswarm_law::LawParams;
 use std::sync::{Arc, Condvar, Mutex};
 use std::thread::JoinHandle;
+use std::time::Instant;
+
+/// After each solve the thread rests this many times the solve's own
+/// duration before it takes the next snapshot: it uses at most a quarter
+/// of a core. SCHED_IDLE keeps it off a core the loop wants, not off the
+/// caches the loop comes back to. swarm-1024-connected at 250 Hz, seed 3,
+/// 12 000 ticks: missed 5.7e-5 and round trip p50 0.76 ms resting 3×,
+/// against 1.8e-4–2.1e-4 and 0.86–1.0 ms not resting (λ₂ sampled on 3 222
+/// ticks against 7 661–8 166; a solve takes ~3.5 ms).
+const REST_PER_SOLVE: f64 = 3.0;
 
 /// A tick's positions and the estimators' (least, largest) λ̂₂ then.
 #[derive(Debug, Clone, Default)]
@@ -113,7 +124,7 @@ impl Drop for Oracle {
 }
 
 fn solve_loop(shared: &(Mutex<Slot>, Condvar), params: LawParams) {
-    crate::sources::ipc::sched::set_idle();
+    crate::sources::ipc::sched::set_idle_or_warn("the λ₂ oracle thread");
     let (lock, cv) = shared;
     let mut solver = FiedlerSolver::default();
     let mut fiedler: Vec<f64> = Vec::new();
@@ -132,10 +143,21 @@ fn solve_loop(shared: &(Mutex<Slot>, Condvar), params: LawParams) {
             }
         };
         fiedler.resize(job.positions.len(), 0.0);
+        let started = Instant::now();
         let lambda2 = solver.solve(&job.positions, &params, &mut fiedler);
+        let until = Instant::now() + started.elapsed().mul_f64(REST_PER_SOLVE);
         let mut slot = lock.lock().unwrap_or_else(|e| e.into_inner());
         slot.done = Some((job.t, lambda2, job.estimate));
         slot.spare = job.positions;
+        // rest before the next snapshot (still busy: none is offered),
+        // waking for a stop
+        while !slot.stop {
+            let now = Instant::now();
+            if now >= until {
+                break;
+            }
+            slot = cv.wait_timeout(slot, until - now).unwrap_or_else(|e| e.into_inner()).0;
+        }
         slot.busy = false;
     }
 }
