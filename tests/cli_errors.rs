@@ -85,12 +85,27 @@ fn missing_file_and_bad_options() {
 #[test]
 fn check_prints_the_resolved_scenario() {
     let paper = scenario_path("paper.toml");
-    let out = sim_process(&["check", paper.to_str().unwrap(), "--robots", "7", "--ticks", "10"], T);
+    let out = sim_process(
+        &[
+            "check",
+            paper.to_str().unwrap(),
+            "--robots",
+            "7",
+            "--ticks",
+            "10",
+            "--dt",
+            "0.004",
+        ],
+        T,
+    );
     assert_eq!(out.status.code(), Some(0));
     let text = String::from_utf8_lossy(&out.stdout);
     let back: sim_process::config::scenario::Scenario = toml::from_str(&text).expect("check prints valid TOML");
     assert_eq!(back.robots, 7);
     assert_eq!(back.ticks, Some(10));
+    assert_eq!(back.dt, 0.004);
+    // a period that is not positive is refused, naming the key
+    assert_bad_input(&["check", paper.to_str().unwrap(), "--dt", "0"], &["dt"]);
 }
 
 #[test]
