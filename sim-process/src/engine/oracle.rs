@@ -22,7 +22,8 @@ use std::time::Instant;
 /// caches the loop comes back to. swarm-1024-connected at 250 Hz, seed 3,
 /// 12 000 ticks: missed 5.7e-5 and round trip p50 0.76 ms resting 3×,
 /// against 1.8e-4–2.1e-4 and 0.86–1.0 ms not resting (λ₂ sampled on 3 222
-/// ticks against 7 661–8 166; a solve takes ~3.5 ms).
+/// ticks against 7 661–8 166: a solve warm-started from the last vector
+/// took ~3.5 ms there, against ~20 ms cold).
 const REST_PER_SOLVE: f64 = 3.0;
 
 /// A tick's positions and the estimators' (least, largest) λ̂₂ then.

@@ -38,12 +38,21 @@ pub fn set_fifo(priority: u8) -> Result<(), String> {
 /// unreported, and those threads ran under SCHED_OTHER (or SCHED_FIFO).
 pub fn set_idle() -> Result<(), String> {
     use thread_priority::NormalThreadSchedulePolicy;
-    set_thread_priority_and_policy(
-        thread_native_id(),
-        ThreadPriority::Min,
-        ThreadSchedulePolicy::Normal(NormalThreadSchedulePolicy::Idle),
-    )
-    .map_err(|e| format!("SCHED_IDLE was refused: {e:?}"))
+    let idle = ThreadSchedulePolicy::Normal(NormalThreadSchedulePolicy::Idle);
+    let set = set_thread_priority_and_policy(thread_native_id(), ThreadPriority::Min, idle);
+    // the crate sets the nice value (0) after the policy: a process started
+    // under `nice` without the right to lower it again is refused that
+    // second step, and the thread is under SCHED_IDLE all the same
+    let now = thread_schedule_policy_param(thread_native_id()).map(|(policy, _)| policy);
+    match set {
+        Err(_) if now == Ok(idle) => Ok(()),
+        Err(thread_priority::Error::OS(code)) => Err(format!(
+            "SCHED_IDLE was refused ({})",
+            std::io::Error::from_raw_os_error(code)
+        )),
+        Err(other) => Err(format!("SCHED_IDLE was refused ({other:?})")),
+        Ok(()) => Ok(()),
+    }
 }
 
 /// [`set_idle`] for a helper thread named `what`: a refusal is reported
