@@ -328,15 +328,16 @@ pub fn goal_potential(k_goal: f64, x: DVec3, goal: DVec3) -> f64 {
 /// Robot i's own share U^d_i of eq (12), J: half of each of its rendezvous
 /// pairs and 1/N of U_c (at the λ₂ `lambda2` its law uses).
 pub fn own_share(obs: &Observation, p: &LawParams, lambda2: f64) -> f64 {
-    let x = obs.position;
-    let rs2 = p.comm_radius * p.comm_radius;
-    let pairs = others(obs)
-        .filter(is_connected_peer_ref)
-        .map(|r| DVec3::from_array(r.position).distance_squared(x))
-        .filter(|&d2| d2 <= rs2)
-        .map(|d2| 0.5 * pair_potential(p.k_r, d2))
-        .sum();
-    own_share_from(obs, p, lambda2, pairs)
+    // the pass without the gradient or a round: no edge weight is taken
+    let pairs_only = Connectivity {
+        lambda2,
+        v_i: 0.0,
+        scale: None,
+        gradient: false,
+        ready: false,
+    };
+    let sums = NeighbourSums::of(obs, p, &pairs_only, None);
+    own_share_from(obs, p, lambda2, sums.pairs)
 }
 
 /// [`own_share`] from `pairs`, the sum of its rendezvous pairs' halves

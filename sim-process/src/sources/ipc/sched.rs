@@ -18,14 +18,19 @@ pub fn set_fifo(priority: u8) -> Result<(), String> {
         ThreadSchedulePolicy::Realtime(RealtimeThreadSchedulePolicy::Fifo),
     )
     .map_err(|e| {
-        let why = match e {
-            thread_priority::Error::OS(code) => std::io::Error::from_raw_os_error(code).to_string(),
-            other => format!("{other:?}"),
-        };
         format!(
-            "--rt-priority {priority}: SCHED_FIFO was refused ({why}); it needs root, CAP_SYS_NICE or `ulimit -r` of at least {priority}"
+            "--rt-priority {priority}: SCHED_FIFO was refused ({}); it needs root, CAP_SYS_NICE or `ulimit -r` of at least {priority}",
+            reason(e)
         )
     })
+}
+
+/// The OS's reason for a refusal, or the crate's.
+fn reason(e: thread_priority::Error) -> String {
+    match e {
+        thread_priority::Error::OS(code) => std::io::Error::from_raw_os_error(code).to_string(),
+        other => format!("{other:?}"),
+    }
 }
 
 /// Puts the calling thread under SCHED_IDLE (whatever it inherited, even
@@ -39,20 +44,18 @@ pub fn set_fifo(priority: u8) -> Result<(), String> {
 pub fn set_idle() -> Result<(), String> {
     use thread_priority::NormalThreadSchedulePolicy;
     let idle = ThreadSchedulePolicy::Normal(NormalThreadSchedulePolicy::Idle);
-    let set = set_thread_priority_and_policy(thread_native_id(), ThreadPriority::Min, idle);
-    // the crate sets the nice value (0) after the policy: a process started
-    // under `nice` without the right to lower it again is refused that
-    // second step, and the thread is under SCHED_IDLE all the same
-    let now = thread_schedule_policy_param(thread_native_id()).map(|(policy, _)| policy);
-    match set {
-        Err(_) if now == Ok(idle) => Ok(()),
-        Err(thread_priority::Error::OS(code)) => Err(format!(
-            "SCHED_IDLE was refused ({})",
-            std::io::Error::from_raw_os_error(code)
-        )),
-        Err(other) => Err(format!("SCHED_IDLE was refused ({other:?})")),
-        Ok(()) => Ok(()),
-    }
+    set_thread_priority_and_policy(thread_native_id(), ThreadPriority::Min, idle).or_else(|e| {
+        // the crate sets the nice value (0) after the policy: a process
+        // started under `nice` without the right to lower it again is
+        // refused that second step, and the thread is under SCHED_IDLE all
+        // the same
+        let now = thread_schedule_policy_param(thread_native_id()).map(|(policy, _)| policy);
+        if now == Ok(idle) {
+            Ok(())
+        } else {
+            Err(format!("SCHED_IDLE was refused ({})", reason(e)))
+        }
+    })
 }
 
 /// [`set_idle`] for a helper thread named `what`: a refusal is reported
