@@ -64,6 +64,10 @@ fn one_invocation_measures_all_transports_and_writes_its_files() {
             "missed_ratio",
             "state_delivery_p50_us",
             "state_delivery_p99_us",
+            "state_write_p50_us",
+            "state_handoff_p50_us",
+            "state_handoff_p99_us",
+            "state_handoff_first_p50_us",
         ] {
             assert!(r.get(key).is_some(), "{key} in {r}");
         }
@@ -75,6 +79,18 @@ fn one_invocation_measures_all_transports_and_writes_its_files() {
         );
         assert!(d50 > 0.0 && d50 <= d99, "{r}");
         assert!(d50 <= r["max_us"].as_f64().unwrap(), "{r}");
+        // delivery = the sim's write + the hand-off, command by command; a
+        // tick's first hand-off is at most every other of that tick
+        let f = |k: &str| r[k].as_f64().unwrap();
+        let (w50, h50, h99, first) = (
+            f("state_write_p50_us"),
+            f("state_handoff_p50_us"),
+            f("state_handoff_p99_us"),
+            f("state_handoff_first_p50_us"),
+        );
+        assert!(w50 > 0.0 && h50 > 0.0 && first > 0.0, "{r}");
+        assert!(h50 <= d50 && h99 <= d99 && h50 <= h99, "{r}");
+        assert!(first <= h99, "{r}");
         assert_eq!(r["ticks"], 400, "{r}");
         let (p50, p99, max) = (
             r["p50_us"].as_f64().unwrap(),
@@ -105,7 +121,7 @@ fn one_invocation_measures_all_transports_and_writes_its_files() {
     }
     let md = std::fs::read_to_string(d.path().join("latency.md")).unwrap();
     assert!(
-        md.contains("p50 / gyroswarm") && md.contains("| 4 | 4 | 1 | uds |"),
+        md.contains("p50 / gyroswarm") && md.contains("| 4 | 4 | 1 | uds |") && md.contains("hand-off p50 − first p50"),
         "{md}"
     );
     // the machine's floor: a spinner per CPU, 0.2 s before each of 2 rounds

@@ -371,12 +371,15 @@ fn measure(
             ..StateHeader::default()
         };
         let s = s.write_from_slice(&robots);
+        let written = transport::monotonic_ns().saturating_sub(write_ns);
+        let _ = m.write.record(written.max(1));
         s.send().map_err(err("send state"))?;
         let deadline = Instant::now() + Duration::from_nanos(period);
         let deadline_ns = transport::monotonic_ns() + period;
         wake.ring()?;
         seen.fill(false);
         let mut got = 0;
+        let mut first = u64::MAX;
         let mut last_in = write_ns;
         loop {
             let count = wake.seen();
@@ -388,6 +391,9 @@ fn measure(
                         seen[i] = true;
                         got += 1;
                         let _ = m.delivery.record(c.delivery_ns.max(1));
+                        let handoff = c.delivery_ns.saturating_sub(written).max(1);
+                        let _ = m.handoff.record(handoff);
+                        first = first.min(handoff);
                         last_in = transport::monotonic_ns();
                     }
                 }
@@ -396,6 +402,9 @@ fn measure(
                 break;
             }
             wake.wait(count, deadline);
+        }
+        if first != u64::MAX {
+            let _ = m.handoff_first.record(first);
         }
         let end = if got < n { transport::monotonic_ns() } else { last_in };
         m.record(end.saturating_sub(write_ns), period, (n - got) as u64);

@@ -117,6 +117,17 @@ pub struct Measured {
     /// State delivery per robot command taken: the robot's receipt of the
     /// state minus its write, ns.
     delivery: Histogram<u64>,
+    /// The sim's one write of each tick's state into the transport's form
+    /// (bare: the copy into the loaned sample; uds: the serialization), ns.
+    write: Histogram<u64>,
+    /// State hand-off per robot command taken: its state delivery minus
+    /// the tick's write, ns (what the transport adds once the state's
+    /// bytes are where it sends them from).
+    handoff: Histogram<u64>,
+    /// The least hand-off of each tick (its first process to have the
+    /// state: the transport's own, before any process waits for a CPU
+    /// behind another's work), ns.
+    handoff_first: Histogram<u64>,
     missed: u64,
     robot_ticks: u64,
     ticks: u64,
@@ -134,6 +145,9 @@ impl Measured {
         Measured {
             hist: new_hist(),
             delivery: new_hist(),
+            write: new_hist(),
+            handoff: new_hist(),
+            handoff_first: new_hist(),
             missed: 0,
             robot_ticks: 0,
             ticks: 0,
@@ -152,6 +166,9 @@ impl Measured {
     fn add(&mut self, o: &Measured, robots: usize) {
         let _ = self.hist.add(&o.hist);
         let _ = self.delivery.add(&o.delivery);
+        let _ = self.write.add(&o.write);
+        let _ = self.handoff.add(&o.handoff);
+        let _ = self.handoff_first.add(&o.handoff_first);
         self.missed += o.missed;
         self.ticks += o.ticks;
         self.robot_ticks += o.ticks * robots as u64;
@@ -190,6 +207,24 @@ struct Row {
     /// See `state_delivery_p50_us`.
     #[serde(default)]
     state_delivery_p99_us: f64,
+    /// The sim's write of a tick's state into the transport's form (bare,
+    /// gyroswarm: the copy into the loaned sample; uds, bare-uds: the
+    /// serialization), once a tick, µs (0 in files written before it was).
+    #[serde(default)]
+    state_write_p50_us: f64,
+    /// State hand-off: a command's state delivery minus its tick's write,
+    /// µs — what the transport adds once the state's bytes are where it
+    /// sends them from (0 in files written before it was).
+    #[serde(default)]
+    state_handoff_p50_us: f64,
+    /// See `state_handoff_p50_us`.
+    #[serde(default)]
+    state_handoff_p99_us: f64,
+    /// A tick's least hand-off (its first process to have the state: the
+    /// transport alone, no process yet waiting behind another's work for a
+    /// CPU), p50 over ticks, µs (0 in files written before it was).
+    #[serde(default)]
+    state_handoff_first_p50_us: f64,
 }
 
 /// `--rate-hz` or `--ticks` for the `i`-th of `robots` swarm sizes: its
@@ -240,6 +275,9 @@ fn from_report(r: &sim_process::observe::latency::IpcReport, ticks: u64) -> Meas
     Measured {
         hist: r.histograms.round_trip.clone(),
         delivery: r.histograms.state_delivery.clone(),
+        write: r.histograms.state_write.clone(),
+        handoff: r.histograms.state_handoff.clone(),
+        handoff_first: r.histograms.state_handoff_first.clone(),
         missed: r.deadline.missed,
         robot_ticks: 0,
         ticks,
@@ -315,8 +353,8 @@ fn run_one(transport: &str, scn: &Scenario, exe: &Path, link: gyroswarm::netns::
 }
 
 /// `scaling-G{g}.svg` for every G, and `scaling-P{p}.svg` for every
-/// process count P, run at two or more N: round trip and state delivery
-/// against N, one curve per transport, log–log.
+/// process count P, run at two or more N: round trip, state delivery and
+/// its hand-off against N, one curve per transport, log–log.
 fn scaling_plots(dir: &Path, rows: &[Row], transports: &[String]) -> Result<()> {
     type Key = fn(&Row) -> usize;
     let groups: [(&str, Key, &str); 2] = [
@@ -371,6 +409,14 @@ fn scaling_plot(path: &Path, title: &str, mine: &[&Row], transports: &[String]) 
             ("round trip p99 (µs)", curves(|r| r.p99_us)),
             ("state delivery p50 (µs)", curves(|r| r.state_delivery_p50_us)),
             ("state delivery p99 (µs)", curves(|r| r.state_delivery_p99_us)),
+            (
+                "state hand-off p50 (µs): delivery − the sim's write",
+                curves(|r| r.state_handoff_p50_us),
+            ),
+            (
+                "first process's hand-off p50 (µs)",
+                curves(|r| r.state_handoff_first_p50_us),
+            ),
         ],
     )?;
     Ok(())
@@ -445,6 +491,10 @@ fn row(transport: &str, n: usize, g: usize, rate_hz: f64, m: &Measured) -> Row {
         samples_beyond_p999: beyond,
         state_delivery_p50_us: m.delivery.value_at_quantile(0.5) as f64 / 1e3,
         state_delivery_p99_us: m.delivery.value_at_quantile(0.99) as f64 / 1e3,
+        state_write_p50_us: m.write.value_at_quantile(0.5) as f64 / 1e3,
+        state_handoff_p50_us: m.handoff.value_at_quantile(0.5) as f64 / 1e3,
+        state_handoff_p99_us: m.handoff.value_at_quantile(0.99) as f64 / 1e3,
+        state_handoff_first_p50_us: m.handoff_first.value_at_quantile(0.5) as f64 / 1e3,
     }
 }
 
@@ -476,6 +526,32 @@ fn markdown(rows: &[Row], rounds: u64) -> String {
             r.lost_period_ratio,
             ratio(|r| r.p50_us),
             ratio(|r| r.p99_us),
+        ));
+    }
+    s.push_str(
+        "\n## State delivery: the sim's write, then the hand-off (µs)\n\n\
+         Delivery runs from just before the sim writes the state into the transport's form (the copy into \
+         the loaned sample; the serialization) to a robot process having it, per command taken. \
+         Hand-off = delivery − that tick's write. First = a tick's least hand-off (its first process to \
+         have the state: the transport alone), p50 over ticks; hand-off − first is, at p50, what a process \
+         waits behind the others' work for a CPU.\n\n\
+         | N | G | rate (Hz) | transport | delivery p50 | delivery p99 | write p50 | hand-off p50 | hand-off p99 | first p50 | hand-off p50 − first p50 |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for r in rows {
+        s.push_str(&format!(
+            "| {} | {} | {} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} |\n",
+            r.robots,
+            r.robots_per_process,
+            r.rate_hz,
+            r.transport,
+            r.state_delivery_p50_us,
+            r.state_delivery_p99_us,
+            r.state_write_p50_us,
+            r.state_handoff_p50_us,
+            r.state_handoff_p99_us,
+            r.state_handoff_first_p50_us,
+            r.state_handoff_p50_us - r.state_handoff_first_p50_us,
         ));
     }
     s.push_str(&format!(

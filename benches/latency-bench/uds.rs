@@ -12,7 +12,7 @@ use robot_process::process::RobotConfig;
 use rustix::event::{poll, PollFd, PollFlags, Timespec};
 use shared_types::{CommandSample, Obstacle, RobotSample, StateHeader};
 use sim_process::observe::latency::{DeadlineReport, Histograms, IpcReport};
-use sim_process::sources::ipc::collect::{Collect, Offer};
+use sim_process::sources::ipc::collect::{Collect, Offer, Published};
 use sim_process::sources::ipc::Pacer;
 use sim_process::sources::{CommandSource, ControlInput, RunError};
 use std::io::{ErrorKind, Read, Write};
@@ -210,12 +210,17 @@ impl CommandSource for UdsSource {
         self.frame[..4].copy_from_slice(&len.to_le_bytes());
         // the deadline runs from the state's publication, as for the other
         // transports: the writes are this transport's wake-ups
+        let written_ns = robot_process::transport::monotonic_ns();
+        let _ = self.hist.state_write.record(written_ns.saturating_sub(write_ns).max(1));
         self.collect.begin(
             seq,
             true,
-            write_ns,
-            Instant::now(),
-            robot_process::transport::monotonic_ns(),
+            &Published {
+                write_ns,
+                written_ns,
+                at: Instant::now(),
+                at_ns: robot_process::transport::monotonic_ns(),
+            },
             Duration::from_nanos(period),
         );
         let deadline = self.collect.deadline();
@@ -297,6 +302,9 @@ impl CommandSource for UdsSource {
                 }
             }
             if self.collect.answers() >= n || left.is_zero() {
+                if let Some(first) = self.collect.handoff_first_ns() {
+                    let _ = self.hist.state_handoff_first.record(first);
+                }
                 break;
             }
         }

@@ -31,6 +31,15 @@ pub struct Histograms {
     pub round_trip: Histogram<u64>,
     /// State written → robot received.
     pub state_delivery: Histogram<u64>,
+    /// The sim's write of a tick's state into the transport's form (the
+    /// copy into the loaned sample; the serialization), once a tick.
+    pub state_write: Histogram<u64>,
+    /// State delivery minus the tick's write: its bytes in the transport's
+    /// form → robot received.
+    pub state_handoff: Histogram<u64>,
+    /// The least state hand-off of a tick (its first robot process to have
+    /// the state), once a tick.
+    pub state_handoff_first: Histogram<u64>,
     /// The law's compute time in a robot process.
     pub robot_compute: Histogram<u64>,
     /// Tick start − scheduled start (realtime clock).
@@ -51,6 +60,9 @@ impl Default for Histograms {
         Histograms {
             round_trip: hist(),
             state_delivery: hist(),
+            state_write: hist(),
+            state_handoff: hist(),
+            state_handoff_first: hist(),
             robot_compute: hist(),
             tick_jitter: hist(),
             estimator_round: hist(),
@@ -93,6 +105,12 @@ pub struct LatencyReport {
     pub robot_compute: Percentiles,
     /// State written → robot received.
     pub state_delivery: Percentiles,
+    /// The sim's write of the state into the transport's form, a tick.
+    pub state_write: Percentiles,
+    /// State delivery minus the tick's write.
+    pub state_handoff: Percentiles,
+    /// The least state hand-off of a tick.
+    pub state_handoff_first: Percentiles,
     /// Tick start lateness (realtime clock only).
     pub tick_jitter: Percentiles,
     /// An extra estimator round, state written → last answer in
@@ -148,6 +166,9 @@ impl IpcReport {
             round_trip: percentiles(&h.round_trip),
             robot_compute: percentiles(&h.robot_compute),
             state_delivery: percentiles(&h.state_delivery),
+            state_write: percentiles(&h.state_write),
+            state_handoff: percentiles(&h.state_handoff),
+            state_handoff_first: percentiles(&h.state_handoff_first),
             tick_jitter: percentiles(&h.tick_jitter),
             estimator_round: (!h.estimator_round.is_empty()).then(|| percentiles(&h.estimator_round)),
         }

@@ -34,6 +34,33 @@ pub enum Offer {
     Again,
 }
 
+/// When a state went out: the times [`Collect::begin`] takes.
+#[derive(Debug, Clone, Copy)]
+pub struct Published {
+    /// CLOCK_MONOTONIC just before the state was written into the
+    /// transport (the sample's `write_ns`), ns.
+    pub write_ns: u64,
+    /// CLOCK_MONOTONIC once its bytes were in the transport's form (copied
+    /// into the loaned sample; serialized), before they were sent, ns.
+    pub written_ns: u64,
+    /// When it was published (sent, before the wake-up).
+    pub at: Instant,
+    /// The same, CLOCK_MONOTONIC, ns.
+    pub at_ns: u64,
+}
+
+impl Published {
+    /// All at `ns` / `at`: a state whose write took no time.
+    pub fn at(at: Instant, ns: u64) -> Self {
+        Published {
+            write_ns: ns,
+            written_ns: ns,
+            at,
+            at_ns: ns,
+        }
+    }
+}
+
 /// One tick's collection (buffers kept between ticks: no allocation once
 /// built).
 #[derive(Debug, Clone)]
@@ -43,6 +70,8 @@ pub struct Collect {
     seq: u64,
     realtime: bool,
     write_ns: u64,
+    /// The state's write into the transport's form, ns.
+    written_for_ns: u64,
     last_in_ns: u64,
     /// A command of the sample being read was taken.
     taken_in_sample: bool,
@@ -52,6 +81,8 @@ pub struct Collect {
     after_deadline: usize,
     flood_budget: usize,
     delivery_max_ns: u64,
+    /// The least state hand-off of the answers taken with a histogram.
+    handoff_min_ns: u64,
 }
 
 impl Collect {
@@ -65,6 +96,7 @@ impl Collect {
             seq: 0,
             realtime: false,
             write_ns: 0,
+            written_for_ns: 0,
             last_in_ns: 0,
             taken_in_sample: false,
             deadline: Instant::now(),
@@ -73,33 +105,28 @@ impl Collect {
             after_deadline: 0,
             flood_budget: processes,
             delivery_max_ns: 0,
+            handoff_min_ns: u64::MAX,
         }
     }
 
-    /// Starts the tick whose state (sequence number `seq`) was written at
-    /// `write_ns` and published at `published` / `published_ns`, with
-    /// `deadline` after its publication (enforced only when `realtime`).
-    pub fn begin(
-        &mut self,
-        seq: u64,
-        realtime: bool,
-        write_ns: u64,
-        published: Instant,
-        published_ns: u64,
-        deadline: Duration,
-    ) {
+    /// Starts the tick whose state (sequence number `seq`) went out as
+    /// `p` says, with `deadline` after its publication (enforced only when
+    /// `realtime`).
+    pub fn begin(&mut self, seq: u64, realtime: bool, p: &Published, deadline: Duration) {
         self.answered.fill(false);
         self.answers = 0;
         self.seq = seq;
         self.realtime = realtime;
-        self.write_ns = write_ns;
-        self.last_in_ns = write_ns;
+        self.write_ns = p.write_ns;
+        self.written_for_ns = p.written_ns.saturating_sub(p.write_ns);
+        self.last_in_ns = p.write_ns;
         self.taken_in_sample = false;
-        self.deadline = published + deadline;
-        self.checkpoint = published + deadline.mul_f64(CHECKPOINT);
-        self.deadline_ns = published_ns + deadline.as_nanos() as u64;
+        self.deadline = p.at + deadline;
+        self.checkpoint = p.at + deadline.mul_f64(CHECKPOINT);
+        self.deadline_ns = p.at_ns + deadline.as_nanos() as u64;
         self.after_deadline = 0;
         self.delivery_max_ns = 0;
+        self.handoff_min_ns = u64::MAX;
     }
 
     /// When the tick's deadline falls.
@@ -161,6 +188,9 @@ impl Collect {
         if let Some(hist) = hist {
             let _ = hist.robot_compute.record(c.compute_ns.max(1));
             let _ = hist.state_delivery.record(c.delivery_ns.max(1));
+            let handoff = c.delivery_ns.saturating_sub(self.written_for_ns);
+            let _ = hist.state_handoff.record(handoff.max(1));
+            self.handoff_min_ns = self.handoff_min_ns.min(handoff.max(1));
         }
         self.delivery_max_ns = self.delivery_max_ns.max(c.delivery_ns);
         Offer::Taken
@@ -197,6 +227,14 @@ impl Collect {
     /// The longest state delivery of the answers taken this tick, ns.
     pub fn delivery_max_ns(&self) -> u64 {
         self.delivery_max_ns
+    }
+
+    /// The state hand-off of the first robot process to have the state
+    /// this tick (the least among the answers offered with a histogram):
+    /// the transport's own, before any process waits behind another's
+    /// work for a CPU. None when none was.
+    pub fn handoff_first_ns(&self) -> Option<u64> {
+        (self.handoff_min_ns != u64::MAX).then_some(self.handoff_min_ns)
     }
 
     /// Which robots answered this tick.
@@ -236,7 +274,17 @@ mod tests {
         let mut got = [false; 3];
         let mut h = Histograms::default();
         let now = Instant::now();
-        c.begin(7, true, 100, now, 1_000, Duration::from_millis(10));
+        c.begin(
+            7,
+            true,
+            &Published {
+                write_ns: 100,
+                written_ns: 100,
+                at: now,
+                at_ns: 1_000,
+            },
+            Duration::from_millis(10),
+        );
         // 1_000 + 10 ms = 10_001_000 ns is the deadline
         assert_eq!(
             c.offer(&cmd(0, 7, 10_001_000), false, false, &mut out, &mut got, Some(&mut h)),
@@ -261,6 +309,35 @@ mod tests {
         assert_eq!(got, [true, false, false]);
     }
 
+    /// A command's hand-off is its delivery less the tick's write, and the
+    /// tick's first is the least of those taken with a histogram; a new
+    /// tick starts without one.
+    #[test]
+    fn the_handoff_is_the_delivery_less_the_write() {
+        let mut c = Collect::new(3, 3);
+        let (mut out, mut got, mut h) = ([Command::zero(); 3], [false; 3], Histograms::default());
+        let p = Published {
+            write_ns: 1_000,
+            written_ns: 1_400,
+            at: Instant::now(),
+            at_ns: 1_500,
+        };
+        c.begin(2, false, &p, Duration::from_millis(10));
+        assert_eq!(c.handoff_first_ns(), None);
+        for (robot, delivery) in [(0, 900), (1, 700), (2, 300)] {
+            let mut s = cmd(robot, 2, 0);
+            s.delivery_ns = delivery;
+            // robot 2's without a histogram (an estimator round's answer)
+            let hist = (robot != 2).then_some(&mut h);
+            assert_eq!(c.offer(&s, false, false, &mut out, &mut got, hist), Offer::Taken);
+        }
+        assert_eq!(h.state_delivery.len(), 2);
+        assert_eq!((h.state_handoff.min(), h.state_handoff.max()), (300, 500));
+        assert_eq!(c.handoff_first_ns(), Some(300));
+        c.begin(3, false, &p, Duration::from_millis(10));
+        assert_eq!(c.handoff_first_ns(), None);
+    }
+
     /// The round trip ends when the sample of the last answer taken has
     /// been read (one clock read a sample); a sample with nothing taken
     /// does not move it.
@@ -269,7 +346,7 @@ mod tests {
         let mut c = Collect::new(2, 1);
         let (mut out, mut got, mut h) = ([Command::zero(); 2], [false; 2], Histograms::default());
         let t0 = monotonic_ns();
-        c.begin(3, false, t0, Instant::now(), t0, Duration::from_millis(10));
+        c.begin(3, false, &Published::at(Instant::now(), t0), Duration::from_millis(10));
         assert_eq!(
             c.offer(&cmd(0, 3, 0), false, false, &mut out, &mut got, Some(&mut h)),
             Offer::Taken
@@ -287,7 +364,7 @@ mod tests {
         assert_eq!(c.round_trip_ns(1), rt, "nothing taken: the round trip stays");
         // a sample not ended ends when the round trip is read
         let t0 = monotonic_ns();
-        c.begin(4, false, t0, Instant::now(), t0, Duration::from_millis(10));
+        c.begin(4, false, &Published::at(Instant::now(), t0), Duration::from_millis(10));
         assert_eq!(
             c.offer(&cmd(1, 4, 0), false, false, &mut out, &mut got, Some(&mut h)),
             Offer::Taken
@@ -300,7 +377,7 @@ mod tests {
     fn the_sim_sleeps_to_the_checkpoint_then_to_the_deadline() {
         let mut c = Collect::new(1, 1);
         let t0 = Instant::now();
-        c.begin(1, true, 0, t0, 0, Duration::from_millis(4));
+        c.begin(1, true, &Published::at(t0, 0), Duration::from_millis(4));
         assert_eq!(c.sleep_until(t0), t0 + Duration::from_millis(3));
         assert_eq!(
             c.sleep_until(t0 + Duration::from_millis(3)),
@@ -313,7 +390,7 @@ mod tests {
     fn the_flood_budget_counts_every_sample_after_the_deadline() {
         let mut c = Collect::new(4, 2);
         let past = Instant::now() - Duration::from_millis(50);
-        c.begin(1, true, 0, past, 0, Duration::from_millis(1));
+        c.begin(1, true, &Published::at(past, 0), Duration::from_millis(1));
         assert!(!c.flooded());
         assert!(!c.flooded());
         assert!(
@@ -321,9 +398,9 @@ mod tests {
             "the third sample past the deadline of a 2-process run stops the tick"
         );
         // before the deadline, and in lockstep, nothing is bounded
-        c.begin(2, true, 0, Instant::now(), 0, Duration::from_secs(60));
+        c.begin(2, true, &Published::at(Instant::now(), 0), Duration::from_secs(60));
         assert!((0..100).all(|_| !c.flooded()));
-        c.begin(3, false, 0, past, 0, Duration::from_millis(1));
+        c.begin(3, false, &Published::at(past, 0), Duration::from_millis(1));
         assert!((0..100).all(|_| !c.flooded()));
     }
 }

@@ -23,7 +23,7 @@ use shared_types::{CMD_HELLO, CMD_ROUND};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-use collect::{Collect, Offer};
+use collect::{Collect, Offer, Published};
 use launcher::{authenticate, Proc, Verdict};
 pub use launcher::{default_robot_exe, robot_config, unique_prefix, MAX_RESTARTS};
 pub use pacer::Pacer;
@@ -165,7 +165,7 @@ impl IpcSource {
     /// neighbourhood index before it) and wakes the robot processes, of
     /// which `answering` are expected to answer; returns when the state was
     /// written and published.
-    fn publish(&mut self, input: &ControlInput, answering: usize) -> Result<(u64, Instant, u64), RunError> {
+    fn publish(&mut self, input: &ControlInput, answering: usize) -> Result<Published, RunError> {
         let restarting = self.procs.iter().any(|q| q.started.is_some());
         let p = ports::ports(&mut self.ports)?;
         if restarting {
@@ -294,6 +294,9 @@ impl IpcSource {
         } else {
             let _ = self.hist.round_trip.record(rt);
         }
+        if let Some(first) = self.collect.handoff_first_ns() {
+            let _ = self.hist.state_handoff_first.record(first);
+        }
         let mut missed = 0u32;
         for (a, l) in self.collect.answered().iter().zip(&self.lost) {
             missed += u32::from(!*a && !*l);
@@ -357,7 +360,14 @@ impl IpcSource {
             .iter()
             .filter(|p| lost[p.first as usize..(p.first + p.count) as usize].iter().any(|l| !*l))
             .count();
-        let (write_ns, published, published_ns) = self.publish(input, answering)?;
+        let p = self.publish(input, answering)?;
+        let published = p.at;
+        if !input.round {
+            let _ = self
+                .hist
+                .state_write
+                .record(p.written_ns.saturating_sub(p.write_ns).max(1));
+        }
         // the tick's first exchange (its first round, or its command when
         // it has none) starts the tick's deadline
         if self.rounds_in_tick == 0 {
@@ -370,14 +380,8 @@ impl IpcSource {
         } else {
             self.tick_published + d
         };
-        self.collect.begin(
-            self.seq,
-            realtime,
-            write_ns,
-            published,
-            published_ns,
-            end.saturating_duration_since(published),
-        );
+        self.collect
+            .begin(self.seq, realtime, &p, end.saturating_duration_since(published));
         self.in_round = input.round;
         let done = self.collect_until_done(expected, published, out, got);
         self.in_round = false;

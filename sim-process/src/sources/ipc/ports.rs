@@ -3,6 +3,7 @@
 //! samples; everything above them (the deadline, the on-time rule, the
 //! tags, the miss policies, the launcher) is one code.
 
+use super::collect::Published;
 use super::{gone, run_err, unreachable_sample};
 use crate::sources::{ControlInput, RunError};
 use iceoryx2::port::update_connections::UpdateConnections;
@@ -259,7 +260,7 @@ impl Ports {
     /// Publishes this tick's state (and over shared memory, above the
     /// small-swarm size, the neighbourhood index before it, built in
     /// `hood`) and wakes the robot processes, of which `answering` are
-    /// expected to answer. Returns the state's write time, and when it was
+    /// expected to answer. Returns when the state was written and
     /// published.
     pub(super) fn publish(
         &mut self,
@@ -267,7 +268,7 @@ impl Ports {
         input: &ControlInput,
         seq: u64,
         answering: usize,
-    ) -> Result<(u64, Instant, u64), RunError> {
+    ) -> Result<Published, RunError> {
         let n = input.samples.len();
         match self {
             Ports::Shm(p) => {
@@ -300,20 +301,32 @@ impl Ports {
                 let write_ns = transport::monotonic_ns();
                 *sample.user_header_mut() = input.header(seq, write_ns);
                 let sample = sample.write_from_slice(input.samples);
+                let written_ns = transport::monotonic_ns();
                 sample.send().map_err(|e| run_err(err::<_>("send state")(e)))?;
-                let published = Instant::now();
-                let published_ns = transport::monotonic_ns();
+                let at = Instant::now();
+                let at_ns = transport::monotonic_ns();
                 p.bell.ring_state();
-                Ok((write_ns, published, published_ns))
+                Ok(Published {
+                    write_ns,
+                    written_ns,
+                    at,
+                    at_ns,
+                })
             }
             Ports::Zenoh(z) => {
                 let write_ns = transport::monotonic_ns();
                 zenoh_link::encode_state(&input.header(seq, write_ns), input.samples, &mut z.buf);
+                let written_ns = transport::monotonic_ns();
                 z.state_pub
                     .put(&z.buf[..])
                     .wait()
                     .map_err(|e| run_err(err::<_>("zenoh: send state")(e)))?;
-                Ok((write_ns, Instant::now(), transport::monotonic_ns()))
+                Ok(Published {
+                    write_ns,
+                    written_ns,
+                    at: Instant::now(),
+                    at_ns: transport::monotonic_ns(),
+                })
             }
         }
     }
