@@ -210,13 +210,18 @@ impl RobotGroup {
             self.local.begin_tick(robots);
         }
         self.local.begin_listed(robots, index.and_then(GridView::epoch));
+        // one clock read a robot: a robot's compute runs from the end of
+        // the one before it (its sample built and pushed) to the end of its
+        // own law (two reads a robot were 6 % of a 1024-robot process)
+        let mut t0 = self.now();
         for j in 0..self.cfg.count as usize {
             let id = self.cfg.first + j as u32;
-            let t0 = self.now();
             let c = self
                 .local
                 .command_in(index, id, robots, header.globals, &mut self.controllers[j]);
-            let compute_ns = self.now().saturating_sub(t0);
+            let t1 = self.now();
+            let compute_ns = t1.saturating_sub(t0);
+            t0 = t1;
             self.last_sent[j] = c.u;
             let mut s = self.sample(id, header.seq, &c, compute_ns, delivery_ns, header.tick);
             if faults_any {

@@ -123,13 +123,25 @@ impl Key {
 
     /// The tag of a batch: one keyed hash over all its commands (BLAKE3
     /// hashes the chunks of a long input in parallel, so one tag for a
-    /// process's 64 commands costs a fraction of 64 tags).
+    /// process's 64 commands costs a fraction of 64 tags). The commands'
+    /// bytes are hashed with zeros up to [`padded_len`], and that hash
+    /// again with the bytes' length (8 bytes, little endian), so that a
+    /// batch and the same batch with an all-zero command added, which the
+    /// padding would hold, do not share a tag. (The length in the first
+    /// hash's input would make 64 commands with their terms, 16 KiB, one
+    /// byte too long for one pass of 16 chunks.)
     fn tag(&self, cmds: &[CommandSample], buf: &mut Vec<u8>) -> [u64; 2] {
         buf.clear();
         for c in cmds {
             Self::put(c, buf);
         }
-        let h = blake3::keyed_hash(&self.0, buf);
+        let len = buf.len() as u64;
+        buf.resize(padded_len(buf.len()), 0);
+        let inner = blake3::keyed_hash(&self.0, buf);
+        let mut outer = [0u8; 40];
+        outer[..32].copy_from_slice(inner.as_bytes());
+        outer[32..].copy_from_slice(&len.to_le_bytes());
+        let h = blake3::keyed_hash(&self.0, &outer);
         let b = h.as_bytes();
         let word = |i: usize| {
             let mut w = [0u8; 8];
@@ -157,6 +169,28 @@ impl Key {
             diff |= (t[0] ^ c.mac[0]) | (t[1] ^ c.mac[1]);
         }
         diff == 0 && !cmds.is_empty()
+    }
+}
+
+/// BLAKE3's chunk, bytes.
+const CHUNK: usize = 1024;
+/// The chunks BLAKE3 hashes at once on the widest SIMD it has (AVX-512).
+const WIDE: usize = 16;
+
+/// How long the tagged input is made, with zeros, from `len` bytes: one
+/// chunk or less as it is; up to 16 chunks, the next power of two chunks;
+/// beyond, the next multiple of 16 chunks. BLAKE3 hashes 16, 8, 4 chunks
+/// at a time and any chunks left over one by one: a 64-command batch
+/// (9.7 KB, 9.5 chunks) took 4.7 µs, padded to 16 chunks 2.3 µs (x86-64
+/// with AVX-512; 1 024 commands: 20.0 and 19.2 µs).
+fn padded_len(len: usize) -> usize {
+    let chunks = len.div_ceil(CHUNK);
+    if chunks <= 1 {
+        len
+    } else if chunks <= WIDE {
+        chunks.next_power_of_two() * CHUNK
+    } else {
+        chunks.div_ceil(WIDE) * WIDE * CHUNK
     }
 }
 
@@ -297,6 +331,41 @@ mod tests {
         assert!(!k.verify_all(&swapped, &mut buf), "reordered");
         assert!(!k.verify_all(&[sample()], &mut buf), "no tag");
         assert!(!k.verify_all(&[], &mut buf), "nothing");
+    }
+
+    /// The padding is zeros up to a length that is a function of the
+    /// batch's length, and the length is hashed too: a batch and the same
+    /// batch with an all-zero command added (whose bytes the padding
+    /// holds) do not share a tag.
+    #[test]
+    fn the_padding_cannot_stand_for_a_command() {
+        for (len, want) in [
+            (0, 0),
+            (152, 152),
+            (1024, 1024),
+            (1025, 2048),
+            (9728, 16384),
+            (16384, 16384),
+        ] {
+            assert_eq!(padded_len(len), want, "{len}");
+        }
+        assert_eq!(padded_len(16385), 32768);
+        assert_eq!(padded_len(155_648), 163_840);
+        let k = Key::random().unwrap();
+        let mut buf = Vec::new();
+        // 30 commands without terms: 30 × 152 bytes, 5 chunks, made 8
+        let mut batch: Vec<CommandSample> = (0..30).map(|_| sample()).collect();
+        k.sign_all(&mut batch, &mut buf);
+        assert_eq!(30 * COMMAND_TERMS_AT, 4560);
+        assert_eq!(buf.len(), 8192);
+        assert!(buf[4560..].iter().all(|&b| b == 0));
+        // one more (an all-zero command) still fits in those 8 chunks
+        let mut longer = batch.clone();
+        let mut zero: CommandSample = bytemuck::Zeroable::zeroed();
+        zero.mac = batch[0].mac;
+        longer.push(zero);
+        assert!(k.verify_all(&batch, &mut buf));
+        assert!(!k.verify_all(&longer, &mut buf), "a zero command added");
     }
 
     #[test]
