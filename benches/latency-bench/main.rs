@@ -533,8 +533,9 @@ fn markdown(rows: &[Row], rounds: u64) -> String {
          Delivery runs from just before the sim writes the state into the transport's form (the copy into \
          the loaned sample; the serialization) to a robot process having it, per command taken. \
          Hand-off = delivery − that tick's write. First = a tick's least hand-off (its first process to \
-         have the state: the transport alone), p50 over ticks; hand-off − first is, at p50, what a process \
-         waits behind the others' work for a CPU.\n\n\
+         have the state: the transport alone), p50 over ticks. Hand-off p50 − first p50 is what the other \
+         processes take on top of it: over shared memory, waiting behind the others' work for a CPU \
+         (inferred); over the sockets, also the sim's writes to the sockets before theirs.\n\n\
          | N | G | rate (Hz) | transport | delivery p50 | delivery p99 | write p50 | hand-off p50 | hand-off p99 | first p50 | hand-off p50 − first p50 |\n\
          |---|---|---|---|---|---|---|---|---|---|---|\n",
     );

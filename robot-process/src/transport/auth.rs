@@ -128,8 +128,8 @@ impl Key {
     /// again with the bytes' length (8 bytes, little endian), so that a
     /// batch and the same batch with an all-zero command added, which the
     /// padding would hold, do not share a tag. (The length in the first
-    /// hash's input would make 64 commands with their terms, 16 KiB, one
-    /// byte too long for one pass of 16 chunks.)
+    /// hash's input would make 64 commands with their terms, 16 KiB, 8
+    /// bytes too long for one pass of 16 chunks.)
     fn tag(&self, cmds: &[CommandSample], buf: &mut Vec<u8>) -> [u64; 2] {
         buf.clear();
         for c in cmds {
