@@ -211,7 +211,6 @@ impl CommandSource for UdsSource {
         // the deadline runs from the state's publication, as for the other
         // transports: the writes are this transport's wake-ups
         let written_ns = robot_process::transport::monotonic_ns();
-        let _ = self.hist.state_write.record(written_ns.saturating_sub(write_ns).max(1));
         self.collect.begin(
             seq,
             true,
@@ -302,9 +301,7 @@ impl CommandSource for UdsSource {
                 }
             }
             if self.collect.answers() >= n || left.is_zero() {
-                if let Some(first) = self.collect.handoff_first_ns() {
-                    let _ = self.hist.state_handoff_first.record(first);
-                }
+                self.collect.record_tick(&mut self.hist);
                 break;
             }
         }

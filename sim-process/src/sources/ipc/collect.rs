@@ -188,9 +188,9 @@ impl Collect {
         if let Some(hist) = hist {
             let _ = hist.robot_compute.record(c.compute_ns.max(1));
             let _ = hist.state_delivery.record(c.delivery_ns.max(1));
-            let handoff = c.delivery_ns.saturating_sub(self.written_for_ns);
-            let _ = hist.state_handoff.record(handoff.max(1));
-            self.handoff_min_ns = self.handoff_min_ns.min(handoff.max(1));
+            let handoff = c.delivery_ns.saturating_sub(self.written_for_ns).max(1);
+            let _ = hist.state_handoff.record(handoff);
+            self.handoff_min_ns = self.handoff_min_ns.min(handoff);
         }
         self.delivery_max_ns = self.delivery_max_ns.max(c.delivery_ns);
         Offer::Taken
@@ -235,6 +235,16 @@ impl Collect {
     /// work for a CPU. None when none was.
     pub fn handoff_first_ns(&self) -> Option<u64> {
         (self.handoff_min_ns != u64::MAX).then_some(self.handoff_min_ns)
+    }
+
+    /// Records the tick's once-a-tick series into `hist`: its state's write
+    /// and its first hand-off (if any answer was taken). Call it once a
+    /// tick, after the exchange that carries the tick's commands.
+    pub fn record_tick(&self, hist: &mut Histograms) {
+        let _ = hist.state_write.record(self.written_for_ns.max(1));
+        if let Some(first) = self.handoff_first_ns() {
+            let _ = hist.state_handoff_first.record(first);
+        }
     }
 
     /// Which robots answered this tick.
@@ -334,6 +344,9 @@ mod tests {
         assert_eq!(h.state_delivery.len(), 2);
         assert_eq!((h.state_handoff.min(), h.state_handoff.max()), (300, 500));
         assert_eq!(c.handoff_first_ns(), Some(300));
+        c.record_tick(&mut h);
+        assert_eq!(h.state_write.len(), 1);
+        assert_eq!((h.state_write.min(), h.state_handoff_first.min()), (400, 300));
         c.begin(3, false, &p, Duration::from_millis(10));
         assert_eq!(c.handoff_first_ns(), None);
     }

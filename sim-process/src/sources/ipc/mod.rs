@@ -294,9 +294,7 @@ impl IpcSource {
         } else {
             let _ = self.hist.round_trip.record(rt);
         }
-        if let Some(first) = self.collect.handoff_first_ns() {
-            let _ = self.hist.state_handoff_first.record(first);
-        }
+        self.collect.record_tick(&mut self.hist);
         let mut missed = 0u32;
         for (a, l) in self.collect.answered().iter().zip(&self.lost) {
             missed += u32::from(!*a && !*l);
@@ -362,12 +360,6 @@ impl IpcSource {
             .count();
         let p = self.publish(input, answering)?;
         let published = p.at;
-        if !input.round {
-            let _ = self
-                .hist
-                .state_write
-                .record(p.written_ns.saturating_sub(p.write_ns).max(1));
-        }
         // the tick's first exchange (its first round, or its command when
         // it has none) starts the tick's deadline
         if self.rounds_in_tick == 0 {
