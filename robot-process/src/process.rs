@@ -167,9 +167,11 @@ fn run_shm(
         let h = *sample.user_header();
         let robots = sample.payload();
         // the sim's neighbourhood index of this very sample, if it sent one
-        // (it sends it before the state)
+        // (it sends it before the state; for a swarm of at most
+        // SMALL_SWARM robots it has no index publisher, and the robots
+        // scan the whole swarm: no receive is tried)
         let mut index = None;
-        if served.fresh(&h) {
+        if robots.len() > gyroswarm_law::grid::SMALL_SWARM && served.fresh(&h) {
             while let Some(s) = ports.index_sub.receive().map_err(err("receive index"))? {
                 if s.user_header().seq == h.seq && s.user_header().robots as usize == robots.len() {
                     index = Some(s);

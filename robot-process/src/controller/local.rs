@@ -16,15 +16,25 @@ use shared_types::{Obstacle, RobotSample, SwarmGlobals};
 const LISTED: usize = 32;
 
 /// A robot's obstacle candidates (a Verlet list): the obstacles whose
-/// centre is within reach + skin of `anchor`, in index order. While the
-/// robot stays within `skin` of `anchor`, every obstacle within reach of it
-/// is in the list (the obstacles do not move), so the grid is read only
-/// when the robot has moved that far.
+/// centre is within reach + skin of `anchor`, in index order, each with
+/// its centre. While the robot stays within `skin` of `anchor`, every
+/// obstacle within reach of it is in the list (the obstacles do not move),
+/// so the grid is read only when the robot has moved that far. The centres
+/// travel with the list, so the tick's filter reads the list alone: read
+/// from the obstacle table, each was a cache miss (the load was 44 % of
+/// `command_in` with 1 024 robots in a process, 2026-12-20).
 #[derive(Debug, Clone, Copy)]
 struct Listed {
     anchor: DVec3,
     kind: ListKind,
-    ids: [u32; LISTED],
+    cands: [Candidate; LISTED],
+}
+
+/// An obstacle of a [`Listed`]: its index and its centre.
+#[derive(Debug, Clone, Copy, Default)]
+struct Candidate {
+    center: DVec3,
+    id: u32,
 }
 
 /// What a robot's [`Listed`] holds.
@@ -45,7 +55,7 @@ impl Default for Listed {
         Listed {
             anchor: DVec3::ZERO,
             kind: ListKind::Unbuilt,
-            ids: [0; LISTED],
+            cands: [Candidate::default(); LISTED],
         }
     }
 }
@@ -213,7 +223,13 @@ impl LocalController {
         let nearby = &mut self.nearby;
         match (list.kind, fresh) {
             (ListKind::Listed(n), true) => {
-                nearby.extend(list.ids[..n].iter().copied().filter(|&k| within(k, reach2)));
+                // the same distance as `within`'s, from the same centre
+                nearby.extend(
+                    list.cands[..n]
+                        .iter()
+                        .filter(|c| c.center.distance_squared(x) <= reach2)
+                        .map(|c| c.id),
+                );
             }
             (ListKind::Crowded, true) => {
                 self.grid.for_each_near(x, |k| {
@@ -235,7 +251,12 @@ impl LocalController {
                 nearby.sort_unstable();
                 list.anchor = x;
                 list.kind = if nearby.len() <= LISTED {
-                    list.ids[..nearby.len()].copy_from_slice(nearby);
+                    for (c, &k) in list.cands.iter_mut().zip(nearby.iter()) {
+                        let center = obstacles
+                            .get(k as usize)
+                            .map_or(DVec3::NAN, |o| DVec3::from_array(o.center));
+                        *c = Candidate { center, id: k };
+                    }
                     ListKind::Listed(nearby.len())
                 } else {
                     ListKind::Crowded
