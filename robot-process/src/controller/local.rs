@@ -19,16 +19,25 @@ const LISTED: usize = 32;
 /// centre is within reach + skin of `anchor`, in index order, each with
 /// its centre. While the robot stays within `skin` of `anchor`, every
 /// obstacle within reach of it is in the list (the obstacles do not move),
-/// so the grid is read only when the robot has moved that far. The centres
-/// travel with the list, so the tick's filter reads the list alone: read
-/// from the obstacle table, each was a cache miss (the load was 44 % of
-/// `command_in` with 1 024 robots in a process, 2026-12-20).
+/// so the grid is read only when the robot has moved that far. Each
+/// candidate carries its centre, so the tick's filter does not read the
+/// obstacle table (each centre read from it was a cache miss: that load
+/// was 44 % of `command_in` with 1 024 robots in a process, 2026-12-20).
+/// The first [`INLINE`] are in the list itself, which the robots read one
+/// after another; the rest, rarely any, in [`LocalController`]'s `more`.
+/// (All 32 inline made the list 1 064 bytes, and its own load the miss.)
 #[derive(Debug, Clone, Copy)]
 struct Listed {
     anchor: DVec3,
     kind: ListKind,
-    cands: [Candidate; LISTED],
+    near: [Candidate; INLINE],
 }
+
+/// Candidates a [`Listed`] holds itself (in swarm-1024, 2 000 obstacles in
+/// a 40 m cube, 0.17 are expected within reach + skin = 1.1 m).
+const INLINE: usize = 4;
+
+const _: () = assert!(core::mem::size_of::<Listed>() == 32 + 32 * INLINE);
 
 /// An obstacle of a [`Listed`]: its index and its centre.
 #[derive(Debug, Clone, Copy, Default)]
@@ -42,8 +51,8 @@ struct Candidate {
 enum ListKind {
     /// Nothing yet.
     Unbuilt,
-    /// The first `n` of `ids`.
-    Listed(usize),
+    /// The first `n` of the robot's candidates.
+    Listed(u32),
     /// More than [`LISTED`] candidates around `anchor`: while the robot is
     /// within the skin of it, the grid is read and filtered to the reach
     /// directly (no list is tried, nothing beyond the reach sorted).
@@ -55,7 +64,7 @@ impl Default for Listed {
         Listed {
             anchor: DVec3::ZERO,
             kind: ListKind::Unbuilt,
-            cands: [Candidate::default(); LISTED],
+            near: [Candidate::default(); INLINE],
         }
     }
 }
@@ -80,6 +89,8 @@ pub struct LocalController {
     listed2: f64,
     /// Each robot's candidate list, by id.
     lists: Vec<Listed>,
+    /// Each robot's candidates beyond its list's first [`INLINE`], by id.
+    more: Vec<[Candidate; LISTED - INLINE]>,
     hood: Neighbourhood,
     nearby: Vec<u32>,
     goals: Vec<DVec3>,
@@ -97,6 +108,7 @@ impl LocalController {
             skin2: skin * skin,
             listed2: (reach + skin) * (reach + skin) * (1.0 + 1e-9),
             lists: Vec::new(),
+            more: Vec::new(),
             hood: Neighbourhood::new(&params),
             nearby: Vec::with_capacity(obstacles.len().min(4096)),
             params,
@@ -210,6 +222,7 @@ impl LocalController {
         if i >= self.lists.len() {
             // once per robot served, on its first tick
             self.lists.resize(i + 1, Listed::default());
+            self.more.resize(i + 1, [Candidate::default(); LISTED - INLINE]);
         }
         let (obstacles, reach2) = (&self.obstacles, self.reach2);
         let within = |k: u32, r2: f64| {
@@ -219,14 +232,17 @@ impl LocalController {
         };
         self.nearby.clear();
         let list = &mut self.lists[i];
+        let more = &mut self.more[i];
         let fresh = list.anchor.distance_squared(x) <= self.skin2;
         let nearby = &mut self.nearby;
         match (list.kind, fresh) {
             (ListKind::Listed(n), true) => {
                 // the same distance as `within`'s, from the same centre
+                let n = n as usize;
                 nearby.extend(
-                    list.cands[..n]
+                    list.near[..n.min(INLINE)]
                         .iter()
+                        .chain(&more[..n.saturating_sub(INLINE)])
                         .filter(|c| c.center.distance_squared(x) <= reach2)
                         .map(|c| c.id),
                 );
@@ -251,13 +267,14 @@ impl LocalController {
                 nearby.sort_unstable();
                 list.anchor = x;
                 list.kind = if nearby.len() <= LISTED {
-                    for (c, &k) in list.cands.iter_mut().zip(nearby.iter()) {
+                    let slots = list.near.iter_mut().chain(more.iter_mut());
+                    for (c, &k) in slots.zip(nearby.iter()) {
                         let center = obstacles
                             .get(k as usize)
                             .map_or(DVec3::NAN, |o| DVec3::from_array(o.center));
                         *c = Candidate { center, id: k };
                     }
-                    ListKind::Listed(nearby.len())
+                    ListKind::Listed(nearby.len() as u32)
                 } else {
                     ListKind::Crowded
                 };
