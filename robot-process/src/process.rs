@@ -139,8 +139,11 @@ fn run_shm(
         Ok(o) => o,
         Err(end) => return Ok(end),
     };
-    ports.hello(cfg, key)?;
+    // ready before the hello: building the controllers (the obstacle
+    // grid, the lists' room) took a 1 024-robot process past tick 0's
+    // deadline when it came after
     let mut served = Served::new(cfg, obstacles, key);
+    ports.hello(cfg, key)?;
     let mut last_rx = Instant::now();
     let mut ticks = 0u64;
 

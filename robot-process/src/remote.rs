@@ -163,10 +163,11 @@ fn run_on(
         Ok(o) => o,
         Err(end) => return Ok(end),
     };
+    // ready before the hello (see crate::process)
+    let mut served = Served::new(cfg, obstacles, key);
     let hello = hello_batch(cfg, key);
     link.send(&hello, "send hello")?;
     let mut hello_at = Some(Instant::now());
-    let mut served = Served::new(cfg, obstacles, key);
     // the configuration came over the network: no more than a million robots
     let mut robots: Vec<RobotSample> = Vec::with_capacity(cfg.robots.min(1 << 20));
     let mut last_rx = Instant::now();

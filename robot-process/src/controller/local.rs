@@ -124,6 +124,17 @@ impl LocalController {
         self.goals = goals;
     }
 
+    /// Makes room now for the candidate lists of robots `0..end` (the ids
+    /// served are below it), instead of on their first tick: a process
+    /// of 1 024 robots otherwise grew them, and faulted their pages in,
+    /// within its first deadline.
+    pub fn reserve_ids(&mut self, end: usize) {
+        if self.lists.len() < end {
+            self.lists.resize(end, Listed::default());
+            self.more.resize(end, [Candidate::default(); LISTED - INLINE]);
+        }
+    }
+
     /// Starts a tick: buckets its robots (index = id). Neighbour lists are
     /// off until [`LocalController::begin_listed`].
     pub fn begin_tick(&mut self, robots: &[RobotSample]) {
