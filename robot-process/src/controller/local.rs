@@ -23,9 +23,12 @@ const LISTED: usize = 32;
 /// candidate carries its centre, so the tick's filter does not read the
 /// obstacle table (each centre read from it was a cache miss: that load
 /// was 44 % of `command_in` with 1 024 robots in a process, 2026-12-20).
-/// The first [`INLINE`] are in the list itself, which the robots read one
-/// after another; the rest, rarely any, in [`LocalController`]'s `more`.
-/// (All 32 inline made the list 1 064 bytes, and its own load the miss.)
+/// The first [`INLINE`] are in the list itself with their centres, which
+/// the robots read one after another; the rest, rarely any, are ids in
+/// [`LocalController`]'s `more`, whose centres are read from the table.
+/// (All 32 inline with their centres made the list 1 064 bytes, and its
+/// own load the miss; a robot process keeps a list for every id up to its
+/// last, 65 536 of them in the largest sweep.)
 #[derive(Debug, Clone, Copy)]
 struct Listed {
     anchor: DVec3,
@@ -89,8 +92,9 @@ pub struct LocalController {
     listed2: f64,
     /// Each robot's candidate list, by id.
     lists: Vec<Listed>,
-    /// Each robot's candidates beyond its list's first [`INLINE`], by id.
-    more: Vec<[Candidate; LISTED - INLINE]>,
+    /// Each robot's candidates beyond its list's first [`INLINE`] (their
+    /// indices), by id.
+    more: Vec<[u32; LISTED - INLINE]>,
     hood: Neighbourhood,
     nearby: Vec<u32>,
     goals: Vec<DVec3>,
@@ -131,7 +135,7 @@ impl LocalController {
     pub fn reserve_ids(&mut self, end: usize) {
         if self.lists.len() < end {
             self.lists.resize(end, Listed::default());
-            self.more.resize(end, [Candidate::default(); LISTED - INLINE]);
+            self.more.resize(end, [0; LISTED - INLINE]);
         }
     }
 
@@ -233,7 +237,7 @@ impl LocalController {
         if i >= self.lists.len() {
             // once per robot served, on its first tick
             self.lists.resize(i + 1, Listed::default());
-            self.more.resize(i + 1, [Candidate::default(); LISTED - INLINE]);
+            self.more.resize(i + 1, [0; LISTED - INLINE]);
         }
         let (obstacles, reach2) = (&self.obstacles, self.reach2);
         let within = |k: u32, r2: f64| {
@@ -253,10 +257,11 @@ impl LocalController {
                 nearby.extend(
                     list.near[..n.min(INLINE)]
                         .iter()
-                        .chain(&more[..n.saturating_sub(INLINE)])
                         .filter(|c| c.center.distance_squared(x) <= reach2)
                         .map(|c| c.id),
                 );
+                let rest = &more[..n.saturating_sub(INLINE)];
+                nearby.extend(rest.iter().copied().filter(|&k| within(k, reach2)));
             }
             (ListKind::Crowded, true) => {
                 self.grid.for_each_near(x, |k| {
@@ -278,12 +283,14 @@ impl LocalController {
                 nearby.sort_unstable();
                 list.anchor = x;
                 list.kind = if nearby.len() <= LISTED {
-                    let slots = list.near.iter_mut().chain(more.iter_mut());
-                    for (c, &k) in slots.zip(nearby.iter()) {
+                    for (c, &k) in list.near.iter_mut().zip(nearby.iter()) {
                         let center = obstacles
                             .get(k as usize)
                             .map_or(DVec3::NAN, |o| DVec3::from_array(o.center));
                         *c = Candidate { center, id: k };
+                    }
+                    if let Some(rest) = nearby.get(INLINE..) {
+                        more[..rest.len()].copy_from_slice(rest);
                     }
                     ListKind::Listed(nearby.len() as u32)
                 } else {
@@ -330,6 +337,8 @@ mod tests {
         let mut local = LocalController::new(p, Avoidance::Gyroscopic, model, obstacles.clone());
         let reach = grid_reach(&obstacles, &p);
         let (mut rebuilt, mut listed, mut crowded, mut crowded_kept) = (0, 0, 0, 0);
+        // lists kept that hold more than INLINE (read partly from `more`)
+        let mut long = 0;
         for (walk, step) in [0.004, 0.05, 0.3, 2.5].into_iter().enumerate() {
             let id = walk as u32 * 3;
             let mut x = DVec3::splat(-3.0);
@@ -349,7 +358,10 @@ mod tests {
                 match after.map(|a| a.1) {
                     Some(ListKind::Crowded) if before == after => crowded_kept += 1,
                     Some(ListKind::Crowded) => crowded += 1,
-                    Some(ListKind::Listed(_)) if before == after => listed += 1,
+                    Some(ListKind::Listed(n)) if before == after => {
+                        listed += 1;
+                        long += usize::from(n as usize > INLINE);
+                    }
                     _ => rebuilt += 1,
                 }
             }
@@ -364,8 +376,8 @@ mod tests {
         }
         // every path was taken
         assert!(
-            rebuilt > 100 && listed > 1000 && crowded > 0 && crowded_kept > 0,
-            "{rebuilt} {listed} {crowded} {crowded_kept}"
+            rebuilt > 100 && listed > 1000 && long > 100 && crowded > 0 && crowded_kept > 0,
+            "{rebuilt} {listed} {long} {crowded} {crowded_kept}"
         );
     }
 
