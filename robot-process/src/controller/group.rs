@@ -95,7 +95,7 @@ impl RobotGroup {
             .collect();
         let mut local = LocalController::new(cfg.params, cfg.avoidance, cfg.model, obstacles);
         local.set_goals(cfg.goals.iter().map(|g| DVec3::from_array(*g)).collect());
-        local.reserve_ids((cfg.first + cfg.count) as usize);
+        local.reserve_ids(cfg.first..cfg.first + cfg.count);
         RobotGroup {
             local,
             controllers: (0..cfg.count)

@@ -90,11 +90,14 @@ pub struct LocalController {
     skin2: f64,
     /// (reach + skin)², a hair wider.
     listed2: f64,
-    /// Each robot's candidate list, by id.
+    /// Each robot's candidate list, by id − `base`.
     lists: Vec<Listed>,
     /// Each robot's candidates beyond its list's first [`INLINE`] (their
-    /// indices), by id.
+    /// indices), by id − `base`.
     more: Vec<[u32; LISTED - INLINE]>,
+    /// The first id with a list ([`LocalController::reserve_ids`]; 0
+    /// otherwise): a robot process keeps lists for its own robots only.
+    base: usize,
     hood: Neighbourhood,
     nearby: Vec<u32>,
     goals: Vec<DVec3>,
@@ -113,6 +116,7 @@ impl LocalController {
             listed2: (reach + skin) * (reach + skin) * (1.0 + 1e-9),
             lists: Vec::new(),
             more: Vec::new(),
+            base: 0,
             hood: Neighbourhood::new(&params),
             nearby: Vec::with_capacity(obstacles.len().min(4096)),
             params,
@@ -128,11 +132,17 @@ impl LocalController {
         self.goals = goals;
     }
 
-    /// Makes room now for the candidate lists of robots `0..end` (the ids
-    /// served are below it), instead of on their first tick: a process
-    /// of 1 024 robots otherwise grew them, and faulted their pages in,
-    /// within its first deadline.
-    pub fn reserve_ids(&mut self, end: usize) {
+    /// Makes room now for the candidate lists of the robots `ids` (those
+    /// served), instead of on their first tick: a process of 1 024 robots
+    /// otherwise grew them, and faulted their pages in, within its first
+    /// deadline. Before any robot was served, the lists start at
+    /// `ids.start` (a robot below it then has none: the grid is read for
+    /// it every tick).
+    pub fn reserve_ids(&mut self, ids: std::ops::Range<u32>) {
+        if self.lists.is_empty() {
+            self.base = ids.start as usize;
+        }
+        let end = (ids.end as usize).saturating_sub(self.base);
         if self.lists.len() < end {
             self.lists.resize(end, Listed::default());
             self.more.resize(end, [0; LISTED - INLINE]);
@@ -233,7 +243,11 @@ impl LocalController {
     /// law: R + radius + robot radius ≤ reach), from its candidate list
     /// while it is valid, else from the grid (the list rebuilt).
     fn obstacles_near(&mut self, id: u32, x: DVec3) {
-        let i = id as usize;
+        self.nearby.clear();
+        let Some(i) = (id as usize).checked_sub(self.base) else {
+            scan(&self.grid, &self.obstacles, x, self.reach2, &mut self.nearby);
+            return;
+        };
         if i >= self.lists.len() {
             // once per robot served, on its first tick
             self.lists.resize(i + 1, Listed::default());
@@ -245,7 +259,6 @@ impl LocalController {
                 .get(k as usize)
                 .is_some_and(|o| DVec3::from_array(o.center).distance_squared(x) <= r2)
         };
-        self.nearby.clear();
         let list = &mut self.lists[i];
         let more = &mut self.more[i];
         let fresh = list.anchor.distance_squared(x) <= self.skin2;
@@ -263,14 +276,7 @@ impl LocalController {
                 let rest = &more[..n.saturating_sub(INLINE)];
                 nearby.extend(rest.iter().copied().filter(|&k| within(k, reach2)));
             }
-            (ListKind::Crowded, true) => {
-                self.grid.for_each_near(x, |k| {
-                    if within(k, reach2) {
-                        nearby.push(k);
-                    }
-                });
-                nearby.sort_unstable();
-            }
+            (ListKind::Crowded, true) => scan(&self.grid, obstacles, x, reach2, nearby),
             _ => {
                 // rebuild: the candidates within reach + skin, filtered
                 // before the sort, which then sorts only these
@@ -300,6 +306,20 @@ impl LocalController {
             }
         }
     }
+}
+
+/// Into `nearby` (empty), in index order: the obstacles whose centre is
+/// within `r2` (squared) of `x`, from `grid`.
+fn scan(grid: &Grid, obstacles: &[Obstacle], x: DVec3, r2: f64, nearby: &mut Vec<u32>) {
+    grid.for_each_near(x, |k| {
+        if obstacles
+            .get(k as usize)
+            .is_some_and(|o| DVec3::from_array(o.center).distance_squared(x) <= r2)
+        {
+            nearby.push(k);
+        }
+    });
+    nearby.sort_unstable();
 }
 
 #[cfg(test)]
@@ -335,6 +355,11 @@ mod tests {
             orbit_radius: 6.778e6,
         };
         let mut local = LocalController::new(p, Avoidance::Gyroscopic, model, obstacles.clone());
+        // the same with lists from id 3 on, as a robot process serving 3..10
+        // keeps them: robot 0 has none, 3, 6 and 9 the lists 0, 3 and 6
+        let mut based = LocalController::new(p, Avoidance::Gyroscopic, model, obstacles.clone());
+        based.reserve_ids(3..10);
+        assert_eq!(based.lists.len(), 7);
         let reach = grid_reach(&obstacles, &p);
         let (mut rebuilt, mut listed, mut crowded, mut crowded_kept) = (0, 0, 0, 0);
         // lists kept that hold more than INLINE (read partly from `more`)
@@ -355,6 +380,8 @@ mod tests {
                     })
                     .collect();
                 assert_eq!(local.nearby, want, "walk {walk} at {x}");
+                based.obstacles_near(id, x);
+                assert_eq!(based.nearby, want, "lists from id 3: walk {walk} at {x}");
                 match after.map(|a| a.1) {
                     Some(ListKind::Crowded) if before == after => crowded_kept += 1,
                     Some(ListKind::Crowded) => crowded += 1,
@@ -374,6 +401,8 @@ mod tests {
             );
             assert!(local.nearby.len() > LISTED);
         }
+        assert_eq!(based.lists.len(), 7, "nothing grew for robot 0");
+        assert!(based.lists[6].kind != ListKind::Unbuilt, "robot 9's list is the 7th");
         // every path was taken
         assert!(
             rebuilt > 100 && listed > 1000 && long > 100 && crowded > 0 && crowded_kept > 0,
