@@ -27,8 +27,8 @@ const LISTED: usize = 32;
 /// the robots read one after another; the rest, rarely any, are ids in
 /// [`LocalController`]'s `more`, whose centres are read from the table.
 /// (All 32 inline with their centres made the list 1 064 bytes, and its
-/// own load the miss; a robot process keeps a list for every id up to its
-/// last, 65 536 of them in the largest sweep.)
+/// own load the miss; the rest with their centres would be 896 bytes for
+/// each robot served, rarely used.)
 #[derive(Debug, Clone, Copy)]
 struct Listed {
     anchor: DVec3,
