@@ -249,16 +249,10 @@ impl LocalController {
             return;
         };
         if i >= self.lists.len() {
-            // once per robot served, on its first tick
-            self.lists.resize(i + 1, Listed::default());
-            self.more.resize(i + 1, [0; LISTED - INLINE]);
+            // once per robot served, on its first tick, unless reserved
+            self.reserve_ids(self.base as u32..id + 1);
         }
         let (obstacles, reach2) = (&self.obstacles, self.reach2);
-        let within = |k: u32, r2: f64| {
-            obstacles
-                .get(k as usize)
-                .is_some_and(|o| DVec3::from_array(o.center).distance_squared(x) <= r2)
-        };
         let list = &mut self.lists[i];
         let more = &mut self.more[i];
         let fresh = list.anchor.distance_squared(x) <= self.skin2;
@@ -274,19 +268,13 @@ impl LocalController {
                         .map(|c| c.id),
                 );
                 let rest = &more[..n.saturating_sub(INLINE)];
-                nearby.extend(rest.iter().copied().filter(|&k| within(k, reach2)));
+                nearby.extend(rest.iter().copied().filter(|&k| within(obstacles, k, x, reach2)));
             }
             (ListKind::Crowded, true) => scan(&self.grid, obstacles, x, reach2, nearby),
             _ => {
                 // rebuild: the candidates within reach + skin, filtered
                 // before the sort, which then sorts only these
-                let listed2 = self.listed2;
-                self.grid.for_each_near(x, |k| {
-                    if within(k, listed2) {
-                        nearby.push(k);
-                    }
-                });
-                nearby.sort_unstable();
+                scan(&self.grid, obstacles, x, self.listed2, nearby);
                 list.anchor = x;
                 list.kind = if nearby.len() <= LISTED {
                     for (c, &k) in list.near.iter_mut().zip(nearby.iter()) {
@@ -302,7 +290,7 @@ impl LocalController {
                 } else {
                     ListKind::Crowded
                 };
-                nearby.retain(|&k| within(k, reach2));
+                nearby.retain(|&k| within(obstacles, k, x, reach2));
             }
         }
     }
@@ -312,14 +300,19 @@ impl LocalController {
 /// within `r2` (squared) of `x`, from `grid`.
 fn scan(grid: &Grid, obstacles: &[Obstacle], x: DVec3, r2: f64, nearby: &mut Vec<u32>) {
     grid.for_each_near(x, |k| {
-        if obstacles
-            .get(k as usize)
-            .is_some_and(|o| DVec3::from_array(o.center).distance_squared(x) <= r2)
-        {
+        if within(obstacles, k, x, r2) {
             nearby.push(k);
         }
     });
     nearby.sort_unstable();
+}
+
+/// Whether obstacle `k`'s centre is within `r2` (squared) of `x` (false
+/// for an index not in the table).
+fn within(obstacles: &[Obstacle], k: u32, x: DVec3, r2: f64) -> bool {
+    obstacles
+        .get(k as usize)
+        .is_some_and(|o| DVec3::from_array(o.center).distance_squared(x) <= r2)
 }
 
 #[cfg(test)]
