@@ -10,7 +10,7 @@ use crate::controller::codec::{to_sample, without_terms};
 use crate::controller::faults::{classify, plan, Arrival, Detected, FaultRates, TickFaults};
 use crate::controller::local::LocalController;
 use crate::transport::auth::Key;
-use crate::transport::monotonic_ns;
+use crate::transport::{monotonic_ns, Stopwatch};
 use glam::DVec3;
 use gyroswarm_law::control::{Command, ControllerState};
 use gyroswarm_law::dynamics::{step_zoh, State};
@@ -73,6 +73,8 @@ pub struct RobotGroup {
     scratch: Vec<RobotSample>,
     detected: Detected,
     mac_buf: Vec<u8>,
+    /// Times each robot's compute in a fresh tick.
+    watch: Stopwatch,
 }
 
 impl RobotGroup {
@@ -109,6 +111,7 @@ impl RobotGroup {
             scratch: Vec::with_capacity(if h > 0 { cfg.robots } else { 0 }),
             detected: Detected::default(),
             mac_buf: Vec::with_capacity(256 * cfg.count as usize),
+            watch: Stopwatch::new(),
             cfg,
         }
     }
@@ -211,24 +214,37 @@ impl RobotGroup {
             self.local.begin_tick(robots);
         }
         self.local.begin_listed(robots, index.and_then(GridView::epoch));
-        // one clock read a robot: a robot's compute runs from the end of
+        // one counter read a robot: a robot's compute runs from the end of
         // the one before it (its sample built and pushed) to the end of its
-        // own law (two reads a robot were 6 % of a 1024-robot process)
-        let mut t0 = self.now();
+        // own law (two reads a robot were 6 % of a 1024-robot process);
+        // the counts become ns once the tick's robots are done
+        let timed = self.cfg.time_compute;
+        let mut t0 = if timed { self.watch.read() } else { 0 };
         for j in 0..self.cfg.count as usize {
             let id = self.cfg.first + j as u32;
             let c = self
                 .local
                 .command_in(index, id, robots, header.globals, &mut self.controllers[j]);
-            let t1 = self.now();
-            let compute_ns = t1.saturating_sub(t0);
-            t0 = t1;
+            let counts = if timed {
+                let t1 = self.watch.read();
+                let d = t1.saturating_sub(t0);
+                t0 = t1;
+                d
+            } else {
+                0
+            };
             self.last_sent[j] = c.u;
-            let mut s = self.sample(id, header.seq, &c, compute_ns, delivery_ns, header.tick);
+            let mut s = self.sample(id, header.seq, &c, counts, delivery_ns, header.tick);
             if faults_any {
                 corrupt(plan(&self.cfg.faults, self.cfg.seed, id, header.tick), &mut s);
             }
             out.push(s);
+        }
+        if timed && self.watch.counts_tsc() {
+            let k = self.watch.ns_per_count();
+            for s in out.iter_mut() {
+                s.compute_ns = (s.compute_ns as f64 * k).round() as u64;
+            }
         }
     }
 

@@ -15,4 +15,4 @@ pub mod zenoh_link;
 pub use doorbell::Doorbell;
 pub use files::{remove_dead_nodes, remove_run_files, remove_stale_runs, run_files, FILE_DIRS};
 pub use services::*;
-pub use wait::{monotonic_ns, wait_until, FileDescriptorSet};
+pub use wait::{monotonic_ns, wait_until, FileDescriptorSet, Stopwatch};

@@ -46,3 +46,127 @@ pub fn monotonic_ns() -> u64 {
         .wrapping_mul(1_000_000_000)
         .wrapping_add(t.tv_nsec as u64)
 }
+
+/// A counter for the intervals inside one tick (each robot's compute):
+/// the CPU's time-stamp counter where the kernel's CLOCK_MONOTONIC is that
+/// very counter scaled (its clock source is `tsc`), else CLOCK_MONOTONIC.
+/// A read of the counter took 11 ns on the 2-core x86-64 VM, a read of
+/// CLOCK_MONOTONIC 25 ns (one a robot was 8–12 % of a 1 024-robot
+/// process's profile). Counts become ns at the rate the two clocks show
+/// between the stopwatch's start and now ([`Stopwatch::ns_per_count`]).
+/// The read is not a serializing instruction: an interval is good to the
+/// few dozen instructions the CPU may move across its ends.
+#[derive(Debug, Clone, Copy)]
+pub struct Stopwatch {
+    tsc: bool,
+    /// CLOCK_MONOTONIC and the counter at the start.
+    start_ns: u64,
+    start: u64,
+}
+
+impl Stopwatch {
+    /// The time-stamp counter if the kernel's clock is it, else
+    /// CLOCK_MONOTONIC; started now.
+    pub fn new() -> Self {
+        Self::started(cfg!(target_arch = "x86_64") && kernel_clock_is_tsc())
+    }
+
+    /// CLOCK_MONOTONIC whatever the clock source.
+    pub fn monotonic() -> Self {
+        Self::started(false)
+    }
+
+    fn started(tsc: bool) -> Self {
+        let w = Stopwatch {
+            tsc,
+            start_ns: monotonic_ns(),
+            start: 0,
+        };
+        Stopwatch { start: w.read(), ..w }
+    }
+
+    /// Whether [`Stopwatch::read`] reads the time-stamp counter.
+    pub fn counts_tsc(&self) -> bool {
+        self.tsc
+    }
+
+    /// The counter now: time-stamp counts, or ns.
+    #[inline]
+    pub fn read(&self) -> u64 {
+        if self.tsc {
+            tsc()
+        } else {
+            monotonic_ns()
+        }
+    }
+
+    /// ns per count now (1 when it counts ns): CLOCK_MONOTONIC's time
+    /// since the start over the counts since, two clock reads apart of
+    /// a span of seconds in a run.
+    pub fn ns_per_count(&self) -> f64 {
+        if !self.tsc {
+            return 1.0;
+        }
+        let (ns, counts) = (monotonic_ns(), self.read());
+        match counts.saturating_sub(self.start) {
+            0 => 1.0,
+            c => ns.saturating_sub(self.start_ns) as f64 / c as f64,
+        }
+    }
+}
+
+impl Default for Stopwatch {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// Whether the kernel's current clock source is the time-stamp counter
+/// (then the counter is synchronised across CPUs and runs at a constant
+/// rate: the kernel checked both before choosing it).
+fn kernel_clock_is_tsc() -> bool {
+    std::fs::read_to_string("/sys/devices/system/clocksource/clocksource0/current_clocksource")
+        .is_ok_and(|s| s.trim() == "tsc")
+}
+
+#[cfg(target_arch = "x86_64")]
+#[allow(unsafe_code)]
+#[inline]
+fn tsc() -> u64 {
+    // SAFETY: RDTSC has no preconditions (user space may read it unless
+    // the kernel forbids it, which it does not where its own clock is the
+    // TSC: a Stopwatch reads it only then).
+    unsafe { core::arch::x86_64::_rdtsc() }
+}
+
+#[cfg(not(target_arch = "x86_64"))]
+fn tsc() -> u64 {
+    monotonic_ns()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::time::Duration;
+
+    /// An interval counted and scaled comes to what CLOCK_MONOTONIC gives
+    /// it, within the clock reads' own time (a few µs here, of 4 ms).
+    #[test]
+    fn counts_scaled_give_the_clocks_ns() {
+        for w in [Stopwatch::new(), Stopwatch::monotonic()] {
+            std::thread::sleep(Duration::from_millis(5));
+            let (t0, c0) = (monotonic_ns(), w.read());
+            std::thread::sleep(Duration::from_millis(4));
+            let (c1, t1) = (w.read(), monotonic_ns());
+            let ns = (c1 - c0) as f64 * w.ns_per_count();
+            let clock = (t1 - t0) as f64;
+            assert!(
+                ns <= clock * 1.001 && ns >= 4e6 * 0.999,
+                "{ns} ns counted, {clock} by the clock"
+            );
+            if !w.counts_tsc() {
+                assert_eq!(w.ns_per_count(), 1.0);
+            }
+        }
+    }
+}
