@@ -243,7 +243,8 @@ impl RobotGroup {
         if timed && self.watch.counts_tsc() {
             let k = self.watch.ns_per_count();
             for s in out.iter_mut() {
-                s.compute_ns = (s.compute_ns as f64 * k).round() as u64;
+                // to the nearest ns (round() is a call into libm)
+                s.compute_ns = (s.compute_ns as f64 * k + 0.5) as u64;
             }
         }
     }
