@@ -217,35 +217,31 @@ impl RobotGroup {
         // one counter read a robot: a robot's compute runs from the end of
         // the one before it (its sample built and pushed) to the end of its
         // own law (two reads a robot were 6 % of a 1024-robot process);
-        // the counts become ns once the tick's robots are done
+        // counts become ns at the rate the clock shows until now (it holds
+        // over a tick: no second pass over the samples)
         let timed = self.cfg.time_compute;
+        let k = if timed { self.watch.ns_per_count() } else { 0.0 };
         let mut t0 = if timed { self.watch.read() } else { 0 };
         for j in 0..self.cfg.count as usize {
             let id = self.cfg.first + j as u32;
             let c = self
                 .local
                 .command_in(index, id, robots, header.globals, &mut self.controllers[j]);
-            let counts = if timed {
+            let compute_ns = if timed {
                 let t1 = self.watch.read();
-                let d = t1.saturating_sub(t0);
+                // to the nearest ns (round() is a call into libm)
+                let ns = (t1.saturating_sub(t0) as f64 * k + 0.5) as u64;
                 t0 = t1;
-                d
+                ns
             } else {
                 0
             };
             self.last_sent[j] = c.u;
-            let mut s = self.sample(id, header.seq, &c, counts, delivery_ns, header.tick);
+            let mut s = self.sample(id, header.seq, &c, compute_ns, delivery_ns, header.tick);
             if faults_any {
                 corrupt(plan(&self.cfg.faults, self.cfg.seed, id, header.tick), &mut s);
             }
             out.push(s);
-        }
-        if timed && self.watch.counts_tsc() {
-            let k = self.watch.ns_per_count();
-            for s in out.iter_mut() {
-                // to the nearest ns (round() is a call into libm)
-                s.compute_ns = (s.compute_ns as f64 * k + 0.5) as u64;
-            }
         }
     }
 
