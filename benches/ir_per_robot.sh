@@ -1,0 +1,96 @@
+#!/usr/bin/env bash
+# Instructions a robot process executes per robot-tick, counted by
+# callgrind (README, "Instructions per robot-tick"): a count the machine's
+# noise does not move, for comparing builds.
+#
+#   benches/ir_per_robot.sh G [TICKS [SCENARIO]]
+#
+# runs `sim-process run SCENARIO --robots-per-process G --clock lockstep`
+# twice, for 20 and for 20 + TICKS ticks (TICKS defaults to 200), with
+# each robot process under `valgrind --tool=callgrind`, and prints the
+# difference per robot-tick: the whole process and the inclusive counts
+# of what a tick runs through (the law, the lookups, the tag, the send).
+# Start-up cancels out. SCENARIO defaults to scenarios/swarm-1024.toml.
+# BIN=DIR takes the binaries from DIR (default target/release). Needs
+# valgrind (apt-get install valgrind). Valgrind has no AVX-512: BLAKE3
+# takes a narrower path there, so the tag's count is not the native one.
+set -euo pipefail
+if [[ $# -lt 1 ]]; then
+    sed -n '2,17p' "$0" | sed 's/^# \{0,1\}//'
+    exit 2
+fi
+G=$1
+TICKS=${2:-200}
+SCENARIO=${3:-scenarios/swarm-1024.toml}
+cd "$(dirname "$0")/.."
+BIN=$(cd "${BIN:-target/release}" && pwd)
+command -v valgrind >/dev/null || { echo "ir_per_robot.sh: valgrind is not installed (apt-get install valgrind)" >&2; exit 1; }
+for b in sim-process robot-process; do
+    [[ -x $BIN/$b ]] || { echo "ir_per_robot.sh: no $BIN/$b (cargo build --release first)" >&2; exit 1; }
+done
+WORK=$(mktemp -d /tmp/gyroswarm-ir.XXXXXX)
+trap '[[ -n ${KEEP:-} ]] || rm -rf "$WORK"' EXIT
+# the sim starts the robot-process next to it: here, callgrind around the real one
+cp "$BIN/sim-process" "$WORK/"
+cat > "$WORK/robot-process" <<W
+#!/usr/bin/env bash
+exec valgrind --tool=callgrind --callgrind-out-file=$WORK/cg.\$GYROSWARM_IR_RUN.%p "$BIN/robot-process" "\$@"
+W
+chmod +x "$WORK/robot-process"
+for run in 20 $((20 + TICKS)); do
+    mkdir "$WORK/out$run"
+    if ! GYROSWARM_IR_RUN=$run timeout 1800 "$WORK/sim-process" run "$SCENARIO" --robots-per-process "$G" \
+        --clock lockstep --ticks "$run" --out "$WORK/out$run" >"$WORK/log$run" 2>&1; then
+        echo "ir_per_robot.sh: the run of $run ticks failed:" >&2
+        tail -5 "$WORK/log$run" >&2
+        exit 1
+    fi
+done
+python3 - "$WORK" "$TICKS" "$G" <<'PY'
+import glob, re, subprocess, sys
+work, ticks, g = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+# (label, function as callgrind names it)
+parts = [
+    ("the state's handling (Served::on_state)", "robot_process::serving::Served::on_state"),
+    ("  command_in: the law with its lists", "robot_process::controller::local::LocalController::command_in"),
+    ("    the law (control)", "gyroswarm_law::control::control"),
+    ("    the robots' lookup (gather_listed)", "gyroswarm_law::grid::Neighbourhood::gather_listed"),
+    ("  the tag (Key::tag)", "robot_process::transport::auth::Key::tag"),
+    ("the send (Ports::send)", "robot_process::process::Ports::send"),
+]
+def counts(run):
+    total, inc = 0, {f: 0 for _, f in parts}
+    for f in glob.glob(f"{work}/cg.{run}.*"):
+        best = {fn: 0 for fn in inc}
+        out = subprocess.run(["callgrind_annotate", "--inclusive=yes", "--threshold=100", f],
+                             capture_output=True, text=True, check=True).stdout
+        for line in out.splitlines():
+            m = re.match(r"\s*([\d,]+)\s+(\([^)]*\)\s+)?(.*)", line)
+            if not m:
+                continue
+            n, rest = int(m.group(1).replace(",", "")), m.group(3)
+            if rest.startswith("PROGRAM TOTALS"):
+                total += n
+                continue
+            for fn in inc:
+                # a function with code from several source files (its
+                # own, inlined ones) comes as one line a file and one for
+                # the whole, the largest
+                if re.search(r":" + re.escape(fn) + r"( \[.*)?$", rest):
+                    best[fn] = max(best[fn], n)
+        for fn in inc:
+            inc[fn] += best[fn]
+    return total, inc
+(t0, i0), (t1, i1) = counts(20), counts(20 + ticks)
+robots = None
+for line in open(f"{work}/log20"):
+    m = re.search(r"(\d+) robots", line)
+    if m:
+        robots = int(m.group(1))
+        break
+n = ticks * (robots or g)
+print(f"{ticks} ticks of {robots or g} robots, {g} a process: instructions per robot-tick")
+print(f"{'the whole of the robot processes':44s} {(t1 - t0) / n:8.0f}")
+for label, fn in parts:
+    print(f"{label:44s} {(i1[fn] - i0[fn]) / n:8.0f}")
+PY
