@@ -13,10 +13,12 @@
 # Start-up cancels out. SCENARIO defaults to scenarios/swarm-1024.toml.
 # BIN=DIR takes the binaries from DIR (default target/release). Needs
 # valgrind (apt-get install valgrind). Valgrind has no AVX-512: BLAKE3
-# takes a narrower path there, so the tag's count is not the native one.
+# takes a narrower path there, so the tag's count is not the native one;
+# and it counts each step of a `rep stos`/`rep movs` as an instruction.
+# VALGRIND_OPTS=--cache-sim=yes adds the simulated caches' misses.
 set -euo pipefail
 if [[ $# -lt 1 ]]; then
-    sed -n '2,17p' "$0" | sed 's/^# \{0,1\}//'
+    sed -n '2,20p' "$0" | sed 's/^# \{0,1\}//'
     exit 2
 fi
 G=$1
@@ -56,22 +58,29 @@ parts = [
     ("    the law (control)", "gyroswarm_law::control::control"),
     ("    the robots' lookup (gather_listed)", "gyroswarm_law::grid::Neighbourhood::gather_listed"),
     ("  the tag (Key::tag)", "robot_process::transport::auth::Key::tag"),
-    ("the send (Ports::send)", "robot_process::process::Ports::send"),
+    ("the send (Ports::send_loaned)", "robot_process::process::Ports::send_loaned"),
+    # builds before the commands were written into the loan
+    ("the copy and send (Ports::send)", "robot_process::process::Ports::send"),
 ]
+events = ["Ir"]
 def counts(run):
-    total, inc = 0, {f: 0 for _, f in parts}
+    global events
+    total, inc = [], {f: 0 for _, f in parts}
     for f in glob.glob(f"{work}/cg.{run}.*"):
         best = {fn: 0 for fn in inc}
         out = subprocess.run(["callgrind_annotate", "--inclusive=yes", "--threshold=100", f],
                              capture_output=True, text=True, check=True).stdout
         for line in out.splitlines():
+            if line.startswith("Events shown:"):
+                events = line.split()[2:]
+            if "PROGRAM TOTALS" in line:
+                nums = [int(x.replace(",", "")) for x in re.findall(r"([\d,]+)\s+\(", line)]
+                total = [a + b for a, b in zip(total, nums)] if total else nums
+                continue
             m = re.match(r"\s*([\d,]+)\s+(\([^)]*\)\s+)?(.*)", line)
             if not m:
                 continue
             n, rest = int(m.group(1).replace(",", "")), m.group(3)
-            if rest.startswith("PROGRAM TOTALS"):
-                total += n
-                continue
             for fn in inc:
                 # a function with code from several source files (its
                 # own, inlined ones) comes as one line a file and one for
@@ -90,7 +99,12 @@ for line in open(f"{work}/log20"):
         break
 n = ticks * (robots or g)
 print(f"{ticks} ticks of {robots or g} robots, {g} a process: instructions per robot-tick")
-print(f"{'the whole of the robot processes':44s} {(t1 - t0) / n:8.0f}")
+print(f"{'the whole of the robot processes':44s} {(t1[0] - t0[0]) / n:8.0f}")
 for label, fn in parts:
-    print(f"{label:44s} {(i1[fn] - i0[fn]) / n:8.0f}")
+    if i1[fn]:
+        print(f"{label:44s} {(i1[fn] - i0[fn]) / n:8.0f}")
+if len(events) > 1:
+    # with VALGRIND_OPTS=--cache-sim=yes: the simulated caches' events too
+    print("the whole, per robot-tick, by event: " + ", ".join(
+        f"{e} {(b - a) / n:.1f}" for e, a, b in zip(events, t0, t1)))
 PY

@@ -2,6 +2,7 @@
 //! the law for the robots it serves, returns their commands. The law itself
 //! stays pure ([`gyroswarm_law::control::control`]); this is the I/O around it.
 
+use crate::controller::group::Filling;
 use crate::serving::{hello_batch, Handled, Served};
 pub use crate::serving::{End, RobotConfig, RuntimeError};
 use crate::transport::auth::Key;
@@ -69,6 +70,14 @@ impl Ports {
         let s = self.cmd_pub.loan_slice_uninit(batch.len()).map_err(err(what[0]))?;
         let s = s.write_from_fn(|j| batch[j]);
         s.send().map_err(err(what[1]))?;
+        self.bell.answered();
+        Ok(())
+    }
+
+    /// Sends a loaned command sample and rings the sim's doorbell (as
+    /// [`Ports::send`]).
+    fn send_loaned(&self, s: transport::CommandLoan) -> Result<(), TransportError> {
+        s.send().map_err(err("send command"))?;
         self.bell.answered();
         Ok(())
     }
@@ -184,7 +193,15 @@ fn run_shm(
         let view = index
             .as_ref()
             .and_then(|s| gyroswarm_law::grid::GridView::from_index(s.user_header(), s.payload()));
-        let handled = served.on_state(&h, robots, view.as_ref(), rx_ns)?;
+        // the commands are written where they are sent from: the sample
+        // is loaned first (dropped unsent if the state is not answered)
+        let mut loan = ports
+            .cmd_pub
+            .loan_slice_uninit(cfg.count as usize)
+            .map_err(err("loan command"))?;
+        let mut fill = Filling::new(loan.payload_mut());
+        let handled = served.on_state(&h, robots, view.as_ref(), rx_ns, &mut fill)?;
+        let full = fill.is_full();
         drop(index);
         drop(sample);
         match handled {
@@ -192,7 +209,13 @@ fn run_shm(
             Handled::Skip => continue,
             Handled::Answered => {}
         }
-        ports.send(&served.out, ["loan command", "send command"])?;
+        // a group answers for every robot it serves: every slot written
+        assert!(full, "a command for each robot served");
+        // SAFETY: every slot of the loan was written (`Filling::is_full`:
+        // its count of slots written equals their number).
+        #[allow(unsafe_code)]
+        let loan = unsafe { loan.assume_init() };
+        ports.send_loaned(loan)?;
         ticks += 1;
         after_tick(ticks);
     }

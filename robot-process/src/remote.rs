@@ -165,6 +165,7 @@ fn run_on(
     };
     // ready before the hello (see crate::process)
     let mut served = Served::new(cfg, obstacles, key);
+    let mut out = Vec::with_capacity(cfg.count as usize);
     let hello = hello_batch(cfg, key);
     link.send(&hello, "send hello")?;
     let mut hello_at = Some(Instant::now());
@@ -218,12 +219,12 @@ fn run_on(
         }
         drop(bytes);
         drop(sample);
-        match served.on_state(&h, &robots, None, rx_ns)? {
+        match served.on_state(&h, &robots, None, rx_ns, &mut out)? {
             Handled::Stop => return Ok(End::Stopped),
             Handled::Skip => continue,
             Handled::Answered => {}
         }
-        link.send(&served.out, "send command")?;
+        link.send(&out, "send command")?;
         ticks += 1;
         after_tick(ticks);
     }

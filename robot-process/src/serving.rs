@@ -6,7 +6,7 @@
 
 use crate::controller::codec::to_sample;
 use crate::controller::faults::{classify, Arrival};
-use crate::controller::group::{GroupConfig, RobotGroup};
+use crate::controller::group::{CommandSink, GroupConfig, RobotGroup};
 use crate::transport::auth::Key;
 use crate::transport::TransportError;
 use gyroswarm_law::control::Command;
@@ -136,10 +136,9 @@ pub(crate) enum Handled {
 
 /// The robots' side of one state sample, whatever brought it: the stop
 /// flag, the sequence rule, and the law for every robot served (its
-/// commands into `out`, signed).
+/// commands, signed, into the caller's sink).
 pub(crate) struct Served {
     pub(crate) group: RobotGroup,
-    pub(crate) out: Vec<CommandSample>,
     last_seq: Option<u64>,
     first: u32,
     last: u32,
@@ -149,7 +148,6 @@ impl Served {
     pub(crate) fn new(cfg: &RobotConfig, obstacles: Vec<Obstacle>, key: &Key) -> Self {
         Served {
             group: RobotGroup::new(cfg.group(), obstacles, Some(key.clone())),
-            out: Vec::with_capacity(cfg.count as usize),
             last_seq: None,
             first: cfg.first,
             last: cfg.first + cfg.count,
@@ -163,13 +161,15 @@ impl Served {
     }
 
     /// Acts on the state `h` + `robots` received at `rx_ns`, with the sim's
-    /// neighbourhood index of that very sample if it sent one.
+    /// neighbourhood index of that very sample if it sent one; an answer's
+    /// commands go into `out` (one a robot served).
     pub(crate) fn on_state(
         &mut self,
         h: &shared_types::StateHeader,
         robots: &[shared_types::RobotSample],
         view: Option<&gyroswarm_law::grid::GridView<'_>>,
         rx_ns: u64,
+        out: &mut impl CommandSink,
     ) -> Result<Handled, RuntimeError> {
         if h.flags & STATE_STOP != 0 {
             return Ok(Handled::Stop);
@@ -188,9 +188,9 @@ impl Served {
         }
         let delivery_ns = rx_ns.saturating_sub(h.write_ns);
         if h.flags & STATE_ROUND != 0 {
-            self.group.serve_round(h, robots, delivery_ns, &mut self.out);
+            self.group.serve_round(h, robots, delivery_ns, out);
         } else {
-            self.group.serve_in(view, h, robots, delivery_ns, &mut self.out);
+            self.group.serve_in(view, h, robots, delivery_ns, out);
         }
         Ok(Handled::Answered)
     }

@@ -18,6 +18,7 @@ use gyroswarm_law::grid::GridView;
 use gyroswarm_law::params::{Avoidance, LawParams};
 use gyroswarm_law::DynamicsModel;
 use shared_types::{CommandSample, Obstacle, RobotSample, StateHeader, CMD_NO_INPUT, CMD_PREDICTED, CMD_ROUND};
+use std::mem::MaybeUninit;
 
 /// What a group serves and how.
 #[derive(Debug, Clone)]
@@ -57,6 +58,76 @@ struct Slot {
     tick: Option<u64>,
     header: StateHeader,
     robots: Vec<RobotSample>,
+}
+
+/// Where a group puts its commands for one state sample, one a robot in
+/// id order: a `Vec` (the sim's in-process controllers, Zenoh's robot
+/// process), or a [`Filling`] of the sample loaned from iceoryx2, written
+/// in place.
+pub trait CommandSink {
+    /// Empties it for a new state sample.
+    fn clear(&mut self);
+    /// Adds the next robot's command.
+    fn push(&mut self, c: CommandSample);
+    /// The commands added since the last [`CommandSink::clear`].
+    fn filled(&mut self) -> &mut [CommandSample];
+}
+
+impl CommandSink for Vec<CommandSample> {
+    fn clear(&mut self) {
+        Vec::clear(self);
+    }
+    fn push(&mut self, c: CommandSample) {
+        Vec::push(self, c);
+    }
+    fn filled(&mut self) -> &mut [CommandSample] {
+        self
+    }
+}
+
+/// Fills a loaned command sample's slots from the start, so that a
+/// command is written once, where it is sent from (before: into a `Vec`,
+/// then copied into the loan, 544 more bytes moved a robot; a loan zeroed
+/// first instead cost a pass of its own). The slots are uninitialized
+/// until pushed; `len` counts those written, and only those are read.
+#[derive(Debug)]
+pub struct Filling<'a> {
+    slots: &'a mut [MaybeUninit<CommandSample>],
+    len: usize,
+}
+
+impl<'a> Filling<'a> {
+    /// Empty, over `slots`.
+    pub fn new(slots: &'a mut [MaybeUninit<CommandSample>]) -> Self {
+        Filling { slots, len: 0 }
+    }
+
+    /// Whether every slot has been written: then the loan holding them
+    /// may be taken as initialized.
+    pub fn is_full(&self) -> bool {
+        self.len == self.slots.len()
+    }
+}
+
+impl CommandSink for Filling<'_> {
+    fn clear(&mut self) {
+        self.len = 0;
+    }
+    /// Panics past the slots' end: a group pushes one command for each
+    /// robot it serves, and the loan has that many.
+    fn push(&mut self, c: CommandSample) {
+        self.slots[self.len].write(c);
+        self.len += 1;
+    }
+    #[allow(unsafe_code)]
+    fn filled(&mut self) -> &mut [CommandSample] {
+        let written: *mut [MaybeUninit<CommandSample>] = &mut self.slots[..self.len];
+        // SAFETY: slots[..len] were each written by `push` since the last
+        // `clear` (which only lowers len), and nothing un-writes a slot;
+        // MaybeUninit<T> has T's layout. (`<[MaybeUninit<T>]>::
+        // assume_init_mut` says the same from Rust 1.93, past the MSRV.)
+        unsafe { &mut *(written as *mut [CommandSample]) }
+    }
 }
 
 /// The robots of one group with their controllers.
@@ -130,7 +201,7 @@ impl RobotGroup {
         header: &StateHeader,
         robots: &[RobotSample],
         delivery_ns: u64,
-        out: &mut Vec<CommandSample>,
+        out: &mut impl CommandSink,
     ) {
         self.serve_in(None, header, robots, delivery_ns, out);
     }
@@ -144,7 +215,7 @@ impl RobotGroup {
         header: &StateHeader,
         robots: &[RobotSample],
         delivery_ns: u64,
-        out: &mut Vec<CommandSample>,
+        out: &mut impl CommandSink,
     ) {
         out.clear();
         if self.slots.is_empty() {
@@ -152,7 +223,7 @@ impl RobotGroup {
         } else {
             self.serve_through_faults(header, robots, delivery_ns, out);
         }
-        self.sign(out);
+        self.sign(out.filled());
     }
 
     /// Answers an estimator round ([`shared_types::STATE_ROUND`]: the
@@ -166,7 +237,7 @@ impl RobotGroup {
         header: &StateHeader,
         robots: &[RobotSample],
         delivery_ns: u64,
-        out: &mut Vec<CommandSample>,
+        out: &mut impl CommandSink,
     ) {
         out.clear();
         // the grid query, not the lists: a round leaves the tick's epochs
@@ -197,7 +268,7 @@ impl RobotGroup {
             s.flags |= CMD_ROUND;
             out.push(s);
         }
-        self.sign(out);
+        self.sign(out.filled());
     }
 
     /// No state faults: every robot answers this very sample.
@@ -207,7 +278,7 @@ impl RobotGroup {
         header: &StateHeader,
         robots: &[RobotSample],
         delivery_ns: u64,
-        out: &mut Vec<CommandSample>,
+        out: &mut impl CommandSink,
     ) {
         let faults_any = self.cfg.faults.corrupt_commands > 0.0;
         if index.is_none() {
@@ -253,7 +324,7 @@ impl RobotGroup {
         header: &StateHeader,
         robots: &[RobotSample],
         delivery_ns: u64,
-        out: &mut Vec<CommandSample>,
+        out: &mut impl CommandSink,
     ) {
         let h = self.slots.len() as u64;
         let k = header.tick;
@@ -523,6 +594,57 @@ mod tests {
                 [x[0], x[1], x[2], v[0], v[1], v[2]].map(f64::to_bits)
             })
             .collect()
+    }
+
+    /// Commands written in place into uninitialized slots (the loaned
+    /// sample) are the bytes pushed into a Vec, signed alike, faults or
+    /// not; a Filling is full only once every slot is written.
+    #[test]
+    fn commands_filled_in_place_are_the_ones_pushed() {
+        let key = Key::from_hex(&"ab".repeat(32)).unwrap();
+        for faults in [
+            FaultRates::default(),
+            FaultRates {
+                delay_state: 3,
+                drop_state: 0.3,
+                corrupt_commands: 0.2,
+                ..FaultRates::default()
+            },
+        ] {
+            let mut by_vec = RobotGroup::new(config(faults), Vec::new(), Some(key.clone()));
+            let mut in_place = RobotGroup::new(config(faults), Vec::new(), Some(key.clone()));
+            let mut v = Vec::new();
+            let mut slots = [MaybeUninit::<CommandSample>::uninit(); 1];
+            for k in 0..100u64 {
+                let h = StateHeader {
+                    seq: k + 1,
+                    tick: k,
+                    ..StateHeader::default()
+                };
+                let robots = [RobotSample {
+                    position: [1.0 + 0.01 * k as f64, -2.0, 0.5],
+                    velocity: [0.1, 0.05, -0.1],
+                    fiedler: 0.0,
+                    id: 0,
+                    status: RobotStatus::Active.code(),
+                    estimator: Default::default(),
+                }];
+                by_vec.serve(&h, &robots, 7, &mut v);
+                let mut fill = Filling::new(&mut slots);
+                assert!(!fill.is_full());
+                in_place.serve(&h, &robots, 7, &mut fill);
+                assert!(fill.is_full());
+                let got = fill.filled();
+                assert_eq!(
+                    bytemuck::cast_slice::<_, u8>(got),
+                    bytemuck::cast_slice::<_, u8>(&v[..]),
+                    "tick {k}"
+                );
+                assert_ne!(got[0].mac, [0; 2], "signed");
+                fill.clear();
+                assert!(fill.filled().is_empty() && !fill.is_full());
+            }
+        }
     }
 
     /// Without the terms a command carries the same input, δ, u^o, flags

@@ -40,6 +40,8 @@ pub type IndexPublisher = Publisher<Ipc, [u32], IndexHeader>;
 pub type IndexSubscriber = Subscriber<Ipc, [u32], IndexHeader>;
 /// The command publisher's type.
 pub type CommandPublisher = Publisher<Ipc, [CommandSample], ()>;
+/// A command sample loaned from the command publisher, being written.
+pub type CommandLoan = iceoryx2::sample_mut::SampleMut<Ipc, [CommandSample], ()>;
 /// The command subscriber's type.
 pub type CommandSubscriber = Subscriber<Ipc, [CommandSample], ()>;
 

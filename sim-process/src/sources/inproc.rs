@@ -38,7 +38,8 @@ pub fn group_config(scn: &Scenario, seed: u64, first: u32, count: u32) -> GroupC
 impl InProc {
     /// Controllers for the robots of a run seeded with `seed`; with `timed`,
     /// each robot's law is timed for the summary's `law_ns_per_robot_tick`
-    /// (two clock reads per robot per tick; nothing else changes).
+    /// (one counter read per robot per tick without state faults;
+    /// nothing else changes).
     pub fn new(scn: &Scenario, seed: u64, obstacles: &[Obstacle], goals: &[glam::DVec3], timed: bool) -> Self {
         let cfg = GroupConfig {
             time_compute: timed,
