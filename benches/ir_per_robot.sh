@@ -15,23 +15,45 @@
 # valgrind (apt-get install valgrind). Valgrind has no AVX-512: BLAKE3
 # takes a narrower path there, so the tag's count is not the native one;
 # and it counts each step of a `rep stos`/`rep movs` as an instruction.
-# VALGRIND_OPTS=--cache-sim=yes adds the simulated caches' misses.
+# VALGRIND_OPTS=--cache-sim=yes adds the simulated caches' misses. With
+# several robot processes, their start-up (polling for the obstacle table
+# and the first state) differs between the two runs: the whole then moves
+# by some 10 %, the parts do not.
 set -euo pipefail
 if [[ $# -lt 1 ]]; then
-    sed -n '2,20p' "$0" | sed 's/^# \{0,1\}//'
+    sed -n '2,21p' "$0" | sed 's/^# \{0,1\}//'
     exit 2
 fi
 G=$1
 TICKS=${2:-200}
 SCENARIO=${3:-scenarios/swarm-1024.toml}
+die() {
+    echo "ir_per_robot.sh: $*" >&2
+    exit 1
+}
+[[ $G =~ ^[1-9][0-9]*$ ]] || die "G must be a positive number of robots a process, not '$G'"
+[[ $TICKS =~ ^[1-9][0-9]*$ ]] || die "TICKS must be a positive number of ticks, not '$TICKS'"
 cd "$(dirname "$0")/.."
-BIN=$(cd "${BIN:-target/release}" && pwd)
-command -v valgrind >/dev/null || { echo "ir_per_robot.sh: valgrind is not installed (apt-get install valgrind)" >&2; exit 1; }
-for b in sim-process robot-process; do
-    [[ -x $BIN/$b ]] || { echo "ir_per_robot.sh: no $BIN/$b (cargo build --release first)" >&2; exit 1; }
+for tool in valgrind callgrind_annotate python3; do
+    command -v "$tool" >/dev/null || die "$tool is not installed (apt-get install valgrind python3)"
 done
+BIN=${BIN:-target/release}
+for b in sim-process robot-process; do
+    [[ -x $BIN/$b ]] || die "no $BIN/$b (cargo build --release first)"
+done
+BIN=$(cd "$BIN" && pwd)
 WORK=$(mktemp -d /tmp/gyroswarm-ir.XXXXXX)
-trap '[[ -n ${KEEP:-} ]] || rm -rf "$WORK"' EXIT
+SIM=
+cleanup() {
+    # a sim still running (Ctrl-C): stopped, it stops its robot processes
+    if [[ -n $SIM ]] && kill -0 "$SIM" 2>/dev/null; then
+        kill -INT "$SIM" 2>/dev/null || true
+        wait "$SIM" 2>/dev/null || true
+    fi
+    [[ -n ${KEEP:-} ]] || rm -rf "$WORK"
+}
+trap cleanup EXIT
+trap 'exit 130' INT TERM
 # the sim starts the robot-process next to it: here, callgrind around the real one
 cp "$BIN/sim-process" "$WORK/"
 cat > "$WORK/robot-process" <<W
@@ -41,15 +63,24 @@ W
 chmod +x "$WORK/robot-process"
 for run in 20 $((20 + TICKS)); do
     mkdir "$WORK/out$run"
-    if ! GYROSWARM_IR_RUN=$run timeout 1800 "$WORK/sim-process" run "$SCENARIO" --robots-per-process "$G" \
-        --clock lockstep --ticks "$run" --out "$WORK/out$run" >"$WORK/log$run" 2>&1; then
-        echo "ir_per_robot.sh: the run of $run ticks failed:" >&2
+    GYROSWARM_IR_RUN=$run "$WORK/sim-process" run "$SCENARIO" --robots-per-process "$G" \
+        --clock lockstep --ticks "$run" --out "$WORK/out$run" >"$WORK/log$run" 2>&1 &
+    SIM=$!
+    rc=0
+    wait "$SIM" || rc=$?
+    SIM=
+    if [[ $rc -ne 0 ]]; then
         tail -5 "$WORK/log$run" >&2
-        exit 1
+        die "the run of $run ticks failed (exit $rc)"
     fi
+    # callgrind writes its file when its process exits: every robot
+    # process's, or the counts would come out short
+    want=$(python3 -c "import json,sys; print(json.load(open(sys.argv[1]))['processes'])" "$WORK/out$run/summary.json")
+    got=$(find "$WORK" -maxdepth 1 -name "cg.$run.*" -size +0 | wc -l)
+    [[ $got -eq $want ]] || die "$got callgrind files from the run of $run ticks, for $want robot processes"
 done
 python3 - "$WORK" "$TICKS" "$G" <<'PY'
-import glob, re, subprocess, sys
+import glob, json, re, subprocess, sys
 work, ticks, g = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
 # (label, function as callgrind names it)
 parts = [
@@ -68,13 +99,15 @@ def counts(run):
     total, inc = [], {f: 0 for _, f in parts}
     for f in glob.glob(f"{work}/cg.{run}.*"):
         best = {fn: 0 for fn in inc}
-        out = subprocess.run(["callgrind_annotate", "--inclusive=yes", "--threshold=100", f],
+        out = subprocess.run(["callgrind_annotate", "--inclusive=yes", "--threshold=100", "--auto=no", f],
                              capture_output=True, text=True, check=True).stdout
         for line in out.splitlines():
             if line.startswith("Events shown:"):
                 events = line.split()[2:]
             if "PROGRAM TOTALS" in line:
-                nums = [int(x.replace(",", "")) for x in re.findall(r"([\d,]+)\s+\(", line)]
+                # one column an event: a count with its share, or "." for none
+                cols = line.split("PROGRAM TOTALS")[0].split()
+                nums = [0 if c == "." else int(c.replace(",", "")) for c in cols if not c.startswith("(")]
                 total = [a + b for a, b in zip(total, nums)] if total else nums
                 continue
             m = re.match(r"\s*([\d,]+)\s+(\([^)]*\)\s+)?(.*)", line)
@@ -91,17 +124,13 @@ def counts(run):
             inc[fn] += best[fn]
     return total, inc
 (t0, i0), (t1, i1) = counts(20), counts(20 + ticks)
-robots = None
-for line in open(f"{work}/log20"):
-    m = re.search(r"(\d+) robots", line)
-    if m:
-        robots = int(m.group(1))
-        break
-n = ticks * (robots or g)
-print(f"{ticks} ticks of {robots or g} robots, {g} a process: instructions per robot-tick")
+robots = json.load(open(f"{work}/out20/summary.json"))["robots"]
+n = ticks * robots
+print(f"{ticks} ticks of {robots} robots, {g} a process: instructions per robot-tick")
 print(f"{'the whole of the robot processes':44s} {(t1[0] - t0[0]) / n:8.0f}")
 for label, fn in parts:
-    if i1[fn]:
+    # a part this build does not run through (or runs only at start-up)
+    if i1[fn] != i0[fn]:
         print(f"{label:44s} {(i1[fn] - i0[fn]) / n:8.0f}")
 if len(events) > 1:
     # with VALGRIND_OPTS=--cache-sim=yes: the simulated caches' events too

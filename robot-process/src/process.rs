@@ -193,6 +193,15 @@ fn run_shm(
         let view = index
             .as_ref()
             .and_then(|s| gyroswarm_law::grid::GridView::from_index(s.user_header(), s.payload()));
+        if !served.fresh(&h) {
+            // the stop, or a state seen before: nothing is answered, so
+            // nothing is loaned (an empty Vec: no allocation)
+            match served.on_state(&h, robots, view.as_ref(), rx_ns, &mut Vec::new())? {
+                Handled::Stop => return Ok(End::Stopped),
+                // (a state not fresh is never answered)
+                Handled::Skip | Handled::Answered => continue,
+            }
+        }
         // the commands are written where they are sent from: the sample
         // is loaned first (dropped unsent if the state is not answered)
         let mut loan = ports

@@ -206,7 +206,8 @@ pub struct CommandSample {
     pub uo: [f64; 3],
     /// δ of eq (79) when [`CMD_HAS_DELTA`] is set.
     pub delta: f64,
-    /// Time the law took with its neighbourhood lookup, ns (0 in process).
+    /// Time the law took with its neighbourhood lookup, ns (0 when not
+    /// timed: the sim's in-process controllers unless it times the law).
     pub compute_ns: u64,
     /// CLOCK_MONOTONIC from the state's write to its receipt, ns.
     pub delivery_ns: u64,

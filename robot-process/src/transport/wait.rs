@@ -55,7 +55,9 @@ pub fn monotonic_ns() -> u64 {
 /// process's profile). Counts become ns at the rate the two clocks show
 /// between the stopwatch's start and now ([`Stopwatch::ns_per_count`]).
 /// The read is not a serializing instruction: an interval is good to the
-/// few dozen instructions the CPU may move across its ends.
+/// few dozen instructions the CPU may move across its ends. The clock
+/// source is looked at once, at the start (a kernel that later gives up
+/// the TSC as unstable is not followed).
 #[derive(Debug, Clone, Copy)]
 pub struct Stopwatch {
     tsc: bool,
@@ -76,13 +78,28 @@ impl Stopwatch {
         Self::started(false)
     }
 
+    /// The start: the counter between two clock reads, the closest of
+    /// three tries (a thread switched out between a clock read and the
+    /// counter's would skew every later rate by the time it was out, over
+    /// the span since).
     fn started(tsc: bool) -> Self {
-        let w = Stopwatch {
+        let mut w = Stopwatch {
             tsc,
-            start_ns: monotonic_ns(),
+            start_ns: 0,
             start: 0,
         };
-        Stopwatch { start: w.read(), ..w }
+        let mut gap = u64::MAX;
+        for _ in 0..3 {
+            let before = monotonic_ns();
+            let c = w.read();
+            let after = monotonic_ns();
+            if after.saturating_sub(before) < gap {
+                gap = after.saturating_sub(before);
+                w.start_ns = before + gap / 2;
+                w.start = c;
+            }
+        }
+        w
     }
 
     /// Whether [`Stopwatch::read`] reads the time-stamp counter.
@@ -101,14 +118,17 @@ impl Stopwatch {
     }
 
     /// ns per count now (1 when it counts ns): CLOCK_MONOTONIC's time
-    /// since the start over the counts since, two clock reads apart of
-    /// a span of seconds in a run.
+    /// since the start over the counts since. Its error is the clock
+    /// reads' own time over that span: in a robot process the span runs
+    /// from before its hello, milliseconds at the first tick and seconds
+    /// later.
     pub fn ns_per_count(&self) -> f64 {
         if !self.tsc {
             return 1.0;
         }
         let (ns, counts) = (monotonic_ns(), self.read());
         match counts.saturating_sub(self.start) {
+            // no count since the start: every interval is 0 counts too
             0 => 1.0,
             c => ns.saturating_sub(self.start_ns) as f64 / c as f64,
         }
@@ -133,9 +153,9 @@ fn kernel_clock_is_tsc() -> bool {
 #[allow(unsafe_code)]
 #[inline]
 fn tsc() -> u64 {
-    // SAFETY: RDTSC has no preconditions (user space may read it unless
-    // the kernel forbids it, which it does not where its own clock is the
-    // TSC: a Stopwatch reads it only then).
+    // SAFETY: RDTSC reads a register and touches no memory. Where the
+    // kernel forbids it to a process (prctl PR_SET_TSC), it faults with
+    // SIGSEGV, which is not undefined behaviour; gyroswarm never sets that.
     unsafe { core::arch::x86_64::_rdtsc() }
 }
 

@@ -38,7 +38,8 @@ pub fn group_config(scn: &Scenario, seed: u64, first: u32, count: u32) -> GroupC
 impl InProc {
     /// Controllers for the robots of a run seeded with `seed`; with `timed`,
     /// each robot's law is timed for the summary's `law_ns_per_robot_tick`
-    /// (one counter read per robot per tick without state faults;
+    /// (one read a robot in a tick without state faults, two in the
+    /// others and in estimator rounds: docs/model.md, "Latency series";
     /// nothing else changes).
     pub fn new(scn: &Scenario, seed: u64, obstacles: &[Obstacle], goals: &[glam::DVec3], timed: bool) -> Self {
         let cfg = GroupConfig {
