@@ -89,9 +89,8 @@ parts = [
     ("    the law (control)", "gyroswarm_law::control::control"),
     ("    the robots' lookup (gather_listed)", "gyroswarm_law::grid::Neighbourhood::gather_listed"),
     ("  the tag (Key::tag)", "robot_process::transport::auth::Key::tag"),
-    ("the send (Ports::send_loaned)", "robot_process::process::Ports::send_loaned"),
-    # builds before the commands were written into the loan
-    ("the copy and send (Ports::send)", "robot_process::process::Ports::send"),
+    # (with the copy into the loan in builds before 2026-12-20's last)
+    ("the send (Ports::send)", "robot_process::process::Ports::send"),
 ]
 events = ["Ir"]
 def counts(run):

@@ -9,7 +9,7 @@ use crate::transport::auth::Key;
 use crate::transport::Ipc;
 use crate::transport::{self, err, Doorbell, Limits, Services, TransportError};
 use iceoryx2::prelude::{Node, PortFactory};
-use shared_types::{CommandSample, Obstacle};
+use shared_types::Obstacle;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
@@ -63,21 +63,11 @@ impl Ports {
         })
     }
 
-    /// Sends one command sample and rings the sim's doorbell (which wakes
-    /// the sim if this was the last answer it waits for); `what` names the
-    /// loan and the send in an error.
-    fn send(&self, batch: &[CommandSample], what: [&'static str; 2]) -> Result<(), TransportError> {
-        let s = self.cmd_pub.loan_slice_uninit(batch.len()).map_err(err(what[0]))?;
-        let s = s.write_from_fn(|j| batch[j]);
-        s.send().map_err(err(what[1]))?;
-        self.bell.answered();
-        Ok(())
-    }
-
-    /// Sends a loaned command sample and rings the sim's doorbell (as
-    /// [`Ports::send`]).
-    fn send_loaned(&self, s: transport::CommandLoan) -> Result<(), TransportError> {
-        s.send().map_err(err("send command"))?;
+    /// Sends a loaned command sample and rings the sim's doorbell (which
+    /// wakes the sim if this was the last answer it waits for); `what`
+    /// names the send in an error.
+    fn send(&self, s: transport::CommandLoan, what: &'static str) -> Result<(), TransportError> {
+        s.send().map_err(err(what))?;
         self.bell.answered();
         Ok(())
     }
@@ -85,7 +75,9 @@ impl Ports {
     /// Says hello for every robot served, signed: the sim then knows the
     /// process is ready (or a restarted one has rejoined).
     fn hello(&self, cfg: &RobotConfig, key: &Key) -> Result<(), TransportError> {
-        self.send(&hello_batch(cfg, key), ["loan hello", "send hello"])
+        let batch = hello_batch(cfg, key);
+        let s = self.cmd_pub.loan_slice_uninit(batch.len()).map_err(err("loan hello"))?;
+        self.send(s.write_from_fn(|j| batch[j]), "send hello")
     }
 
     /// The obstacle table, from the service's history (the sim keeps
@@ -182,8 +174,9 @@ fn run_shm(
         // (it sends it before the state; for a swarm of at most
         // SMALL_SWARM robots it has no index publisher, and the robots
         // scan the whole swarm: no receive is tried)
+        let fresh = served.fresh(&h);
         let mut index = None;
-        if robots.len() > gyroswarm_law::grid::SMALL_SWARM && served.fresh(&h) {
+        if robots.len() > gyroswarm_law::grid::SMALL_SWARM && fresh {
             while let Some(s) = ports.index_sub.receive().map_err(err("receive index"))? {
                 if s.user_header().seq == h.seq && s.user_header().robots as usize == robots.len() {
                     index = Some(s);
@@ -193,7 +186,7 @@ fn run_shm(
         let view = index
             .as_ref()
             .and_then(|s| gyroswarm_law::grid::GridView::from_index(s.user_header(), s.payload()));
-        if !served.fresh(&h) {
+        if !fresh {
             // the stop, or a state seen before: nothing is answered, so
             // nothing is loaned (an empty Vec: no allocation)
             match served.on_state(&h, robots, view.as_ref(), rx_ns, &mut Vec::new())? {
@@ -224,7 +217,7 @@ fn run_shm(
         // its count of slots written equals their number).
         #[allow(unsafe_code)]
         let loan = unsafe { loan.assume_init() };
-        ports.send_loaned(loan)?;
+        ports.send(loan, "send command")?;
         ticks += 1;
         after_tick(ticks);
     }

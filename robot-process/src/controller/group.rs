@@ -596,6 +596,24 @@ mod tests {
             .collect()
     }
 
+    /// Tick `k`'s state of one robot drifting along x.
+    fn drifting(k: u64) -> (StateHeader, [RobotSample; 1]) {
+        let h = StateHeader {
+            seq: k + 1,
+            tick: k,
+            ..StateHeader::default()
+        };
+        let robots = [RobotSample {
+            position: [1.0 + 0.01 * k as f64, -2.0, 0.5],
+            velocity: [0.1, 0.05, -0.1],
+            fiedler: 0.0,
+            id: 0,
+            status: RobotStatus::Active.code(),
+            estimator: Default::default(),
+        }];
+        (h, robots)
+    }
+
     /// Commands written in place into uninitialized slots (the loaned
     /// sample) are the bytes pushed into a Vec, signed alike, faults or
     /// not; a Filling is full only once every slot is written.
@@ -616,19 +634,7 @@ mod tests {
             let mut v = Vec::new();
             let mut slots = [MaybeUninit::<CommandSample>::uninit(); 1];
             for k in 0..100u64 {
-                let h = StateHeader {
-                    seq: k + 1,
-                    tick: k,
-                    ..StateHeader::default()
-                };
-                let robots = [RobotSample {
-                    position: [1.0 + 0.01 * k as f64, -2.0, 0.5],
-                    velocity: [0.1, 0.05, -0.1],
-                    fiedler: 0.0,
-                    id: 0,
-                    status: RobotStatus::Active.code(),
-                    estimator: Default::default(),
-                }];
+                let (h, robots) = drifting(k);
                 by_vec.serve(&h, &robots, 7, &mut v);
                 let mut fill = Filling::new(&mut slots);
                 assert!(!fill.is_full());
@@ -678,19 +684,7 @@ mod tests {
             );
             let (mut a, mut b) = (Vec::new(), Vec::new());
             for k in 0..200u64 {
-                let h = StateHeader {
-                    seq: k + 1,
-                    tick: k,
-                    ..StateHeader::default()
-                };
-                let robots = [RobotSample {
-                    position: [1.0 + 0.01 * k as f64, -2.0, 0.5],
-                    velocity: [0.1, 0.05, -0.1],
-                    fiedler: 0.0,
-                    id: 0,
-                    status: RobotStatus::Active.code(),
-                    estimator: Default::default(),
-                }];
+                let (h, robots) = drifting(k);
                 full.serve(&h, &robots, 7, &mut a);
                 short.serve(&h, &robots, 7, &mut b);
                 let (x, y) = (a[0], b[0]);

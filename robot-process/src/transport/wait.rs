@@ -73,11 +73,6 @@ impl Stopwatch {
         Self::started(cfg!(target_arch = "x86_64") && kernel_clock_is_tsc())
     }
 
-    /// CLOCK_MONOTONIC whatever the clock source.
-    pub fn monotonic() -> Self {
-        Self::started(false)
-    }
-
     /// The start: the counter between two clock reads, the closest of
     /// three tries (a thread switched out between a clock read and the
     /// counter's would skew every later rate by the time it was out, over
@@ -100,11 +95,6 @@ impl Stopwatch {
             }
         }
         w
-    }
-
-    /// Whether [`Stopwatch::read`] reads the time-stamp counter.
-    pub fn counts_tsc(&self) -> bool {
-        self.tsc
     }
 
     /// The counter now: time-stamp counts, or ns.
@@ -173,7 +163,8 @@ mod tests {
     /// it, within the clock reads' own time (a few µs here, of 4 ms).
     #[test]
     fn counts_scaled_give_the_clocks_ns() {
-        for w in [Stopwatch::new(), Stopwatch::monotonic()] {
+        // the counter (where the clock source is tsc) and CLOCK_MONOTONIC
+        for w in [Stopwatch::new(), Stopwatch::started(false)] {
             std::thread::sleep(Duration::from_millis(5));
             let (t0, c0) = (monotonic_ns(), w.read());
             std::thread::sleep(Duration::from_millis(4));
@@ -184,7 +175,7 @@ mod tests {
                 ns <= clock * 1.001 && ns >= 4e6 * 0.999,
                 "{ns} ns counted, {clock} by the clock"
             );
-            if !w.counts_tsc() {
+            if !w.tsc {
                 assert_eq!(w.ns_per_count(), 1.0);
             }
         }
