@@ -198,7 +198,8 @@ pub struct CommandSample {
     /// The robot commanded.
     pub robot: u32,
     /// [`CMD_HELLO`], [`CMD_SIGMA`], [`CMD_HAS_DELTA`], [`CMD_PREDICTED`],
-    /// [`CMD_NO_INPUT`], [`CMD_FALLBACK`], [`CMD_TERMS`].
+    /// [`CMD_NO_INPUT`], [`CMD_FALLBACK`], [`CMD_TERMS`], [`CMD_ROUND`],
+    /// [`CMD_ESTIMATOR`].
     pub flags: u32,
     /// u_i, N.
     pub u: [f64; 3],
@@ -219,7 +220,8 @@ pub struct CommandSample {
     /// when this is within the deadline, however late it reads it.
     pub sent_ns: u64,
     /// The robot's estimator message after this tick's update (`rounds ==
-    /// 0`: none), relayed by the sim to its neighbours with the next state.
+    /// 0`: none), relayed by the sim to its neighbours with the next state
+    /// ([`CMD_ESTIMATOR`]; else 0).
     pub estimator: EstimatorMessage,
     /// u^d_i, N ([`CMD_TERMS`]; else 0).
     pub ud: [f64; 3],
@@ -234,16 +236,23 @@ pub struct CommandSample {
     /// Which branch of eqs (29)–(33) produced u^g (0 none, 1..=5 as
     /// `GyroCase`; [`CMD_TERMS`], else 0).
     pub gyro_case: u32,
-    /// Keyed BLAKE3 of the fields before it — the terms only when
-    /// [`CMD_TERMS`] is set — under the key the launcher gave this robot's
+    /// Keyed BLAKE3 of the fields before it — the estimator message only
+    /// when [`CMD_ESTIMATOR`] is set, the terms only when [`CMD_TERMS`] is —
+    /// under the key the launcher gave this robot's
     /// process (first 16 bytes, little endian): the sim drops a command
     /// whose tag does not verify.
     pub mac: [u64; 2],
 }
 
-/// Where a [`CommandSample`]'s terms ([`CMD_TERMS`]) begin: the bytes before
-/// are the part every command carries.
+/// Where a [`CommandSample`]'s terms ([`CMD_TERMS`]) begin: they follow the
+/// estimator message.
 pub const COMMAND_TERMS_AT: usize = core::mem::offset_of!(CommandSample, ud);
+
+/// Where a [`CommandSample`]'s estimator message ([`CMD_ESTIMATOR`]) begins:
+/// the bytes before are the part every command carries.
+pub const COMMAND_ESTIMATOR_AT: usize = core::mem::offset_of!(CommandSample, estimator);
+
+const _: () = assert!(COMMAND_ESTIMATOR_AT + core::mem::size_of::<EstimatorMessage>() == COMMAND_TERMS_AT);
 
 const _: () = assert!(core::mem::size_of::<CommandSample>() == 272);
 const _: () = assert!(core::mem::align_of::<CommandSample>() == 8);
@@ -272,6 +281,11 @@ pub const CMD_TERMS: u32 = 64;
 /// ([`STATE_ROUND`]): only `estimator` (and the timing) means anything; u is
 /// 0 and is not a command.
 pub const CMD_ROUND: u32 = 128;
+/// [`CommandSample::flags`]: `estimator` holds a message (some byte of it is
+/// not 0) and is tagged; without it the message is all 0 (none: the
+/// estimator does not run, or has sent nothing yet) and a reader takes it
+/// as all 0 whatever the sample holds.
+pub const CMD_ESTIMATOR: u32 = 256;
 
 #[cfg(test)]
 mod tests {

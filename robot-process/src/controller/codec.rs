@@ -4,12 +4,22 @@
 use glam::DVec3;
 use gyroswarm_law::gyroscopic::GyroCase;
 use gyroswarm_law::Command;
-use shared_types::{CommandSample, CMD_FALLBACK, CMD_HAS_DELTA, CMD_SIGMA, CMD_TERMS};
+use shared_types::{CommandSample, EstimatorMessage, CMD_ESTIMATOR, CMD_FALLBACK, CMD_HAS_DELTA, CMD_SIGMA, CMD_TERMS};
 
 /// The [`CommandSample`] of a [`Command`], every term included
-/// ([`CMD_TERMS`]; [`without_terms`] leaves them out).
+/// ([`CMD_TERMS`]; [`without_terms`] leaves them out), and its estimator
+/// message flagged ([`CMD_ESTIMATOR`]) unless every byte of it is 0.
+#[inline]
 pub fn to_sample(id: u32, seq: u64, c: &Command, compute_ns: u64, delivery_ns: u64, state_tick: u64) -> CommandSample {
     let mut flags = CMD_TERMS;
+    // by bits, not by value: -0.0 is a message, and one that reads back
+    // as it was sent; six words OR-ed (byte by byte, the test cost ~150
+    // instructions a robot, a third of what leaving the message untagged
+    // saves)
+    let words: [u64; 6] = bytemuck::cast(c.estimator);
+    if words.iter().fold(0, |a, w| a | w) != 0 {
+        flags |= CMD_ESTIMATOR;
+    }
     if c.sigma {
         flags |= CMD_SIGMA;
     }
@@ -62,7 +72,8 @@ pub fn without_terms(s: &mut CommandSample) {
 }
 
 /// The [`Command`] of a [`CommandSample`] (exact: every f64 is copied);
-/// without [`CMD_TERMS`], its terms are 0 whatever the sample holds.
+/// without [`CMD_TERMS`], its terms are 0 whatever the sample holds, and
+/// without [`CMD_ESTIMATOR`] its estimator message.
 pub fn from_sample(s: &CommandSample) -> Command {
     let terms = s.flags & CMD_TERMS != 0;
     let term = |v: [f64; 3]| if terms { DVec3::from_array(v) } else { DVec3::ZERO };
@@ -85,6 +96,10 @@ pub fn from_sample(s: &CommandSample) -> Command {
             _ => None,
         },
         fallback: s.flags & CMD_FALLBACK != 0,
-        estimator: s.estimator,
+        estimator: if s.flags & CMD_ESTIMATOR != 0 {
+            s.estimator
+        } else {
+            EstimatorMessage::default()
+        },
     }
 }

@@ -12,14 +12,16 @@
 //! command service (it can open it: same user, same files) is rejected, and
 //! a replayed command answers an old sequence number.
 
-use shared_types::{CommandSample, CMD_TERMS, COMMAND_TERMS_AT};
+use shared_types::{CommandSample, CMD_ESTIMATOR, CMD_TERMS, COMMAND_ESTIMATOR_AT, COMMAND_TERMS_AT};
 
-/// The bytes of a [`CommandSample`] its tag covers with the law's terms
-/// ([`CMD_TERMS`]): all but the tag, which is the last field; without
-/// them, the first [`COMMAND_TERMS_AT`].
+/// The bytes of a [`CommandSample`] its tag covers with the estimator
+/// message ([`CMD_ESTIMATOR`]) and the law's terms ([`CMD_TERMS`]): all but
+/// the tag, which is the last field. The first [`COMMAND_ESTIMATOR_AT`]
+/// are tagged always, the message's and the terms' bytes (in that order,
+/// up to [`COMMAND_TERMS_AT`] and from it) when flagged.
 const TAGGED: usize = core::mem::offset_of!(CommandSample, mac);
 const _: () = assert!(TAGGED + 16 == core::mem::size_of::<CommandSample>());
-const _: () = assert!(COMMAND_TERMS_AT < TAGGED);
+const _: () = assert!(COMMAND_ESTIMATOR_AT < COMMAND_TERMS_AT && COMMAND_TERMS_AT < TAGGED);
 
 /// A robot process's key.
 #[derive(Clone, PartialEq, Eq)]
@@ -74,19 +76,26 @@ impl Key {
     }
 
     /// Every field before the tag in declaration order, little endian, the
-    /// law's terms only when [`CMD_TERMS`] is set: on a little-endian host
-    /// the sample's own bytes (its layout has no padding, which
-    /// `bytemuck::Pod` checks when compiled), copied in one go instead of
-    /// field by field (the field-by-field copy was 8 % of a robot process's
-    /// CPU at 64 robots).
+    /// estimator message only when [`CMD_ESTIMATOR`] is set and the law's
+    /// terms only when [`CMD_TERMS`] is: on a little-endian host the
+    /// sample's own bytes (its layout has no padding, which `bytemuck::Pod`
+    /// checks when compiled), copied a run at a time instead of field by
+    /// field (the field-by-field copy was 8 % of a robot process's CPU at
+    /// 64 robots).
     fn put(c: &CommandSample, buf: &mut Vec<u8>) {
         if cfg!(target_endian = "little") {
-            let n = if c.flags & CMD_TERMS != 0 {
-                TAGGED
-            } else {
-                COMMAND_TERMS_AT
-            };
-            buf.extend_from_slice(&bytemuck::bytes_of(c)[..n]);
+            let b = bytemuck::bytes_of(c);
+            let (message, terms) = (c.flags & CMD_ESTIMATOR != 0, c.flags & CMD_TERMS != 0);
+            match (message, terms) {
+                (true, true) => buf.extend_from_slice(&b[..TAGGED]),
+                (true, false) => buf.extend_from_slice(&b[..COMMAND_TERMS_AT]),
+                (false, _) => {
+                    buf.extend_from_slice(&b[..COMMAND_ESTIMATOR_AT]);
+                    if terms {
+                        buf.extend_from_slice(&b[COMMAND_TERMS_AT..TAGGED]);
+                    }
+                }
+            }
         } else {
             Self::put_fields(c, buf);
         }
@@ -108,10 +117,12 @@ impl Key {
         for w in [c.compute_ns, c.delivery_ns, c.state_tick, c.sent_ns] {
             buf.extend_from_slice(&w.to_le_bytes());
         }
-        let e = &c.estimator;
-        f64s(buf, &[e.x, e.y1, e.w1, e.y2, e.w2]);
-        buf.extend_from_slice(&e.degree.to_le_bytes());
-        buf.extend_from_slice(&e.rounds.to_le_bytes());
+        if c.flags & CMD_ESTIMATOR != 0 {
+            let e = &c.estimator;
+            f64s(buf, &[e.x, e.y1, e.w1, e.y2, e.w2]);
+            buf.extend_from_slice(&e.degree.to_le_bytes());
+            buf.extend_from_slice(&e.rounds.to_le_bytes());
+        }
         if c.flags & CMD_TERMS != 0 {
             for v in [c.ud, c.ua, c.b, c.gravity] {
                 f64s(buf, &v);
@@ -208,7 +219,7 @@ mod tests {
         CommandSample {
             seq: 9,
             robot: 3,
-            flags: 0,
+            flags: CMD_ESTIMATOR,
             u: [0.1, -0.2, 0.3],
             ud: [0.0; 3],
             ua: [0.0; 3],
@@ -260,7 +271,13 @@ mod tests {
             rounds: 12,
         };
         c.mac = [u64::MAX; 2];
-        for (flags, len) in [(CMD_TERMS | 2, TAGGED), (2, COMMAND_TERMS_AT)] {
+        let message = TAGGED - (COMMAND_TERMS_AT - COMMAND_ESTIMATOR_AT);
+        for (flags, len) in [
+            (CMD_ESTIMATOR | CMD_TERMS | 2, TAGGED),
+            (CMD_ESTIMATOR | 2, COMMAND_TERMS_AT),
+            (CMD_TERMS | 2, message),
+            (2, COMMAND_ESTIMATOR_AT),
+        ] {
             c.flags = flags;
             let (mut fast, mut fields) = (Vec::new(), Vec::new());
             Key::put(&c, &mut fast);
@@ -278,7 +295,7 @@ mod tests {
         let k = Key::random().unwrap();
         let mut buf = Vec::new();
         let mut with = [sample()];
-        with[0].flags = CMD_TERMS;
+        with[0].flags |= CMD_TERMS;
         with[0].ud = [1.0, 2.0, 3.0];
         k.sign_all(&mut with, &mut buf);
         let mut changed = with;
@@ -298,6 +315,52 @@ mod tests {
         let mut added = without;
         added[0].flags |= CMD_TERMS;
         assert!(!k.verify_all(&added, &mut buf), "terms claimed after signing");
+    }
+
+    /// Without [`CMD_ESTIMATOR`] the tag leaves the estimator message out
+    /// (the sim reads it as 0); with it, a changed message does not verify,
+    /// and neither does the flag set or cleared after signing. A command
+    /// is flagged when any byte of its message is not 0.
+    #[test]
+    fn the_estimator_message_is_tagged_when_it_travels() {
+        use crate::controller::codec::{from_sample, to_sample};
+        use gyroswarm_law::Command;
+        let k = Key::random().unwrap();
+        let mut buf = Vec::new();
+        let mut with = [sample()];
+        k.sign_all(&mut with, &mut buf);
+        let mut dropped = with;
+        dropped[0].flags &= !CMD_ESTIMATOR;
+        assert!(!k.verify_all(&dropped, &mut buf), "the message dropped");
+        let mut without = [sample()];
+        without[0].flags = 0;
+        without[0].estimator = Default::default();
+        k.sign_all(&mut without, &mut buf);
+        let mut scribbled = without;
+        scribbled[0].estimator.y1 = 4.0;
+        scribbled[0].estimator.rounds = 3;
+        assert!(k.verify_all(&scribbled, &mut buf), "untagged bytes");
+        assert_eq!(from_sample(&scribbled[0]).estimator, Default::default());
+        let mut added = scribbled;
+        added[0].flags |= CMD_ESTIMATOR;
+        assert!(!k.verify_all(&added, &mut buf), "a message claimed after signing");
+
+        let mut c = Command::zero();
+        assert_eq!(to_sample(1, 2, &c, 0, 0, 0).flags & CMD_ESTIMATOR, 0, "no message");
+        let sets: [fn(&mut Command); 4] = [
+            |c: &mut Command| c.estimator.x = -0.0,
+            |c: &mut Command| c.estimator.w2 = 1e-300,
+            |c: &mut Command| c.estimator.rounds = 1,
+            |c: &mut Command| c.estimator.degree = 1,
+        ];
+        for set in sets {
+            c.estimator = Default::default();
+            set(&mut c);
+            let s = to_sample(1, 2, &c, 0, 0, 0);
+            assert_ne!(s.flags & CMD_ESTIMATOR, 0, "{:?}", c.estimator);
+            let back = from_sample(&s).estimator;
+            assert_eq!(bytemuck::bytes_of(&back), bytemuck::bytes_of(&c.estimator));
+        }
     }
 
     #[test]
