@@ -85,16 +85,15 @@ impl Key {
     fn put(c: &CommandSample, buf: &mut Vec<u8>) {
         if cfg!(target_endian = "little") {
             let b = bytemuck::bytes_of(c);
-            let (message, terms) = (c.flags & CMD_ESTIMATOR != 0, c.flags & CMD_TERMS != 0);
-            match (message, terms) {
-                (true, true) => buf.extend_from_slice(&b[..TAGGED]),
-                (true, false) => buf.extend_from_slice(&b[..COMMAND_TERMS_AT]),
-                (false, _) => {
-                    buf.extend_from_slice(&b[..COMMAND_ESTIMATOR_AT]);
-                    if terms {
-                        buf.extend_from_slice(&b[COMMAND_TERMS_AT..TAGGED]);
-                    }
-                }
+            // the message is the run's tail before the terms
+            let head = if c.flags & CMD_ESTIMATOR != 0 {
+                COMMAND_TERMS_AT
+            } else {
+                COMMAND_ESTIMATOR_AT
+            };
+            buf.extend_from_slice(&b[..head]);
+            if c.flags & CMD_TERMS != 0 {
+                buf.extend_from_slice(&b[COMMAND_TERMS_AT..TAGGED]);
             }
         } else {
             Self::put_fields(c, buf);
