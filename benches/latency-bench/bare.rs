@@ -117,7 +117,7 @@ impl ChildWake {
             ChildWake::Events { listener, .. } => {
                 let _ = listener.timed_wait(|_| {}, Duration::from_millis(50));
             }
-            ChildWake::Futex(b) => b.wait_state(seen, Instant::now() + Duration::from_millis(50)),
+            ChildWake::Futex(b) => b.wait_state(seen, Duration::from_millis(50)),
         }
     }
 

@@ -206,7 +206,7 @@ fn child_loop(prefix: &str, wakeup: &str) -> Result<()> {
                 } else if gone() {
                     return Ok(());
                 } else {
-                    bell.wait_state(now, Instant::now() + Duration::from_millis(200));
+                    bell.wait_state(now, Duration::from_millis(200));
                 }
             }
         }

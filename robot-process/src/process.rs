@@ -145,7 +145,16 @@ fn run_shm(
     // deadline when it came after
     let mut served = Served::new(cfg, obstacles, key);
     ports.hello(cfg, key)?;
-    let mut last_rx = Instant::now();
+    let mut last_rx_ns = transport::monotonic_ns();
+    // the doorbell's count read before the last look for samples, which
+    // left none queued, when no sleep came after it: while the count is
+    // still that, no state was published since (the sim rings after
+    // each), so the look after an answer is not made again. After a
+    // sleep it always is: the doorbell stays a hint (docs/model.md)
+    let mut drained = None;
+    // waits since the last sample: the first after an answer reads no
+    // clock for the check that the sim is gone
+    let mut idle = 0u32;
     let mut ticks = 0u64;
 
     loop {
@@ -155,19 +164,28 @@ fn run_shm(
         // the count before the samples (see Doorbell)
         let seen = ports.bell.states();
         let mut latest = None;
-        while let Some(s) = ports.state_sub.receive().map_err(err("receive state"))? {
-            latest = Some(s);
+        if drained != Some(seen) {
+            while let Some(s) = ports.state_sub.receive().map_err(err("receive state"))? {
+                latest = Some(s);
+            }
+            drained = Some(seen);
         }
         let Some(sample) = latest else {
-            if last_rx.elapsed() > Duration::from_secs(1) && ports.sim_gone(parent) {
+            if idle > 0
+                && transport::monotonic_ns().saturating_sub(last_rx_ns) > 1_000_000_000
+                && ports.sim_gone(parent)
+            {
                 return Ok(End::SimGone);
             }
+            idle = idle.saturating_add(1);
+            drained = None;
             // A signal interrupts the wait; the loop then sees `stop`.
-            ports.bell.wait_state(seen, Instant::now() + Duration::from_millis(50));
+            ports.bell.wait_state(seen, Duration::from_millis(50));
             continue;
         };
         let rx_ns = transport::monotonic_ns();
-        last_rx = Instant::now();
+        last_rx_ns = rx_ns;
+        idle = 0;
         let h = *sample.user_header();
         let robots = sample.payload();
         // the sim's neighbourhood index of this very sample, if it sent one

@@ -205,10 +205,14 @@ impl Doorbell {
     }
 
     /// A robot process: sleeps until a state is published after `seen`
-    /// (see [`Doorbell::states`]) or `deadline` passes; returns at once if
-    /// one already was. A signal ends the sleep early.
-    pub fn wait_state(&self, seen: u32, deadline: Instant) {
-        wait(&self.page().state.0, seen, deadline);
+    /// (see [`Doorbell::states`]) or `timeout` passes; returns at once if
+    /// one already was. A signal ends the sleep early. Reads no clock (the
+    /// kernel times the sleep): a robot process waits once a tick.
+    pub fn wait_state(&self, seen: u32, timeout: Duration) {
+        let word = &self.page().state.0;
+        if word.load(SeqCst) == seen {
+            let _ = futex::wait(word, futex::Flags::empty(), seen, Some(&timespec(timeout)));
+        }
     }
 
     // --- the answers, robot processes → sim ---
@@ -362,19 +366,19 @@ mod tests {
     }
 
     #[test]
-    fn waits_end_at_the_deadline_at_once_when_the_count_moved_and_on_a_ring() {
+    fn waits_end_after_the_timeout_at_once_when_the_count_moved_and_on_a_ring() {
         let pre = prefix("wait");
         let sim = Arc::new(Doorbell::create(&pre).unwrap());
         let robot = Doorbell::open(&pre).unwrap();
-        // no ring: the deadline ends the wait, not before
+        // no ring: the timeout ends the wait, not before
         let t = Instant::now();
-        robot.wait_state(robot.states(), t + Duration::from_millis(30));
+        robot.wait_state(robot.states(), Duration::from_millis(30));
         assert!(t.elapsed() >= Duration::from_millis(30));
-        // the count moved since it was read: no sleep (a 60 s deadline)
+        // the count moved since it was read: no sleep (a 60 s timeout)
         let seen = robot.states();
         sim.ring_state();
         let t = Instant::now();
-        robot.wait_state(seen, t + Duration::from_secs(60));
+        robot.wait_state(seen, Duration::from_secs(60));
         assert!(t.elapsed() < Duration::from_secs(30));
         // a ring from another thread ends a sleep already under way
         let s2 = Arc::clone(&sim);
@@ -384,7 +388,7 @@ mod tests {
             s2.ring_state()
         });
         let t = Instant::now();
-        robot.wait_state(seen, t + Duration::from_secs(60));
+        robot.wait_state(seen, Duration::from_secs(60));
         assert!(t.elapsed() < Duration::from_secs(30));
         ringer.join().unwrap();
         // the sim's side: the last expected answer ends its sleep
@@ -428,7 +432,7 @@ mod tests {
                             answered[k].store(u64::from(seen), SeqCst);
                             bell.answered();
                         } else {
-                            bell.wait_state(seen, Instant::now() + Duration::from_secs(5));
+                            bell.wait_state(seen, Duration::from_secs(5));
                         }
                     }
                 })
