@@ -374,6 +374,24 @@ fn bare_uds_and_bare_futex_run_beside_the_other_transports() {
         assert!(r["missed_ratio"].as_f64().unwrap() < 0.5, "{r}");
         assert!(svg.contains(t), "the per-configuration plot draws {t}");
     }
+    // the law's time comes with the transports that run it, and is laid on
+    // bare-futex's loop of the same configuration
+    let compute = |t: &str| {
+        let r = rows.iter().find(|r| r["transport"] == t).expect("a row");
+        r["robot_compute_p50_us"].as_f64().unwrap()
+    };
+    assert!(compute("gyroswarm") > 0.0 && compute("uds") > 0.0);
+    assert_eq!(
+        (compute("bare"), compute("bare-futex"), compute("bare-uds")),
+        (0.0, 0.0, 0.0)
+    );
+    let md = std::fs::read_to_string(d.path().join("latency.md")).unwrap();
+    assert!(
+        md.contains("## The law on top of the wake-ups")
+            && md.contains("| 4 | 2 | 2 | gyroswarm |")
+            && md.contains("bare-futex + that"),
+        "{md}"
+    );
     let left = robot_process::transport::run_files(&format!("gyroswarm_{pid}_"));
     assert!(left.is_empty(), "iceoryx2 files or doorbells left: {left:?}");
 }

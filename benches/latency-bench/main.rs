@@ -128,6 +128,10 @@ pub struct Measured {
     /// state: the transport's own, before any process waits for a CPU
     /// behind another's work), ns.
     handoff_first: Histogram<u64>,
+    /// Each robot's law with its neighbourhood lookup, per command taken
+    /// (the command's `compute_ns`; empty for the transports without the
+    /// law), ns.
+    compute: Histogram<u64>,
     missed: u64,
     robot_ticks: u64,
     ticks: u64,
@@ -148,6 +152,7 @@ impl Measured {
             write: new_hist(),
             handoff: new_hist(),
             handoff_first: new_hist(),
+            compute: new_hist(),
             missed: 0,
             robot_ticks: 0,
             ticks: 0,
@@ -169,6 +174,7 @@ impl Measured {
         let _ = self.write.add(&o.write);
         let _ = self.handoff.add(&o.handoff);
         let _ = self.handoff_first.add(&o.handoff_first);
+        let _ = self.compute.add(&o.compute);
         self.missed += o.missed;
         self.ticks += o.ticks;
         self.robot_ticks += o.ticks * robots as u64;
@@ -225,6 +231,11 @@ struct Row {
     /// CPU), p50 over ticks, µs (0 in files written before it was).
     #[serde(default)]
     state_handoff_first_p50_us: f64,
+    /// A robot's law with its neighbourhood lookup (the commands'
+    /// `compute_ns`), p50 over the commands taken, µs; 0 for the
+    /// transports without the law (and in files written before it was).
+    #[serde(default)]
+    robot_compute_p50_us: f64,
 }
 
 /// `--rate-hz` or `--ticks` for the `i`-th of `robots` swarm sizes: its
@@ -278,6 +289,7 @@ fn from_report(r: &sim_process::observe::latency::IpcReport, ticks: u64) -> Meas
         write: r.histograms.state_write.clone(),
         handoff: r.histograms.state_handoff.clone(),
         handoff_first: r.histograms.state_handoff_first.clone(),
+        compute: r.histograms.robot_compute.clone(),
         missed: r.deadline.missed,
         robot_ticks: 0,
         ticks,
@@ -305,7 +317,10 @@ fn run_one(transport: &str, scn: &Scenario, exe: &Path, link: gyroswarm::netns::
         "bare-futex" => bare::run(n, g, scn.runtime.rate_hz, ticks, exe, bare::Wakeup::Futex),
         "bare-uds" => {
             let r = uds::run_bare(uds_configs(scn, &[]), scn.runtime.rate_hz, ticks, exe)?;
-            Ok(from_report(&r, ticks))
+            let mut m = from_report(&r, ticks);
+            // no law: its children's compute_ns is 0 (recorded as 1 ns)
+            m.compute.reset();
+            Ok(m)
         }
         "gyroswarm" | "uds" | "zenoh" | "zenoh-netns" => {
             let mut sim = Simulation::new(scn, scn.seed)?;
@@ -462,6 +477,55 @@ fn wake_up_markdown(events: &pingpong::WakeUp, futex: &pingpong::WakeUp, rows: &
     md
 }
 
+/// latency.md's law section: each row with the law beside what the same
+/// configuration's `bare-futex` (the same wake-ups, no law) took plus its
+/// robots' law spread over the CPUs (N × compute p50 / CPUs) — what the
+/// loop would take if it added only the law to bare-futex's; an estimate,
+/// not a bound (the law can fill a CPU that the wake-ups leave idle).
+/// Empty when no row has both.
+fn law_floor_markdown(rows: &[Row], cpus: usize) -> String {
+    let mut body = String::new();
+    for r in rows.iter().filter(|r| r.robot_compute_p50_us > 0.0) {
+        let same = |t: &str| {
+            rows.iter()
+                .find(|b| b.transport == t && b.robots == r.robots && b.robots_per_process == r.robots_per_process)
+        };
+        let Some(futex) = same("bare-futex") else {
+            continue;
+        };
+        let law = r.robots as f64 * r.robot_compute_p50_us / cpus as f64;
+        let floor = futex.p50_us + law;
+        let of_bare = same("bare").map_or("–".to_string(), |b| format!("{:.2}", floor / b.p50_us.max(1e-9)));
+        body.push_str(&format!(
+            "| {} | {} | {} | {} | {:.1} | {:.1} | {:.2} | {:.1} | {:.1} | {:.2} | {} |\n",
+            r.robots,
+            r.robots_per_process,
+            r.processes,
+            r.transport,
+            r.p50_us,
+            futex.p50_us,
+            r.robot_compute_p50_us,
+            law,
+            floor,
+            r.p50_us / floor.max(1e-9),
+            of_bare,
+        ));
+    }
+    if body.is_empty() {
+        return body;
+    }
+    format!(
+        "\n## The law on top of the wake-ups\n\nWhat a row with the law would take if it added only its robots' law to \
+         `bare-futex`'s loop of the same N and G (the same wake-ups, no law): bare-futex p50 + N × robot compute p50 / \
+         {cpus} CPUs. Robot compute is a robot's law with its neighbourhood lookup (`compute_ns`), p50 over the commands \
+         taken. An estimate, not a bound: the law can fill a CPU the wake-ups leave idle. Whatever the row takes above it \
+         is the rest of its work (the tag and its check, the command's write, the served bookkeeping, the transport); \
+         that / bare p50 is the least ratio to `bare` this estimate leaves.\n\n\
+         | N | G | processes | transport | p50 | bare-futex p50 | robot compute p50 | N × compute / CPUs | bare-futex + that | p50 / that | that / bare p50 |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|\n{body}"
+    )
+}
+
 fn row(transport: &str, n: usize, g: usize, rate_hz: f64, m: &Measured) -> Row {
     let q = |p: f64| m.hist.value_at_quantile(p) as f64 / 1e3;
     let p999 = m.hist.value_at_quantile(0.999);
@@ -495,6 +559,11 @@ fn row(transport: &str, n: usize, g: usize, rate_hz: f64, m: &Measured) -> Row {
         state_handoff_p50_us: m.handoff.value_at_quantile(0.5) as f64 / 1e3,
         state_handoff_p99_us: m.handoff.value_at_quantile(0.99) as f64 / 1e3,
         state_handoff_first_p50_us: m.handoff_first.value_at_quantile(0.5) as f64 / 1e3,
+        robot_compute_p50_us: if m.compute.is_empty() {
+            0.0
+        } else {
+            m.compute.value_at_quantile(0.5) as f64 / 1e3
+        },
     }
 }
 
@@ -794,6 +863,7 @@ fn bench(a: Args, base: Scenario) -> Result<()> {
     if let Some((events, futex)) = &wake_up {
         md.push_str(&wake_up_markdown(events, futex, &rows, probe::cpus().len().max(1)));
     }
+    md.push_str(&law_floor_markdown(&rows, probe::cpus().len().max(1)));
     std::fs::write(a.out.join("latency.md"), &md)?;
     let mut all = Vec::new();
     for (ci, &(n, g, _)) in configs.iter().enumerate() {
@@ -977,5 +1047,47 @@ mod tests {
         let m = measured(1, &[0, 1, 0, 0, 1, 0, 0, 0], 0);
         let r = row("bare", 1, 1, 500.0, &m);
         assert_eq!((r.missed_ratio, r.lost_period_ratio), (0.25, 0.25));
+    }
+
+    #[test]
+    fn the_law_is_laid_on_bare_futex_of_the_same_configuration() {
+        // 16 × 1 on 2 CPUs: gyroswarm 110 µs with a law of 1 µs a robot,
+        // bare-futex 100 µs, bare 200 µs: 100 + 16 · 1 / 2 = 108 µs, 1.02
+        // of it, 0.54 of bare (the histograms' values to 3 digits)
+        let with = |t: &str, p50_ns: u64, compute_ns: &[u64]| {
+            let mut m = measured(16, &[0], 0);
+            m.hist.reset();
+            m.hist.record(p50_ns).unwrap();
+            for &c in compute_ns {
+                m.compute.record(c).unwrap();
+            }
+            row(t, 16, 1, 1000.0, &m)
+        };
+        let g = with("gyroswarm", 110_000, &[900, 1_000, 1_100]);
+        assert!(
+            (g.robot_compute_p50_us - 1.0).abs() < 1e-3,
+            "{}",
+            g.robot_compute_p50_us
+        );
+        let futex = with("bare-futex", 100_000, &[]);
+        assert_eq!(futex.robot_compute_p50_us, 0.0, "no law, no compute");
+        let bare = with("bare", 200_000, &[]);
+        let md = law_floor_markdown(&[g.clone(), bare.clone(), futex.clone()], 2);
+        assert!(md.contains("## The law on top of the wake-ups"), "{md}");
+        let line = md
+            .lines()
+            .find(|l| l.starts_with("| 16 | 1 | 16 | gyroswarm |"))
+            .expect("gyroswarm's row");
+        let cells: Vec<&str> = line.split('|').map(str::trim).collect();
+        // p50, bare-futex p50, compute, N × compute / CPUs, the sum, p50 / sum, sum / bare
+        assert_eq!(
+            &cells[5..12],
+            ["110.0", "100.0", "1.00", "8.0", "108.0", "1.02", "0.54"],
+            "{line}"
+        );
+        // the transports without the law have no row
+        assert_eq!(md.lines().filter(|l| l.starts_with("| 16 |")).count(), 1, "{md}");
+        // without bare-futex beside it there is nothing to lay the law on
+        assert_eq!(law_floor_markdown(&[g, bare], 2), "");
     }
 }
