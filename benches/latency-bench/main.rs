@@ -517,8 +517,8 @@ fn law_floor_markdown(rows: &[Row], cpus: usize) -> String {
     format!(
         "\n## The law on top of the wake-ups\n\nWhat a row with the law would take if it added only its robots' law to \
          `bare-futex`'s loop of the same N and G (the same wake-ups, no law): bare-futex p50 + N × robot compute p50 / \
-         {cpus} CPUs. Robot compute is a robot's law with its neighbourhood lookup (`compute_ns`), p50 over the commands \
-         taken. An estimate, not a bound: the law can fill a CPU the wake-ups leave idle. Whatever the row takes above it \
+         {cpus} CPUs. Robot compute is the commands' `compute_ns`, p50 over those taken: a robot's law with its \
+         neighbourhood lookup (with more than one robot a process, also the write of the command before it). An estimate, not a bound: the law can fill a CPU the wake-ups leave idle. Whatever the row takes above it \
          is the rest of its work (the tag and its check, the command's write, the served bookkeeping, the transport); \
          that / bare p50 is the least ratio to `bare` this estimate leaves.\n\n\
          | N | G | processes | transport | p50 | bare-futex p50 | robot compute p50 | N × compute / CPUs | bare-futex + that | p50 / that | that / bare p50 |\n\
