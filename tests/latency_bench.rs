@@ -386,12 +386,18 @@ fn bare_uds_and_bare_futex_run_beside_the_other_transports() {
         (0.0, 0.0, 0.0)
     );
     let md = std::fs::read_to_string(d.path().join("latency.md")).unwrap();
-    assert!(
-        md.contains("## The law on top of the wake-ups")
-            && md.contains("| 4 | 2 | 2 | gyroswarm |")
-            && md.contains("bare-futex + that"),
-        "{md}"
-    );
+    let law = md
+        .split("## The law on top of the wake-ups")
+        .nth(1)
+        .unwrap_or_else(|| panic!("no law section: {md}"));
+    assert!(law.contains("bare-futex + that"), "{law}");
+    // a row for each transport with the law, none for the three without
+    for t in ["gyroswarm", "uds"] {
+        assert!(law.contains(&format!("| 4 | 2 | 2 | {t} |")), "{law}");
+    }
+    for t in ["bare", "bare-futex", "bare-uds"] {
+        assert!(!law.contains(&format!("| 4 | 2 | 2 | {t} |")), "{law}");
+    }
     let left = robot_process::transport::run_files(&format!("gyroswarm_{pid}_"));
     assert!(left.is_empty(), "iceoryx2 files or doorbells left: {left:?}");
 }

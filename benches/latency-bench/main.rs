@@ -487,8 +487,13 @@ fn law_floor_markdown(rows: &[Row], cpus: usize) -> String {
     let mut body = String::new();
     for r in rows.iter().filter(|r| r.robot_compute_p50_us > 0.0) {
         let same = |t: &str| {
-            rows.iter()
-                .find(|b| b.transport == t && b.robots == r.robots && b.robots_per_process == r.robots_per_process)
+            // (the same N may run at two rates: the same rate too)
+            rows.iter().find(|b| {
+                b.transport == t
+                    && b.robots == r.robots
+                    && b.robots_per_process == r.robots_per_process
+                    && b.rate_hz == r.rate_hz
+            })
         };
         let Some(futex) = same("bare-futex") else {
             continue;
@@ -1087,7 +1092,11 @@ mod tests {
         );
         // the transports without the law have no row
         assert_eq!(md.lines().filter(|l| l.starts_with("| 16 |")).count(), 1, "{md}");
-        // without bare-futex beside it there is nothing to lay the law on
+        // without bare-futex beside it there is nothing to lay the law on,
+        // nor with one of the same N and G at another rate
+        let mut slower = futex.clone();
+        slower.rate_hz = 500.0;
+        assert_eq!(law_floor_markdown(&[g.clone(), bare.clone(), slower], 2), "");
         assert_eq!(law_floor_markdown(&[g, bare], 2), "");
     }
 }
