@@ -317,10 +317,7 @@ fn run_one(transport: &str, scn: &Scenario, exe: &Path, link: gyroswarm::netns::
         "bare-futex" => bare::run(n, g, scn.runtime.rate_hz, ticks, exe, bare::Wakeup::Futex),
         "bare-uds" => {
             let r = uds::run_bare(uds_configs(scn, &[]), scn.runtime.rate_hz, ticks, exe)?;
-            let mut m = from_report(&r, ticks);
-            // no law: its children's compute_ns is 0 (recorded as 1 ns)
-            m.compute.reset();
-            Ok(m)
+            Ok(from_report(&r, ticks))
         }
         "gyroswarm" | "uds" | "zenoh" | "zenoh-netns" => {
             let mut sim = Simulation::new(scn, scn.seed)?;

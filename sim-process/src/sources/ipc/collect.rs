@@ -186,7 +186,11 @@ impl Collect {
             got[i] = true;
         }
         if let Some(hist) = hist {
-            let _ = hist.robot_compute.record(c.compute_ns.max(1));
+            // 0: no law ran (a "no input" answer, a baseline's zero
+            // command), so there is no compute to count
+            if c.compute_ns > 0 {
+                let _ = hist.robot_compute.record(c.compute_ns);
+            }
             let _ = hist.state_delivery.record(c.delivery_ns.max(1));
             let handoff = c.delivery_ns.saturating_sub(self.written_for_ns).max(1);
             let _ = hist.state_handoff.record(handoff);
@@ -349,6 +353,34 @@ mod tests {
         assert_eq!((h.state_write.min(), h.state_handoff_first.min()), (400, 300));
         c.begin(3, false, &p, Duration::from_millis(10));
         assert_eq!(c.handoff_first_ns(), None);
+    }
+
+    /// A command's compute is counted only when a law ran for it: one
+    /// that says 0 (a "no input" answer, a baseline's zero command) is
+    /// taken with its delivery but adds no compute.
+    #[test]
+    fn an_untimed_command_adds_no_compute() {
+        let mut c = Collect::new(2, 2);
+        let (mut out, mut got, mut h) = ([Command::zero(); 2], [false; 2], Histograms::default());
+        let p = Published {
+            write_ns: 1_000,
+            written_ns: 1_400,
+            at: Instant::now(),
+            at_ns: 1_500,
+        };
+        c.begin(4, false, &p, Duration::from_millis(10));
+        for (robot, compute) in [(0, 0), (1, 750)] {
+            let mut s = cmd(robot, 4, 0);
+            s.compute_ns = compute;
+            s.delivery_ns = 800;
+            assert_eq!(
+                c.offer(&s, false, false, &mut out, &mut got, Some(&mut h)),
+                Offer::Taken
+            );
+        }
+        assert_eq!(h.state_delivery.len(), 2);
+        assert_eq!(h.robot_compute.len(), 1);
+        assert_eq!((h.robot_compute.min(), h.robot_compute.max()), (750, 750));
     }
 
     /// The round trip ends when the sample of the last answer taken has
