@@ -863,9 +863,9 @@ fn bench(a: Args, base: Scenario) -> Result<()> {
         md.push_str(&probe::markdown(&machine));
     }
     if let Some((events, futex)) = &wake_up {
-        md.push_str(&wake_up_markdown(events, futex, &rows, probe::cpus().len().max(1)));
+        md.push_str(&wake_up_markdown(events, futex, &rows, cpus.len().max(1)));
     }
-    md.push_str(&law_floor_markdown(&rows, probe::cpus().len().max(1)));
+    md.push_str(&law_floor_markdown(&rows, cpus.len().max(1)));
     std::fs::write(a.out.join("latency.md"), &md)?;
     let mut all = Vec::new();
     for (ci, &(n, g, _)) in configs.iter().enumerate() {
