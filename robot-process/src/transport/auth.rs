@@ -140,18 +140,30 @@ impl Key {
     /// padding would hold, do not share a tag. (The length in the first
     /// hash's input would make 64 commands with their terms, 16 KiB, 8
     /// bytes too long for one pass of 16 chunks.)
+    ///
+    /// A batch of one chunk or less (up to 9 commands without the
+    /// estimator message or the terms) is not padded, and its bytes are
+    /// hashed once, as they are: BLAKE3 hashes an input's length with it,
+    /// and no batch is [`OUTER`] bytes long, the second hash's input, so
+    /// neither kind of tag can stand for the other. (Until 2026-12-22 it
+    /// was hashed twice too: one compression of three for one command,
+    /// on both sides.)
     fn tag(&self, cmds: &[CommandSample], buf: &mut Vec<u8>) -> [u64; 2] {
         buf.clear();
         for c in cmds {
             Self::put(c, buf);
         }
-        let len = buf.len() as u64;
-        buf.resize(padded_len(buf.len()), 0);
-        let inner = blake3::keyed_hash(&self.0, buf);
-        let mut outer = [0u8; 40];
-        outer[..32].copy_from_slice(inner.as_bytes());
-        outer[32..].copy_from_slice(&len.to_le_bytes());
-        let h = blake3::keyed_hash(&self.0, &outer);
+        let len = buf.len();
+        let h = if len <= CHUNK {
+            blake3::keyed_hash(&self.0, buf)
+        } else {
+            buf.resize(padded_len(len), 0);
+            let inner = blake3::keyed_hash(&self.0, buf);
+            let mut outer = [0u8; OUTER];
+            outer[..32].copy_from_slice(inner.as_bytes());
+            outer[32..].copy_from_slice(&(len as u64).to_le_bytes());
+            blake3::keyed_hash(&self.0, &outer)
+        };
         let b = h.as_bytes();
         let word = |i: usize| {
             let mut w = [0u8; 8];
@@ -184,6 +196,11 @@ impl Key {
 
 /// BLAKE3's chunk, bytes.
 const CHUNK: usize = 1024;
+/// The second hash's input for a batch longer than a chunk: the first
+/// hash and the batch's length, bytes. Shorter than any batch: one
+/// command's bytes are at least [`COMMAND_ESTIMATOR_AT`].
+const OUTER: usize = 40;
+const _: () = assert!(OUTER < COMMAND_ESTIMATOR_AT);
 /// The chunks BLAKE3 hashes at once on the widest SIMD it has (AVX-512).
 const WIDE: usize = 16;
 
@@ -428,6 +445,43 @@ mod tests {
         longer.push(zero);
         assert!(k.verify_all(&batch, &mut buf));
         assert!(!k.verify_all(&longer, &mut buf), "a zero command added");
+    }
+
+    /// A batch of one chunk or less is hashed once, as it is; a longer one
+    /// padded, and that hash again with its length.
+    #[test]
+    fn a_batch_of_one_chunk_is_hashed_once_as_it_is() {
+        let k = Key::random().unwrap();
+        let words = |h: blake3::Hash| {
+            let b = h.as_bytes();
+            let w = |i: usize| u64::from_le_bytes(b[8 * i..8 * i + 8].try_into().unwrap());
+            [w(0), w(1)]
+        };
+        let mut buf = Vec::new();
+        for n in [1usize, 9, 10, 30] {
+            let mut batch: Vec<CommandSample> = (0..n as u32)
+                .map(|r| CommandSample {
+                    flags: 0,
+                    robot: r,
+                    ..sample()
+                })
+                .collect();
+            k.sign_all(&mut batch, &mut buf);
+            let bytes: Vec<u8> = batch
+                .iter()
+                .flat_map(|c| bytemuck::bytes_of(c)[..COMMAND_ESTIMATOR_AT].to_vec())
+                .collect();
+            assert_eq!(bytes.len(), n * 104);
+            let once = words(blake3::keyed_hash(&k.0, &bytes));
+            let mut padded = bytes.clone();
+            padded.resize(padded_len(bytes.len()), 0);
+            let mut outer = blake3::keyed_hash(&k.0, &padded).as_bytes().to_vec();
+            outer.extend_from_slice(&(bytes.len() as u64).to_le_bytes());
+            let twice = words(blake3::keyed_hash(&k.0, &outer));
+            let want = if bytes.len() <= CHUNK { once } else { twice };
+            assert_eq!(batch[0].mac, want, "{n} commands, {} bytes", bytes.len());
+            assert!(k.verify_all(&batch, &mut buf), "{n} commands");
+        }
     }
 
     #[test]
