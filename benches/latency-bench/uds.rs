@@ -295,7 +295,7 @@ impl CommandSource for UdsSource {
                     for c in &cmds {
                         // the sim's rules: sent within the deadline, first answer
                         let late = self.collect.sent_late(c.sent_ns);
-                        let _: Offer = self.collect.offer(c, late, false, out, got, Some(&mut self.hist));
+                        let _: Offer = self.collect.offer(c, late, false, out, got, true);
                     }
                     self.collect.end_sample();
                 }

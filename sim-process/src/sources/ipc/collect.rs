@@ -83,6 +83,10 @@ pub struct Collect {
     delivery_max_ns: u64,
     /// The least state hand-off of the answers taken with a histogram.
     handoff_min_ns: u64,
+    /// The compute and delivery (ns) of the answers taken with a
+    /// histogram this tick, for [`Collect::record_tick`] (at most one a
+    /// robot: no allocation once built).
+    timed: Vec<(u64, u64)>,
 }
 
 impl Collect {
@@ -106,6 +110,7 @@ impl Collect {
             flood_budget: processes,
             delivery_max_ns: 0,
             handoff_min_ns: u64::MAX,
+            timed: Vec::with_capacity(robots),
         }
     }
 
@@ -127,6 +132,7 @@ impl Collect {
         self.after_deadline = 0;
         self.delivery_max_ns = 0;
         self.handoff_min_ns = u64::MAX;
+        self.timed.clear();
     }
 
     /// When the tick's deadline falls.
@@ -160,8 +166,12 @@ impl Collect {
 
     /// Offers command `c`, sent late if `sent_late`, refused if `refuse`
     /// (its robot is lost): a taken command goes into `out`/`got` (unless it
-    /// says "no input") and its compute and delivery times into `hist`, if
-    /// given (an estimator round's answers are not the tick's).
+    /// says "no input"), and, if `timed` (an estimator round's answers are
+    /// not the tick's), its compute and delivery times go into the
+    /// histograms at [`Collect::record_tick`]: after the tick's last
+    /// answer, so that the round trip does not hold three histogram
+    /// records a command (until 2026-12-22 it did; README, "The
+    /// histograms after the round trip").
     pub fn offer(
         &mut self,
         c: &CommandSample,
@@ -169,7 +179,7 @@ impl Collect {
         refuse: bool,
         out: &mut [Command],
         got: &mut [bool],
-        hist: Option<&mut Histograms>,
+        timed: bool,
     ) -> Offer {
         let i = c.robot as usize;
         if c.seq != self.seq || i >= self.answered.len() || refuse || sent_late {
@@ -185,15 +195,9 @@ impl Collect {
             out[i] = from_sample(c);
             got[i] = true;
         }
-        if let Some(hist) = hist {
-            // 0: no law ran (a "no input" answer, a baseline's zero
-            // command), so there is no compute to count
-            if c.compute_ns > 0 {
-                let _ = hist.robot_compute.record(c.compute_ns);
-            }
-            let _ = hist.state_delivery.record(c.delivery_ns.max(1));
+        if timed {
+            self.timed.push((c.compute_ns, c.delivery_ns));
             let handoff = c.delivery_ns.saturating_sub(self.written_for_ns).max(1);
-            let _ = hist.state_handoff.record(handoff);
             self.handoff_min_ns = self.handoff_min_ns.min(handoff);
         }
         self.delivery_max_ns = self.delivery_max_ns.max(c.delivery_ns);
@@ -241,10 +245,22 @@ impl Collect {
         (self.handoff_min_ns != u64::MAX).then_some(self.handoff_min_ns)
     }
 
-    /// Records the tick's once-a-tick series into `hist`: its state's write
-    /// and its first hand-off (if any answer was taken). Call it once a
-    /// tick, after the exchange that carries the tick's commands.
-    pub fn record_tick(&self, hist: &mut Histograms) {
+    /// Records the tick into `hist`: the compute, delivery and hand-off of
+    /// each answer taken with `timed` (once: they are then gone), its
+    /// state's write and its first hand-off (if any answer was taken).
+    /// Call it once a tick, after the exchange that carries the tick's
+    /// commands.
+    pub fn record_tick(&mut self, hist: &mut Histograms) {
+        for (compute_ns, delivery_ns) in self.timed.drain(..) {
+            // 0: no law ran (a "no input" answer, a baseline's zero
+            // command), so there is no compute to count
+            if compute_ns > 0 {
+                let _ = hist.robot_compute.record(compute_ns);
+            }
+            let _ = hist.state_delivery.record(delivery_ns.max(1));
+            let handoff = delivery_ns.saturating_sub(self.written_for_ns).max(1);
+            let _ = hist.state_handoff.record(handoff);
+        }
         let _ = hist.state_write.record(self.written_for_ns.max(1));
         if let Some(first) = self.handoff_first_ns() {
             let _ = hist.state_handoff_first.record(first);
@@ -301,21 +317,21 @@ mod tests {
         );
         // 1_000 + 10 ms = 10_001_000 ns is the deadline
         assert_eq!(
-            c.offer(&cmd(0, 7, 10_001_000), false, false, &mut out, &mut got, Some(&mut h)),
+            c.offer(&cmd(0, 7, 10_001_000), false, false, &mut out, &mut got, true),
             Offer::Taken
         );
         assert_eq!(
-            c.offer(&cmd(0, 7, 5_000), false, false, &mut out, &mut got, Some(&mut h)),
+            c.offer(&cmd(0, 7, 5_000), false, false, &mut out, &mut got, true),
             Offer::Again
         );
         assert_eq!(
-            c.offer(&cmd(1, 6, 5_000), false, false, &mut out, &mut got, Some(&mut h)),
+            c.offer(&cmd(1, 6, 5_000), false, false, &mut out, &mut got, true),
             Offer::Late
         );
         assert!(c.sent_late(10_001_001));
         assert!(!c.sent_late(10_001_000));
         assert_eq!(
-            c.offer(&cmd(2, 7, 5_000), false, true, &mut out, &mut got, Some(&mut h)),
+            c.offer(&cmd(2, 7, 5_000), false, true, &mut out, &mut got, true),
             Offer::Late
         );
         assert_eq!(c.answers(), 1);
@@ -342,17 +358,25 @@ mod tests {
             let mut s = cmd(robot, 2, 0);
             s.delivery_ns = delivery;
             // robot 2's without a histogram (an estimator round's answer)
-            let hist = (robot != 2).then_some(&mut h);
-            assert_eq!(c.offer(&s, false, false, &mut out, &mut got, hist), Offer::Taken);
+            assert_eq!(c.offer(&s, false, false, &mut out, &mut got, robot != 2), Offer::Taken);
         }
-        assert_eq!(h.state_delivery.len(), 2);
-        assert_eq!((h.state_handoff.min(), h.state_handoff.max()), (300, 500));
+        assert_eq!(h.state_delivery.len(), 0, "recorded after the tick's last answer");
         assert_eq!(c.handoff_first_ns(), Some(300));
         c.record_tick(&mut h);
+        assert_eq!(h.state_delivery.len(), 2);
+        assert_eq!((h.state_handoff.min(), h.state_handoff.max()), (300, 500));
         assert_eq!(h.state_write.len(), 1);
         assert_eq!((h.state_write.min(), h.state_handoff_first.min()), (400, 300));
+        c.record_tick(&mut h);
+        assert_eq!(h.state_delivery.len(), 2, "an answer is recorded once");
+        assert_eq!(h.state_write.len(), 2);
         c.begin(3, false, &p, Duration::from_millis(10));
         assert_eq!(c.handoff_first_ns(), None);
+        // a tick begun before the last was recorded does not record its answers
+        assert_eq!(c.offer(&cmd(0, 3, 0), false, false, &mut out, &mut got, true), Offer::Taken);
+        c.begin(4, false, &p, Duration::from_millis(10));
+        c.record_tick(&mut h);
+        assert_eq!(h.state_delivery.len(), 2);
     }
 
     /// A command's compute is counted only when a law ran for it: one
@@ -374,10 +398,11 @@ mod tests {
             s.compute_ns = compute;
             s.delivery_ns = 800;
             assert_eq!(
-                c.offer(&s, false, false, &mut out, &mut got, Some(&mut h)),
+                c.offer(&s, false, false, &mut out, &mut got, true),
                 Offer::Taken
             );
         }
+        c.record_tick(&mut h);
         assert_eq!(h.state_delivery.len(), 2);
         assert_eq!(h.robot_compute.len(), 1);
         assert_eq!((h.robot_compute.min(), h.robot_compute.max()), (750, 750));
@@ -393,7 +418,7 @@ mod tests {
         let t0 = monotonic_ns();
         c.begin(3, false, &Published::at(Instant::now(), t0), Duration::from_millis(10));
         assert_eq!(
-            c.offer(&cmd(0, 3, 0), false, false, &mut out, &mut got, Some(&mut h)),
+            c.offer(&cmd(0, 3, 0), false, false, &mut out, &mut got, true),
             Offer::Taken
         );
         std::thread::sleep(Duration::from_millis(2));
@@ -402,7 +427,7 @@ mod tests {
         assert!(rt >= 2_000_000 && rt <= monotonic_ns() - t0, "{rt} ns");
         std::thread::sleep(Duration::from_millis(2));
         assert_eq!(
-            c.offer(&cmd(0, 3, 0), false, false, &mut out, &mut got, Some(&mut h)),
+            c.offer(&cmd(0, 3, 0), false, false, &mut out, &mut got, true),
             Offer::Again
         );
         c.end_sample();
@@ -411,7 +436,7 @@ mod tests {
         let t0 = monotonic_ns();
         c.begin(4, false, &Published::at(Instant::now(), t0), Duration::from_millis(10));
         assert_eq!(
-            c.offer(&cmd(1, 4, 0), false, false, &mut out, &mut got, Some(&mut h)),
+            c.offer(&cmd(1, 4, 0), false, false, &mut out, &mut got, true),
             Offer::Taken
         );
         std::thread::sleep(Duration::from_millis(2));

@@ -261,8 +261,7 @@ impl IpcSource {
                             self.late += u64::from(!is_round);
                             continue;
                         }
-                        let hist = (!self.in_round).then_some(&mut self.hist);
-                        match self.collect.offer(c, sent_late, refuse, out, got, hist) {
+                        match self.collect.offer(c, sent_late, refuse, out, got, !self.in_round) {
                             Offer::Taken if !self.in_round => self.flags.count(c),
                             Offer::Late if !self.in_round => self.late += 1,
                             _ => {}
