@@ -1,0 +1,91 @@
+#!/usr/bin/env bash
+# Instructions the sim's exchange with its robot processes executes per
+# tick, counted by callgrind (README, "One hash for a short sample"): a
+# count the machine's noise does not move, for comparing builds.
+#
+#   benches/ir_sim_tick.sh [TICKS [SCENARIO [sim-process run options...]]]
+#
+# runs `sim-process run SCENARIO --clock lockstep OPTIONS` under
+# `valgrind --tool=callgrind` twice, for 20 and for 20 + TICKS ticks
+# (TICKS defaults to 300), the robot processes natively, and prints the
+# difference per tick of the exchange (`IpcSource::exchange`, inclusive:
+# the state's publication, the commands' receipt, their tags' check and
+# their taking), of the tags' check (`Key::verify_all`) and of the
+# histograms' records (`record_n_inner`, wherever they are made). Start-up
+# cancels out; the run's figures, whose cost grows with the ticks, are not
+# in the exchange. SCENARIO defaults to scenarios/paper.toml. BIN=DIR takes
+# the binaries from DIR (default target/release). Needs valgrind.
+# Example: benches/ir_sim_tick.sh 300 scenarios/paper.toml --robots 16
+set -euo pipefail
+if [[ ${1:-} == -h || ${1:-} == --help ]]; then
+    sed -n '2,18p' "$0" | sed 's/^# \{0,1\}//'
+    exit 2
+fi
+TICKS=${1:-300}
+SCENARIO=${2:-scenarios/paper.toml}
+shift $(($# < 2 ? $# : 2))
+die() {
+    echo "ir_sim_tick.sh: $*" >&2
+    exit 1
+}
+[[ $TICKS =~ ^[1-9][0-9]*$ ]] || die "TICKS must be a positive number of ticks, not '$TICKS'"
+cd "$(dirname "$0")/.."
+for tool in valgrind callgrind_annotate python3; do
+    command -v "$tool" >/dev/null || die "$tool is not installed (apt-get install valgrind python3)"
+done
+BIN=${BIN:-target/release}
+for b in sim-process robot-process; do
+    [[ -x $BIN/$b ]] || die "no $BIN/$b (cargo build --release first)"
+done
+[[ -f $SCENARIO ]] || die "no scenario $SCENARIO"
+WORK=$(mktemp -d /tmp/gyroswarm-irsim.XXXXXX)
+SIM=
+cleanup() {
+    if [[ -n $SIM ]] && kill -0 "$SIM" 2>/dev/null; then
+        kill -INT "$SIM" 2>/dev/null || true
+        wait "$SIM" 2>/dev/null || true
+    fi
+    rm -rf "$WORK"
+}
+trap cleanup EXIT
+trap 'exit 130' INT TERM
+for run in 20 $((20 + TICKS)); do
+    valgrind --tool=callgrind --callgrind-out-file="$WORK/cg.$run" "$BIN/sim-process" run "$SCENARIO" \
+        --clock lockstep --ticks "$run" --out "$WORK/out$run" "$@" >"$WORK/log$run" 2>&1 &
+    SIM=$!
+    rc=0
+    wait "$SIM" || rc=$?
+    SIM=
+    if [[ $rc -ne 0 ]]; then
+        tail -5 "$WORK/log$run" >&2
+        die "the run of $run ticks failed (exit $rc)"
+    fi
+    callgrind_annotate --inclusive=yes --threshold=100 --auto=no "$WORK/cg.$run" >"$WORK/inc.$run"
+done
+python3 - "$WORK" "$TICKS" <<'PY'
+import json, re, sys
+work, ticks = sys.argv[1], int(sys.argv[2])
+parts = [
+    ("the exchange (IpcSource::exchange)", r"ipc::IpcSource::exchange \["),
+    ("  the tags' check (Key::verify_all)", r"auth::Key::verify_all \["),
+    ("the histograms' records (record_n_inner)", r"Histogram<T>::record_n_inner \["),
+]
+def counts(run):
+    best = [0] * len(parts)
+    for line in open(f"{work}/inc.{run}"):
+        m = re.match(r"\s*([\d,]+)\s+(\([^)]*\)\s+)?(.*)", line)
+        if not m:
+            continue
+        n = int(m.group(1).replace(",", ""))
+        for k, (_, pat) in enumerate(parts):
+            # a function inlined into several places comes once a place
+            # and once for the whole, the largest
+            if re.search(pat, m.group(3)):
+                best[k] = max(best[k], n)
+    return best
+a, b = counts(20), counts(20 + ticks)
+s = json.load(open(f"{work}/out20/summary.json"))
+print(f"{ticks} ticks of {s['robots']} robots in {s['processes']} processes: instructions per tick")
+for (label, _), x, y in zip(parts, a, b):
+    print(f"{label:44s} {(y - x) / ticks:10.0f}")
+PY
