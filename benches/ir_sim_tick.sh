@@ -19,7 +19,7 @@
 set -euo pipefail
 if [[ ${1:-} == -h || ${1:-} == --help ]]; then
     sed -n '2,18p' "$0" | sed 's/^# \{0,1\}//'
-    exit 2
+    exit 0
 fi
 TICKS=${1:-300}
 SCENARIO=${2:-scenarios/paper.toml}
@@ -29,15 +29,21 @@ die() {
     exit 1
 }
 [[ $TICKS =~ ^[1-9][0-9]*$ ]] || die "TICKS must be a positive number of ticks, not '$TICKS'"
+# paths as given, from where the script was started (the default from the
+# repository's root)
+[[ -f $SCENARIO || ! -f "$(dirname "$0")/../$SCENARIO" ]] || SCENARIO="$(dirname "$0")/../$SCENARIO"
+[[ -f $SCENARIO ]] || die "no scenario $SCENARIO"
+SCENARIO=$(cd "$(dirname "$SCENARIO")" && pwd)/$(basename "$SCENARIO")
+BIN=${BIN:-$(dirname "$0")/../target/release}
+[[ -d $BIN ]] || die "no directory $BIN"
+BIN=$(cd "$BIN" && pwd)
 cd "$(dirname "$0")/.."
 for tool in valgrind callgrind_annotate python3; do
     command -v "$tool" >/dev/null || die "$tool is not installed (apt-get install valgrind python3)"
 done
-BIN=${BIN:-target/release}
 for b in sim-process robot-process; do
     [[ -x $BIN/$b ]] || die "no $BIN/$b (cargo build --release first)"
 done
-[[ -f $SCENARIO ]] || die "no scenario $SCENARIO"
 WORK=$(mktemp -d /tmp/gyroswarm-irsim.XXXXXX)
 SIM=
 cleanup() {
@@ -84,8 +90,12 @@ def counts(run):
                 best[k] = max(best[k], n)
     return best
 a, b = counts(20), counts(20 + ticks)
+for (label, _), y in zip(parts, b):
+    # a name this build does not have (renamed, inlined away) would read 0
+    if y == 0:
+        sys.exit(f"ir_sim_tick.sh: no {label.strip()} in callgrind's output: is this a multi-process run?")
 s = json.load(open(f"{work}/out20/summary.json"))
-print(f"{ticks} ticks of {s['robots']} robots in {s['processes']} processes: instructions per tick")
+print(f"{ticks} ticks of {s['robots']} robots in {s.get('processes', 'no')} robot processes: instructions per tick")
 for (label, _), x, y in zip(parts, a, b):
     print(f"{label:44s} {(y - x) / ticks:10.0f}")
 PY

@@ -301,14 +301,16 @@ impl CommandSource for UdsSource {
                 }
             }
             if self.collect.answers() >= n || left.is_zero() {
-                self.collect.record_tick(&mut self.hist);
                 break;
             }
         }
+        // the round trip first (on a tick with a miss it ends now), then
+        // the tick's records, outside it, as in the sim
         let _ = self
             .hist
             .round_trip
             .record_correct(self.collect.round_trip_ns(n), period);
+        self.collect.record_tick(&mut self.hist);
         self.missed += (n - self.collect.answers()) as u64;
         self.ticks += 1;
         Ok(())

@@ -143,9 +143,10 @@ impl Key {
     ///
     /// A batch of one chunk or less (up to 9 commands without the
     /// estimator message or the terms) is not padded, and its bytes are
-    /// hashed once, as they are: BLAKE3 hashes an input's length with it,
-    /// and no batch is [`OUTER`] bytes long, the second hash's input, so
-    /// neither kind of tag can stand for the other. (Until 2026-12-22 it
+    /// hashed once, as they are: the keyed hash is a PRF on inputs of any
+    /// length, and no batch is [`OUTER`] bytes long, the second hash's
+    /// input, so the two kinds of tag never hash the same input and
+    /// neither can stand for the other. (Until 2026-12-22 it
     /// was hashed twice too: one compression of three for one command,
     /// on both sides.)
     fn tag(&self, cmds: &[CommandSample], buf: &mut Vec<u8>) -> [u64; 2] {

@@ -170,8 +170,8 @@ impl Collect {
     /// not the tick's), its compute and delivery times go into the
     /// histograms at [`Collect::record_tick`]: after the tick's last
     /// answer, so that the round trip does not hold three histogram
-    /// records a command (until 2026-12-22 it did; README, "The
-    /// histograms after the round trip").
+    /// records a command (until 2026-12-22 it did; README, "One hash
+    /// for a short sample, and the histograms after the round trip").
     pub fn offer(
         &mut self,
         c: &CommandSample,
@@ -337,6 +337,9 @@ mod tests {
         assert_eq!(c.answers(), 1);
         assert_eq!(c.answered(), &[true, false, false]);
         assert_eq!(got, [true, false, false]);
+        // only the answer taken is recorded
+        c.record_tick(&mut h);
+        assert_eq!(h.state_delivery.len(), 1);
     }
 
     /// A command's hand-off is its delivery less the tick's write, and the
@@ -373,7 +376,10 @@ mod tests {
         c.begin(3, false, &p, Duration::from_millis(10));
         assert_eq!(c.handoff_first_ns(), None);
         // a tick begun before the last was recorded does not record its answers
-        assert_eq!(c.offer(&cmd(0, 3, 0), false, false, &mut out, &mut got, true), Offer::Taken);
+        assert_eq!(
+            c.offer(&cmd(0, 3, 0), false, false, &mut out, &mut got, true),
+            Offer::Taken
+        );
         c.begin(4, false, &p, Duration::from_millis(10));
         c.record_tick(&mut h);
         assert_eq!(h.state_delivery.len(), 2);
@@ -397,10 +403,7 @@ mod tests {
             let mut s = cmd(robot, 4, 0);
             s.compute_ns = compute;
             s.delivery_ns = 800;
-            assert_eq!(
-                c.offer(&s, false, false, &mut out, &mut got, true),
-                Offer::Taken
-            );
+            assert_eq!(c.offer(&s, false, false, &mut out, &mut got, true), Offer::Taken);
         }
         c.record_tick(&mut h);
         assert_eq!(h.state_delivery.len(), 2);
@@ -414,7 +417,7 @@ mod tests {
     #[test]
     fn the_round_trip_ends_with_the_last_sample_taken() {
         let mut c = Collect::new(2, 1);
-        let (mut out, mut got, mut h) = ([Command::zero(); 2], [false; 2], Histograms::default());
+        let (mut out, mut got) = ([Command::zero(); 2], [false; 2]);
         let t0 = monotonic_ns();
         c.begin(3, false, &Published::at(Instant::now(), t0), Duration::from_millis(10));
         assert_eq!(
