@@ -27,33 +27,15 @@ fi
 G=$1
 TICKS=${2:-200}
 SCENARIO=${3:-scenarios/swarm-1024.toml}
-die() {
-    echo "ir_per_robot.sh: $*" >&2
-    exit 1
-}
+. "$(dirname "$0")/support/callgrind.sh"
 [[ $G =~ ^[1-9][0-9]*$ ]] || die "G must be a positive number of robots a process, not '$G'"
 [[ $TICKS =~ ^[1-9][0-9]*$ ]] || die "TICKS must be a positive number of ticks, not '$TICKS'"
 cd "$(dirname "$0")/.."
-for tool in valgrind callgrind_annotate python3; do
-    command -v "$tool" >/dev/null || die "$tool is not installed (apt-get install valgrind python3)"
-done
+need_tools
 BIN=${BIN:-target/release}
-for b in sim-process robot-process; do
-    [[ -x $BIN/$b ]] || die "no $BIN/$b (cargo build --release first)"
-done
+need_binaries "$BIN"
 BIN=$(cd "$BIN" && pwd)
 WORK=$(mktemp -d /tmp/gyroswarm-ir.XXXXXX)
-SIM=
-cleanup() {
-    # a sim still running (Ctrl-C): stopped, it stops its robot processes
-    if [[ -n $SIM ]] && kill -0 "$SIM" 2>/dev/null; then
-        kill -INT "$SIM" 2>/dev/null || true
-        wait "$SIM" 2>/dev/null || true
-    fi
-    [[ -n ${KEEP:-} ]] || rm -rf "$WORK"
-}
-trap cleanup EXIT
-trap 'exit 130' INT TERM
 # the sim starts the robot-process next to it: here, callgrind around the real one
 cp "$BIN/sim-process" "$WORK/"
 cat > "$WORK/robot-process" <<W
@@ -63,16 +45,8 @@ W
 chmod +x "$WORK/robot-process"
 for run in 20 $((20 + TICKS)); do
     mkdir "$WORK/out$run"
-    GYROSWARM_IR_RUN=$run "$WORK/sim-process" run "$SCENARIO" --robots-per-process "$G" \
-        --clock lockstep --ticks "$run" --out "$WORK/out$run" >"$WORK/log$run" 2>&1 &
-    SIM=$!
-    rc=0
-    wait "$SIM" || rc=$?
-    SIM=
-    if [[ $rc -ne 0 ]]; then
-        tail -5 "$WORK/log$run" >&2
-        die "the run of $run ticks failed (exit $rc)"
-    fi
+    run_sim "the run of $run ticks" "$WORK/log$run" env GYROSWARM_IR_RUN="$run" "$WORK/sim-process" run \
+        "$SCENARIO" --robots-per-process "$G" --clock lockstep --ticks "$run" --out "$WORK/out$run"
     # callgrind writes its file when its process exits: every robot
     # process's, or the counts would come out short
     want=$(python3 -c "import json,sys; print(json.load(open(sys.argv[1]))['processes'])" "$WORK/out$run/summary.json")

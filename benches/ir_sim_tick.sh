@@ -24,10 +24,7 @@ fi
 TICKS=${1:-300}
 SCENARIO=${2:-scenarios/paper.toml}
 shift $(($# < 2 ? $# : 2))
-die() {
-    echo "ir_sim_tick.sh: $*" >&2
-    exit 1
-}
+. "$(dirname "$0")/support/callgrind.sh"
 [[ $TICKS =~ ^[1-9][0-9]*$ ]] || die "TICKS must be a positive number of ticks, not '$TICKS'"
 # paths as given, from where the script was started (the default from the
 # repository's root)
@@ -38,34 +35,13 @@ BIN=${BIN:-$(dirname "$0")/../target/release}
 [[ -d $BIN ]] || die "no directory $BIN"
 BIN=$(cd "$BIN" && pwd)
 cd "$(dirname "$0")/.."
-for tool in valgrind callgrind_annotate python3; do
-    command -v "$tool" >/dev/null || die "$tool is not installed (apt-get install valgrind python3)"
-done
-for b in sim-process robot-process; do
-    [[ -x $BIN/$b ]] || die "no $BIN/$b (cargo build --release first)"
-done
+need_tools
+need_binaries "$BIN"
 WORK=$(mktemp -d /tmp/gyroswarm-irsim.XXXXXX)
-SIM=
-cleanup() {
-    if [[ -n $SIM ]] && kill -0 "$SIM" 2>/dev/null; then
-        kill -INT "$SIM" 2>/dev/null || true
-        wait "$SIM" 2>/dev/null || true
-    fi
-    rm -rf "$WORK"
-}
-trap cleanup EXIT
-trap 'exit 130' INT TERM
 for run in 20 $((20 + TICKS)); do
-    valgrind --tool=callgrind --callgrind-out-file="$WORK/cg.$run" "$BIN/sim-process" run "$SCENARIO" \
-        --clock lockstep --ticks "$run" --out "$WORK/out$run" "$@" >"$WORK/log$run" 2>&1 &
-    SIM=$!
-    rc=0
-    wait "$SIM" || rc=$?
-    SIM=
-    if [[ $rc -ne 0 ]]; then
-        tail -5 "$WORK/log$run" >&2
-        die "the run of $run ticks failed (exit $rc)"
-    fi
+    run_sim "the run of $run ticks" "$WORK/log$run" valgrind --tool=callgrind \
+        --callgrind-out-file="$WORK/cg.$run" "$BIN/sim-process" run "$SCENARIO" --clock lockstep \
+        --ticks "$run" --out "$WORK/out$run" "$@"
     callgrind_annotate --inclusive=yes --threshold=100 --auto=no "$WORK/cg.$run" >"$WORK/inc.$run"
 done
 python3 - "$WORK" "$TICKS" <<'PY'

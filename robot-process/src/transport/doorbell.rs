@@ -209,10 +209,7 @@ impl Doorbell {
     /// one already was. A signal ends the sleep early. Reads no clock (the
     /// kernel times the sleep): a robot process waits once a tick.
     pub fn wait_state(&self, seen: u32, timeout: Duration) {
-        let word = &self.page().state.0;
-        if word.load(SeqCst) == seen {
-            let _ = futex::wait(word, futex::Flags::empty(), seen, Some(&timespec(timeout)));
-        }
+        wait_for(&self.page().state.0, seen, timeout);
     }
 
     // --- the answers, robot processes → sim ---
@@ -262,10 +259,17 @@ impl Doorbell {
 /// no longer does; EINTR: a signal; ETIMEDOUT: the deadline — all return).
 fn wait(word: &AtomicU32, seen: u32, deadline: Instant) {
     let now = Instant::now();
-    if now >= deadline || word.load(SeqCst) != seen {
-        return;
+    if now < deadline {
+        wait_for(word, seen, deadline - now);
     }
-    let _ = futex::wait(word, futex::Flags::empty(), seen, Some(&timespec(deadline - now)));
+}
+
+/// Sleeps while `word` holds `seen`, at most `timeout` (the kernel times
+/// it: no clock read); returns at once if it already moved.
+fn wait_for(word: &AtomicU32, seen: u32, timeout: Duration) {
+    if word.load(SeqCst) == seen {
+        let _ = futex::wait(word, futex::Flags::empty(), seen, Some(&timespec(timeout)));
+    }
 }
 
 impl Drop for Doorbell {

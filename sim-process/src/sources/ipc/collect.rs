@@ -342,6 +342,16 @@ mod tests {
         assert_eq!(h.state_delivery.len(), 1);
     }
 
+    /// A state written from 1 000 to 1 400 ns and published at 1 500.
+    fn written_in_400_ns() -> Published {
+        Published {
+            write_ns: 1_000,
+            written_ns: 1_400,
+            at: Instant::now(),
+            at_ns: 1_500,
+        }
+    }
+
     /// A command's hand-off is its delivery less the tick's write, and the
     /// tick's first is the least of those taken with a histogram; a new
     /// tick starts without one.
@@ -349,12 +359,7 @@ mod tests {
     fn the_handoff_is_the_delivery_less_the_write() {
         let mut c = Collect::new(3, 3);
         let (mut out, mut got, mut h) = ([Command::zero(); 3], [false; 3], Histograms::default());
-        let p = Published {
-            write_ns: 1_000,
-            written_ns: 1_400,
-            at: Instant::now(),
-            at_ns: 1_500,
-        };
+        let p = written_in_400_ns();
         c.begin(2, false, &p, Duration::from_millis(10));
         assert_eq!(c.handoff_first_ns(), None);
         for (robot, delivery) in [(0, 900), (1, 700), (2, 300)] {
@@ -392,12 +397,7 @@ mod tests {
     fn an_untimed_command_adds_no_compute() {
         let mut c = Collect::new(2, 2);
         let (mut out, mut got, mut h) = ([Command::zero(); 2], [false; 2], Histograms::default());
-        let p = Published {
-            write_ns: 1_000,
-            written_ns: 1_400,
-            at: Instant::now(),
-            at_ns: 1_500,
-        };
+        let p = written_in_400_ns();
         c.begin(4, false, &p, Duration::from_millis(10));
         for (robot, compute) in [(0, 0), (1, 750)] {
             let mut s = cmd(robot, 4, 0);
