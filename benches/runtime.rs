@@ -158,8 +158,18 @@ fn bench_tick(c: &mut Criterion) {
 /// the tag), the same with the terms filled in and tagged as for a trace
 /// (`serve_with_terms`), without the tag and the clock reads
 /// (`serve_untimed_unsigned`), and the law alone on neighbourhoods found
-/// beforehand (`law`). Per robot.
+/// beforehand (`law`). Per robot. Then the same for all 1 024 robots in
+/// one process (`robot_process_1024_of_1024`): the law on every robot's
+/// own neighbourhood, as a process serving the whole swarm has it, where
+/// the 64 robots' loop repeats 64 neighbourhoods the branch predictor
+/// and the caches can hold.
 fn bench_robot_process(c: &mut Criterion) {
+    bench_robot_group(c, 448, 64);
+    bench_robot_group(c, 0, 1024);
+}
+
+/// [`bench_robot_process`] for robots `first..first + count` of swarm-1024.
+fn bench_robot_group(c: &mut Criterion, first: u32, count: u32) {
     use gyroswarm_law::control::{control, ControllerState, Observation};
     use robot_process::controller::group::{GroupConfig, RobotGroup};
     use robot_process::transport::auth::Key;
@@ -201,7 +211,6 @@ fn bench_robot_process(c: &mut Criterion) {
     sim_hood.rebuild(&robots);
     sim_hood.begin_listed(&robots);
     let view = sim_hood.grid().view().with_epoch(sim_hood.epoch());
-    let (first, count) = (448u32, 64u32);
     // terms: false as in a run that writes no trace or recording
     let cfg = |timed, terms| GroupConfig {
         time_compute: timed,
@@ -247,7 +256,7 @@ fn bench_robot_process(c: &mut Criterion) {
     let mut states: Vec<ControllerState> = (first..first + count)
         .map(|id| ControllerState::new(scn.seed, id))
         .collect();
-    let mut g = c.benchmark_group("robot_process_64_of_1024");
+    let mut g = c.benchmark_group(format!("robot_process_{count}_of_{}", robots.len()));
     g.throughput(Throughput::Elements(u64::from(count)));
     for (name, group) in [
         ("serve", &mut signed),
