@@ -154,8 +154,9 @@ fn bench_tick(c: &mut Criterion) {
 /// The 64 robots of swarm-1024's 8th robot process (448..512) after 200
 /// ticks in process: what their robot process does for a state, but the
 /// transport and the wake-up (`serve`: lookups through the sim's index,
-/// the law, the command samples without the law's terms, the clock reads,
-/// the tag), the same with the terms filled in and tagged as for a trace
+/// the law, the command records without the law's terms written into a
+/// buffer as into a loan, the clock reads, the tag over them), the same
+/// with the terms filled in and tagged as for a trace
 /// (`serve_with_terms`), without the tag and the clock reads
 /// (`serve_untimed_unsigned`), and the law alone on neighbourhoods found
 /// beforehand (`law`). Per robot. Then the same for all 1 024 robots in
@@ -171,7 +172,7 @@ fn bench_robot_process(c: &mut Criterion) {
 /// [`bench_robot_process`] for robots `first..first + count` of swarm-1024.
 fn bench_robot_group(c: &mut Criterion, first: u32, count: u32) {
     use gyroswarm_law::control::{control, ControllerState, Observation};
-    use robot_process::controller::group::{GroupConfig, RobotGroup};
+    use robot_process::controller::group::{GroupConfig, Records, RobotGroup};
     use robot_process::transport::auth::Key;
     use shared_types::{RobotStatus, StateHeader, SwarmGlobals};
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/swarm-1024.toml");
@@ -263,10 +264,12 @@ fn bench_robot_group(c: &mut Criterion, first: u32, count: u32) {
         ("serve_with_terms", &mut traced),
         ("serve_untimed_unsigned", &mut plain),
     ] {
+        // the records a robot process writes into its loan and tags there
+        let mut records = Records::new(group.stride(), count as usize);
         g.bench_function(name, |b| {
             b.iter(|| {
-                group.serve_in(Some(&view), &header, &robots, 0, &mut out);
-                black_box(&out);
+                group.serve_in(Some(&view), &header, &robots, 0, &mut records);
+                black_box(records.header());
             })
         });
     }

@@ -323,6 +323,31 @@ fn no_fault_at_any_rate_makes_a_run_fail() {
     }
 }
 
+/// Sends `cmds` as one command sample of `stride`-byte records, with the
+/// made-up tag `mac` (a rogue has no key).
+fn send_forged(
+    commands: &robot_process::transport::CommandPublisher,
+    cmds: &[shared_types::CommandSample],
+    stride: usize,
+    mac: [u64; 2],
+) {
+    let bytes: Vec<u8> = cmds
+        .iter()
+        .flat_map(|c| robot_process::controller::codec::record(c, stride).to_vec())
+        .collect();
+    let mut s = commands.loan_slice(bytes.len() / 8).unwrap();
+    for (w, b) in s.payload_mut().iter_mut().zip(bytes.chunks_exact(8)) {
+        *w = u64::from_le_bytes(b.try_into().unwrap());
+    }
+    *s.user_header_mut() = shared_types::CommandHeader {
+        sent_ns: 0,
+        stride: stride as u32,
+        count: cmds.len() as u32,
+        mac,
+    };
+    s.send().unwrap();
+}
+
 /// The rogue: same machine, same user; it finds the files of the run of
 /// sim `pid` (once its `processes` robot processes are up) and opens its
 /// services like a robot process would. It has no key.
@@ -391,7 +416,8 @@ fn a_rogue_publisher_cannot_command_any_robot() {
     let pid = sim.id();
     let (node, services, wake) = rogue_services(pid, 4, 4);
     let state = services.state.subscriber_builder().create().unwrap();
-    let commands = services.command_publisher(4).unwrap();
+    // records as the run's own processes send them (with --trace: the terms)
+    let commands = services.command_publisher(4, shared_types::RECORD_FULL).unwrap();
     let mut forged = 0u64;
     let started = std::time::Instant::now();
     while sim.try_wait().unwrap().is_none() && started.elapsed() < T {
@@ -405,21 +431,15 @@ fn a_rogue_publisher_cannot_command_any_robot() {
         };
         // a command for every robot, answering the current tick, with a
         // tag made up (the rogue has no key)
-        let s = commands.loan_slice_uninit(4).unwrap();
-        let s = s.write_from_fn(|j| {
-            let mut c = robot_process::controller::codec::to_sample(
-                j as u32,
-                seq,
-                &gyroswarm_law::Command::zero(),
-                0,
-                0,
-                seq - 1,
-            );
-            c.u = [0.5, -0.5, 0.5];
-            c.mac = [seq, j as u64];
-            c
-        });
-        s.send().unwrap();
+        let cmds: Vec<_> = (0..4)
+            .map(|j| {
+                let mut c =
+                    robot_process::controller::codec::to_sample(j, seq, &gyroswarm_law::Command::zero(), 0, 0, seq - 1);
+                c.u = [0.5, -0.5, 0.5];
+                c
+            })
+            .collect();
+        send_forged(&commands, &cmds, shared_types::RECORD_FULL, [seq, 4]);
         wake.answered();
         forged += 1;
     }
@@ -500,7 +520,9 @@ fn flood(pid: u32, salt: u64, until: std::time::Instant, stop: &std::sync::atomi
     use std::sync::atomic::Ordering;
     let (node, services, wake) = rogue_services(pid, 4, 16);
     let state = services.state.subscriber_builder().create().unwrap();
-    let commands = services.command_publisher(16).unwrap();
+    // records as the run's own processes send them (no trace, no
+    // estimator: the core), so the sim checks every tag
+    let commands = services.command_publisher(16, shared_types::RECORD_CORE).unwrap();
     let mut sent = 0u64;
     // the tick flooded: its seq and deadline
     let mut tick: Option<(u64, u64)> = None;
@@ -531,20 +553,19 @@ fn flood(pid: u32, salt: u64, until: std::time::Instant, stop: &std::sync::atomi
             continue;
         }
         let first = (sent % 4) as u32 * 4;
-        let s = commands.loan_slice_uninit(4).unwrap();
-        let s = s.write_from_fn(|j| {
-            let mut c = robot_process::controller::codec::to_sample(
-                first + j as u32,
-                seq,
-                &gyroswarm_law::Command::zero(),
-                0,
-                0,
-                seq - 1,
-            );
-            c.mac = [seq, sent ^ salt];
-            c
-        });
-        s.send().unwrap();
+        let cmds: Vec<_> = (0..4)
+            .map(|j| {
+                robot_process::controller::codec::to_sample(
+                    first + j,
+                    seq,
+                    &gyroswarm_law::Command::zero(),
+                    0,
+                    0,
+                    seq - 1,
+                )
+            })
+            .collect();
+        send_forged(&commands, &cmds, shared_types::RECORD_CORE, [seq, sent ^ salt]);
         if sent.is_multiple_of(8) {
             wake.answered();
         }

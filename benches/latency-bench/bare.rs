@@ -12,9 +12,11 @@ use gyroswarm_law::Command;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::update_connections::UpdateConnections;
+use robot_process::controller::codec::from_record;
+use robot_process::controller::group::{CommandSink, Filling};
 use robot_process::transport::{self, err, Doorbell, Ipc, Limits, Services};
 use serde::{Deserialize, Serialize};
-use shared_types::{RobotSample, StateHeader, CMD_HELLO, STATE_STOP};
+use shared_types::{CommandHeader, CommandSample, RobotSample, StateHeader, CMD_HELLO, STATE_STOP};
 use sim_process::sources::ipc::{unique_prefix, unreachable_sample, wait_until, FileDescriptorSet, Pacer};
 use std::os::unix::process::CommandExt;
 use std::path::Path;
@@ -260,7 +262,11 @@ fn child_loop(json: &str) -> Result<()> {
         .subscriber_builder()
         .create()
         .map_err(err("state subscriber"))?;
-    let cmd_pub = services.command_publisher(cfg.count as usize)?;
+    // the records gyroswarm's commands travel as without a trace or the
+    // estimator: the core alone
+    let stride = shared_types::RECORD_CORE;
+    let words = cfg.count as usize * stride / 8;
+    let cmd_pub = services.command_publisher(cfg.count as usize, stride)?;
     let wake = match cfg.wakeup {
         Wakeup::Events => ChildWake::Events {
             listener: Services::listener(&services.state_ready)?,
@@ -269,15 +275,31 @@ fn child_loop(json: &str) -> Result<()> {
         Wakeup::Futex => ChildWake::Futex(Doorbell::open(&cfg.prefix)?),
     };
     let zero = Command::zero();
-    let s = cmd_pub
-        .loan_slice_uninit(cfg.count as usize)
-        .map_err(err("loan hello"))?;
-    let s = s.write_from_fn(|j| {
-        let mut c = robot_process::controller::codec::to_sample(cfg.first + j as u32, 0, &zero, 0, 0, 0);
-        c.flags = CMD_HELLO;
-        c
-    });
-    s.send().map_err(err("send hello"))?;
+    let send = |f: &dyn Fn(u32) -> CommandSample, sent_ns: u64, what: &'static str| -> Result<()> {
+        let mut s = cmd_pub.loan_slice_uninit(words).map_err(err("loan command"))?;
+        let mut fill = Filling::new(s.payload_mut(), stride);
+        for j in 0..cfg.count {
+            fill.push(f(cfg.first + j));
+        }
+        fill.seal(sent_ns, None);
+        assert!(fill.is_full(), "a command for each robot");
+        let header = fill.header();
+        *s.user_header_mut() = header;
+        // SAFETY: every word of the loan was written (`Filling::is_full`).
+        #[allow(unsafe_code)]
+        let s = unsafe { s.assume_init() };
+        s.send().map_err(err(what))?;
+        Ok(())
+    };
+    send(
+        &|id| {
+            let mut c = robot_process::controller::codec::to_sample(id, 0, &zero, 0, 0, 0);
+            c.flags = CMD_HELLO;
+            c
+        },
+        0,
+        "send hello",
+    )?;
     wake.answered()?;
     let mut last_rx = Instant::now();
     loop {
@@ -300,20 +322,24 @@ fn child_loop(json: &str) -> Result<()> {
         if h.flags & STATE_STOP != 0 {
             return Ok(());
         }
-        let s = cmd_pub
-            .loan_slice_uninit(cfg.count as usize)
-            .map_err(err("loan command"))?;
         let sent_ns = transport::monotonic_ns();
-        let s = s.write_from_fn(|j| {
-            let delivery_ns = rx_ns.saturating_sub(h.write_ns);
-            let mut c =
-                robot_process::controller::codec::to_sample(cfg.first + j as u32, h.seq, &zero, 0, delivery_ns, h.tick);
-            c.sent_ns = sent_ns;
-            c
-        });
-        s.send().map_err(err("send command"))?;
+        let delivery_ns = rx_ns.saturating_sub(h.write_ns);
+        send(
+            &|id| robot_process::controller::codec::to_sample(id, h.seq, &zero, 0, delivery_ns, h.tick),
+            sent_ns,
+            "send command",
+        )?;
         wake.answered()?;
     }
+}
+
+/// A command sample's records (none when its stride is not a record's
+/// length).
+fn records<'a>(h: &CommandHeader, words: &'a [u64]) -> impl Iterator<Item = &'a [u8]> {
+    let stride = h.stride as usize;
+    let ok = robot_process::transport::zenoh_link::RECORD_LENGTHS.contains(&stride);
+    let bytes: &[u8] = if ok { bytemuck::cast_slice(words) } else { &[] };
+    bytes.chunks_exact(stride.max(8))
 }
 
 /// Waits until every robot has said hello (at most 30 s).
@@ -327,7 +353,9 @@ fn wait_for_hellos(cmd_sub: &transport::CommandSubscriber, wake: &SimWake, n: us
         }
         let count = wake.seen();
         while let Some(s) = cmd_sub.receive().map_err(err("receive hello"))? {
-            for c in s.payload() {
+            let h = *s.user_header();
+            for r in records(&h, s.payload()) {
+                let c = from_record(r, h.sent_ns);
                 let i = c.robot as usize;
                 if c.flags & CMD_HELLO != 0 && i < n && !seen[i] {
                     seen[i] = true;
@@ -384,7 +412,9 @@ fn measure(
         loop {
             let count = wake.seen();
             while let Some(s) = cmd_sub.receive().map_err(err("receive"))? {
-                for c in s.payload() {
+                let h = *s.user_header();
+                for r in records(&h, s.payload()) {
+                    let c = from_record(r, h.sent_ns);
                     let i = c.robot as usize;
                     // on time: sent within the deadline (as the sim counts)
                     if c.seq == seq && i < n && !seen[i] && c.sent_ns <= deadline_ns {

@@ -3,7 +3,7 @@
 //! stays pure ([`gyroswarm_law::control::control`]); this is the I/O around it.
 
 use crate::controller::group::Filling;
-use crate::serving::{hello_batch, Handled, Served};
+use crate::serving::{hello, Handled, Served};
 pub use crate::serving::{End, RobotConfig, RuntimeError};
 use crate::transport::auth::Key;
 use crate::transport::Ipc;
@@ -32,7 +32,7 @@ struct Ports {
 
 impl Ports {
     /// Opens the run's services and this process's ports.
-    fn open(cfg: &RobotConfig) -> Result<Self, RuntimeError> {
+    fn open(cfg: &RobotConfig, stride: usize) -> Result<Self, RuntimeError> {
         let config = transport::config(&cfg.prefix)?;
         let node = transport::node(&config, &format!("robot-{}", cfg.first))?;
         let limits = Limits {
@@ -56,7 +56,7 @@ impl Ports {
                 .subscriber_builder()
                 .create()
                 .map_err(err("index subscriber"))?,
-            cmd_pub: services.command_publisher(cfg.count as usize)?,
+            cmd_pub: services.command_publisher(cfg.count as usize, stride)?,
             bell: Doorbell::open(&cfg.prefix)?,
             services,
             _node: node,
@@ -74,10 +74,20 @@ impl Ports {
 
     /// Says hello for every robot served, signed: the sim then knows the
     /// process is ready (or a restarted one has rejoined).
-    fn hello(&self, cfg: &RobotConfig, key: &Key) -> Result<(), TransportError> {
-        let batch = hello_batch(cfg, key);
-        let s = self.cmd_pub.loan_slice_uninit(batch.len()).map_err(err("loan hello"))?;
-        self.send(s.write_from_fn(|j| batch[j]), "send hello")
+    fn hello(&self, cfg: &RobotConfig, key: &Key, stride: usize) -> Result<(), TransportError> {
+        let mut loan = self
+            .cmd_pub
+            .loan_slice_uninit(cfg.count as usize * stride / 8)
+            .map_err(err("loan hello"))?;
+        let mut fill = Filling::new(loan.payload_mut(), stride);
+        hello(cfg, key, &mut fill);
+        assert!(fill.is_full(), "a hello for each robot served");
+        let header = fill.header();
+        *loan.user_header_mut() = header;
+        // SAFETY: every word of the loan was written (`Filling::is_full`).
+        #[allow(unsafe_code)]
+        let loan = unsafe { loan.assume_init() };
+        self.send(loan, "send hello")
     }
 
     /// The obstacle table, from the service's history (the sim keeps
@@ -133,7 +143,8 @@ fn run_shm(
     after_tick: &mut dyn FnMut(u64),
 ) -> Result<End, RuntimeError> {
     let parent = std::os::unix::process::parent_id();
-    let ports = Ports::open(cfg)?;
+    let stride = cfg.group().stride();
+    let ports = Ports::open(cfg, stride)?;
     // a robot says hello only once it has the obstacle table, so tick 0
     // finds it ready
     let obstacles = match ports.obstacles(stop, parent)? {
@@ -144,7 +155,7 @@ fn run_shm(
     // grid, the lists' room) took a 1 024-robot process past tick 0's
     // deadline when it came after
     let mut served = Served::new(cfg, obstacles, key);
-    ports.hello(cfg, key)?;
+    ports.hello(cfg, key, stride)?;
     let mut last_rx_ns = transport::monotonic_ns();
     // the doorbell's count read before the last look for samples, which
     // left none queued, when no sleep came after it: while the count is
@@ -217,11 +228,13 @@ fn run_shm(
         // is loaned first (dropped unsent if the state is not answered)
         let mut loan = ports
             .cmd_pub
-            .loan_slice_uninit(cfg.count as usize)
+            .loan_slice_uninit(cfg.count as usize * stride / 8)
             .map_err(err("loan command"))?;
-        let mut fill = Filling::new(loan.payload_mut());
+        let mut fill = Filling::new(loan.payload_mut(), stride);
         let handled = served.on_state(&h, robots, view.as_ref(), rx_ns, &mut fill)?;
         let full = fill.is_full();
+        let header = fill.header();
+        *loan.user_header_mut() = header;
         drop(index);
         drop(sample);
         match handled {
@@ -229,10 +242,10 @@ fn run_shm(
             Handled::Skip => continue,
             Handled::Answered => {}
         }
-        // a group answers for every robot it serves: every slot written
+        // a group answers for every robot it serves: every word written
         assert!(full, "a command for each robot served");
-        // SAFETY: every slot of the loan was written (`Filling::is_full`:
-        // its count of slots written equals their number).
+        // SAFETY: every word of the loan was written (`Filling::is_full`:
+        // its count of words written equals their number).
         #[allow(unsafe_code)]
         let loan = unsafe { loan.assume_init() };
         ports.send(loan, "send command")?;

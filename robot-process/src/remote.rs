@@ -4,7 +4,8 @@
 //! iceoryx2 shared memory. The law, the sequence rule, the tags and the
 //! timestamps are the same code.
 
-use crate::serving::{hello_batch, End, Handled, RobotConfig, RuntimeError, Served};
+use crate::controller::group::Records;
+use crate::serving::{hello, End, Handled, RobotConfig, RuntimeError, Served};
 use crate::transport::auth::Key;
 use crate::transport::zenoh_link::{self, Keys, QUERY_TIMEOUT};
 use crate::transport::{self, err, TransportError};
@@ -106,8 +107,8 @@ impl Link {
         }
     }
 
-    fn send(&mut self, batch: &[shared_types::CommandSample], what: &str) -> Result<(), TransportError> {
-        zenoh_link::encode_commands(batch, &mut self.buf);
+    fn send(&mut self, batch: &Records, what: &str) -> Result<(), TransportError> {
+        zenoh_link::encode_commands(batch.header(), batch.records(), &mut self.buf);
         self.cmd_pub.put(&self.buf[..]).wait().map_err(err(what))
     }
 
@@ -165,9 +166,11 @@ fn run_on(
     };
     // ready before the hello (see crate::process)
     let mut served = Served::new(cfg, obstacles, key);
-    let mut out = Vec::with_capacity(cfg.count as usize);
-    let hello = hello_batch(cfg, key);
-    link.send(&hello, "send hello")?;
+    let stride = cfg.group().stride();
+    let mut out = Records::new(stride, cfg.count as usize);
+    let mut greeting = Records::new(stride, cfg.count as usize);
+    hello(cfg, key, &mut greeting);
+    link.send(&greeting, "send hello")?;
     let mut hello_at = Some(Instant::now());
     // the configuration came over the network: no more than a million robots
     let mut robots: Vec<RobotSample> = Vec::with_capacity(cfg.robots.min(1 << 20));
@@ -192,7 +195,7 @@ fn run_on(
         let Some(sample) = latest else {
             if let Some(t) = hello_at {
                 if t.elapsed() > HELLO_AGAIN {
-                    link.send(&hello, "send hello")?;
+                    link.send(&greeting, "send hello")?;
                     hello_at = Some(Instant::now());
                 }
             }

@@ -13,7 +13,7 @@ use gyroswarm_law::control::Command;
 use gyroswarm_law::params::{Avoidance, LawParams};
 use gyroswarm_law::DynamicsModel;
 use serde::{Deserialize, Serialize};
-use shared_types::{CommandSample, Obstacle, CMD_HELLO, STATE_ROUND, STATE_STOP};
+use shared_types::{Obstacle, CMD_HELLO, STATE_ROUND, STATE_STOP};
 use std::process::ExitCode;
 use std::time::Duration;
 
@@ -196,18 +196,16 @@ impl Served {
     }
 }
 
-/// The hello batch of every robot served, signed: the sim then knows the
-/// process is ready (or a restarted one has rejoined).
-pub(crate) fn hello_batch(cfg: &RobotConfig, key: &Key) -> Vec<CommandSample> {
-    let mut batch: Vec<CommandSample> = (0..cfg.count)
-        .map(|j| {
-            let mut c = to_sample(cfg.first + j, 0, &Command::zero(), 0, 0, 0);
-            c.flags = CMD_HELLO;
-            c
-        })
-        .collect();
-    key.sign_all(&mut batch, &mut Vec::new());
-    batch
+/// The hello of every robot served into `out`, signed: the sim then knows
+/// the process is ready (or a restarted one has rejoined).
+pub(crate) fn hello(cfg: &RobotConfig, key: &Key, out: &mut impl CommandSink) {
+    out.clear();
+    for j in 0..cfg.count {
+        let mut c = to_sample(cfg.first + j, 0, &Command::zero(), 0, 0, 0);
+        c.flags = CMD_HELLO;
+        out.push(c);
+    }
+    out.seal(0, Some(key));
 }
 
 /// The exit code of a run that ended with `result` (0 stopped or

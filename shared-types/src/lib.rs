@@ -185,10 +185,18 @@ const _: () = assert!(core::mem::size_of::<IndexHeader>() == 96);
 const _: () = assert!(core::mem::align_of::<IndexHeader>() == 8);
 
 /// One robot's answer to a state sample: the applied input, δ, u^o and
-/// the timing the physics and the metrics need, and — when [`CMD_TERMS`]
-/// is set — the law's other terms, for traces and recordings (the sim asks
-/// for them only when it writes one). The terms come last, so the bytes a
-/// tag covers are one run either way.
+/// the timing the physics and the metrics need, the estimator's message
+/// when the law runs the estimator, and — when [`CMD_TERMS`] is set — the
+/// law's other terms, for traces and recordings (the sim asks for them
+/// only when it writes one).
+///
+/// On the wire a command is a *record*: the first [`CommandHeader::stride`]
+/// bytes of this struct ([`RECORD_CORE`], [`RECORD_ESTIMATOR`] or
+/// [`RECORD_FULL`]: the core; with the message; with the message and the
+/// terms), one after another in a command sample's payload, which one
+/// [`CommandHeader`] heads and tags. The send time is the sample's
+/// ([`CommandHeader::sent_ns`]), not the record's: `sent_ns` comes after
+/// every field a record can hold.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ZeroCopySend, bytemuck::Pod, bytemuck::Zeroable)]
 #[type_name("gyroswarm::CommandSample")]
@@ -215,10 +223,6 @@ pub struct CommandSample {
     /// Tick of the state sample the law acted on (older than the tick
     /// answered when samples were dropped or delayed).
     pub state_tick: u64,
-    /// CLOCK_MONOTONIC just before the robot process tags and sends the
-    /// sample, ns (0 in process): a realtime sim takes a command as on time
-    /// when this is within the deadline, however late it reads it.
-    pub sent_ns: u64,
     /// The robot's estimator message after this tick's update (`rounds ==
     /// 0`: none), relayed by the sim to its neighbours with the next state
     /// ([`CMD_ESTIMATOR`]; else 0).
@@ -236,12 +240,11 @@ pub struct CommandSample {
     /// Which branch of eqs (29)–(33) produced u^g (0 none, 1..=5 as
     /// `GyroCase`; [`CMD_TERMS`], else 0).
     pub gyro_case: u32,
-    /// Keyed BLAKE3 of the fields before it — the estimator message only
-    /// when [`CMD_ESTIMATOR`] is set, the terms only when [`CMD_TERMS`] is —
-    /// under the key the launcher gave this robot's
-    /// process (first 16 bytes, little endian): the sim drops a command
-    /// whose tag does not verify.
-    pub mac: [u64; 2],
+    /// CLOCK_MONOTONIC just before the robot process tags and sends the
+    /// sample, ns (0 in process): a realtime sim takes a command as on time
+    /// when this is within the deadline, however late it reads it. On the
+    /// wire it is the sample's [`CommandHeader::sent_ns`].
+    pub sent_ns: u64,
 }
 
 /// Where a [`CommandSample`]'s terms ([`CMD_TERMS`]) begin: they follow the
@@ -252,10 +255,46 @@ pub const COMMAND_TERMS_AT: usize = core::mem::offset_of!(CommandSample, ud);
 /// the bytes before are the part every command carries.
 pub const COMMAND_ESTIMATOR_AT: usize = core::mem::offset_of!(CommandSample, estimator);
 
+/// A record of the core alone (u, u^o, δ, the flags and the timing): a run
+/// without the estimator and without a trace.
+pub const RECORD_CORE: usize = COMMAND_ESTIMATOR_AT;
+/// A record with the estimator message: a run with the estimator.
+pub const RECORD_ESTIMATOR: usize = COMMAND_TERMS_AT;
+/// A record with the message and the terms: a run that writes a trace or
+/// a recording.
+pub const RECORD_FULL: usize = core::mem::offset_of!(CommandSample, sent_ns);
+
+const _: () = assert!(RECORD_CORE == 96 && RECORD_ESTIMATOR == 144 && RECORD_FULL == 248);
 const _: () = assert!(COMMAND_ESTIMATOR_AT + core::mem::size_of::<EstimatorMessage>() == COMMAND_TERMS_AT);
 
-const _: () = assert!(core::mem::size_of::<CommandSample>() == 272);
+const _: () = assert!(core::mem::size_of::<CommandSample>() == 256);
 const _: () = assert!(core::mem::align_of::<CommandSample>() == 8);
+
+/// Header of a command sample (iceoryx2 user header; on Zenoh the bytes
+/// before the records): the payload is `count` records of `stride` bytes,
+/// one a robot of the process, as 8-byte words.
+#[repr(C)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, ZeroCopySend, bytemuck::Pod, bytemuck::Zeroable,
+)]
+#[type_name("gyroswarm::CommandHeader")]
+pub struct CommandHeader {
+    /// CLOCK_MONOTONIC just before the robot process tagged and sent the
+    /// sample, ns: every command's [`CommandSample::sent_ns`].
+    pub sent_ns: u64,
+    /// Bytes a record: [`RECORD_CORE`], [`RECORD_ESTIMATOR`] or
+    /// [`RECORD_FULL`].
+    pub stride: u32,
+    /// Records in the payload.
+    pub count: u32,
+    /// Keyed BLAKE3 of the records, the send time, the stride and the count
+    /// under the key the launcher gave the process (first 16 bytes, little
+    /// endian): the sim drops a sample whose tag does not verify.
+    pub mac: [u64; 2],
+}
+
+const _: () = assert!(core::mem::size_of::<CommandHeader>() == 32);
+const _: () = assert!(core::mem::align_of::<CommandHeader>() == 8);
 
 /// [`CommandSample::flags`]: a robot process announcing itself (no command).
 pub const CMD_HELLO: u32 = 1;

@@ -1,10 +1,14 @@
 //! The wire codec: a [`Command`] as the [`CommandSample`] that crosses
-//! shared memory, and back (exact: every f64 is copied).
+//! shared memory, and back (exact: every f64 is copied); a sample as the
+//! record that travels (its first bytes), and back.
 
 use glam::DVec3;
 use gyroswarm_law::gyroscopic::GyroCase;
 use gyroswarm_law::Command;
-use shared_types::{CommandSample, EstimatorMessage, CMD_ESTIMATOR, CMD_FALLBACK, CMD_HAS_DELTA, CMD_SIGMA, CMD_TERMS};
+use shared_types::{
+    CommandSample, EstimatorMessage, CMD_ESTIMATOR, CMD_FALLBACK, CMD_HAS_DELTA, CMD_SIGMA, CMD_TERMS, RECORD_CORE,
+    RECORD_ESTIMATOR, RECORD_FULL,
+};
 
 /// The [`CommandSample`] of a [`Command`], every term included
 /// ([`CMD_TERMS`]; [`without_terms`] leaves them out), and its estimator
@@ -54,8 +58,44 @@ pub fn to_sample(id: u32, seq: u64, c: &Command, compute_ns: u64, delivery_ns: u
         state_tick,
         sent_ns: 0,
         estimator: c.estimator,
-        mac: [0; 2],
     }
+}
+
+/// The record length of a group's commands: with the terms when it sends
+/// them (`terms`: a trace or a recording), else with the estimator's
+/// message when the law runs the estimator, else the core.
+pub fn record_stride(terms: bool, estimator: bool) -> usize {
+    if terms {
+        RECORD_FULL
+    } else if estimator {
+        RECORD_ESTIMATOR
+    } else {
+        RECORD_CORE
+    }
+}
+
+/// A command's record: its first `stride` bytes (one of the record
+/// lengths).
+#[inline]
+pub fn record(c: &CommandSample, stride: usize) -> &[u8] {
+    &bytemuck::bytes_of(c)[..stride]
+}
+
+/// The command of a `record` (its length one of the record lengths), sent
+/// at `sent_ns`: what the record does not hold is 0, and its flags for it
+/// ([`CMD_ESTIMATOR`], [`CMD_TERMS`]) are cleared.
+#[inline]
+pub fn from_record(record: &[u8], sent_ns: u64) -> CommandSample {
+    let mut c: CommandSample = bytemuck::Zeroable::zeroed();
+    bytemuck::bytes_of_mut(&mut c)[..record.len()].copy_from_slice(record);
+    if record.len() < RECORD_ESTIMATOR {
+        c.flags &= !CMD_ESTIMATOR;
+    }
+    if record.len() < RECORD_FULL {
+        c.flags &= !CMD_TERMS;
+    }
+    c.sent_ns = sent_ns;
+    c
 }
 
 /// The sample without the law's terms (`ud`, `ua`, `b`, `gravity`,

@@ -6,7 +6,7 @@
 //! processes run this same code, so a lockstep multi-process run with
 //! faults gives the in-process run's bits.
 
-use crate::controller::codec::{to_sample, without_terms};
+use crate::controller::codec::{from_record, record, record_stride, to_sample, without_terms};
 use crate::controller::faults::{classify, plan, Arrival, Detected, FaultRates, TickFaults};
 use crate::controller::local::LocalController;
 use crate::transport::auth::Key;
@@ -17,7 +17,9 @@ use gyroswarm_law::dynamics::{step_zoh, State};
 use gyroswarm_law::grid::GridView;
 use gyroswarm_law::params::{Avoidance, LawParams};
 use gyroswarm_law::DynamicsModel;
-use shared_types::{CommandSample, Obstacle, RobotSample, StateHeader, CMD_NO_INPUT, CMD_PREDICTED, CMD_ROUND};
+use shared_types::{
+    CommandHeader, CommandSample, Obstacle, RobotSample, StateHeader, CMD_NO_INPUT, CMD_PREDICTED, CMD_ROUND,
+};
 use std::mem::MaybeUninit;
 
 /// What a group serves and how.
@@ -52,6 +54,16 @@ pub struct GroupConfig {
     pub goals: Vec<[f64; 3]>,
 }
 
+impl GroupConfig {
+    /// The length of the group's command records ([`record_stride`]): with
+    /// the terms when it sends them, else with the estimator's message when
+    /// the law runs the estimator, else the core. What a loan for its
+    /// commands holds a robot.
+    pub fn stride(&self) -> usize {
+        record_stride(self.terms, self.params.uses_estimator())
+    }
+}
+
 /// A state sample kept for delayed delivery.
 #[derive(Debug, Clone)]
 struct Slot {
@@ -61,16 +73,19 @@ struct Slot {
 }
 
 /// Where a group puts its commands for one state sample, one a robot in
-/// id order: a `Vec` (the sim's in-process controllers, Zenoh's robot
-/// process), or a [`Filling`] of the sample loaned from iceoryx2, written
-/// in place.
+/// the order served: a `Vec` (the sim's in-process controllers, which
+/// take them as they are), or [`Records`] written where they are sent from
+/// (a [`Filling`] of the sample loaned from iceoryx2; a [`Records`]
+/// buffer for Zenoh).
 pub trait CommandSink {
     /// Empties it for a new state sample.
     fn clear(&mut self);
     /// Adds the next robot's command.
     fn push(&mut self, c: CommandSample);
-    /// The commands added since the last [`CommandSink::clear`].
-    fn filled(&mut self) -> &mut [CommandSample];
+    /// Once every command is in: stamps the send time `sent_ns` and, with
+    /// a key, tags the sample ([`Key::seal`]). A `Vec` holds no tag: its
+    /// commands stay in the process.
+    fn seal(&mut self, sent_ns: u64, key: Option<&Key>);
 }
 
 impl CommandSink for Vec<CommandSample> {
@@ -80,32 +95,62 @@ impl CommandSink for Vec<CommandSample> {
     fn push(&mut self, c: CommandSample) {
         Vec::push(self, c);
     }
-    fn filled(&mut self) -> &mut [CommandSample] {
-        self
+    fn seal(&mut self, sent_ns: u64, _key: Option<&Key>) {
+        self.iter_mut().for_each(|c| c.sent_ns = sent_ns);
     }
 }
 
-/// Fills a loaned command sample's slots from the start, so that a
-/// command is written once, where it is sent from (before: into a `Vec`,
-/// then copied into the loan, 544 more bytes moved a robot; a loan zeroed
-/// first instead cost a pass of its own). The slots are uninitialized
-/// until pushed; `len` counts those written, and only those are read.
+/// Fills a loaned command sample's words from the start with records
+/// ([`record`]: a command's first `stride` bytes), so that a command is
+/// written once, where it is sent from, and tagged where it lies (before:
+/// 272 bytes a command written into the loan, and the 104 the tag covers
+/// copied out of it again into the tag's buffer). The words are
+/// uninitialized until pushed; `len` counts the records written, and only
+/// those are read.
 #[derive(Debug)]
 pub struct Filling<'a> {
-    slots: &'a mut [MaybeUninit<CommandSample>],
+    header: CommandHeader,
+    words: &'a mut [MaybeUninit<u64>],
+    stride: usize,
     len: usize,
 }
 
 impl<'a> Filling<'a> {
-    /// Empty, over `slots`.
-    pub fn new(slots: &'a mut [MaybeUninit<CommandSample>]) -> Self {
-        Filling { slots, len: 0 }
+    /// Empty, over a loan's `words`, for records of `stride` bytes (one of
+    /// the record lengths).
+    pub fn new(words: &'a mut [MaybeUninit<u64>], stride: usize) -> Self {
+        assert!(
+            stride.is_multiple_of(8) && stride <= shared_types::RECORD_FULL,
+            "a record length, not {stride}"
+        );
+        Filling {
+            header: CommandHeader::default(),
+            words,
+            stride,
+            len: 0,
+        }
     }
 
-    /// Whether every slot has been written: then the loan holding them
+    /// Whether every word has been written: then the loan holding them
     /// may be taken as initialized.
     pub fn is_full(&self) -> bool {
-        self.len == self.slots.len()
+        self.len * self.stride / 8 == self.words.len()
+    }
+
+    /// The loan's header as [`CommandSink::seal`] made it.
+    pub fn header(&self) -> CommandHeader {
+        self.header
+    }
+
+    /// The records written since the last [`CommandSink::clear`].
+    #[allow(unsafe_code)]
+    pub fn records(&self) -> &[u8] {
+        let written: *const [MaybeUninit<u64>] = &self.words[..self.len * self.stride / 8];
+        // SAFETY: words[..len × stride / 8] were each written by `push`
+        // since the last `clear` (which only lowers len), and nothing
+        // un-writes a word; MaybeUninit<u64> has u64's layout.
+        let words = unsafe { &*(written as *const [u64]) };
+        bytemuck::cast_slice(words)
     }
 }
 
@@ -113,20 +158,96 @@ impl CommandSink for Filling<'_> {
     fn clear(&mut self) {
         self.len = 0;
     }
-    /// Panics past the slots' end: a group pushes one command for each
-    /// robot it serves, and the loan has that many.
+    /// Panics past the words' end: a group pushes one command for each
+    /// robot it serves, and the loan has room for that many.
+    #[inline]
     fn push(&mut self, c: CommandSample) {
-        self.slots[self.len].write(c);
+        let n = self.stride / 8;
+        let at = self.len * n;
+        let src: &[u64] = bytemuck::cast_slice(record(&c, self.stride));
+        for (d, w) in self.words[at..at + n].iter_mut().zip(src) {
+            d.write(*w);
+        }
         self.len += 1;
     }
-    #[allow(unsafe_code)]
-    fn filled(&mut self) -> &mut [CommandSample] {
-        let written: *mut [MaybeUninit<CommandSample>] = &mut self.slots[..self.len];
-        // SAFETY: slots[..len] were each written by `push` since the last
-        // `clear` (which only lowers len), and nothing un-writes a slot;
-        // MaybeUninit<T> has T's layout. (`<[MaybeUninit<T>]>::
-        // assume_init_mut` says the same from Rust 1.93, past the MSRV.)
-        unsafe { &mut *(written as *mut [CommandSample]) }
+    fn seal(&mut self, sent_ns: u64, key: Option<&Key>) {
+        self.header = CommandHeader {
+            sent_ns,
+            stride: self.stride as u32,
+            count: self.len as u32,
+            mac: [0; 2],
+        };
+        if let Some(k) = key {
+            let mut h = self.header;
+            k.seal(&mut h, self.records());
+            self.header = h;
+        }
+    }
+}
+
+/// A command sample's header and records in a buffer of its own (the
+/// bytes a Zenoh robot process sends: [`Records::bytes`]), filled as a
+/// [`Filling`] fills a loan.
+#[derive(Debug, Clone)]
+pub struct Records {
+    header: CommandHeader,
+    words: Vec<u64>,
+    stride: usize,
+}
+
+impl Records {
+    /// Empty, for records of `stride` bytes and room for `count`.
+    pub fn new(stride: usize, count: usize) -> Self {
+        assert!(
+            stride.is_multiple_of(8) && stride <= shared_types::RECORD_FULL,
+            "a record length, not {stride}"
+        );
+        Records {
+            header: CommandHeader::default(),
+            words: Vec::with_capacity(count * stride / 8),
+            stride,
+        }
+    }
+
+    /// The header as sealed.
+    pub fn header(&self) -> &CommandHeader {
+        &self.header
+    }
+
+    /// The records pushed.
+    pub fn records(&self) -> &[u8] {
+        bytemuck::cast_slice(&self.words)
+    }
+
+    /// The commands pushed, read back from their records (with the
+    /// header's send time).
+    pub fn commands(&self) -> impl Iterator<Item = CommandSample> + '_ {
+        self.records()
+            .chunks_exact(self.stride)
+            .map(|r| from_record(r, self.header.sent_ns))
+    }
+}
+
+impl CommandSink for Records {
+    fn clear(&mut self) {
+        self.words.clear();
+    }
+    fn push(&mut self, c: CommandSample) {
+        self.words
+            .extend_from_slice(bytemuck::cast_slice(record(&c, self.stride)));
+    }
+    fn seal(&mut self, sent_ns: u64, key: Option<&Key>) {
+        self.header = CommandHeader {
+            sent_ns,
+            stride: self.stride as u32,
+            count: (self.words.len() * 8 / self.stride) as u32,
+            mac: [0; 2],
+        };
+        if let Some(k) = key {
+            let mut h = self.header;
+            k.seal(&mut h, self.records());
+            self.header = h;
+        }
     }
 }
 
@@ -143,7 +264,6 @@ pub struct RobotGroup {
     last_sent: Vec<DVec3>,
     scratch: Vec<RobotSample>,
     detected: Detected,
-    mac_buf: Vec<u8>,
     /// Times each robot's compute in a fresh tick.
     watch: Stopwatch,
 }
@@ -181,7 +301,6 @@ impl RobotGroup {
             last_sent: vec![DVec3::ZERO; count],
             scratch: Vec::with_capacity(if h > 0 { cfg.robots } else { 0 }),
             detected: Detected::default(),
-            mac_buf: Vec::with_capacity(256 * cfg.count as usize),
             watch: Stopwatch::new(),
             cfg,
         }
@@ -223,7 +342,7 @@ impl RobotGroup {
         } else {
             self.serve_through_faults(header, robots, delivery_ns, out);
         }
-        self.sign(out.filled());
+        self.sign(out);
     }
 
     /// Answers an estimator round ([`shared_types::STATE_ROUND`]: the
@@ -268,7 +387,7 @@ impl RobotGroup {
             s.flags |= CMD_ROUND;
             out.push(s);
         }
-        self.sign(out.filled());
+        self.sign(out);
     }
 
     /// No state faults: every robot answers this very sample.
@@ -494,14 +613,16 @@ impl RobotGroup {
         st
     }
 
-    /// Tags the tick's commands (one tag for the sample) when the group has
-    /// a key.
-    fn sign(&mut self, out: &mut [CommandSample]) {
-        let sent = self.now();
-        out.iter_mut().for_each(|c| c.sent_ns = sent);
-        if let Some(key) = &self.key {
-            key.sign_all(out, &mut self.mac_buf);
-        }
+    /// Stamps the tick's send time and tags the commands (one tag for the
+    /// sample) when the group has a key.
+    fn sign(&self, out: &mut impl CommandSink) {
+        out.seal(self.now(), self.key.as_ref());
+    }
+
+    /// The length of this group's command records
+    /// ([`GroupConfig::stride`]).
+    pub fn stride(&self) -> usize {
+        self.cfg.stride()
     }
 }
 
@@ -614,9 +735,11 @@ mod tests {
         (h, robots)
     }
 
-    /// Commands written in place into uninitialized slots (the loaned
-    /// sample) are the bytes pushed into a Vec, signed alike, faults or
-    /// not; a Filling is full only once every slot is written.
+    /// Commands written in place into an uninitialized loan are the records
+    /// a [`Records`] buffer holds, tagged alike, faults or not, with the
+    /// terms and without; read back they are the commands a `Vec` takes
+    /// (less what the record does not hold). A Filling is full only once
+    /// every word is written.
     #[test]
     fn commands_filled_in_place_are_the_ones_pushed() {
         let key = Key::from_hex(&"ab".repeat(32)).unwrap();
@@ -629,26 +752,49 @@ mod tests {
                 ..FaultRates::default()
             },
         ] {
-            let mut by_vec = RobotGroup::new(config(faults), Vec::new(), Some(key.clone()));
-            let mut in_place = RobotGroup::new(config(faults), Vec::new(), Some(key.clone()));
-            let mut v = Vec::new();
-            let mut slots = [MaybeUninit::<CommandSample>::uninit(); 1];
-            for k in 0..100u64 {
-                let (h, robots) = drifting(k);
-                by_vec.serve(&h, &robots, 7, &mut v);
-                let mut fill = Filling::new(&mut slots);
-                assert!(!fill.is_full());
-                in_place.serve(&h, &robots, 7, &mut fill);
-                assert!(fill.is_full());
-                let got = fill.filled();
+            for terms in [true, false] {
+                let cfg = GroupConfig {
+                    terms,
+                    ..config(faults)
+                };
+                let mut by_vec = RobotGroup::new(cfg.clone(), Vec::new(), None);
+                let mut by_records = RobotGroup::new(cfg.clone(), Vec::new(), Some(key.clone()));
+                let mut in_place = RobotGroup::new(cfg, Vec::new(), Some(key.clone()));
+                let stride = in_place.stride();
                 assert_eq!(
-                    bytemuck::cast_slice::<_, u8>(got),
-                    bytemuck::cast_slice::<_, u8>(&v[..]),
-                    "tick {k}"
+                    stride,
+                    if terms {
+                        shared_types::RECORD_FULL
+                    } else {
+                        shared_types::RECORD_CORE
+                    }
                 );
-                assert_ne!(got[0].mac, [0; 2], "signed");
-                fill.clear();
-                assert!(fill.filled().is_empty() && !fill.is_full());
+                let mut v = Vec::new();
+                let mut r = Records::new(stride, 1);
+                let mut words = vec![MaybeUninit::<u64>::uninit(); stride / 8];
+                for k in 0..100u64 {
+                    let (h, robots) = drifting(k);
+                    by_vec.serve(&h, &robots, 7, &mut v);
+                    by_records.serve(&h, &robots, 7, &mut r);
+                    let mut fill = Filling::new(&mut words, stride);
+                    assert!(!fill.is_full());
+                    in_place.serve(&h, &robots, 7, &mut fill);
+                    assert!(fill.is_full());
+                    assert_eq!(fill.records(), r.records(), "tick {k}");
+                    assert_eq!(fill.records().len(), stride);
+                    let header = fill.header();
+                    fill.clear();
+                    assert!(fill.records().is_empty() && !fill.is_full());
+                    assert_eq!(header, *r.header(), "tick {k}");
+                    assert_eq!((header.count, header.stride as usize), (1, stride));
+                    assert!(key.verifies(&header, r.records()), "tick {k}: tagged");
+                    let back: Vec<CommandSample> = r.commands().collect();
+                    assert_eq!(
+                        bytemuck::cast_slice::<_, u8>(&back),
+                        bytemuck::cast_slice::<_, u8>(&v[..]),
+                        "tick {k}"
+                    );
+                }
             }
         }
     }

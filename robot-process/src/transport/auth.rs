@@ -5,23 +5,20 @@
 //! read: not the command line or the environment, which any process of the
 //! same user can read in /proc). The child makes itself non-dumpable, so
 //! another process of the same user cannot ptrace it or read its memory.
-//! Every command sample (a process's commands of one tick) carries a keyed
-//! BLAKE3 tag of all the fields of all its commands; the sim checks it with
-//! the key of the process that serves those robots. A process
+//! Every command sample (a process's commands of one tick) carries in its
+//! header a keyed BLAKE3 tag of its records (every byte of every command
+//! it carries), its send time, its record length and its count; the sim
+//! checks it with the key of the process that serves those robots. A process
 //! the launcher did not start has no key: whatever it publishes on the
 //! command service (it can open it: same user, same files) is rejected, and
 //! a replayed command answers an old sequence number.
 
-use shared_types::{CommandSample, CMD_ESTIMATOR, CMD_TERMS, COMMAND_ESTIMATOR_AT, COMMAND_TERMS_AT};
+use shared_types::{CommandHeader, RECORD_CORE};
 
-/// The bytes of a [`CommandSample`] its tag covers with the estimator
-/// message ([`CMD_ESTIMATOR`]) and the law's terms ([`CMD_TERMS`]): all but
-/// the tag, which is the last field. The first [`COMMAND_ESTIMATOR_AT`]
-/// are tagged always, the message's and the terms' bytes (in that order,
-/// up to [`COMMAND_TERMS_AT`] and from it) when flagged.
-const TAGGED: usize = core::mem::offset_of!(CommandSample, mac);
-const _: () = assert!(TAGGED + 16 == core::mem::size_of::<CommandSample>());
-const _: () = assert!(COMMAND_ESTIMATOR_AT < COMMAND_TERMS_AT && COMMAND_TERMS_AT < TAGGED);
+// A record is the in-memory bytes of a command's first fields; the tag is
+// defined over those bytes as little-endian data.
+#[cfg(not(target_endian = "little"))]
+compile_error!("command records are the little-endian bytes of CommandSample: a big-endian host is not supported");
 
 /// A robot process's key.
 #[derive(Clone, PartialEq, Eq)]
@@ -75,97 +72,44 @@ impl Key {
         Ok(Key(k))
     }
 
-    /// Every field before the tag in declaration order, little endian, the
-    /// estimator message only when [`CMD_ESTIMATOR`] is set and the law's
-    /// terms only when [`CMD_TERMS`] is: on a little-endian host the
-    /// sample's own bytes (its layout has no padding, which `bytemuck::Pod`
-    /// checks when compiled), copied a run at a time instead of field by
-    /// field (the field-by-field copy was 8 % of a robot process's CPU at
-    /// 64 robots).
-    fn put(c: &CommandSample, buf: &mut Vec<u8>) {
-        if cfg!(target_endian = "little") {
-            let b = bytemuck::bytes_of(c);
-            // the message is the run's tail before the terms
-            let head = if c.flags & CMD_ESTIMATOR != 0 {
-                COMMAND_TERMS_AT
-            } else {
-                COMMAND_ESTIMATOR_AT
-            };
-            buf.extend_from_slice(&b[..head]);
-            if c.flags & CMD_TERMS != 0 {
-                buf.extend_from_slice(&b[COMMAND_TERMS_AT..TAGGED]);
-            }
-        } else {
-            Self::put_fields(c, buf);
-        }
-    }
-
-    /// [`Key::put`] field by field.
-    fn put_fields(c: &CommandSample, buf: &mut Vec<u8>) {
-        let f64s = |buf: &mut Vec<u8>, v: &[f64]| {
-            for x in v {
-                buf.extend_from_slice(&x.to_bits().to_le_bytes());
-            }
-        };
-        buf.extend_from_slice(&c.seq.to_le_bytes());
-        buf.extend_from_slice(&c.robot.to_le_bytes());
-        buf.extend_from_slice(&c.flags.to_le_bytes());
-        f64s(buf, &c.u);
-        f64s(buf, &c.uo);
-        f64s(buf, &[c.delta]);
-        for w in [c.compute_ns, c.delivery_ns, c.state_tick, c.sent_ns] {
-            buf.extend_from_slice(&w.to_le_bytes());
-        }
-        if c.flags & CMD_ESTIMATOR != 0 {
-            let e = &c.estimator;
-            f64s(buf, &[e.x, e.y1, e.w1, e.y2, e.w2]);
-            buf.extend_from_slice(&e.degree.to_le_bytes());
-            buf.extend_from_slice(&e.rounds.to_le_bytes());
-        }
-        if c.flags & CMD_TERMS != 0 {
-            for v in [c.ud, c.ua, c.b, c.gravity] {
-                f64s(buf, &v);
-            }
-            buf.extend_from_slice(&c.active.to_le_bytes());
-            buf.extend_from_slice(&c.gyro_case.to_le_bytes());
-        }
-    }
-
-    /// The tag of a batch: one keyed hash over all its commands (BLAKE3
-    /// hashes the chunks of a long input in parallel, so one tag for a
-    /// process's 64 commands costs a fraction of 64 tags). The commands'
-    /// bytes are hashed with zeros up to [`padded_len`], and that hash
-    /// again with the bytes' length (8 bytes, little endian), so that a
-    /// batch and the same batch with an all-zero command added, which the
-    /// padding would hold, do not share a tag. (The length in the first
-    /// hash's input would make 64 commands with their terms, 16 KiB, 8
-    /// bytes too long for one pass of 16 chunks.)
+    /// The tag of a command sample: its `records` (the payload as sent,
+    /// `h.count` records of `h.stride` bytes) with the header's send time,
+    /// stride and count (`h.mac` is not read). One keyed hash over all the
+    /// records (BLAKE3 hashes the chunks of a long input in parallel, so
+    /// one tag for a process's 1 024 commands costs a fraction of 1 024
+    /// tags), read where they lie: no copy.
     ///
-    /// A batch of one chunk or less (up to 9 commands without the
-    /// estimator message or the terms) is not padded, and its bytes are
-    /// hashed once, as they are: the keyed hash is a PRF on inputs of any
-    /// length, and no batch is [`OUTER`] bytes long, the second hash's
-    /// input, so the two kinds of tag never hash the same input and
-    /// neither can stand for the other. (Until 2026-12-22 it
-    /// was hashed twice too: one compression of three for one command,
-    /// on both sides.)
-    fn tag(&self, cmds: &[CommandSample], buf: &mut Vec<u8>) -> [u64; 2] {
-        buf.clear();
-        for c in cmds {
-            Self::put(c, buf);
-        }
-        let len = buf.len();
-        let h = if len <= CHUNK {
-            blake3::keyed_hash(&self.0, buf)
+    /// Up to one chunk (records and the 16-byte trailer: up to 9 records of
+    /// the core), the tag is the keyed hash of the records followed by the
+    /// trailer (send time, stride, count; little endian). Longer, it is the
+    /// keyed hash of the records with zeros up to [`padded_len`] (a whole
+    /// pass of BLAKE3's widest SIMD), hashed again with the trailer. The
+    /// keyed hash is a PRF on inputs of any length; the second hash's input
+    /// is [`OUTER`] bytes, shorter than any short sample's (one record and
+    /// the trailer), so the two kinds of tag never hash the same input. The
+    /// count and the stride are in the trailer, so the padding cannot stand
+    /// for a record, nor the same bytes be read as records of another
+    /// length.
+    pub fn tag(&self, h: &CommandHeader, records: &[u8]) -> [u64; 2] {
+        let mut trailer = [0u8; 16];
+        trailer[..8].copy_from_slice(&h.sent_ns.to_le_bytes());
+        trailer[8..12].copy_from_slice(&h.stride.to_le_bytes());
+        trailer[12..].copy_from_slice(&h.count.to_le_bytes());
+        let len = records.len();
+        let hash = if len + trailer.len() <= ONE_RECORD {
+            self.hash_short::<ONE_RECORD>(records, &trailer)
+        } else if len + trailer.len() <= CHUNK {
+            self.hash_short::<CHUNK>(records, &trailer)
         } else {
-            buf.resize(padded_len(len), 0);
-            let inner = blake3::keyed_hash(&self.0, buf);
+            let mut hasher = blake3::Hasher::new_keyed(&self.0);
+            hasher.update(records);
+            hasher.update(&ZEROS[..padded_len(len) - len]);
             let mut outer = [0u8; OUTER];
-            outer[..32].copy_from_slice(inner.as_bytes());
-            outer[32..].copy_from_slice(&(len as u64).to_le_bytes());
+            outer[..32].copy_from_slice(hasher.finalize().as_bytes());
+            outer[32..].copy_from_slice(&trailer);
             blake3::keyed_hash(&self.0, &outer)
         };
-        let b = h.as_bytes();
+        let b = hash.as_bytes();
         let word = |i: usize| {
             let mut w = [0u8; 8];
             w.copy_from_slice(&b[8 * i..8 * i + 8]);
@@ -174,43 +118,56 @@ impl Key {
         [word(0), word(1)]
     }
 
-    /// Tags the commands one sample carries (`buf` is scratch space, kept
-    /// between calls so signing allocates nothing once it has grown).
-    pub fn sign_all(&self, cmds: &mut [CommandSample], buf: &mut Vec<u8>) {
-        let t = self.tag(cmds, buf);
-        for c in cmds {
-            c.mac = t;
-        }
+    /// The keyed hash of `records` followed by `trailer`, at most `N`
+    /// bytes, in one pass over a copy on the stack: the streaming hasher's
+    /// set-up cost more than the copy (1 374 instructions a robot-tick
+    /// against 1 181 at one robot a process, callgrind), and a buffer of
+    /// `N` bytes is zeroed first, so one record gets a small one.
+    fn hash_short<const N: usize>(&self, records: &[u8], trailer: &[u8]) -> blake3::Hash {
+        let len = records.len();
+        let mut one = [0u8; N];
+        one[..len].copy_from_slice(records);
+        one[len..len + trailer.len()].copy_from_slice(trailer);
+        blake3::keyed_hash(&self.0, &one[..len + trailer.len()])
     }
 
-    /// Whether a sample's commands carry the tag this key gives them, all of
-    /// them the same (compared without an early exit).
-    pub fn verify_all(&self, cmds: &[CommandSample], buf: &mut Vec<u8>) -> bool {
-        let t = self.tag(cmds, buf);
-        let mut diff = 0u64;
-        for c in cmds {
-            diff |= (t[0] ^ c.mac[0]) | (t[1] ^ c.mac[1]);
-        }
-        diff == 0 && !cmds.is_empty()
+    /// Tags a command sample: `h.mac` from [`Key::tag`].
+    pub fn seal(&self, h: &mut CommandHeader, records: &[u8]) {
+        h.mac = self.tag(h, records);
+    }
+
+    /// Whether a command sample carries the tag this key gives it, and
+    /// holds what its header says: at least one record, `count` of
+    /// `stride` bytes (compared without an early exit).
+    pub fn verifies(&self, h: &CommandHeader, records: &[u8]) -> bool {
+        let t = self.tag(h, records);
+        let diff = (t[0] ^ h.mac[0]) | (t[1] ^ h.mac[1]);
+        diff == 0 && h.count > 0 && records.len() == h.count as usize * h.stride as usize
     }
 }
 
 /// BLAKE3's chunk, bytes.
 const CHUNK: usize = 1024;
-/// The second hash's input for a batch longer than a chunk: the first
-/// hash and the batch's length, bytes. Shorter than any batch: one
-/// command's bytes are at least [`COMMAND_ESTIMATOR_AT`].
-const OUTER: usize = 40;
-const _: () = assert!(OUTER < COMMAND_ESTIMATOR_AT);
+/// Room for one record of the core and the trailer, bytes.
+const ONE_RECORD: usize = 128;
+const _: () = assert!(RECORD_CORE + 16 <= ONE_RECORD);
+/// The second hash's input for a sample longer than a chunk: the first
+/// hash and the trailer (send time, stride, count), bytes. Shorter than any
+/// short sample's input: one record and the trailer.
+const OUTER: usize = 48;
+const _: () = assert!(OUTER < RECORD_CORE + 16);
 /// The chunks BLAKE3 hashes at once on the widest SIMD it has (AVX-512).
 const WIDE: usize = 16;
+/// The padding's zeros: less than [`WIDE`] chunks.
+static ZEROS: [u8; WIDE * CHUNK] = [0; WIDE * CHUNK];
 
 /// How long the tagged input is made, with zeros, from `len` bytes: one
 /// chunk or less as it is; up to 16 chunks, the next power of two chunks;
 /// beyond, the next multiple of 16 chunks. BLAKE3 hashes 16, 8, 4 chunks
 /// at a time and any chunks left over one by one: a 64-command batch
 /// (9.7 KB, 9.5 chunks) took 4.7 µs, padded to 16 chunks 2.3 µs (x86-64
-/// with AVX-512; 1 024 commands: 20.0 and 19.2 µs).
+/// with AVX-512; 1 024 commands: 20.0 and 19.2 µs). Always less than
+/// [`WIDE`] chunks of zeros.
 fn padded_len(len: usize) -> usize {
     let chunks = len.div_ceil(CHUNK);
     if chunks <= 1 {
@@ -231,6 +188,8 @@ pub fn protect_process() -> std::io::Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::controller::codec::{from_record, record};
+    use shared_types::{CommandSample, CMD_ESTIMATOR, CMD_TERMS, RECORD_ESTIMATOR, RECORD_FULL};
 
     fn sample() -> CommandSample {
         CommandSample {
@@ -249,174 +208,104 @@ mod tests {
             active: 0,
             gyro_case: 0,
             state_tick: 8,
-            sent_ns: 9,
+            sent_ns: 0,
             estimator: shared_types::EstimatorMessage {
                 x: 0.25,
                 rounds: 7,
                 ..Default::default()
             },
+        }
+    }
+
+    /// A sample's records and header, tagged under `k`.
+    fn sealed(k: &Key, cmds: &[CommandSample], stride: usize, sent_ns: u64) -> (CommandHeader, Vec<u8>) {
+        let records: Vec<u8> = cmds.iter().flat_map(|c| record(c, stride).to_vec()).collect();
+        let mut h = CommandHeader {
+            sent_ns,
+            stride: stride as u32,
+            count: cmds.len() as u32,
             mac: [0; 2],
-        }
-    }
-
-    /// The bytes tagged are the fields in order, little endian, whichever
-    /// way they are copied: every field set apart from the others, and the
-    /// tag itself not among them.
-    #[test]
-    fn the_sample_bytes_tagged_are_its_fields_in_order() {
-        let mut c = sample();
-        let mut next = 1.5f64;
-        let mut f = || {
-            next += 1.0;
-            next
         };
-        for v in [&mut c.u, &mut c.ud, &mut c.ua, &mut c.b, &mut c.uo, &mut c.gravity] {
-            *v = [f(), -f(), f()];
-        }
-        c.flags = 0x0102_0304;
-        c.active = 0x0a0b_0c0d;
-        c.gyro_case = 5;
-        c.compute_ns = u64::MAX - 3;
-        c.delivery_ns = 1 << 40;
-        c.estimator = shared_types::EstimatorMessage {
-            x: f(),
-            y1: f(),
-            w1: f(),
-            y2: f(),
-            w2: f(),
-            degree: 11,
-            rounds: 12,
-        };
-        c.mac = [u64::MAX; 2];
-        let message = TAGGED - (COMMAND_TERMS_AT - COMMAND_ESTIMATOR_AT);
-        for (flags, len) in [
-            (CMD_ESTIMATOR | CMD_TERMS | 2, TAGGED),
-            (CMD_ESTIMATOR | 2, COMMAND_TERMS_AT),
-            (CMD_TERMS | 2, message),
-            (2, COMMAND_ESTIMATOR_AT),
-        ] {
-            c.flags = flags;
-            let (mut fast, mut fields) = (Vec::new(), Vec::new());
-            Key::put(&c, &mut fast);
-            Key::put_fields(&c, &mut fields);
-            assert_eq!(fields.len(), len);
-            assert_eq!(fast, fields);
-        }
+        k.seal(&mut h, &records);
+        (h, records)
     }
 
-    /// Without [`CMD_TERMS`] the tag leaves the terms out (the sim reads
-    /// them as 0); with it, a changed term does not verify, and neither
-    /// does the flag set or cleared after signing.
+    /// Every byte of a record is tagged: a change anywhere in it, in the
+    /// header's send time, stride or count, or another key, does not
+    /// verify.
     #[test]
-    fn the_terms_are_tagged_when_they_travel() {
-        let k = Key::random().unwrap();
-        let mut buf = Vec::new();
-        let mut with = [sample()];
-        with[0].flags |= CMD_TERMS;
-        with[0].ud = [1.0, 2.0, 3.0];
-        k.sign_all(&mut with, &mut buf);
-        let mut changed = with;
-        changed[0].ud[1] = 2.5;
-        assert!(!k.verify_all(&changed, &mut buf), "a changed term");
-        let mut dropped = with;
-        dropped[0].flags &= !CMD_TERMS;
-        assert!(!k.verify_all(&dropped, &mut buf), "the terms dropped");
-        let mut without = [sample()];
-        k.sign_all(&mut without, &mut buf);
-        let mut scribbled = without;
-        scribbled[0].gravity = [9.0; 3];
-        scribbled[0].gyro_case = 3;
-        assert!(k.verify_all(&scribbled, &mut buf), "untagged bytes");
-        let decoded = crate::controller::codec::from_sample(&scribbled[0]);
-        assert_eq!((decoded.gravity, decoded.gyro_case), (glam::DVec3::ZERO, None));
-        let mut added = without;
-        added[0].flags |= CMD_TERMS;
-        assert!(!k.verify_all(&added, &mut buf), "terms claimed after signing");
-    }
-
-    /// Without [`CMD_ESTIMATOR`] the tag leaves the estimator message out
-    /// (the sim reads it as 0); with it, a changed message does not verify,
-    /// and neither does the flag set or cleared after signing. A command
-    /// is flagged when any byte of its message is not 0.
-    #[test]
-    fn the_estimator_message_is_tagged_when_it_travels() {
-        use crate::controller::codec::{from_sample, to_sample};
-        use gyroswarm_law::Command;
-        let k = Key::random().unwrap();
-        let mut buf = Vec::new();
-        let mut with = [sample()];
-        k.sign_all(&mut with, &mut buf);
-        let mut dropped = with;
-        dropped[0].flags &= !CMD_ESTIMATOR;
-        assert!(!k.verify_all(&dropped, &mut buf), "the message dropped");
-        let mut without = [sample()];
-        without[0].flags = 0;
-        without[0].estimator = Default::default();
-        k.sign_all(&mut without, &mut buf);
-        let mut scribbled = without;
-        scribbled[0].estimator.y1 = 4.0;
-        scribbled[0].estimator.rounds = 3;
-        assert!(k.verify_all(&scribbled, &mut buf), "untagged bytes");
-        assert_eq!(from_sample(&scribbled[0]).estimator, Default::default());
-        let mut added = scribbled;
-        added[0].flags |= CMD_ESTIMATOR;
-        assert!(!k.verify_all(&added, &mut buf), "a message claimed after signing");
-
-        let mut c = Command::zero();
-        assert_eq!(to_sample(1, 2, &c, 0, 0, 0).flags & CMD_ESTIMATOR, 0, "no message");
-        let sets: [fn(&mut Command); 4] = [
-            |c: &mut Command| c.estimator.x = -0.0,
-            |c: &mut Command| c.estimator.w2 = 1e-300,
-            |c: &mut Command| c.estimator.rounds = 1,
-            |c: &mut Command| c.estimator.degree = 1,
-        ];
-        for set in sets {
-            c.estimator = Default::default();
-            set(&mut c);
-            let s = to_sample(1, 2, &c, 0, 0, 0);
-            assert_ne!(s.flags & CMD_ESTIMATOR, 0, "{:?}", c.estimator);
-            let back = from_sample(&s).estimator;
-            assert_eq!(bytemuck::bytes_of(&back), bytemuck::bytes_of(&c.estimator));
-        }
-    }
-
-    #[test]
-    fn a_tag_verifies_only_under_its_key_and_for_its_fields() {
+    fn a_tag_verifies_only_under_its_key_and_for_its_bytes() {
         let k = Key::random().unwrap();
         let other = Key::random().unwrap();
         assert_ne!(k, other);
-        let mut buf = Vec::new();
-        let mut batch = [sample(), sample()];
-        batch[1].robot = 4;
-        k.sign_all(&mut batch, &mut buf);
-        assert!(k.verify_all(&batch, &mut buf));
-        assert!(!other.verify_all(&batch, &mut buf), "another process's key");
-        let mut forged = batch;
-        forged[1].u[0] = 5.0;
-        assert!(!k.verify_all(&forged, &mut buf), "a changed input");
-        let mut moved = batch;
-        moved[0].robot = 5;
-        assert!(!k.verify_all(&moved, &mut buf), "another robot");
-        let mut backdated = batch;
-        backdated[1].sent_ns -= 1;
-        assert!(!k.verify_all(&backdated, &mut buf), "another send time");
-        let mut gossip = batch;
-        gossip[0].estimator.y2 = 0.5;
-        assert!(!k.verify_all(&gossip, &mut buf), "a changed estimator message");
-        let mut replay = batch;
-        replay[0].seq = 10;
-        assert!(!k.verify_all(&replay, &mut buf), "another tick");
-        assert!(!k.verify_all(&batch[..1], &mut buf), "a part of the batch");
-        let swapped = [batch[1], batch[0]];
-        assert!(!k.verify_all(&swapped, &mut buf), "reordered");
-        assert!(!k.verify_all(&[sample()], &mut buf), "no tag");
-        assert!(!k.verify_all(&[], &mut buf), "nothing");
+        for stride in [RECORD_CORE, RECORD_ESTIMATOR, RECORD_FULL] {
+            let mut batch = [sample(), sample()];
+            batch[1].robot = 4;
+            let (h, records) = sealed(&k, &batch, stride, 77);
+            assert!(k.verifies(&h, &records), "stride {stride}");
+            assert!(!other.verifies(&h, &records), "another process's key");
+            for at in 0..records.len() {
+                let mut changed = records.clone();
+                changed[at] ^= 1;
+                assert!(!k.verifies(&h, &changed), "stride {stride}: byte {at} changed");
+            }
+            let backdated = CommandHeader { sent_ns: 76, ..h };
+            assert!(!k.verifies(&backdated, &records), "another send time");
+            let fewer = CommandHeader { count: 1, ..h };
+            assert!(!k.verifies(&fewer, &records[..stride]), "a part of the sample");
+            let swapped: Vec<u8> = [&records[stride..], &records[..stride]].concat();
+            assert!(!k.verifies(&h, &swapped), "reordered");
+            assert!(!k.verifies(&CommandHeader { mac: [0; 2], ..h }, &records), "no tag");
+        }
+        // the same bytes read as records of another length
+        let batch = [sample(), sample(), sample()];
+        let (h, records) = sealed(&k, &batch, RECORD_ESTIMATOR, 1);
+        assert_eq!(records.len(), 432);
+        let regrouped = CommandHeader {
+            stride: 216,
+            count: 2,
+            ..h
+        };
+        assert!(!k.verifies(&regrouped, &records), "another stride");
+        let empty = CommandHeader {
+            count: 0,
+            stride: RECORD_CORE as u32,
+            ..Default::default()
+        };
+        let empty = CommandHeader {
+            mac: k.tag(&empty, &[]),
+            ..empty
+        };
+        assert!(!k.verifies(&empty, &[]), "nothing");
+    }
+
+    /// A record shorter than the terms (or the message) carries none: the
+    /// flag read back without them is cleared, and the bytes read as 0.
+    #[test]
+    fn a_record_carries_what_its_length_holds() {
+        let mut c = sample();
+        c.flags |= CMD_TERMS;
+        c.ud = [1.0, 2.0, 3.0];
+        c.gyro_case = 3;
+        let full = from_record(record(&c, RECORD_FULL), 5);
+        assert_eq!(full, CommandSample { sent_ns: 5, ..c });
+        let with_message = from_record(record(&c, RECORD_ESTIMATOR), 5);
+        assert_eq!(with_message.flags, CMD_ESTIMATOR);
+        assert_eq!((with_message.ud, with_message.gyro_case), ([0.0; 3], 0));
+        assert_eq!(with_message.estimator, c.estimator);
+        let core = from_record(record(&c, RECORD_CORE), 5);
+        assert_eq!(core.flags, 0);
+        assert_eq!(core.estimator, Default::default());
+        assert_eq!(
+            (core.u, core.seq, core.robot, core.state_tick),
+            (c.u, c.seq, c.robot, c.state_tick)
+        );
     }
 
     /// The padding is zeros up to a length that is a function of the
-    /// batch's length, and the length is hashed too: a batch and the same
-    /// batch with an all-zero command added (whose bytes the padding
-    /// holds) do not share a tag.
+    /// sample's length, and the count is hashed too: a sample and the same
+    /// sample with an all-zero record added (whose bytes the padding holds)
+    /// do not share a tag.
     #[test]
     fn the_padding_cannot_stand_for_a_command() {
         for (len, want) in [
@@ -431,57 +320,79 @@ mod tests {
         }
         assert_eq!(padded_len(16385), 32768);
         assert_eq!(padded_len(155_648), 163_840);
+        for len in (0..200_000).step_by(997) {
+            assert!(padded_len(len) - len < ZEROS.len(), "{len}");
+        }
         let k = Key::random().unwrap();
-        let mut buf = Vec::new();
-        // 30 commands without terms: 30 × 152 bytes, 5 chunks, made 8
-        let mut batch: Vec<CommandSample> = (0..30).map(|_| sample()).collect();
-        k.sign_all(&mut batch, &mut buf);
-        assert_eq!(30 * COMMAND_TERMS_AT, 4560);
-        assert_eq!(buf.len(), 8192);
-        assert!(buf[4560..].iter().all(|&b| b == 0));
-        // one more (an all-zero command) still fits in those 8 chunks
-        let mut longer = batch.clone();
-        let mut zero: CommandSample = bytemuck::Zeroable::zeroed();
-        zero.mac = batch[0].mac;
-        longer.push(zero);
-        assert!(k.verify_all(&batch, &mut buf));
-        assert!(!k.verify_all(&longer, &mut buf), "a zero command added");
+        // 30 records of the core: 2 880 bytes, 3 chunks, made 4
+        let batch: Vec<CommandSample> = (0..30).map(|_| sample()).collect();
+        let (h, records) = sealed(&k, &batch, RECORD_CORE, 3);
+        assert!(k.verifies(&h, &records));
+        let mut longer = records.clone();
+        longer.resize(records.len() + RECORD_CORE, 0);
+        let added = CommandHeader { count: 31, ..h };
+        assert!(!k.verifies(&added, &longer), "a zero record added");
+        assert!(!k.verifies(&h, &longer), "a zero record added, the count kept");
     }
 
-    /// A batch of one chunk or less is hashed once, as it is; a longer one
-    /// padded, and that hash again with its length.
+    /// The tag, recomputed from its definition: one hash of the records
+    /// and the trailer up to one chunk; beyond, the padded records hashed,
+    /// and that hash again with the trailer.
     #[test]
-    fn a_batch_of_one_chunk_is_hashed_once_as_it_is() {
+    fn the_tag_is_as_documented() {
         let k = Key::random().unwrap();
         let words = |h: blake3::Hash| {
             let b = h.as_bytes();
             let w = |i: usize| u64::from_le_bytes(b[8 * i..8 * i + 8].try_into().unwrap());
             [w(0), w(1)]
         };
-        let mut buf = Vec::new();
-        for n in [1usize, 9, 10, 30] {
-            let mut batch: Vec<CommandSample> = (0..n as u32)
-                .map(|r| CommandSample {
-                    flags: 0,
-                    robot: r,
-                    ..sample()
-                })
-                .collect();
-            k.sign_all(&mut batch, &mut buf);
-            let bytes: Vec<u8> = batch
-                .iter()
-                .flat_map(|c| bytemuck::bytes_of(c)[..COMMAND_ESTIMATOR_AT].to_vec())
-                .collect();
-            assert_eq!(bytes.len(), n * 104);
-            let once = words(blake3::keyed_hash(&k.0, &bytes));
-            let mut padded = bytes.clone();
-            padded.resize(padded_len(bytes.len()), 0);
+        for (n, stride) in [
+            (1usize, RECORD_CORE),
+            (10, RECORD_CORE),
+            (11, RECORD_CORE),
+            (6, RECORD_ESTIMATOR),
+            (7, RECORD_ESTIMATOR),
+            (64, RECORD_FULL),
+            (1024, RECORD_CORE),
+        ] {
+            let batch: Vec<CommandSample> = (0..n as u32).map(|r| CommandSample { robot: r, ..sample() }).collect();
+            let (h, records) = sealed(&k, &batch, stride, 0x0102_0304_0506_0708);
+            assert_eq!(records.len(), n * stride);
+            let mut trailer = 0x0102_0304_0506_0708u64.to_le_bytes().to_vec();
+            trailer.extend_from_slice(&(stride as u32).to_le_bytes());
+            trailer.extend_from_slice(&(n as u32).to_le_bytes());
+            let once = words(blake3::keyed_hash(&k.0, &[records.clone(), trailer.clone()].concat()));
+            let mut padded = records.clone();
+            padded.resize(padded_len(records.len()), 0);
             let mut outer = blake3::keyed_hash(&k.0, &padded).as_bytes().to_vec();
-            outer.extend_from_slice(&(bytes.len() as u64).to_le_bytes());
+            outer.extend_from_slice(&trailer);
             let twice = words(blake3::keyed_hash(&k.0, &outer));
-            let want = if bytes.len() <= CHUNK { once } else { twice };
-            assert_eq!(batch[0].mac, want, "{n} commands, {} bytes", bytes.len());
-            assert!(k.verify_all(&batch, &mut buf), "{n} commands");
+            let want = if records.len() + 16 <= CHUNK { once } else { twice };
+            assert_eq!(h.mac, want, "{n} records of {stride} bytes");
+        }
+    }
+
+    /// A command is flagged as carrying a message when any bit of it is
+    /// not 0, and the message reads back as it was sent.
+    #[test]
+    fn a_message_is_flagged_when_any_bit_is_set() {
+        use crate::controller::codec::{from_sample, to_sample};
+        use gyroswarm_law::Command;
+        let mut c = Command::zero();
+        assert_eq!(to_sample(1, 2, &c, 0, 0, 0).flags & CMD_ESTIMATOR, 0, "no message");
+        let sets: [fn(&mut Command); 4] = [
+            |c: &mut Command| c.estimator.x = -0.0,
+            |c: &mut Command| c.estimator.w2 = 1e-300,
+            |c: &mut Command| c.estimator.rounds = 1,
+            |c: &mut Command| c.estimator.degree = 1,
+        ];
+        for set in sets {
+            c.estimator = Default::default();
+            set(&mut c);
+            let s = to_sample(1, 2, &c, 0, 0, 0);
+            assert_ne!(s.flags & CMD_ESTIMATOR, 0, "{:?}", c.estimator);
+            let back = from_sample(&from_record(record(&s, RECORD_ESTIMATOR), 0)).estimator;
+            assert_eq!(bytemuck::bytes_of(&back), bytemuck::bytes_of(&c.estimator));
         }
     }
 

@@ -6,7 +6,7 @@
 //! | `gyroswarm/state` | publish–subscribe | [`StateHeader`] + `[RobotSample]` | the sim, every tick |
 //! | `gyroswarm/obstacles` | publish–subscribe, history 1 | `[Obstacle]` | the sim, once (late joiners get it) |
 //! | `gyroswarm/index` | publish–subscribe | [`IndexHeader`] + `[u32]` | the sim, every tick of a swarm above 128 robots: the robots' grid |
-//! | `gyroswarm/commands` | publish–subscribe | `[CommandSample]` | each robot process, every tick |
+//! | `gyroswarm/commands` | publish–subscribe | `[u64]` (records, `CommandHeader`) | each robot process, every tick |
 //! | `gyroswarm/state-ready` | event | – | the harness's `bare`: the sim wakes the robot processes |
 //! | `gyroswarm/commands-ready` | event | – | the harness's `bare`: a robot process wakes the sim |
 //!
@@ -22,7 +22,7 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
-use shared_types::{CommandSample, IndexHeader, Obstacle, RobotSample, StateHeader};
+use shared_types::{CommandHeader, IndexHeader, Obstacle, RobotSample, StateHeader};
 
 /// The iceoryx2 service variant we use: inter-process.
 pub type Ipc = ipc::Service;
@@ -39,11 +39,11 @@ pub type IndexPublisher = Publisher<Ipc, [u32], IndexHeader>;
 /// The neighbourhood index subscriber's type.
 pub type IndexSubscriber = Subscriber<Ipc, [u32], IndexHeader>;
 /// The command publisher's type.
-pub type CommandPublisher = Publisher<Ipc, [CommandSample], ()>;
+pub type CommandPublisher = Publisher<Ipc, [u64], CommandHeader>;
 /// A command sample loaned from the command publisher, being written.
-pub type CommandLoan = iceoryx2::sample_mut::SampleMut<Ipc, [CommandSample], ()>;
+pub type CommandLoan = iceoryx2::sample_mut::SampleMut<Ipc, [u64], CommandHeader>;
 /// The command subscriber's type.
-pub type CommandSubscriber = Subscriber<Ipc, [CommandSample], ()>;
+pub type CommandSubscriber = Subscriber<Ipc, [u64], CommandHeader>;
 
 /// Something in the transport failed; the message says what and where.
 #[derive(Debug, thiserror::Error)]
@@ -116,7 +116,7 @@ pub struct Services {
     /// `gyroswarm/index`.
     pub index: iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, [u32], IndexHeader>,
     /// `gyroswarm/commands`.
-    pub commands: iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, [CommandSample], ()>,
+    pub commands: iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, [u64], CommandHeader>,
     /// `gyroswarm/state-ready`.
     pub state_ready: iceoryx2::service::port_factory::event::PortFactory<Ipc>,
     /// `gyroswarm/commands-ready`.
@@ -172,7 +172,8 @@ impl Services {
         let index = per_tick!("gyroswarm/index", [u32], IndexHeader, "index service");
         let commands = finish!(
             node.service_builder(&service_name("gyroswarm/commands")?)
-                .publish_subscribe::<[CommandSample]>()
+                .publish_subscribe::<[u64]>()
+                .user_header::<CommandHeader>()
                 .max_publishers(procs + 2)
                 .max_subscribers(2)
                 .max_nodes(nodes)
@@ -227,11 +228,12 @@ impl Services {
             .map_err(err("index publisher"))
     }
 
-    /// A robot process's command publisher, for `robots` robots.
-    pub fn command_publisher(&self, robots: usize) -> Result<CommandPublisher, TransportError> {
+    /// A robot process's command publisher, for `robots` robots' records
+    /// of `stride` bytes.
+    pub fn command_publisher(&self, robots: usize, stride: usize) -> Result<CommandPublisher, TransportError> {
         self.commands
             .publisher_builder()
-            .initial_max_slice_len(robots.max(1))
+            .initial_max_slice_len((robots * stride / 8).max(1))
             .max_loaned_samples(2)
             .create()
             .map_err(err("command publisher"))

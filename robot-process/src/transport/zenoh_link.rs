@@ -7,7 +7,7 @@
 //! |---|---|---|
 //! | `gyroswarm/RUN/state` | [`StateHeader`] + `[RobotSample]` | the sim, every tick |
 //! | `gyroswarm/RUN/obstacles` | `[Obstacle]`, a queryable (late joiners ask) | the sim answers |
-//! | `gyroswarm/RUN/commands/FIRST` | `[CommandSample]` | the robot process serving robots FIRST.. |
+//! | `gyroswarm/RUN/commands/FIRST` | `CommandHeader` and its records | the robot process serving robots FIRST.. |
 //! | `gyroswarm/RUN/alive/sim` | a liveliness token | the sim, while it runs |
 //! | `gyroswarm/RUN/alive/FIRST` | a liveliness token | each robot process, while it runs |
 //! | `gyroswarm/RUN/config/FIRST` | a remote process's configuration (JSON), a queryable | the sim answers |
@@ -23,7 +23,7 @@
 
 use super::services::{err, TransportError};
 use serde::{de::DeserializeOwned, Serialize};
-use shared_types::{CommandSample, RobotSample, StateHeader};
+use shared_types::{CommandHeader, RobotSample, StateHeader, RECORD_CORE, RECORD_ESTIMATOR, RECORD_FULL};
 use std::time::Duration;
 use zenoh::Wait;
 
@@ -192,16 +192,41 @@ pub fn decode_state(mut bytes: &[u8], robots: &mut Vec<RobotSample>, max: usize)
     Ok(h)
 }
 
-/// A command sample's bytes, into `buf` (cleared first).
-pub fn encode_commands(cmds: &[CommandSample], buf: &mut Vec<u8>) {
+/// A command sample's bytes, into `buf` (cleared first): its header's 32
+/// bytes, then its records as they are (the bytes the tag covers; a
+/// little-endian host's, as in shared memory).
+pub fn encode_commands(h: &CommandHeader, records: &[u8], buf: &mut Vec<u8>) {
     buf.clear();
-    put_slice(cmds, buf);
+    buf.extend_from_slice(bytemuck::bytes_of(h));
+    buf.extend_from_slice(records);
 }
 
-/// A command sample from its bytes, into `out` (at most `max` commands).
-pub fn decode_commands(bytes: &[u8], out: &mut Vec<CommandSample>, max: usize) -> Result<(), Malformed> {
-    take_slice(bytes, out, max, "command")
+/// A command sample from its bytes: the header, and the records into
+/// `words` (at most `max` records; the count, the stride and the length
+/// must agree). Whether the tag holds is for the caller to check.
+pub fn decode_commands(bytes: &[u8], words: &mut Vec<u64>, max: usize) -> Result<CommandHeader, Malformed> {
+    let bad = Malformed("command");
+    words.clear();
+    let head = core::mem::size_of::<CommandHeader>();
+    if bytes.len() < head {
+        return Err(bad);
+    }
+    let h: CommandHeader = bytemuck::pod_read_unaligned(&bytes[..head]);
+    let records = &bytes[head..];
+    let (count, stride) = (h.count as usize, h.stride as usize);
+    if count > max || !RECORD_LENGTHS.contains(&stride) || records.len() != count * stride {
+        return Err(bad);
+    }
+    words.extend(
+        records
+            .chunks_exact(8)
+            .map(|w| u64::from_le_bytes(w.try_into().unwrap_or_default())),
+    );
+    Ok(h)
 }
+
+/// The lengths a record may have.
+pub const RECORD_LENGTHS: [usize; 3] = [RECORD_CORE, RECORD_ESTIMATOR, RECORD_FULL];
 
 /// The obstacle table's bytes.
 pub fn encode_obstacles(obstacles: &[shared_types::Obstacle]) -> Vec<u8> {
@@ -295,18 +320,38 @@ mod tests {
 
     #[test]
     fn commands_and_obstacles_come_back() {
+        use crate::controller::codec::record;
         let mut c = crate::controller::codec::to_sample(9, 44, &gyroswarm_law::Command::zero(), 0, 0, 0);
         c.u = [0.5, -1.0 / 7.0, 3.0];
-        // no NaN: the comparison below is PartialEq (the state test checks bits)
         c.delta = 0.25;
-        c.mac = [7, u64::MAX];
+        let records = [record(&c, RECORD_ESTIMATOR), record(&c, RECORD_ESTIMATOR)].concat();
+        let h = CommandHeader {
+            sent_ns: 12,
+            stride: RECORD_ESTIMATOR as u32,
+            count: 2,
+            mac: [7, u64::MAX],
+        };
         let mut buf = Vec::new();
-        encode_commands(&[c, c], &mut buf);
-        let mut out = Vec::new();
-        decode_commands(&buf, &mut out, 2).unwrap();
-        assert_eq!(out, vec![c, c]);
-        assert!(decode_commands(&buf, &mut out, 1).is_err());
-        assert!(decode_commands(&[0xff; 3], &mut out, 8).is_err());
+        encode_commands(&h, &records, &mut buf);
+        let mut words = Vec::new();
+        assert_eq!(decode_commands(&buf, &mut words, 2), Ok(h));
+        assert_eq!(bytemuck::cast_slice::<u64, u8>(&words), &records[..]);
+        // more records than allowed, a cut sample, a count, a length or a
+        // stride that do not agree: malformed
+        assert!(decode_commands(&buf, &mut words, 1).is_err());
+        assert!(decode_commands(&buf[..buf.len() - 8], &mut words, 2).is_err());
+        assert!(decode_commands(&[0xff; 3], &mut words, 8).is_err());
+        for bad in [
+            CommandHeader { count: 3, ..h },
+            CommandHeader {
+                stride: 72,
+                count: 4,
+                ..h
+            },
+        ] {
+            encode_commands(&bad, &records, &mut buf);
+            assert!(decode_commands(&buf, &mut words, 8).is_err(), "{bad:?}");
+        }
         let obs = [shared_types::Obstacle {
             center: [1.0, 2.0, 3.0],
             radius: 0.25,

@@ -14,8 +14,9 @@ use crate::sources::{RobotFlags, RunError};
 use robot_process::process::RobotConfig;
 use robot_process::transport::auth::Key;
 use robot_process::transport::keyfile::{self, KeyFile};
+use robot_process::transport::zenoh_link::RECORD_LENGTHS;
 use robot_process::transport::{self, zenoh_link};
-use shared_types::{Obstacle, CMD_HELLO};
+use shared_types::{CommandHeader, Obstacle, CMD_HELLO};
 use std::io::Write;
 use std::os::unix::process::CommandExt;
 use std::path::PathBuf;
@@ -84,31 +85,61 @@ pub(super) enum Verdict {
 }
 
 /// Only the process launched for robot i commands robot i: one sample, one
-/// process's robots, all of them (anything else is rejected before its tag
-/// is hashed), and that process's tag.
-pub(super) fn authenticate(
-    procs: &[Proc],
-    group: usize,
-    mac_buf: &mut Vec<u8>,
-    cmds: &[shared_types::CommandSample],
-) -> Verdict {
-    let Some(k) = cmds.first().map(|c| c.robot as usize / group) else {
+/// process's robots, all of them, as records of a length a record has
+/// (anything else is rejected before its tag is hashed), and that
+/// process's tag over the records where they lie.
+pub(super) fn authenticate(procs: &[Proc], group: usize, h: &CommandHeader, records: &[u8]) -> Verdict {
+    let stride = h.stride as usize;
+    if !RECORD_LENGTHS.contains(&stride) || records.len() != h.count as usize * stride {
+        return Verdict::Forged;
+    }
+    let Some(k) = records
+        .chunks_exact(stride)
+        .next()
+        .map(|r| record_robot(r) as usize / group)
+    else {
         return Verdict::Forged;
     };
     let Some(p) = procs.get(k) else {
         return Verdict::Forged;
     };
     let range = p.first..p.first + p.count;
-    if cmds.len() != p.count as usize || !cmds.iter().all(|c| range.contains(&c.robot)) {
+    if h.count != p.count || !records.chunks_exact(stride).all(|r| range.contains(&record_robot(r))) {
         return Verdict::Forged;
     }
-    if p.key.verify_all(cmds, mac_buf) {
+    if p.key.verifies(h, records) {
         Verdict::Owner(k)
-    } else if p.old_key.as_ref().is_some_and(|o| o.verify_all(cmds, mac_buf)) {
+    } else if p.old_key.as_ref().is_some_and(|o| o.verifies(h, records)) {
         Verdict::Stale
     } else {
         Verdict::Forged
     }
+}
+
+/// How many commands a rejected sample counts for: its records as long as
+/// its header says when that is a record's length, else of the core (the
+/// count in its header is the sender's word), and one for a sample that
+/// holds none (a malformed Zenoh sample, docs/zenoh.md).
+pub(super) fn records_in(h: &CommandHeader, records: &[u8]) -> u64 {
+    let stride = h.stride as usize;
+    let per = if RECORD_LENGTHS.contains(&stride) {
+        stride
+    } else {
+        shared_types::RECORD_CORE
+    };
+    (records.len() / per).max(1) as u64
+}
+
+/// The robot a record commands (its `robot` field, little endian).
+pub(super) fn record_robot(r: &[u8]) -> u32 {
+    const AT: usize = core::mem::offset_of!(shared_types::CommandSample, robot);
+    u32::from_le_bytes([r[AT], r[AT + 1], r[AT + 2], r[AT + 3]])
+}
+
+/// A record's flags (little endian).
+pub(super) fn record_flags(r: &[u8]) -> u32 {
+    const AT: usize = core::mem::offset_of!(shared_types::CommandSample, flags);
+    u32::from_le_bytes([r[AT], r[AT + 1], r[AT + 2], r[AT + 3]])
 }
 
 /// Starts `robot-process --config JSON` in its own process group and hands
@@ -247,7 +278,6 @@ impl IpcSource {
             // rounds a tick K samples of one process may wait after a deadline
             collect: Collect::new(n, procs * (scn.law_params().extra_rounds() as usize + 1)),
             lost: vec![false; n],
-            mac_buf: Vec::with_capacity(256 * g),
             rejoined: Vec::with_capacity(procs),
             departed: Vec::with_capacity(procs),
             hood: gyroswarm_law::grid::Neighbourhood::new(&scn.law_params()),
@@ -507,14 +537,14 @@ impl IpcSource {
             // the count before the samples (see Doorbell)
             let count = p.answers();
             while let Some(s) = p.next_batch()? {
-                let cmds = s.cmds();
-                let Verdict::Owner(_) = authenticate(&self.procs, self.group, &mut self.mac_buf, cmds) else {
-                    self.unauthenticated += cmds.len() as u64;
+                let (h, records) = (s.header(), s.records());
+                let Verdict::Owner(_) = authenticate(&self.procs, self.group, &h, records) else {
+                    self.unauthenticated += records_in(&h, records);
                     continue;
                 };
-                for c in cmds {
-                    let i = c.robot as usize;
-                    if c.flags & CMD_HELLO == 0 {
+                for r in records.chunks_exact(h.stride as usize) {
+                    let i = record_robot(r) as usize;
+                    if record_flags(r) & CMD_HELLO == 0 {
                         continue;
                     }
                     if !seen[i] {

@@ -18,13 +18,14 @@ use crate::observe::latency::{DeadlineReport, Histograms, IpcReport};
 use crate::sources::{CommandSource, ControlInput, RobotFlags, RunError};
 use gyroswarm_law::Command;
 use iceoryx2::prelude::*;
+use robot_process::controller::codec::from_record;
 pub use robot_process::transport::{wait_until, FileDescriptorSet};
 use shared_types::{CMD_HELLO, CMD_ROUND};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use collect::{Collect, Offer, Published};
-use launcher::{authenticate, Proc, Verdict};
+use launcher::{authenticate, record_flags, records_in, Proc, Verdict};
 pub use launcher::{default_robot_exe, robot_config, unique_prefix, MAX_RESTARTS};
 pub use pacer::Pacer;
 use ports::Ports;
@@ -87,7 +88,6 @@ pub struct IpcSource {
     seq: u64,
     collect: Collect,
     lost: Vec<bool>,
-    mac_buf: Vec<u8>,
     rejoined: Vec<usize>,
     /// Remote processes whose liveliness token went (by first robot).
     departed: Vec<u32>,
@@ -230,18 +230,16 @@ impl IpcSource {
     fn read_samples(&mut self, out: &mut [Command], got: &mut [bool]) -> Result<bool, RunError> {
         let p = ports::ports(&mut self.ports)?;
         while let Some(s) = p.next_batch()? {
-            let cmds = s.cmds();
-            match authenticate(&self.procs, self.group, &mut self.mac_buf, cmds) {
+            let (h, records) = (s.header(), s.records());
+            let stride = h.stride as usize;
+            match authenticate(&self.procs, self.group, &h, records) {
                 Verdict::Owner(k) => {
                     // one send time per sample; another host's clock is not
                     // ours: its commands are on time when read in time
-                    let sent_ns = if self.procs[k].remote.is_some() {
-                        0
-                    } else {
-                        cmds[0].sent_ns
-                    };
+                    let sent_ns = if self.procs[k].remote.is_some() { 0 } else { h.sent_ns };
                     let sent_late = self.collect.sent_late(sent_ns);
-                    for c in cmds {
+                    for r in records.chunks_exact(stride) {
+                        let c = &from_record(r, h.sent_ns);
                         if c.flags & CMD_HELLO != 0 {
                             // a restarted process rejoins from the next tick on
                             if let Some(t) = self.procs[k].started.take() {
@@ -271,8 +269,13 @@ impl IpcSource {
                 }
                 // a replaced process's commands are late ones; its round
                 // answers only messages that held
-                Verdict::Stale => self.late += cmds.iter().filter(|c| c.flags & CMD_ROUND == 0).count() as u64,
-                Verdict::Forged => self.unauthenticated += cmds.len() as u64,
+                Verdict::Stale => {
+                    self.late += records
+                        .chunks_exact(stride)
+                        .filter(|r| record_flags(r) & CMD_ROUND == 0)
+                        .count() as u64
+                }
+                Verdict::Forged => self.unauthenticated += records_in(&h, records),
             }
             // every sample read counts against the flood bound, forged and
             // stale ones too: a flood cannot hold the tick past its deadline

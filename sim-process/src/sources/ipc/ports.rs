@@ -12,7 +12,7 @@ use robot_process::transport::zenoh_link::{self, Keys};
 use robot_process::transport::{
     self, err, CommandSubscriber, Doorbell, Ipc, Limits, ObstaclePublisher, Services, StatePublisher,
 };
-use shared_types::{CommandSample, Obstacle, StateHeader, STATE_STOP};
+use shared_types::{CommandHeader, Obstacle, StateHeader, STATE_STOP};
 use std::time::Instant;
 use zenoh::handlers::{FifoChannelHandler, RingChannel, RingChannelHandler};
 use zenoh::qos::{CongestionControl, Priority};
@@ -49,8 +49,8 @@ pub(super) struct ZenohPorts {
     pending: Option<Sample>,
     /// The state's bytes, kept between ticks.
     buf: Vec<u8>,
-    /// The last command sample read, decoded.
-    cmds: Vec<CommandSample>,
+    /// The last command sample's records, as words.
+    cmds: Vec<u64>,
     /// The most commands one sample may carry (the largest process's robots).
     max_batch: usize,
 }
@@ -67,17 +67,25 @@ pub(super) enum Ports {
 
 /// One command sample, as read: borrowed from shared memory, or decoded.
 pub(super) enum Batch<'a> {
-    Shm(iceoryx2::sample::Sample<Ipc, [CommandSample], ()>),
-    Wire(&'a [CommandSample]),
+    Shm(iceoryx2::sample::Sample<Ipc, [u64], CommandHeader>),
+    Wire(CommandHeader, &'a [u64]),
 }
 
 impl Batch<'_> {
-    /// Its commands (none: a sample that did not parse, which no process
+    /// Its header (all 0: a sample that did not parse, which no process
     /// owns).
-    pub(super) fn cmds(&self) -> &[CommandSample] {
+    pub(super) fn header(&self) -> CommandHeader {
         match self {
-            Batch::Shm(s) => s.payload(),
-            Batch::Wire(c) => c,
+            Batch::Shm(s) => *s.user_header(),
+            Batch::Wire(h, _) => *h,
+        }
+    }
+
+    /// Its records, as sent (none: a sample that did not parse).
+    pub(super) fn records(&self) -> &[u8] {
+        match self {
+            Batch::Shm(s) => bytemuck::cast_slice(s.payload()),
+            Batch::Wire(_, w) => bytemuck::cast_slice(w),
         }
     }
 }
@@ -210,7 +218,7 @@ impl Ports {
             endpoint: listen.to_string(),
             pending: None,
             buf: Vec::with_capacity(64 + 120 * n),
-            cmds: Vec::with_capacity(max_batch),
+            cmds: Vec::with_capacity(max_batch * shared_types::RECORD_FULL / 8),
             max_batch,
         })))
     }
@@ -379,10 +387,11 @@ impl Ports {
                     return Ok(None);
                 };
                 let bytes = zenoh_link::payload(&s);
-                if zenoh_link::decode_commands(&bytes, &mut z.cmds, z.max_batch).is_err() {
+                let h = zenoh_link::decode_commands(&bytes, &mut z.cmds, z.max_batch).unwrap_or_else(|_| {
                     z.cmds.clear();
-                }
-                Ok(Some(Batch::Wire(&z.cmds)))
+                    CommandHeader::default()
+                });
+                Ok(Some(Batch::Wire(h, &z.cmds)))
             }
         }
     }
