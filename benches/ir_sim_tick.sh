@@ -10,7 +10,7 @@
 # (TICKS defaults to 300), the robot processes natively, and prints the
 # difference per tick of the exchange (`IpcSource::exchange`, inclusive:
 # the state's publication, the commands' receipt, their tags' check and
-# their taking), of the tags' check (`Key::verify_all`) and of the
+# their taking), of the tags' check (`Key::verifies`) and of the
 # histograms' records (`record_n_inner`, wherever they are made). Start-up
 # cancels out; the run's figures, whose cost grows with the ticks, are not
 # in the exchange. SCENARIO defaults to scenarios/paper.toml. BIN=DIR takes
@@ -49,7 +49,8 @@ import json, re, sys
 work, ticks = sys.argv[1], int(sys.argv[2])
 parts = [
     ("the exchange (IpcSource::exchange)", r"ipc::IpcSource::exchange \["),
-    ("  the tags' check (Key::verify_all)", r"auth::Key::verify_all \["),
+    # (Key::verify_all in builds before the records of 2026-12-22)
+    ("  the tags' check (Key::verifies)", r"auth::Key::(verifies|verify_all) \["),
     ("the histograms' records (record_n_inner)", r"Histogram<T>::record_n_inner \["),
 ]
 def counts(run):

@@ -111,6 +111,48 @@ pub fn without_terms(s: &mut CommandSample) {
     s.gyro_case = 0;
 }
 
+/// [`from_record`] for one record after another without zeroing a whole
+/// command each time: the bytes past a record stay 0 while the records
+/// are as long (the sim reads thousands a tick; zeroing 256 bytes for each
+/// of 96 cost more than the tag's copy it replaced).
+#[derive(Debug, Clone)]
+pub struct RecordReader {
+    c: CommandSample,
+    /// The bytes of `c` past this are 0.
+    clean_from: usize,
+}
+
+impl Default for RecordReader {
+    fn default() -> Self {
+        RecordReader {
+            c: bytemuck::Zeroable::zeroed(),
+            clean_from: 0,
+        }
+    }
+}
+
+impl RecordReader {
+    /// What [`from_record`] gives for `record` and `sent_ns`.
+    #[inline]
+    pub fn read(&mut self, record: &[u8], sent_ns: u64) -> &CommandSample {
+        let len = record.len();
+        let bytes = bytemuck::bytes_of_mut(&mut self.c);
+        if len < self.clean_from {
+            bytes[len..self.clean_from].fill(0);
+        }
+        bytes[..len].copy_from_slice(record);
+        self.clean_from = len;
+        if len < RECORD_ESTIMATOR {
+            self.c.flags &= !CMD_ESTIMATOR;
+        }
+        if len < RECORD_FULL {
+            self.c.flags &= !CMD_TERMS;
+        }
+        self.c.sent_ns = sent_ns;
+        &self.c
+    }
+}
+
 /// The [`Command`] of a [`CommandSample`] (exact: every f64 is copied);
 /// without [`CMD_TERMS`], its terms are 0 whatever the sample holds, and
 /// without [`CMD_ESTIMATOR`] its estimator message.

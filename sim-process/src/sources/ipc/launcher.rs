@@ -277,6 +277,7 @@ impl IpcSource {
             // each process answers every exchange of a tick, so with K
             // rounds a tick K samples of one process may wait after a deadline
             collect: Collect::new(n, procs * (scn.law_params().extra_rounds() as usize + 1)),
+            reader: Default::default(),
             lost: vec![false; n],
             rejoined: Vec::with_capacity(procs),
             departed: Vec::with_capacity(procs),

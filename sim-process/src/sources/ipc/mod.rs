@@ -18,7 +18,7 @@ use crate::observe::latency::{DeadlineReport, Histograms, IpcReport};
 use crate::sources::{CommandSource, ControlInput, RobotFlags, RunError};
 use gyroswarm_law::Command;
 use iceoryx2::prelude::*;
-use robot_process::controller::codec::from_record;
+use robot_process::controller::codec::RecordReader;
 pub use robot_process::transport::{wait_until, FileDescriptorSet};
 use shared_types::{CMD_HELLO, CMD_ROUND};
 use std::path::PathBuf;
@@ -87,6 +87,8 @@ pub struct IpcSource {
     ports: Option<Ports>,
     seq: u64,
     collect: Collect,
+    /// Reads the command records (one at a time, into one command).
+    reader: RecordReader,
     lost: Vec<bool>,
     rejoined: Vec<usize>,
     /// Remote processes whose liveliness token went (by first robot).
@@ -239,7 +241,7 @@ impl IpcSource {
                     let sent_ns = if self.procs[k].remote.is_some() { 0 } else { h.sent_ns };
                     let sent_late = self.collect.sent_late(sent_ns);
                     for r in records.chunks_exact(stride) {
-                        let c = &from_record(r, h.sent_ns);
+                        let c = self.reader.read(r, h.sent_ns);
                         if c.flags & CMD_HELLO != 0 {
                             // a restarted process rejoins from the next tick on
                             if let Some(t) = self.procs[k].started.take() {
