@@ -337,7 +337,7 @@ fn child_loop(json: &str) -> Result<()> {
 /// length).
 fn records<'a>(h: &CommandHeader, words: &'a [u64]) -> impl Iterator<Item = &'a [u8]> {
     let stride = h.stride as usize;
-    let ok = robot_process::transport::zenoh_link::RECORD_LENGTHS.contains(&stride);
+    let ok = shared_types::RECORD_LENGTHS.contains(&stride);
     let bytes: &[u8] = if ok { bytemuck::cast_slice(words) } else { &[] };
     bytes.chunks_exact(stride.max(8))
 }

@@ -264,6 +264,9 @@ pub const RECORD_ESTIMATOR: usize = COMMAND_TERMS_AT;
 /// a recording.
 pub const RECORD_FULL: usize = core::mem::offset_of!(CommandSample, sent_ns);
 
+/// The lengths a record may have.
+pub const RECORD_LENGTHS: [usize; 3] = [RECORD_CORE, RECORD_ESTIMATOR, RECORD_FULL];
+
 const _: () = assert!(RECORD_CORE == 96 && RECORD_ESTIMATOR == 144 && RECORD_FULL == 248);
 const _: () = assert!(COMMAND_ESTIMATOR_AT + core::mem::size_of::<EstimatorMessage>() == COMMAND_TERMS_AT);
 
@@ -313,17 +316,19 @@ pub const CMD_NO_INPUT: u32 = 16;
 /// constraint and sent the one whose worst violation is least.
 pub const CMD_FALLBACK: u32 = 32;
 /// [`CommandSample::flags`]: the law's terms (`ud`, `ua`, `b`, `gravity`,
-/// `active`, `gyro_case`) are filled in and tagged; without it they are 0
-/// and a reader ignores them.
+/// `active`, `gyro_case`) are filled in (and travel: a record of
+/// [`RECORD_FULL`]); without it they are 0 and a reader ignores them. A
+/// record is tagged whole, whatever its flags.
 pub const CMD_TERMS: u32 = 64;
 /// [`CommandSample::flags`]: the answer to an estimator round
 /// ([`STATE_ROUND`]): only `estimator` (and the timing) means anything; u is
 /// 0 and is not a command.
 pub const CMD_ROUND: u32 = 128;
 /// [`CommandSample::flags`]: `estimator` holds a message (some byte of it is
-/// not 0) and is tagged; without it the message is all 0 (none: the
-/// estimator does not run, or has sent nothing yet) and a reader takes it
-/// as all 0 whatever the sample holds.
+/// not 0; it travels in a record of [`RECORD_ESTIMATOR`] or longer);
+/// without it the message is all 0 (none: the estimator does not run, or
+/// has sent nothing yet) and a reader takes it as all 0 whatever the
+/// sample holds.
 pub const CMD_ESTIMATOR: u32 = 256;
 
 #[cfg(test)]

@@ -100,7 +100,8 @@ pub fn from_record(record: &[u8], sent_ns: u64) -> CommandSample {
 
 /// The sample without the law's terms (`ud`, `ua`, `b`, `gravity`,
 /// `active`, `gyro_case` zeroed, [`CMD_TERMS`] cleared): what a run that
-/// writes no trace or recording needs, and a shorter tag.
+/// writes no trace or recording needs (its records are shorter than the
+/// terms, [`record_stride`]).
 pub fn without_terms(s: &mut CommandSample) {
     s.flags &= !CMD_TERMS;
     s.ud = [0.0; 3];

@@ -95,7 +95,11 @@ impl CommandSink for Vec<CommandSample> {
     fn push(&mut self, c: CommandSample) {
         Vec::push(self, c);
     }
-    fn seal(&mut self, sent_ns: u64, _key: Option<&Key>) {
+    fn seal(&mut self, sent_ns: u64, key: Option<&Key>) {
+        debug_assert!(
+            key.is_none(),
+            "a Vec of commands holds no tag: sign into Records or a Filling"
+        );
         self.iter_mut().for_each(|c| c.sent_ns = sent_ns);
     }
 }
@@ -120,7 +124,7 @@ impl<'a> Filling<'a> {
     /// the record lengths).
     pub fn new(words: &'a mut [MaybeUninit<u64>], stride: usize) -> Self {
         assert!(
-            stride.is_multiple_of(8) && stride <= shared_types::RECORD_FULL,
+            shared_types::RECORD_LENGTHS.contains(&stride),
             "a record length, not {stride}"
         );
         Filling {
@@ -199,7 +203,7 @@ impl Records {
     /// Empty, for records of `stride` bytes and room for `count`.
     pub fn new(stride: usize, count: usize) -> Self {
         assert!(
-            stride.is_multiple_of(8) && stride <= shared_types::RECORD_FULL,
+            shared_types::RECORD_LENGTHS.contains(&stride),
             "a record length, not {stride}"
         );
         Records {

@@ -13,7 +13,7 @@
 //! command service (it can open it: same user, same files) is rejected, and
 //! a replayed command answers an old sequence number.
 
-use shared_types::{CommandHeader, RECORD_CORE};
+use shared_types::{CommandHeader, RECORD_CORE, RECORD_LENGTHS};
 
 // A record is the in-memory bytes of a command's first fields; the tag is
 // defined over those bytes as little-endian data.
@@ -85,8 +85,9 @@ impl Key {
     /// keyed hash of the records with zeros up to [`padded_len`] (a whole
     /// pass of BLAKE3's widest SIMD), hashed again with the trailer. The
     /// keyed hash is a PRF on inputs of any length; the second hash's input
-    /// is [`OUTER`] bytes, shorter than any short sample's (one record and
-    /// the trailer), so the two kinds of tag never hash the same input. The
+    /// is [`OUTER`] bytes, shorter than any short sample's that
+    /// [`Key::verifies`] accepts (one record of a record's length and the
+    /// trailer), so the two kinds of tag never hash the same input. The
     /// count and the stride are in the trailer, so the padding cannot stand
     /// for a record, nor the same bytes be read as records of another
     /// length.
@@ -138,11 +139,15 @@ impl Key {
 
     /// Whether a command sample carries the tag this key gives it, and
     /// holds what its header says: at least one record, `count` of
-    /// `stride` bytes (compared without an early exit).
+    /// `stride` bytes, `stride` a record's length (the tag compared
+    /// without an early exit).
     pub fn verifies(&self, h: &CommandHeader, records: &[u8]) -> bool {
         let t = self.tag(h, records);
         let diff = (t[0] ^ h.mac[0]) | (t[1] ^ h.mac[1]);
-        diff == 0 && h.count > 0 && records.len() == h.count as usize * h.stride as usize
+        diff == 0
+            && h.count > 0
+            && RECORD_LENGTHS.contains(&(h.stride as usize))
+            && records.len() as u64 == u64::from(h.count) * u64::from(h.stride)
     }
 }
 
@@ -257,16 +262,32 @@ mod tests {
             assert!(!k.verifies(&h, &swapped), "reordered");
             assert!(!k.verifies(&CommandHeader { mac: [0; 2], ..h }, &records), "no tag");
         }
-        // the same bytes read as records of another length
+        // the same bytes read as records of another length: 3 × 96 = 2 × 144
         let batch = [sample(), sample(), sample()];
-        let (h, records) = sealed(&k, &batch, RECORD_ESTIMATOR, 1);
-        assert_eq!(records.len(), 432);
+        let (h, records) = sealed(&k, &batch, RECORD_CORE, 1);
+        assert_eq!(records.len(), 2 * RECORD_ESTIMATOR);
         let regrouped = CommandHeader {
-            stride: 216,
+            stride: RECORD_ESTIMATOR as u32,
             count: 2,
             ..h
         };
         assert!(!k.verifies(&regrouped, &records), "another stride");
+        // a stride that is no record's length does not verify, tag or not
+        let odd = CommandHeader {
+            stride: 32,
+            count: 9,
+            ..h
+        };
+        assert!(
+            !k.verifies(
+                &CommandHeader {
+                    mac: k.tag(&odd, &records),
+                    ..odd
+                },
+                &records
+            ),
+            "stride 32"
+        );
         let empty = CommandHeader {
             count: 0,
             stride: RECORD_CORE as u32,

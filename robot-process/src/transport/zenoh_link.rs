@@ -23,7 +23,7 @@
 
 use super::services::{err, TransportError};
 use serde::{de::DeserializeOwned, Serialize};
-use shared_types::{CommandHeader, RobotSample, StateHeader, RECORD_CORE, RECORD_ESTIMATOR, RECORD_FULL};
+use shared_types::{CommandHeader, RobotSample, StateHeader, RECORD_LENGTHS};
 use std::time::Duration;
 use zenoh::Wait;
 
@@ -214,7 +214,7 @@ pub fn decode_commands(bytes: &[u8], words: &mut Vec<u64>, max: usize) -> Result
     let h: CommandHeader = bytemuck::pod_read_unaligned(&bytes[..head]);
     let records = &bytes[head..];
     let (count, stride) = (h.count as usize, h.stride as usize);
-    if count > max || !RECORD_LENGTHS.contains(&stride) || records.len() != count * stride {
+    if count > max || !RECORD_LENGTHS.contains(&stride) || records.len() as u64 != h.count as u64 * stride as u64 {
         return Err(bad);
     }
     words.extend(
@@ -224,9 +224,6 @@ pub fn decode_commands(bytes: &[u8], words: &mut Vec<u64>, max: usize) -> Result
     );
     Ok(h)
 }
-
-/// The lengths a record may have.
-pub const RECORD_LENGTHS: [usize; 3] = [RECORD_CORE, RECORD_ESTIMATOR, RECORD_FULL];
 
 /// The obstacle table's bytes.
 pub fn encode_obstacles(obstacles: &[shared_types::Obstacle]) -> Vec<u8> {
@@ -254,7 +251,7 @@ pub fn payload(s: &zenoh::sample::Sample) -> std::borrow::Cow<'_, [u8]> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use shared_types::{EstimatorMessage, SwarmGlobals};
+    use shared_types::{EstimatorMessage, SwarmGlobals, RECORD_ESTIMATOR};
 
     fn robot(i: u32) -> RobotSample {
         RobotSample {

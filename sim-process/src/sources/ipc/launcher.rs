@@ -14,9 +14,8 @@ use crate::sources::{RobotFlags, RunError};
 use robot_process::process::RobotConfig;
 use robot_process::transport::auth::Key;
 use robot_process::transport::keyfile::{self, KeyFile};
-use robot_process::transport::zenoh_link::RECORD_LENGTHS;
 use robot_process::transport::{self, zenoh_link};
-use shared_types::{CommandHeader, Obstacle, CMD_HELLO};
+use shared_types::{CommandHeader, Obstacle, CMD_HELLO, RECORD_LENGTHS};
 use std::io::Write;
 use std::os::unix::process::CommandExt;
 use std::path::PathBuf;
@@ -90,7 +89,7 @@ pub(super) enum Verdict {
 /// process's tag over the records where they lie.
 pub(super) fn authenticate(procs: &[Proc], group: usize, h: &CommandHeader, records: &[u8]) -> Verdict {
     let stride = h.stride as usize;
-    if !RECORD_LENGTHS.contains(&stride) || records.len() != h.count as usize * stride {
+    if !RECORD_LENGTHS.contains(&stride) || records.len() as u64 != u64::from(h.count) * stride as u64 {
         return Verdict::Forged;
     }
     let Some(k) = records
@@ -548,7 +547,8 @@ impl IpcSource {
                     if record_flags(r) & CMD_HELLO == 0 {
                         continue;
                     }
-                    if !seen[i] {
+                    // (read from shared memory again: `get`, not an index)
+                    if seen.get(i) == Some(&false) {
                         seen[i] = true;
                         left -= 1;
                     }
@@ -719,5 +719,114 @@ pub fn robot_config(
         terms: scn.runtime.law_terms,
         zenoh: None,
         zenoh_config: None,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use robot_process::controller::codec::{record, to_sample};
+    use shared_types::{CommandSample, RECORD_CORE, RECORD_ESTIMATOR, RECORD_FULL};
+
+    fn proc(first: u32, count: u32, key: &Key, old_key: Option<&Key>) -> Proc {
+        Proc {
+            first,
+            count,
+            child: None,
+            key: key.clone(),
+            old_key: old_key.cloned(),
+            restarts: 0,
+            key_sent: true,
+            started: None,
+            stalled_until: None,
+            remote: None,
+        }
+    }
+
+    /// Robots `ids`' records of `stride` bytes, sealed under `key`.
+    fn sample(key: &Key, ids: &[u32], stride: usize) -> (CommandHeader, Vec<u8>) {
+        let cmds: Vec<CommandSample> = ids
+            .iter()
+            .map(|&i| to_sample(i, 5, &gyroswarm_law::Command::zero(), 0, 0, 4))
+            .collect();
+        let records: Vec<u8> = cmds.iter().flat_map(|c| record(c, stride).to_vec()).collect();
+        let mut h = CommandHeader {
+            sent_ns: 1,
+            stride: stride as u32,
+            count: ids.len() as u32,
+            mac: [0; 2],
+        };
+        key.seal(&mut h, &records);
+        (h, records)
+    }
+
+    /// A sample is its process's only when it holds exactly that process's
+    /// robots, as records of a record's length, under its key; the key of
+    /// the process it replaced makes it stale; anything else is forged,
+    /// however it is shaped, and counts for its records (at least one).
+    #[test]
+    fn only_a_process_commands_its_own_robots() {
+        let (k0, k1, old) = (Key::random().unwrap(), Key::random().unwrap(), Key::random().unwrap());
+        let procs = [proc(0, 2, &k0, None), proc(2, 2, &k1, Some(&old))];
+        let owner = |v: Verdict| match v {
+            Verdict::Owner(k) => Some(k),
+            _ => None,
+        };
+        for stride in [RECORD_CORE, RECORD_ESTIMATOR, RECORD_FULL] {
+            let (h, r) = sample(&k1, &[3, 2], stride);
+            assert_eq!(owner(authenticate(&procs, 2, &h, &r)), Some(1), "{stride}");
+            let (h, r) = sample(&old, &[2, 3], stride);
+            assert!(matches!(authenticate(&procs, 2, &h, &r), Verdict::Stale));
+        }
+        let forged = |h: &CommandHeader, r: &[u8]| matches!(authenticate(&procs, 2, h, r), Verdict::Forged);
+        // another process's key, robots of two processes, too few, too many
+        let (h, r) = sample(&k0, &[2, 3], RECORD_CORE);
+        assert!(forged(&h, &r));
+        let (h, r) = sample(&k1, &[1, 2], RECORD_CORE);
+        assert!(forged(&h, &r));
+        let (h, r) = sample(&k1, &[2], RECORD_CORE);
+        assert!(forged(&h, &r));
+        let (h, r) = sample(&k1, &[2, 3, 3], RECORD_CORE);
+        assert!(forged(&h, &r));
+        // a robot past the swarm
+        let (h, r) = sample(&k1, &[9, 2], RECORD_CORE);
+        assert!(forged(&h, &r));
+        // headers that do not match their payload, or no record length
+        let (h, r) = sample(&k1, &[2, 3], RECORD_CORE);
+        for bad in [
+            CommandHeader { count: 3, ..h },
+            CommandHeader { count: 0, ..h },
+            CommandHeader { stride: 0, ..h },
+            CommandHeader {
+                stride: 64,
+                count: 3,
+                ..h
+            },
+            CommandHeader {
+                stride: RECORD_ESTIMATOR as u32,
+                count: 1,
+                ..h
+            },
+            CommandHeader {
+                count: u32::MAX,
+                stride: u32::MAX,
+                ..h
+            },
+        ] {
+            assert!(forged(&bad, &r), "{bad:?}");
+        }
+        assert!(forged(&CommandHeader::default(), &[]));
+        assert_eq!(records_in(&h, &r), 2);
+        assert_eq!(records_in(&CommandHeader { stride: 0, ..h }, &r), 2, "counted as cores");
+        assert_eq!(
+            records_in(&CommandHeader::default(), &[]),
+            1,
+            "an empty sample counts as one"
+        );
+        assert_eq!(
+            records_in(&CommandHeader { count: u32::MAX, ..h }, &r),
+            2,
+            "not the header's count"
+        );
     }
 }

@@ -251,7 +251,11 @@ impl IpcSource {
                             }
                             continue;
                         }
-                        let refuse = self.lost[c.robot as usize];
+                        // the record is read from shared memory again after
+                        // its check: a robot out of range is not indexed
+                        let Some(&refuse) = self.lost.get(c.robot as usize) else {
+                            continue;
+                        };
                         // a round answers a round, a command a tick: the
                         // sequence numbers differ, and so do the flags
                         let is_round = c.flags & CMD_ROUND != 0;
