@@ -331,20 +331,13 @@ fn send_forged(
     stride: usize,
     mac: [u64; 2],
 ) {
-    let bytes: Vec<u8> = cmds
-        .iter()
-        .flat_map(|c| robot_process::controller::codec::record(c, stride).to_vec())
-        .collect();
-    let mut s = commands.loan_slice(bytes.len() / 8).unwrap();
-    for (w, b) in s.payload_mut().iter_mut().zip(bytes.chunks_exact(8)) {
-        *w = u64::from_le_bytes(b.try_into().unwrap());
-    }
-    *s.user_header_mut() = shared_types::CommandHeader {
-        sent_ns: 0,
-        stride: stride as u32,
-        count: cmds.len() as u32,
-        mac,
-    };
+    use robot_process::controller::group::{CommandSink, Records};
+    let mut r = Records::new(stride, cmds.len());
+    cmds.iter().for_each(|c| r.push(*c));
+    r.seal(0, None);
+    let mut s = commands.loan_slice(r.words().len()).unwrap();
+    s.payload_mut().copy_from_slice(r.words());
+    *s.user_header_mut() = shared_types::CommandHeader { mac, ..*r.header() };
     s.send().unwrap();
 }
 

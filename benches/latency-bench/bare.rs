@@ -13,7 +13,7 @@ use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::update_connections::UpdateConnections;
 use robot_process::controller::codec::from_record;
-use robot_process::controller::group::{CommandSink, Filling};
+use robot_process::controller::group::{fill_loan, CommandSink};
 use robot_process::transport::{self, err, Doorbell, Ipc, Limits, Services};
 use serde::{Deserialize, Serialize};
 use shared_types::{CommandHeader, CommandSample, RobotSample, StateHeader, CMD_HELLO, STATE_STOP};
@@ -265,7 +265,6 @@ fn child_loop(json: &str) -> Result<()> {
     // the records gyroswarm's commands travel as without a trace or the
     // estimator: the core alone
     let stride = shared_types::RECORD_CORE;
-    let words = cfg.count as usize * stride / 8;
     let cmd_pub = services.command_publisher(cfg.count as usize, stride)?;
     let wake = match cfg.wakeup {
         Wakeup::Events => ChildWake::Events {
@@ -276,19 +275,16 @@ fn child_loop(json: &str) -> Result<()> {
     };
     let zero = Command::zero();
     let send = |f: &dyn Fn(u32) -> CommandSample, sent_ns: u64, what: &'static str| -> Result<()> {
-        let mut s = cmd_pub.loan_slice_uninit(words).map_err(err("loan command"))?;
-        let mut fill = Filling::new(s.payload_mut(), stride);
-        for j in 0..cfg.count {
-            fill.push(f(cfg.first + j));
+        let (s, ()) = fill_loan(&cmd_pub, cfg.count as usize, stride, |fill| {
+            for j in 0..cfg.count {
+                fill.push(f(cfg.first + j));
+            }
+            fill.seal(sent_ns, None);
+        })?;
+        assert!(s.is_some(), "a command for each robot");
+        if let Some(s) = s {
+            s.send().map_err(err(what))?;
         }
-        fill.seal(sent_ns, None);
-        assert!(fill.is_full(), "a command for each robot");
-        let header = fill.header();
-        *s.user_header_mut() = header;
-        // SAFETY: every word of the loan was written (`Filling::is_full`).
-        #[allow(unsafe_code)]
-        let s = unsafe { s.assume_init() };
-        s.send().map_err(err(what))?;
         Ok(())
     };
     send(

@@ -2,7 +2,7 @@
 //! the law for the robots it serves, returns their commands. The law itself
 //! stays pure ([`gyroswarm_law::control::control`]); this is the I/O around it.
 
-use crate::controller::group::Filling;
+use crate::controller::group::fill_loan;
 use crate::serving::{hello, Handled, Served};
 pub use crate::serving::{End, RobotConfig, RuntimeError};
 use crate::transport::auth::Key;
@@ -75,19 +75,12 @@ impl Ports {
     /// Says hello for every robot served, signed: the sim then knows the
     /// process is ready (or a restarted one has rejoined).
     fn hello(&self, cfg: &RobotConfig, key: &Key, stride: usize) -> Result<(), TransportError> {
-        let mut loan = self
-            .cmd_pub
-            .loan_slice_uninit(cfg.count as usize * stride / 8)
-            .map_err(err("loan hello"))?;
-        let mut fill = Filling::new(loan.payload_mut(), stride);
-        hello(cfg, key, &mut fill);
-        assert!(fill.is_full(), "a hello for each robot served");
-        let header = fill.header();
-        *loan.user_header_mut() = header;
-        // SAFETY: every word of the loan was written (`Filling::is_full`).
-        #[allow(unsafe_code)]
-        let loan = unsafe { loan.assume_init() };
-        self.send(loan, "send hello")
+        let (loan, ()) = fill_loan(&self.cmd_pub, cfg.count as usize, stride, |fill| hello(cfg, key, fill))?;
+        assert!(loan.is_some(), "a hello for each robot served");
+        match loan {
+            Some(loan) => self.send(loan, "send hello"),
+            None => Ok(()),
+        }
     }
 
     /// The obstacle table, from the service's history (the sim keeps
@@ -226,15 +219,10 @@ fn run_shm(
         }
         // the commands are written where they are sent from: the sample
         // is loaned first (dropped unsent if the state is not answered)
-        let mut loan = ports
-            .cmd_pub
-            .loan_slice_uninit(cfg.count as usize * stride / 8)
-            .map_err(err("loan command"))?;
-        let mut fill = Filling::new(loan.payload_mut(), stride);
-        let handled = served.on_state(&h, robots, view.as_ref(), rx_ns, &mut fill)?;
-        let full = fill.is_full();
-        let header = fill.header();
-        *loan.user_header_mut() = header;
+        let (loan, handled) = fill_loan(&ports.cmd_pub, cfg.count as usize, stride, |fill| {
+            served.on_state(&h, robots, view.as_ref(), rx_ns, fill)
+        })?;
+        let handled = handled?;
         drop(index);
         drop(sample);
         match handled {
@@ -243,12 +231,10 @@ fn run_shm(
             Handled::Answered => {}
         }
         // a group answers for every robot it serves: every word written
-        assert!(full, "a command for each robot served");
-        // SAFETY: every word of the loan was written (`Filling::is_full`:
-        // its count of words written equals their number).
-        #[allow(unsafe_code)]
-        let loan = unsafe { loan.assume_init() };
-        ports.send(loan, "send command")?;
+        assert!(loan.is_some(), "a command for each robot served");
+        if let Some(loan) = loan {
+            ports.send(loan, "send command")?;
+        }
         ticks += 1;
         after_tick(ticks);
     }

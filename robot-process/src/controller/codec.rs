@@ -86,16 +86,7 @@ pub fn record(c: &CommandSample, stride: usize) -> &[u8] {
 /// ([`CMD_ESTIMATOR`], [`CMD_TERMS`]) are cleared.
 #[inline]
 pub fn from_record(record: &[u8], sent_ns: u64) -> CommandSample {
-    let mut c: CommandSample = bytemuck::Zeroable::zeroed();
-    bytemuck::bytes_of_mut(&mut c)[..record.len()].copy_from_slice(record);
-    if record.len() < RECORD_ESTIMATOR {
-        c.flags &= !CMD_ESTIMATOR;
-    }
-    if record.len() < RECORD_FULL {
-        c.flags &= !CMD_TERMS;
-    }
-    c.sent_ns = sent_ns;
-    c
+    *RecordReader::default().read(record, sent_ns)
 }
 
 /// The sample without the law's terms (`ud`, `ua`, `b`, `gravity`,
@@ -133,7 +124,7 @@ impl Default for RecordReader {
 }
 
 impl RecordReader {
-    /// What [`from_record`] gives for `record` and `sent_ns`.
+    /// The command of `record` sent at `sent_ns` ([`from_record`]).
     #[inline]
     pub fn read(&mut self, record: &[u8], sent_ns: u64) -> &CommandSample {
         let len = record.len();

@@ -10,7 +10,7 @@ use crate::controller::codec::{from_record, record, record_stride, to_sample, wi
 use crate::controller::faults::{classify, plan, Arrival, Detected, FaultRates, TickFaults};
 use crate::controller::local::LocalController;
 use crate::transport::auth::Key;
-use crate::transport::{monotonic_ns, Stopwatch};
+use crate::transport::{err, monotonic_ns, CommandLoan, CommandPublisher, Stopwatch, TransportError};
 use glam::DVec3;
 use gyroswarm_law::control::{Command, ControllerState};
 use gyroswarm_law::dynamics::{step_zoh, State};
@@ -123,10 +123,7 @@ impl<'a> Filling<'a> {
     /// Empty, over a loan's `words`, for records of `stride` bytes (one of
     /// the record lengths).
     pub fn new(words: &'a mut [MaybeUninit<u64>], stride: usize) -> Self {
-        assert!(
-            shared_types::RECORD_LENGTHS.contains(&stride),
-            "a record length, not {stride}"
-        );
+        check_stride(stride);
         Filling {
             header: CommandHeader::default(),
             words,
@@ -175,23 +172,62 @@ impl CommandSink for Filling<'_> {
         self.len += 1;
     }
     fn seal(&mut self, sent_ns: u64, key: Option<&Key>) {
-        self.header = CommandHeader {
-            sent_ns,
-            stride: self.stride as u32,
-            count: self.len as u32,
-            mac: [0; 2],
-        };
-        if let Some(k) = key {
-            let mut h = self.header;
-            k.seal(&mut h, self.records());
-            self.header = h;
-        }
+        self.header = sealed(sent_ns, self.stride, self.records(), key);
     }
 }
 
-/// A command sample's header and records in a buffer of its own (the
-/// bytes a Zenoh robot process sends: [`Records::bytes`]), filled as a
-/// [`Filling`] fills a loan.
+/// The header of `records` (of `stride` bytes each) sent at `sent_ns`,
+/// tagged when a key is given.
+fn sealed(sent_ns: u64, stride: usize, records: &[u8], key: Option<&Key>) -> CommandHeader {
+    let mut h = CommandHeader {
+        sent_ns,
+        stride: stride as u32,
+        count: (records.len() / stride) as u32,
+        mac: [0; 2],
+    };
+    if let Some(k) = key {
+        k.seal(&mut h, records);
+    }
+    h
+}
+
+/// Panics unless `stride` is a record's length.
+fn check_stride(stride: usize) {
+    assert!(
+        shared_types::RECORD_LENGTHS.contains(&stride),
+        "a record length, not {stride}"
+    );
+}
+
+/// Loans `count` records of `stride` bytes from `publisher`, has `write`
+/// fill them, and gives the loan back initialized, its header sealed, if
+/// every record was written (else None: the loan is dropped unsent, as for
+/// a state not answered), with what `write` returned.
+pub fn fill_loan<R>(
+    publisher: &CommandPublisher,
+    count: usize,
+    stride: usize,
+    write: impl FnOnce(&mut Filling<'_>) -> R,
+) -> Result<(Option<CommandLoan>, R), TransportError> {
+    let mut loan = publisher
+        .loan_slice_uninit(count * stride / 8)
+        .map_err(err("loan command"))?;
+    let mut fill = Filling::new(loan.payload_mut(), stride);
+    let r = write(&mut fill);
+    let (full, header) = (fill.is_full(), fill.header());
+    if !full {
+        return Ok((None, r));
+    }
+    *loan.user_header_mut() = header;
+    // SAFETY: every word of the loan was written (`Filling::is_full`: its
+    // count of words written equals their number).
+    #[allow(unsafe_code)]
+    let loan = unsafe { loan.assume_init() };
+    Ok((Some(loan), r))
+}
+
+/// A command sample's header and records in a buffer of its own (what a
+/// Zenoh robot process sends), filled as a [`Filling`] fills a loan.
 #[derive(Debug, Clone)]
 pub struct Records {
     header: CommandHeader,
@@ -202,10 +238,7 @@ pub struct Records {
 impl Records {
     /// Empty, for records of `stride` bytes and room for `count`.
     pub fn new(stride: usize, count: usize) -> Self {
-        assert!(
-            shared_types::RECORD_LENGTHS.contains(&stride),
-            "a record length, not {stride}"
-        );
+        check_stride(stride);
         Records {
             header: CommandHeader::default(),
             words: Vec::with_capacity(count * stride / 8),
@@ -221,6 +254,11 @@ impl Records {
     /// The records pushed.
     pub fn records(&self) -> &[u8] {
         bytemuck::cast_slice(&self.words)
+    }
+
+    /// The records pushed, as the words a loan holds.
+    pub fn words(&self) -> &[u64] {
+        &self.words
     }
 
     /// The commands pushed, read back from their records (with the
@@ -241,17 +279,7 @@ impl CommandSink for Records {
             .extend_from_slice(bytemuck::cast_slice(record(&c, self.stride)));
     }
     fn seal(&mut self, sent_ns: u64, key: Option<&Key>) {
-        self.header = CommandHeader {
-            sent_ns,
-            stride: self.stride as u32,
-            count: (self.words.len() * 8 / self.stride) as u32,
-            mac: [0; 2],
-        };
-        if let Some(k) = key {
-            let mut h = self.header;
-            k.seal(&mut h, self.records());
-            self.header = h;
-        }
+        self.header = sealed(sent_ns, self.stride, self.records(), key);
     }
 }
 

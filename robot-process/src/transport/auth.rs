@@ -194,6 +194,7 @@ pub fn protect_process() -> std::io::Result<()> {
 mod tests {
     use super::*;
     use crate::controller::codec::{from_record, record};
+    use crate::controller::group::{CommandSink, Records};
     use shared_types::{CommandSample, CMD_ESTIMATOR, CMD_TERMS, RECORD_ESTIMATOR, RECORD_FULL};
 
     fn sample() -> CommandSample {
@@ -222,17 +223,13 @@ mod tests {
         }
     }
 
-    /// A sample's records and header, tagged under `k`.
+    /// A sample's records and header, tagged under `k` (as a robot
+    /// process's [`Records`] makes them).
     fn sealed(k: &Key, cmds: &[CommandSample], stride: usize, sent_ns: u64) -> (CommandHeader, Vec<u8>) {
-        let records: Vec<u8> = cmds.iter().flat_map(|c| record(c, stride).to_vec()).collect();
-        let mut h = CommandHeader {
-            sent_ns,
-            stride: stride as u32,
-            count: cmds.len() as u32,
-            mac: [0; 2],
-        };
-        k.seal(&mut h, &records);
-        (h, records)
+        let mut r = Records::new(stride, cmds.len());
+        cmds.iter().for_each(|c| r.push(*c));
+        r.seal(sent_ns, Some(k));
+        (*r.header(), r.records().to_vec())
     }
 
     /// Every byte of a record is tagged: a change anywhere in it, in the

@@ -725,8 +725,9 @@ pub fn robot_config(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use robot_process::controller::codec::{record, to_sample};
-    use shared_types::{CommandSample, RECORD_CORE, RECORD_ESTIMATOR, RECORD_FULL};
+    use robot_process::controller::codec::to_sample;
+    use robot_process::controller::group::{CommandSink, Records};
+    use shared_types::{RECORD_CORE, RECORD_ESTIMATOR, RECORD_FULL};
 
     fn proc(first: u32, count: u32, key: &Key, old_key: Option<&Key>) -> Proc {
         Proc {
@@ -745,19 +746,12 @@ mod tests {
 
     /// Robots `ids`' records of `stride` bytes, sealed under `key`.
     fn sample(key: &Key, ids: &[u32], stride: usize) -> (CommandHeader, Vec<u8>) {
-        let cmds: Vec<CommandSample> = ids
-            .iter()
-            .map(|&i| to_sample(i, 5, &gyroswarm_law::Command::zero(), 0, 0, 4))
-            .collect();
-        let records: Vec<u8> = cmds.iter().flat_map(|c| record(c, stride).to_vec()).collect();
-        let mut h = CommandHeader {
-            sent_ns: 1,
-            stride: stride as u32,
-            count: ids.len() as u32,
-            mac: [0; 2],
-        };
-        key.seal(&mut h, &records);
-        (h, records)
+        let mut r = Records::new(stride, ids.len());
+        for &i in ids {
+            r.push(to_sample(i, 5, &gyroswarm_law::Command::zero(), 0, 0, 4));
+        }
+        r.seal(1, Some(key));
+        (*r.header(), r.records().to_vec())
     }
 
     /// A sample is its process's only when it holds exactly that process's
