@@ -158,8 +158,10 @@ fn bench_tick(c: &mut Criterion) {
 /// buffer as into a loan, the clock reads, the tag over them), the same
 /// with the terms filled in and tagged as for a trace
 /// (`serve_with_terms`), without the tag and the clock reads
-/// (`serve_untimed_unsigned`), and the law alone on neighbourhoods found
-/// beforehand (`law`). Per robot. Then the same for all 1 024 robots in
+/// (`serve_untimed_unsigned`), `serve` on a state sample just written by
+/// a thread on the other CPU, as the sim writes it
+/// (`serve_state_written_elsewhere`), and the law alone on neighbourhoods
+/// found beforehand (`law`). Per robot. Then the same for all 1 024 robots in
 /// one process (`robot_process_1024_of_1024`): the law on every robot's
 /// own neighbourhood, as a process serving the whole swarm has it, where
 /// the 64 robots' loop repeats 64 neighbourhoods the branch predictor
@@ -273,6 +275,13 @@ fn bench_robot_group(c: &mut Criterion, first: u32, count: u32) {
             })
         });
     }
+    // `serve` as a running robot process has it: the state sample just
+    // written by the sim on the other core (each of its lines a miss here)
+    let mut records = Records::new(signed.stride(), count as usize);
+    written_elsewhere(&mut g, "serve_state_written_elsewhere", &robots, |robots| {
+        signed.serve_in(Some(&view), &header, robots, 0, &mut records);
+        black_box(records.header());
+    });
     g.bench_function("law", |b| {
         b.iter(|| {
             for (j, st) in states.iter_mut().enumerate() {
@@ -293,6 +302,69 @@ fn bench_robot_group(c: &mut Criterion, first: u32, count: u32) {
             .to_array();
         assert_eq!(u.map(f64::to_bits), c.u.map(f64::to_bits), "robot {}", c.robot);
     }
+}
+
+/// Benchmarks `serve` on a copy of `robots` that a thread on another CPU
+/// writes again before each call: the state sample as a robot process
+/// finds it, just written by the sim on its own core, each of its lines a
+/// miss on this one. Only `serve` is timed. (On one CPU both threads
+/// share it, and the state is warm.)
+fn written_elsewhere(
+    g: &mut criterion::BenchmarkGroup<'_, criterion::measurement::WallTime>,
+    name: &str,
+    robots: &[RobotSample],
+    mut serve: impl FnMut(&[RobotSample]),
+) {
+    use std::sync::{mpsc, Arc, Mutex};
+    let state = Arc::new(Mutex::new(robots.to_vec()));
+    let (go, wake) = mpsc::sync_channel::<()>(0);
+    let (done, written) = mpsc::sync_channel::<()>(0);
+    let writer = {
+        let (state, template) = (Arc::clone(&state), robots.to_vec());
+        std::thread::spawn(move || {
+            pin_to(Some(1));
+            while wake.recv().is_ok() {
+                state.lock().expect("the state").copy_from_slice(&template);
+                if done.send(()).is_err() {
+                    break;
+                }
+            }
+        })
+    };
+    pin_to(Some(0));
+    g.bench_function(name, |b| {
+        b.iter_custom(|iters| {
+            let mut spent = std::time::Duration::ZERO;
+            for _ in 0..iters {
+                go.send(()).expect("the writer waits");
+                written.recv().expect("the writer wrote");
+                let s = state.lock().expect("the state");
+                let t0 = std::time::Instant::now();
+                serve(&s);
+                spent += t0.elapsed();
+            }
+            spent
+        })
+    });
+    drop(go);
+    writer.join().expect("the writer ends");
+    pin_to(None);
+}
+
+/// Pins the calling thread to CPU `cpu` (None: back to every CPU) when
+/// there are at least two.
+fn pin_to(cpu: Option<usize>) {
+    let n = std::thread::available_parallelism().map_or(1, |n| n.get());
+    if n < 2 {
+        return;
+    }
+    let mut set = rustix::thread::CpuSet::new();
+    match cpu {
+        Some(c) => set.set(c),
+        None => (0..n).for_each(|c| set.set(c)),
+    }
+    // pinning is for the figures only: unpinned they are noisier
+    let _ = rustix::thread::sched_setaffinity(None, &set);
 }
 
 criterion_group!(
