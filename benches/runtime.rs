@@ -307,22 +307,35 @@ fn bench_robot_group(c: &mut Criterion, first: u32, count: u32) {
 /// Benchmarks `serve` on a copy of `robots` that a thread on another CPU
 /// writes again before each call: the state sample as a robot process
 /// finds it, just written by the sim on its own core, each of its lines a
-/// miss on this one. Only `serve` is timed. (On one CPU both threads
-/// share it, and the state is warm.)
+/// miss on this one (unless the two CPUs are SMT siblings sharing their
+/// caches). Only the robots are written again: the index and the header
+/// stay warm, as they do not in a running process. Only `serve` is timed.
+/// The two threads are pinned to the first two CPUs this one may run on,
+/// and this one is given back its CPUs after; with fewer than two both
+/// share one, and the state is warm.
 fn written_elsewhere(
     g: &mut criterion::BenchmarkGroup<'_, criterion::measurement::WallTime>,
     name: &str,
     robots: &[RobotSample],
     mut serve: impl FnMut(&[RobotSample]),
 ) {
+    use rustix::thread::{sched_getaffinity, sched_setaffinity, CpuSet};
     use std::sync::{mpsc, Arc, Mutex};
+    let mask = sched_getaffinity(None).ok();
+    let cpus: Vec<usize> = mask
+        .as_ref()
+        .map(|m| (0..CpuSet::MAX_CPU).filter(|&c| m.is_set(c)).take(2).collect())
+        .unwrap_or_default();
     let state = Arc::new(Mutex::new(robots.to_vec()));
     let (go, wake) = mpsc::sync_channel::<()>(0);
     let (done, written) = mpsc::sync_channel::<()>(0);
     let writer = {
-        let (state, template) = (Arc::clone(&state), robots.to_vec());
+        let (state, template, cpu) = (Arc::clone(&state), robots.to_vec(), cpus.get(1).copied());
+        let name = name.to_string();
         std::thread::spawn(move || {
-            pin_to(Some(1));
+            if let Some(c) = cpu {
+                pin(&name, c);
+            }
             while wake.recv().is_ok() {
                 state.lock().expect("the state").copy_from_slice(&template);
                 if done.send(()).is_err() {
@@ -331,7 +344,9 @@ fn written_elsewhere(
             }
         })
     };
-    pin_to(Some(0));
+    if cpus.len() == 2 {
+        pin(name, cpus[0]);
+    }
     g.bench_function(name, |b| {
         b.iter_custom(|iters| {
             let mut spent = std::time::Duration::ZERO;
@@ -348,23 +363,21 @@ fn written_elsewhere(
     });
     drop(go);
     writer.join().expect("the writer ends");
-    pin_to(None);
+    // back to the CPUs it had: the benches after this one run unpinned
+    if let Some(m) = mask {
+        if let Err(e) = sched_setaffinity(None, &m) {
+            eprintln!("{name}: its CPUs not given back ({e})");
+        }
+    }
 }
 
-/// Pins the calling thread to CPU `cpu` (None: back to every CPU) when
-/// there are at least two.
-fn pin_to(cpu: Option<usize>) {
-    let n = std::thread::available_parallelism().map_or(1, |n| n.get());
-    if n < 2 {
-        return;
-    }
+/// Pins the calling thread to CPU `cpu`, saying so when it cannot.
+fn pin(name: &str, cpu: usize) {
     let mut set = rustix::thread::CpuSet::new();
-    match cpu {
-        Some(c) => set.set(c),
-        None => (0..n).for_each(|c| set.set(c)),
+    set.set(cpu);
+    if let Err(e) = rustix::thread::sched_setaffinity(None, &set) {
+        eprintln!("{name}: not pinned to CPU {cpu} ({e}): the figures are noisier");
     }
-    // pinning is for the figures only: unpinned they are noisier
-    let _ = rustix::thread::sched_setaffinity(None, &set);
 }
 
 criterion_group!(
