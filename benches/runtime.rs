@@ -319,22 +319,18 @@ fn written_elsewhere(
     robots: &[RobotSample],
     mut serve: impl FnMut(&[RobotSample]),
 ) {
-    use rustix::thread::{sched_getaffinity, sched_setaffinity, CpuSet};
+    use gyroswarm::affinity::{cpus, pin};
     use std::sync::{mpsc, Arc, Mutex};
-    let mask = sched_getaffinity(None).ok();
-    let cpus: Vec<usize> = mask
-        .as_ref()
-        .map(|m| (0..CpuSet::MAX_CPU).filter(|&c| m.is_set(c)).take(2).collect())
-        .unwrap_or_default();
+    let mine = cpus();
     let state = Arc::new(Mutex::new(robots.to_vec()));
     let (go, wake) = mpsc::sync_channel::<()>(0);
     let (done, written) = mpsc::sync_channel::<()>(0);
     let writer = {
-        let (state, template, cpu) = (Arc::clone(&state), robots.to_vec(), cpus.get(1).copied());
+        let (state, template, cpu) = (Arc::clone(&state), robots.to_vec(), mine.get(1).copied());
         let name = name.to_string();
         std::thread::spawn(move || {
-            if let Some(c) = cpu {
-                pin(&name, c);
+            if let Some(c) = cpu.filter(|&c| !pin(&[c])) {
+                eprintln!("{name}: not pinned to CPU {c}: the figures are noisier");
             }
             while wake.recv().is_ok() {
                 state.lock().expect("the state").copy_from_slice(&template);
@@ -344,8 +340,8 @@ fn written_elsewhere(
             }
         })
     };
-    if cpus.len() == 2 {
-        pin(name, cpus[0]);
+    if mine.len() >= 2 && !pin(&mine[..1]) {
+        eprintln!("{name}: not pinned to CPU {}: the figures are noisier", mine[0]);
     }
     g.bench_function(name, |b| {
         b.iter_custom(|iters| {
@@ -364,19 +360,8 @@ fn written_elsewhere(
     drop(go);
     writer.join().expect("the writer ends");
     // back to the CPUs it had: the benches after this one run unpinned
-    if let Some(m) = mask {
-        if let Err(e) = sched_setaffinity(None, &m) {
-            eprintln!("{name}: its CPUs not given back ({e})");
-        }
-    }
-}
-
-/// Pins the calling thread to CPU `cpu`, saying so when it cannot.
-fn pin(name: &str, cpu: usize) {
-    let mut set = rustix::thread::CpuSet::new();
-    set.set(cpu);
-    if let Err(e) = rustix::thread::sched_setaffinity(None, &set) {
-        eprintln!("{name}: not pinned to CPU {cpu} ({e}): the figures are noisier");
+    if !pin(&mine) {
+        eprintln!("{name}: its CPUs {mine:?} not given back");
     }
 }
 

@@ -805,7 +805,7 @@ fn bench(a: Args, base: Scenario) -> Result<()> {
     } else {
         None
     };
-    let cpus = probe::cpus();
+    let cpus = gyroswarm::affinity::cpus();
     let mut machine: Vec<probe::CpuGaps> = Vec::new();
     for round in 0..a.rounds {
         if a.probe_s > 0.0 {

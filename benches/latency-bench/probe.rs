@@ -43,16 +43,6 @@ impl CpuGaps {
     }
 }
 
-/// The CPUs this process may run on.
-pub fn cpus() -> Vec<usize> {
-    match rustix::thread::sched_getaffinity(None) {
-        Ok(set) => (0..rustix::thread::CpuSet::MAX_CPU)
-            .filter(|&c| set.is_set(c))
-            .collect(),
-        Err(_) => (0..std::thread::available_parallelism().map_or(1, |n| n.get())).collect(),
-    }
-}
-
 /// Spins on every CPU of `on` at once for `seconds`.
 pub fn probe(on: &[usize], seconds: f64) -> Vec<CpuGaps> {
     std::thread::scope(|s| {
@@ -71,9 +61,7 @@ pub fn probe(on: &[usize], seconds: f64) -> Vec<CpuGaps> {
 }
 
 fn spin(cpu: usize, seconds: f64) -> CpuGaps {
-    let mut set = rustix::thread::CpuSet::new();
-    set.set(cpu);
-    let pinned = rustix::thread::sched_setaffinity(None, &set).is_ok();
+    let pinned = gyroswarm::affinity::pin(&[cpu]);
     let mut g = CpuGaps {
         cpu,
         pinned,
@@ -147,7 +135,7 @@ mod tests {
 
     #[test]
     fn a_probe_spins_for_its_time_on_every_cpu() {
-        let on = cpus();
+        let on = gyroswarm::affinity::cpus();
         assert!(!on.is_empty());
         let t = Instant::now();
         let g = probe(&on, 0.05);
