@@ -77,7 +77,9 @@ impl Key {
     /// stride and count (`h.mac` is not read). One keyed hash over all the
     /// records (BLAKE3 hashes the chunks of a long input in parallel, so
     /// one tag for a process's 1 024 commands costs a fraction of 1 024
-    /// tags), read where they lie: no copy.
+    /// tags), read where they lie when they need no padding or are longer
+    /// than 16 chunks; a sample of 2 to 16 chunks is hashed from a padded
+    /// copy ([`Key::hash_padded`]: the copy costs less than it saves).
     ///
     /// Up to one chunk (records and the 16-byte trailer: up to 9 records of
     /// the core), the tag is the keyed hash of the records followed by the
@@ -102,11 +104,22 @@ impl Key {
         } else if len + trailer.len() <= CHUNK {
             self.hash_short::<CHUNK>(records, &trailer)
         } else {
-            let mut hasher = blake3::Hasher::new_keyed(&self.0);
-            hasher.update(records);
-            hasher.update(&ZEROS[..padded_len(len) - len]);
+            let padded = padded_len(len);
+            let inner = match padded / CHUNK {
+                _ if padded == len => blake3::keyed_hash(&self.0, records),
+                2 => self.hash_padded::<{ 2 * CHUNK }>(records),
+                4 => self.hash_padded::<{ 4 * CHUNK }>(records),
+                8 => self.hash_padded::<{ 8 * CHUNK }>(records),
+                16 => self.hash_padded::<{ 16 * CHUNK }>(records),
+                _ => {
+                    let mut hasher = blake3::Hasher::new_keyed(&self.0);
+                    hasher.update(records);
+                    hasher.update(&ZEROS[..padded - len]);
+                    hasher.finalize()
+                }
+            };
             let mut outer = [0u8; OUTER];
-            outer[..32].copy_from_slice(hasher.finalize().as_bytes());
+            outer[..32].copy_from_slice(inner.as_bytes());
             outer[32..].copy_from_slice(&trailer);
             blake3::keyed_hash(&self.0, &outer)
         };
@@ -130,6 +143,21 @@ impl Key {
         one[..len].copy_from_slice(records);
         one[len..len + trailer.len()].copy_from_slice(trailer);
         blake3::keyed_hash(&self.0, &one[..len + trailer.len()])
+    }
+
+    /// The keyed hash of `records` padded with zeros to `N` bytes (2 to
+    /// 16 chunks, a power of two), from a copy on the stack: in one update
+    /// the hasher takes the chunks together in its widest pass, while the
+    /// records and the zeros as two updates left the chunks at their seam
+    /// to one-at-a-time passes. A 64-record sample of the core (6 144
+    /// bytes, 8 chunks padded) took 8.2 µs as two updates and 5.7 µs with
+    /// the copy; 16 records 3.2 and 2.2 µs; 1 024 records need no padding
+    /// and are hashed where they lie (AMD EPYC, Zen 1, AVX2; README, "One
+    /// update for a padded tag").
+    fn hash_padded<const N: usize>(&self, records: &[u8]) -> blake3::Hash {
+        let mut padded = [0u8; N];
+        padded[..records.len()].copy_from_slice(records);
+        blake3::keyed_hash(&self.0, &padded)
     }
 
     /// Tags a command sample: `h.mac` from [`Key::tag`].
@@ -371,6 +399,11 @@ mod tests {
             (6, RECORD_ESTIMATOR),
             (7, RECORD_ESTIMATOR),
             (64, RECORD_FULL),
+            (16, RECORD_CORE),
+            (30, RECORD_CORE),
+            (64, RECORD_CORE),
+            (100, RECORD_CORE),
+            (200, RECORD_CORE),
             (1024, RECORD_CORE),
         ] {
             let batch: Vec<CommandSample> = (0..n as u32).map(|r| CommandSample { robot: r, ..sample() }).collect();
