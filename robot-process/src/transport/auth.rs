@@ -77,9 +77,11 @@ impl Key {
     /// stride and count (`h.mac` is not read). One keyed hash over all the
     /// records (BLAKE3 hashes the chunks of a long input in parallel, so
     /// one tag for a process's 1 024 commands costs a fraction of 1 024
-    /// tags), read where they lie when they need no padding or are longer
-    /// than 16 chunks; a sample of 2 to 16 chunks is hashed from a padded
-    /// copy ([`Key::hash_padded`]: the copy costs less than it saves).
+    /// tags). Longer than a chunk, the records are read where they lie
+    /// when they need no padding or are longer than 16 chunks; a sample of
+    /// 2 to 16 chunks is hashed from a padded copy ([`Key::hash_padded`]:
+    /// the copy costs less than it saves), and one of a chunk or less from
+    /// a copy with its trailer ([`Key::hash_short`]).
     ///
     /// Up to one chunk (records and the 16-byte trailer: up to 9 records of
     /// the core), the tag is the keyed hash of the records followed by the
@@ -105,17 +107,20 @@ impl Key {
             self.hash_short::<CHUNK>(records, &trailer)
         } else {
             let padded = padded_len(len);
-            let inner = match padded / CHUNK {
-                _ if padded == len => blake3::keyed_hash(&self.0, records),
-                2 => self.hash_padded::<{ 2 * CHUNK }>(records),
-                4 => self.hash_padded::<{ 4 * CHUNK }>(records),
-                8 => self.hash_padded::<{ 8 * CHUNK }>(records),
-                16 => self.hash_padded::<{ 16 * CHUNK }>(records),
-                _ => {
-                    let mut hasher = blake3::Hasher::new_keyed(&self.0);
-                    hasher.update(records);
-                    hasher.update(&ZEROS[..padded - len]);
-                    hasher.finalize()
+            let inner = if padded == len {
+                blake3::keyed_hash(&self.0, records)
+            } else {
+                match padded / CHUNK {
+                    2 => self.hash_padded::<{ 2 * CHUNK }>(records),
+                    4 => self.hash_padded::<{ 4 * CHUNK }>(records),
+                    8 => self.hash_padded::<{ 8 * CHUNK }>(records),
+                    16 => self.hash_padded::<{ 16 * CHUNK }>(records),
+                    _ => {
+                        let mut hasher = blake3::Hasher::new_keyed(&self.0);
+                        hasher.update(records);
+                        hasher.update(&ZEROS[..padded - len]);
+                        hasher.finalize()
+                    }
                 }
             };
             let mut outer = [0u8; OUTER];
@@ -147,9 +152,10 @@ impl Key {
 
     /// The keyed hash of `records` padded with zeros to `N` bytes (2 to
     /// 16 chunks, a power of two), from a copy on the stack: in one update
-    /// the hasher takes the chunks together in its widest pass, while the
-    /// records and the zeros as two updates left the chunks at their seam
-    /// to one-at-a-time passes. A 64-record sample of the core (6 144
+    /// the hasher takes all the chunks in its widest pass, while the
+    /// records and the zeros as two updates left the chunks around their
+    /// seam to narrower passes (two and one chunk at a time where the seam
+    /// is inside a chunk). A 64-record sample of the core (6 144
     /// bytes, 8 chunks padded) took 8.2 µs as two updates and 5.7 µs with
     /// the copy; 16 records 3.2 and 2.2 µs; 1 024 records need no padding
     /// and are hashed where they lie (AMD EPYC, Zen 1, AVX2; README, "One
@@ -196,8 +202,8 @@ static ZEROS: [u8; WIDE * CHUNK] = [0; WIDE * CHUNK];
 
 /// How long the tagged input is made, with zeros, from `len` bytes: one
 /// chunk or less as it is; up to 16 chunks, the next power of two chunks;
-/// beyond, the next multiple of 16 chunks. BLAKE3 hashes 16, 8, 4 chunks
-/// at a time and any chunks left over one by one: a 64-command batch
+/// beyond, the next multiple of 16 chunks. BLAKE3 hashes 16, 8, 4 or 2
+/// chunks at a time and a chunk left over alone: a 64-command batch
 /// (9.7 KB, 9.5 chunks) took 4.7 µs, padded to 16 chunks 2.3 µs (x86-64
 /// with AVX-512; 1 024 commands: 20.0 and 19.2 µs). Always less than
 /// [`WIDE`] chunks of zeros.
