@@ -79,9 +79,9 @@ impl Key {
     /// one tag for a process's 1 024 commands costs a fraction of 1 024
     /// tags). Longer than a chunk, the records are read where they lie
     /// when they need no padding or are longer than 16 chunks; a sample of
-    /// 2 to 16 chunks is hashed from a padded copy ([`Key::hash_padded`]:
-    /// the copy costs less than it saves), and one of a chunk or less from
-    /// a copy with its trailer ([`Key::hash_short`]).
+    /// 2 to 16 chunks is hashed from a padded copy, and one of a chunk or
+    /// less from a copy with its trailer ([`Key::hash_copy`]: the copy
+    /// costs less than it saves).
     ///
     /// Up to one chunk (records and the 16-byte trailer: up to 9 records of
     /// the core), the tag is the keyed hash of the records followed by the
@@ -102,19 +102,19 @@ impl Key {
         trailer[12..].copy_from_slice(&h.count.to_le_bytes());
         let len = records.len();
         let hash = if len + trailer.len() <= ONE_RECORD {
-            self.hash_short::<ONE_RECORD>(records, &trailer)
+            self.hash_copy::<ONE_RECORD>(records, &trailer, len + trailer.len())
         } else if len + trailer.len() <= CHUNK {
-            self.hash_short::<CHUNK>(records, &trailer)
+            self.hash_copy::<CHUNK>(records, &trailer, len + trailer.len())
         } else {
             let padded = padded_len(len);
             let inner = if padded == len {
                 blake3::keyed_hash(&self.0, records)
             } else {
                 match padded / CHUNK {
-                    2 => self.hash_padded::<{ 2 * CHUNK }>(records),
-                    4 => self.hash_padded::<{ 4 * CHUNK }>(records),
-                    8 => self.hash_padded::<{ 8 * CHUNK }>(records),
-                    16 => self.hash_padded::<{ 16 * CHUNK }>(records),
+                    2 => self.hash_copy::<{ 2 * CHUNK }>(records, &[], padded),
+                    4 => self.hash_copy::<{ 4 * CHUNK }>(records, &[], padded),
+                    8 => self.hash_copy::<{ 8 * CHUNK }>(records, &[], padded),
+                    16 => self.hash_copy::<{ 16 * CHUNK }>(records, &[], padded),
                     _ => {
                         let mut hasher = blake3::Hasher::new_keyed(&self.0);
                         hasher.update(records);
@@ -137,33 +137,26 @@ impl Key {
         [word(0), word(1)]
     }
 
-    /// The keyed hash of `records` followed by `trailer`, at most `N`
-    /// bytes, in one pass over a copy on the stack: the streaming hasher's
-    /// set-up cost more than the copy (1 374 instructions a robot-tick
-    /// against 1 181 at one robot a process, callgrind), and a buffer of
-    /// `N` bytes is zeroed first, so one record gets a small one.
-    fn hash_short<const N: usize>(&self, records: &[u8], trailer: &[u8]) -> blake3::Hash {
+    /// The keyed hash of the first `hashed` bytes (at most `N`) of
+    /// `records`, `trailer` and zeros after them, from a copy on the stack
+    /// (a buffer of `N` bytes is zeroed first, so a small input gets a
+    /// small one). Two uses: a short sample (the records and the trailer:
+    /// the streaming hasher's set-up cost more than the copy, 1 374
+    /// instructions a robot-tick against 1 181 at one robot a process,
+    /// callgrind), and the records padded to 2 to 16 chunks (no trailer),
+    /// which in one call the hasher takes in its widest pass, while the
+    /// records and the zeros as two updates left the chunks around their
+    /// seam to narrower passes (two and one chunk at a time where the seam
+    /// is inside a chunk): a 64-record sample of the core (6 144 bytes, 8
+    /// chunks padded) took 8.2 µs as two updates and 5.7 µs with the copy;
+    /// 16 records 3.2 and 2.2 µs (AMD EPYC, Zen 1, AVX2; README, "One
+    /// update for a padded tag").
+    fn hash_copy<const N: usize>(&self, records: &[u8], trailer: &[u8], hashed: usize) -> blake3::Hash {
         let len = records.len();
         let mut one = [0u8; N];
         one[..len].copy_from_slice(records);
         one[len..len + trailer.len()].copy_from_slice(trailer);
-        blake3::keyed_hash(&self.0, &one[..len + trailer.len()])
-    }
-
-    /// The keyed hash of `records` padded with zeros to `N` bytes (2 to
-    /// 16 chunks, a power of two), from a copy on the stack: in one update
-    /// the hasher takes all the chunks in its widest pass, while the
-    /// records and the zeros as two updates left the chunks around their
-    /// seam to narrower passes (two and one chunk at a time where the seam
-    /// is inside a chunk). A 64-record sample of the core (6 144
-    /// bytes, 8 chunks padded) took 8.2 µs as two updates and 5.7 µs with
-    /// the copy; 16 records 3.2 and 2.2 µs; 1 024 records need no padding
-    /// and are hashed where they lie (AMD EPYC, Zen 1, AVX2; README, "One
-    /// update for a padded tag").
-    fn hash_padded<const N: usize>(&self, records: &[u8]) -> blake3::Hash {
-        let mut padded = [0u8; N];
-        padded[..records.len()].copy_from_slice(records);
-        blake3::keyed_hash(&self.0, &padded)
+        blake3::keyed_hash(&self.0, &one[..hashed])
     }
 
     /// Tags a command sample: `h.mac` from [`Key::tag`].
