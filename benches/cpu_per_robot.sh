@@ -8,13 +8,17 @@
 # a deadline of one period for 12 s, reads /proc/PID/schedstat of every
 # robot process and of the sim's main thread over 5 s from 4 s in, and
 # prints the CPU each spent per tick (robots: per robot-tick) with the
-# run's missed ratio and round trip. SCENARIO defaults to
+# run's missed ratio and round trip. Ticks are the window's periods less
+# the run's share of skipped ones (before 2026-12-24 every period counted
+# as a tick: printed beside it when periods were skipped); the sim's
+# figure is also given without the pacer's spin (the run's mean a tick,
+# summary.json's deadline.pacer_spin_us). SCENARIO defaults to
 # scenarios/swarm-1024.toml. BIN=DIR takes the binaries from DIR (default
 # target/release: `cargo build --release` first). Builds to compare run
 # one after another, interleaved: the machine's noise moves single runs.
 set -euo pipefail
 if [[ $# -lt 2 ]]; then
-    sed -n '2,14p' "$0" | sed 's/^# \{0,1\}//'
+    sed -n '2,18p' "$0" | sed 's/^# \{0,1\}//'
     exit 2
 fi
 G=$1
@@ -62,11 +66,22 @@ python3 - "$t0" "$t1" "$c0" "$c1" "$s0" "$s1" "$RATE" "$G" "$OUT/summary.json" <
 import json, sys
 t0, t1, c0, c1, s0, s1, rate, g = (float(x) for x in sys.argv[1:9])
 s = json.load(open(sys.argv[9]))
-ticks = (t1 - t0) / 1e9 * rate
 lat, d, robots = s["latency_us"], s["deadline"], s["robots"]
+periods = (t1 - t0) / 1e9 * rate
+# the ticks run in the window: its periods less the run's share skipped
+ran = s["ticks"] / (s["ticks"] + d["skipped_periods"])
+ticks = periods * ran
+robot_ns = (c1 - c0) / ticks / robots
+sim_us = (s1 - s0) / ticks / 1000
+per_period = (
+    f" (per period, as counted before: {(c1 - c0) / periods / robots:.0f} ns and {(s1 - s0) / periods / 1000:.0f} us)"
+    if d["skipped_periods"]
+    else ""
+)
 print(
-    f"G={int(g)} rate={rate:.0f} Hz: robot CPU per robot-tick {(c1 - c0) / ticks / robots:.0f} ns; "
-    f"sim main thread per tick {(s1 - s0) / ticks / 1000:.0f} us; missed {d['missed_ratio']:.2e}, "
+    f"G={int(g)} rate={rate:.0f} Hz: robot CPU per robot-tick {robot_ns:.0f} ns; "
+    f"sim main thread per tick {sim_us:.0f} us, {sim_us - d.get('pacer_spin_us', float('nan')):.0f} us without "
+    f"the pacer's spin of {d.get('pacer_spin_us', float('nan')):.0f} us{per_period}; missed {d['missed_ratio']:.2e}, "
     f"{d['skipped_periods']} periods skipped; round trip p50 {lat['round_trip']['p50']:.0f} us; "
     f"robot_compute p50 {lat['robot_compute']['p50'] * 1000:.0f} ns"
 )

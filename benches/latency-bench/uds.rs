@@ -328,6 +328,7 @@ impl CommandSource for UdsSource {
                 missed: self.missed,
                 missed_ratio: self.missed as f64 / (self.ticks * n).max(1) as f64,
                 skipped_periods: self.pacer.skipped,
+                pacer_spin_us: self.pacer.mean_spin_us(self.ticks),
                 late_commands: 0,
             },
             histograms: self.hist.clone(),

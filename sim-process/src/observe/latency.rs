@@ -132,6 +132,9 @@ pub struct DeadlineReport {
     pub missed_ratio: f64,
     /// Periods skipped because a tick overran (realtime clock).
     pub skipped_periods: u64,
+    /// Mean time a tick's pacing spun to the slot's start, µs (realtime
+    /// clock; CPU of the sim's main thread spent waiting).
+    pub pacer_spin_us: f64,
     /// Authentic commands not taken: sent after the deadline, answering
     /// another tick, for a lost robot, or signed by a replaced process.
     pub late_commands: u64,
@@ -273,6 +276,7 @@ mod tests {
                 missed: 0,
                 missed_ratio: 0.0,
                 skipped_periods: 0,
+                pacer_spin_us: 0.0,
                 late_commands: 0,
             },
             histograms: h,

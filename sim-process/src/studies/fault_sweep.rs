@@ -252,6 +252,7 @@ mod tests {
                     missed: self.missed,
                     missed_ratio: self.missed as f64 / 100.0,
                     skipped_periods: 0,
+                    pacer_spin_us: 0.0,
                     late_commands: self.missed,
                 },
                 histograms: Histograms::default(),

@@ -139,6 +139,7 @@ impl IpcSource {
                 missed: self.missed,
                 missed_ratio: self.missed as f64 / total as f64,
                 skipped_periods: self.pacer.skipped,
+                pacer_spin_us: self.pacer.mean_spin_us(self.ticks),
                 late_commands: self.late,
             },
             histograms: self.hist.clone(),

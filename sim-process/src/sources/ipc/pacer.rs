@@ -11,6 +11,9 @@ pub struct Pacer {
     next_slot: u64,
     /// Periods skipped because a tick overran.
     pub skipped: u64,
+    /// Time spent spinning to the slots' starts, ns (CPU the loop burns
+    /// waiting, not working: what a count of the thread's CPU includes).
+    pub spun_ns: u64,
 }
 
 impl Pacer {
@@ -21,12 +24,18 @@ impl Pacer {
             period_ns: (1e9 / rate_hz).round().max(1.0) as u64,
             next_slot: 0,
             skipped: 0,
+            spun_ns: 0,
         }
     }
 
     /// The period, ns.
     pub fn period_ns(&self) -> u64 {
         self.period_ns
+    }
+
+    /// [`Pacer::spun_ns`] a tick over `ticks` ticks, µs.
+    pub fn mean_spin_us(&self, ticks: u64) -> f64 {
+        self.spun_ns as f64 / ticks.max(1) as f64 / 1e3
     }
 
     /// Sleeps until this tick's slot; returns how late it starts, ns.
@@ -48,11 +57,36 @@ impl Pacer {
             if wait > Duration::from_micros(200) {
                 std::thread::sleep(wait - Duration::from_micros(100));
             }
+            // from here to the slot's start (the loop ends one clock read
+            // after it)
+            let spin_from = Instant::now();
             while Instant::now() < target {
                 std::hint::spin_loop();
             }
+            self.spun_ns += target.saturating_duration_since(spin_from).as_nanos() as u64;
         }
         self.next_slot += 1;
         Instant::now().saturating_duration_since(target).as_nanos() as u64
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_spin_counted_is_some_of_the_time_paced() {
+        // 10 kHz: every wait is under the sleep's threshold, so each one
+        // is spun through (but for a slot skipped when preempted)
+        let mut p = Pacer::new(10_000.0);
+        let t0 = Instant::now();
+        let ticks = 50;
+        for _ in 0..ticks {
+            p.pace();
+        }
+        let elapsed = t0.elapsed().as_nanos() as u64;
+        assert!(p.spun_ns > 0, "nothing spun in {ticks} paced slots");
+        assert!(p.spun_ns <= elapsed, "spun {} ns in {elapsed} ns", p.spun_ns);
+        assert_eq!(p.mean_spin_us(ticks), p.spun_ns as f64 / ticks as f64 / 1e3);
     }
 }
