@@ -2,7 +2,8 @@
 //! - the neighbourhood query (robots near a robot, obstacles near a robot)
 //!   against N at constant density: it must stay flat; and the per-tick
 //!   bucketing of the robots, O(N);
-//! - the physics step (RK4 of eq 1 with u held) against N;
+//! - the physics step (RK4 of eq 1 with u held) against N, one robot at a
+//!   time and side by side as the sim steps them;
 //! - a whole in-process tick (globals, the law for every robot, metrics,
 //!   physics) of 1024 robots among 10 000 obstacles, on one core;
 //! - a robot process's tick without the transport (the sim's index with
@@ -17,7 +18,7 @@ use gyroswarm_law::{DynamicsModel, LawParams};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use shared_types::{Obstacle, RobotSample};
-use sim_process::engine::physics::{step_zoh, State};
+use sim_process::engine::physics::{step_zoh, step_zoh_all, State};
 use sim_process::engine::Simulation;
 use sim_process::observe::NoSink;
 use std::hint::black_box;
@@ -125,6 +126,24 @@ fn bench_physics(c: &mut Criterion) {
                     *s = step_zoh(&model, *s, black_box(u), 0.004, 1);
                 }
             })
+        });
+    }
+    g.finish();
+    // the sim's step: the same robots side by side (the same bits)
+    let mut g = c.benchmark_group("physics_step_side_by_side");
+    for n in [64usize, 256, 1024, 4096] {
+        let (robots, _) = swarm(n);
+        let mut states: Vec<State> = robots
+            .iter()
+            .map(|r| State {
+                x: DVec3::from_array(r.position),
+                v: DVec3::new(0.01, -0.02, 0.005),
+            })
+            .collect();
+        let u = DVec3::new(1e-3, 0.0, -1e-3);
+        g.throughput(Throughput::Elements(n as u64));
+        g.bench_with_input(BenchmarkId::from_parameter(n), &n, |b, _| {
+            b.iter(|| step_zoh_all(&model, &mut states, |_| black_box(u), 0.004, 1))
         });
     }
     g.finish();

@@ -175,6 +175,63 @@ pub fn step_zoh<D: Dynamics + ?Sized>(model: &D, s: State, u: DVec3, dt: f64, su
     s
 }
 
+/// Robots a [`step_zoh_all`] integrates side by side.
+const LANES: usize = 4;
+
+/// [`step_zoh`] of every robot, `states[i]` with `u(i)` held: the same
+/// operations on each robot as [`step_zoh`] (the same bits), on
+/// [`LANES`] robots side by side. One robot's RK4 is a chain of dependent
+/// operations (a square root and divisions in each acceleration, each stage
+/// waiting for the last); the chains of robots side by side overlap, where
+/// one robot at a time waited on its own.
+pub fn step_zoh_all<D: Dynamics + ?Sized>(
+    model: &D,
+    states: &mut [State],
+    u: impl Fn(usize) -> DVec3,
+    dt: f64,
+    substeps: u32,
+) {
+    let n = substeps.max(1);
+    let h = dt / f64::from(n);
+    let mut chunks = states.chunks_exact_mut(LANES);
+    let mut first = 0;
+    for chunk in &mut chunks {
+        let us: [DVec3; LANES] = std::array::from_fn(|j| u(first + j));
+        let mut s: [State; LANES] = std::array::from_fn(|j| chunk[j]);
+        for _ in 0..n {
+            s = rk4_lanes(model, s, us, h);
+        }
+        chunk.copy_from_slice(&s);
+        first += LANES;
+    }
+    for (j, s) in chunks.into_remainder().iter_mut().enumerate() {
+        *s = step_zoh(model, *s, u(first + j), dt, substeps);
+    }
+}
+
+/// [`rk4`] of `K` robots side by side, stage by stage: each robot's own
+/// operations as in [`rk4`], in the same order.
+fn rk4_lanes<D: Dynamics + ?Sized, const K: usize>(model: &D, s: [State; K], u: [DVec3; K], h: f64) -> [State; K] {
+    use std::array::from_fn;
+    let acc = |x: &[DVec3; K], v: &[DVec3; K]| -> [DVec3; K] { from_fn(|j| model.acceleration(x[j], v[j], u[j])) };
+    let x0: [DVec3; K] = from_fn(|j| s[j].x);
+    let v0: [DVec3; K] = from_fn(|j| s[j].v);
+    let (k1x, k1v) = (v0, acc(&x0, &v0));
+    let x1 = from_fn(|j| x0[j] + 0.5 * h * k1x[j]);
+    let v1 = from_fn(|j| v0[j] + 0.5 * h * k1v[j]);
+    let (k2x, k2v) = (v1, acc(&x1, &v1));
+    let x2 = from_fn(|j| x0[j] + 0.5 * h * k2x[j]);
+    let v2 = from_fn(|j| v0[j] + 0.5 * h * k2v[j]);
+    let (k3x, k3v) = (v2, acc(&x2, &v2));
+    let x3 = from_fn(|j| x0[j] + h * k3x[j]);
+    let v3 = from_fn(|j| v0[j] + h * k3v[j]);
+    let (k4x, k4v) = (v3, acc(&x3, &v3));
+    from_fn(|j| State {
+        x: x0[j] + h / 6.0 * (k1x[j] + 2.0 * k2x[j] + 2.0 * k3x[j] + k4x[j]),
+        v: v0[j] + h / 6.0 * (k1v[j] + 2.0 * k2v[j] + 2.0 * k3v[j] + k4v[j]),
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -203,5 +260,46 @@ mod tests {
         let bound = 3.0 * mass * n2 * x.length_squared() / r;
         assert!((gh - gk).length() <= bound, "{gh} vs {gk}, bound {bound}");
         assert!(bound < 1e-5 * gh.length());
+    }
+
+    #[test]
+    fn side_by_side_gives_each_robot_the_bits_of_one_at_a_time() {
+        let models = [
+            DynamicsModel::DoubleIntegrator {
+                mass: 1.5,
+                damping: 0.3,
+            },
+            DynamicsModel::Hill {
+                mass: 2.0,
+                orbit_radius: 6.778e6,
+            },
+            DynamicsModel::Kristiansen {
+                mass: 1.0,
+                orbit_radius: 6.778e6,
+            },
+        ];
+        // 11 robots: two chunks of lanes and a remainder of 3
+        let states: Vec<State> = (0..11)
+            .map(|i| {
+                let f = f64::from(i);
+                State {
+                    x: DVec3::new(3.0 * f - 10.0, (f * 0.7).sin() * 20.0, -f),
+                    v: DVec3::new(0.01 * f, -0.02, (f * 1.3).cos() * 0.1),
+                }
+            })
+            .collect();
+        let u = |i: usize| DVec3::new(1e-3 * i as f64, -2e-3, (i as f64).sqrt() * 1e-3);
+        for m in models {
+            for substeps in [1, 3] {
+                let mut all = states.clone();
+                step_zoh_all(&m, &mut all, u, 0.004, substeps);
+                for (i, (a, s)) in all.iter().zip(&states).enumerate() {
+                    let one = step_zoh(&m, *s, u(i), 0.004, substeps);
+                    let bits = |s: &State| [s.x.to_array(), s.v.to_array()].map(|v| v.map(f64::to_bits));
+                    assert_eq!(bits(a), bits(&one), "{} robot {i}, {substeps} substeps", m.name());
+                    assert_ne!(a.x, s.x, "robot {i} moved");
+                }
+            }
+        }
     }
 }

@@ -8,7 +8,7 @@ pub mod screen;
 
 use crate::config::scenario::Scenario;
 use crate::config::MissPolicy;
-use crate::engine::physics::{step_zoh, State};
+use crate::engine::physics::{step_zoh_all, State};
 use crate::observe::metrics::{self, Metrics};
 use crate::observe::summary::Faults;
 use crate::observe::summary::RunSummary;
@@ -493,9 +493,14 @@ impl Simulation {
             latency: self.source.tick_latency(),
             lambda2_estimate: estimate,
         });
-        for (s, c) in self.states.iter_mut().zip(&self.commands) {
-            *s = step_zoh(&model, *s, c.u, self.scn.dt, self.scn.substeps);
-        }
+        let commands = &self.commands;
+        step_zoh_all(
+            &model,
+            &mut self.states,
+            |i| commands[i].u,
+            self.scn.dt,
+            self.scn.substeps,
+        );
         self.tick += 1;
         if self.fail_on_collision && (distances.new_collisions.0 + distances.new_collisions.1) > 0 {
             self.stopped_on_collision = true;

@@ -2,7 +2,7 @@
 //! [t_k, t_k + dt) (zero-order hold, as on a digital controller) and the
 //! interval is integrated with classical RK4, in `substeps` equal steps.
 
-pub use gyroswarm_law::dynamics::{rk4, step_zoh, State};
+pub use gyroswarm_law::dynamics::{rk4, step_zoh, step_zoh_all, State};
 
 #[cfg(test)]
 mod tests {
