@@ -184,7 +184,9 @@ fn bench_tick(c: &mut Criterion) {
 /// one process (`robot_process_1024_of_1024`): the law on every robot's
 /// own neighbourhood, as a process serving the whole swarm has it, where
 /// the 64 robots' loop repeats 64 neighbourhoods the branch predictor
-/// and the caches can hold.
+/// and the caches can hold; and for all 1 024, `serve` and `law` again
+/// with the caches evicted before each call (`robot_process_1024_of_1024_cold`):
+/// what a running process has after its sleep.
 fn bench_robot_process(c: &mut Criterion) {
     bench_robot_group(c, 448, 64);
     bench_robot_group(c, 0, 1024);
@@ -309,6 +311,25 @@ fn bench_robot_group(c: &mut Criterion, first: u32, count: u32) {
         })
     });
     g.finish();
+    if count as usize == robots.len() {
+        // both again after the caches are evicted, as a robot process
+        // finds them after its sleep on a shared machine
+        let mut g = c.benchmark_group(format!("robot_process_{count}_of_{}_cold", robots.len()));
+        g.throughput(Throughput::Elements(u64::from(count)));
+        g.sample_size(20);
+        let mut evict = Evict::new();
+        let mut records = Records::new(signed.stride(), count as usize);
+        evict.bench(&mut g, "serve", || {
+            signed.serve_in(Some(&view), &header, &robots, 0, &mut records);
+            black_box(records.header());
+        });
+        evict.bench(&mut g, "law", || {
+            for (j, st) in states.iter_mut().enumerate() {
+                black_box(control(&observe(j), &params, scn.avoidance, &scn.dynamics, st));
+            }
+        });
+        g.finish();
+    }
     // the law alone gives the serve's commands (the same inputs)
     let mut fresh: Vec<ControllerState> = (first..first + count)
         .map(|id| ControllerState::new(scn.seed, id))
@@ -381,6 +402,52 @@ fn written_elsewhere(
     // back to the CPUs it had: the benches after this one run unpinned
     if !pin(&mine) {
         eprintln!("{name}: its CPUs {mine:?} not given back");
+    }
+}
+
+/// A buffer twice the size of the last-level cache (from sysfs; 32 MiB if
+/// it cannot be read) whose every line is read and written before each
+/// timed call: the caller's data, code lines and TLB entries are evicted
+/// as a robot process finds them after sleeping through the sim's tick and
+/// the other processes' (on a host shared with other machines, theirs
+/// too). Only the call is timed.
+struct Evict(Vec<u64>);
+
+impl Evict {
+    fn new() -> Self {
+        let l3 = std::fs::read_to_string("/sys/devices/system/cpu/cpu0/cache/index3/size")
+            .ok()
+            .and_then(|s| s.trim().strip_suffix('K').and_then(|k| k.parse::<usize>().ok()))
+            .map_or(32 << 20, |k| k << 10);
+        Evict(vec![0; 2 * l3 / 8])
+    }
+
+    fn evict(&mut self) {
+        // one word a 64-byte line
+        for w in self.0.iter_mut().step_by(8) {
+            *w = w.wrapping_add(1);
+        }
+        black_box(&mut self.0);
+    }
+
+    fn bench(
+        &mut self,
+        g: &mut criterion::BenchmarkGroup<'_, criterion::measurement::WallTime>,
+        name: &str,
+        mut call: impl FnMut(),
+    ) {
+        g.bench_function(name, |b| {
+            b.iter_custom(|iters| {
+                let mut spent = std::time::Duration::ZERO;
+                for _ in 0..iters {
+                    self.evict();
+                    let t0 = std::time::Instant::now();
+                    call();
+                    spent += t0.elapsed();
+                }
+                spent
+            })
+        });
     }
 }
 
