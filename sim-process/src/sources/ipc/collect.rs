@@ -251,15 +251,33 @@ impl Collect {
     /// Call it once a tick, after the exchange that carries the tick's
     /// commands.
     pub fn record_tick(&mut self, hist: &mut Histograms) {
+        let written_for_ns = self.written_for_ns;
+        // the answers of one sample (one process's robots) share their
+        // delivery: each run of equal deliveries is recorded as one value
+        // with its count, the same histogram as one record an answer
+        let mut deliveries = |delivery_ns: u64, n: u64| {
+            let _ = hist.state_delivery.record_n(delivery_ns.max(1), n);
+            let handoff = delivery_ns.saturating_sub(written_for_ns).max(1);
+            let _ = hist.state_handoff.record_n(handoff, n);
+        };
+        let mut run: Option<(u64, u64)> = None;
         for (compute_ns, delivery_ns) in self.timed.drain(..) {
             // 0: no law ran (a "no input" answer, a baseline's zero
             // command), so there is no compute to count
             if compute_ns > 0 {
                 let _ = hist.robot_compute.record(compute_ns);
             }
-            let _ = hist.state_delivery.record(delivery_ns.max(1));
-            let handoff = delivery_ns.saturating_sub(self.written_for_ns).max(1);
-            let _ = hist.state_handoff.record(handoff);
+            match &mut run {
+                Some((d, n)) if *d == delivery_ns => *n += 1,
+                _ => {
+                    if let Some((d, n)) = run.replace((delivery_ns, 1)) {
+                        deliveries(d, n);
+                    }
+                }
+            }
+        }
+        if let Some((d, n)) = run {
+            deliveries(d, n);
         }
         let _ = hist.state_write.record(self.written_for_ns.max(1));
         if let Some(first) = self.handoff_first_ns() {
@@ -388,6 +406,50 @@ mod tests {
         c.begin(4, false, &p, Duration::from_millis(10));
         c.record_tick(&mut h);
         assert_eq!(h.state_delivery.len(), 2);
+    }
+
+    /// The answers of a tick are recorded as one record each would record
+    /// them, runs of equal deliveries (one process's robots) included.
+    #[test]
+    fn runs_of_one_delivery_record_what_one_record_an_answer_does() {
+        let deliveries = [900, 900, 900, 700, 700, 900, 300, 300, 300, 300];
+        let n = deliveries.len();
+        let mut c = Collect::new(n, n);
+        let (mut out, mut got, mut h) = (vec![Command::zero(); n], vec![false; n], Histograms::default());
+        let p = written_in_400_ns();
+        c.begin(5, false, &p, Duration::from_millis(10));
+        let mut one_by_one = Histograms::default();
+        for (robot, &delivery) in deliveries.iter().enumerate() {
+            let mut s = cmd(robot as u32, 5, 0);
+            s.delivery_ns = delivery;
+            s.compute_ns = 100 + robot as u64;
+            assert_eq!(c.offer(&s, false, false, &mut out, &mut got, true), Offer::Taken);
+            one_by_one.robot_compute.record(s.compute_ns).unwrap();
+            one_by_one.state_delivery.record(delivery).unwrap();
+            one_by_one
+                .state_handoff
+                .record(delivery.saturating_sub(400).max(1))
+                .unwrap();
+        }
+        c.record_tick(&mut h);
+        for (a, b, what) in [
+            (&h.robot_compute, &one_by_one.robot_compute, "compute"),
+            (&h.state_delivery, &one_by_one.state_delivery, "delivery"),
+            (&h.state_handoff, &one_by_one.state_handoff, "hand-off"),
+        ] {
+            assert_eq!(a.len(), n as u64, "{what}");
+            assert_eq!(a, b, "{what}");
+            assert_eq!(
+                a.iter_recorded()
+                    .map(|v| (v.value_iterated_to(), v.count_at_value()))
+                    .collect::<Vec<_>>(),
+                b.iter_recorded()
+                    .map(|v| (v.value_iterated_to(), v.count_at_value()))
+                    .collect::<Vec<_>>(),
+                "{what}"
+            );
+        }
+        assert_eq!((h.state_delivery.count_at(900), h.state_handoff.count_at(500)), (4, 4));
     }
 
     /// A command's compute is counted only when a law ran for it: one
