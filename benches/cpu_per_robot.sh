@@ -69,6 +69,8 @@ s = json.load(open(sys.argv[9]))
 lat, d, robots = s["latency_us"], s["deadline"], s["robots"]
 periods = (t1 - t0) / 1e9 * rate
 # the ticks run in the window: its periods less the run's share skipped
+if s["ticks"] == 0:
+    sys.exit("the run ran no tick")
 ran = s["ticks"] / (s["ticks"] + d["skipped_periods"])
 ticks = periods * ran
 robot_ns = (c1 - c0) / ticks / robots
@@ -78,10 +80,12 @@ per_period = (
     if d["skipped_periods"]
     else ""
 )
+# a build before the pacer counted its spin does not report it
+spin = d.get("pacer_spin_us")
+unspun = f", {sim_us - spin:.0f} us without the pacer's spin of {spin:.0f} us" if spin is not None else ""
 print(
     f"G={int(g)} rate={rate:.0f} Hz: robot CPU per robot-tick {robot_ns:.0f} ns; "
-    f"sim main thread per tick {sim_us:.0f} us, {sim_us - d.get('pacer_spin_us', float('nan')):.0f} us without "
-    f"the pacer's spin of {d.get('pacer_spin_us', float('nan')):.0f} us{per_period}; missed {d['missed_ratio']:.2e}, "
+    f"sim main thread per tick {sim_us:.0f} us{unspun}{per_period}; missed {d['missed_ratio']:.2e}, "
     f"{d['skipped_periods']} periods skipped; round trip p50 {lat['round_trip']['p50']:.0f} us; "
     f"robot_compute p50 {lat['robot_compute']['p50'] * 1000:.0f} ns"
 )

@@ -9,7 +9,9 @@
 //! - a robot process's tick without the transport (the sim's index with
 //!   its lists' epoch, the lookups, the law, the command samples, the tag)
 //!   beside the law alone on the same neighbourhoods: what the work around
-//!   the law costs (README, "Where a robot process's time goes").
+//!   the law costs (README, "Where a robot process's time goes"); for the
+//!   whole swarm in one process, the same with the caches evicted before
+//!   each call (what a process finds after its sleep).
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use glam::DVec3;
@@ -103,22 +105,27 @@ fn bench_neighbourhood(c: &mut Criterion) {
     g.finish();
 }
 
+/// Robots at swarm-1024's density, moving, for the physics step.
+fn physics_states(n: usize) -> Vec<State> {
+    let (robots, _) = swarm(n);
+    robots
+        .iter()
+        .map(|r| State {
+            x: DVec3::from_array(r.position),
+            v: DVec3::new(0.01, -0.02, 0.005),
+        })
+        .collect()
+}
+
 fn bench_physics(c: &mut Criterion) {
     let model = DynamicsModel::Kristiansen {
         mass: 1.0,
         orbit_radius: 6.778e6,
     };
+    let u = DVec3::new(1e-3, 0.0, -1e-3);
     let mut g = c.benchmark_group("physics_step");
     for n in [64usize, 256, 1024, 4096] {
-        let (robots, _) = swarm(n);
-        let mut states: Vec<State> = robots
-            .iter()
-            .map(|r| State {
-                x: DVec3::from_array(r.position),
-                v: DVec3::new(0.01, -0.02, 0.005),
-            })
-            .collect();
-        let u = DVec3::new(1e-3, 0.0, -1e-3);
+        let mut states = physics_states(n);
         g.throughput(Throughput::Elements(n as u64));
         g.bench_with_input(BenchmarkId::from_parameter(n), &n, |b, _| {
             b.iter(|| {
@@ -132,15 +139,7 @@ fn bench_physics(c: &mut Criterion) {
     // the sim's step: the same robots side by side (the same bits)
     let mut g = c.benchmark_group("physics_step_side_by_side");
     for n in [64usize, 256, 1024, 4096] {
-        let (robots, _) = swarm(n);
-        let mut states: Vec<State> = robots
-            .iter()
-            .map(|r| State {
-                x: DVec3::from_array(r.position),
-                v: DVec3::new(0.01, -0.02, 0.005),
-            })
-            .collect();
-        let u = DVec3::new(1e-3, 0.0, -1e-3);
+        let mut states = physics_states(n);
         g.throughput(Throughput::Elements(n as u64));
         g.bench_with_input(BenchmarkId::from_parameter(n), &n, |b, _| {
             b.iter(|| step_zoh_all(&model, &mut states, |_| black_box(u), 0.004, 1))
@@ -407,10 +406,12 @@ fn written_elsewhere(
 
 /// A buffer twice the size of the last-level cache (from sysfs; 32 MiB if
 /// it cannot be read) whose every line is read and written before each
-/// timed call: the caller's data, code lines and TLB entries are evicted
-/// as a robot process finds them after sleeping through the sim's tick and
-/// the other processes' (on a host shared with other machines, theirs
-/// too). Only the call is timed.
+/// timed call: the caller's data are evicted from L1d, L2 and L3, and most
+/// of its TLB entries (code in L1i may stay), as a robot process finds
+/// them after sleeping through the sim's tick and the other processes' (on
+/// a host shared with other machines, theirs too). Only the call is timed,
+/// but each pays the sweep: a group of these runs several times its
+/// measurement time.
 struct Evict(Vec<u64>);
 
 impl Evict {

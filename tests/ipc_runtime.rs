@@ -49,6 +49,8 @@ fn lockstep_multiprocess_trace_equals_inprocess_bit_for_bit() {
     assert_eq!(s["processes"], 3);
     assert_eq!(s["clock"], "lockstep");
     assert_eq!(s["deadline"]["missed"], 0);
+    // nothing paced
+    assert_eq!(s["deadline"]["pacer_spin_us"], 0.0);
 }
 
 #[test]
@@ -112,6 +114,9 @@ fn realtime_run_of_8_robots_writes_its_latency() {
     assert_eq!(s["processes"], 8);
     assert_eq!(s["ticks"], 1000);
     assert_eq!(s["deadline"]["period_us"], 2000.0);
+    // paced: some of the waits are spun, never more than a period a tick
+    let spin = s["deadline"]["pacer_spin_us"].as_f64().unwrap();
+    assert!(spin > 0.0 && spin <= 2000.0, "pacer_spin_us {spin}");
     for series in ["round_trip", "robot_compute", "state_delivery", "tick_jitter"] {
         let l = &s["latency_us"][series];
         for k in ["count", "p50", "p90", "p99", "p999", "p9999", "max"] {

@@ -132,8 +132,9 @@ pub struct DeadlineReport {
     pub missed_ratio: f64,
     /// Periods skipped because a tick overran (realtime clock).
     pub skipped_periods: u64,
-    /// Mean time a tick's pacing spun to the slot's start, µs (realtime
-    /// clock; CPU of the sim's main thread spent waiting).
+    /// Mean time a tick's pacing spun to the slot's start, µs (wall time;
+    /// CPU of the sim's main thread spent waiting; 0 with the lockstep
+    /// clock).
     pub pacer_spin_us: f64,
     /// Authentic commands not taken: sent after the deadline, answering
     /// another tick, for a lost robot, or signed by a replaced process.

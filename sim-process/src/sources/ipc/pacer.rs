@@ -11,8 +11,10 @@ pub struct Pacer {
     next_slot: u64,
     /// Periods skipped because a tick overran.
     pub skipped: u64,
-    /// Time spent spinning to the slots' starts, ns (CPU the loop burns
-    /// waiting, not working: what a count of the thread's CPU includes).
+    /// Time spent spinning to the slots' starts, ns: the thread's CPU
+    /// spent waiting, not working. Wall time: a spin preempted counts
+    /// the time it was off the CPU too, so a thread's CPU less this is a
+    /// lower bound of its work.
     pub spun_ns: u64,
 }
 
@@ -88,5 +90,13 @@ mod tests {
         assert!(p.spun_ns > 0, "nothing spun in {ticks} paced slots");
         assert!(p.spun_ns <= elapsed, "spun {} ns in {elapsed} ns", p.spun_ns);
         assert_eq!(p.mean_spin_us(ticks), p.spun_ns as f64 / ticks as f64 / 1e3);
+        // 1 kHz: a wait over 200 µs is slept to 100 µs before its slot
+        // (the sleep never ends early), a shorter one (after a preemption)
+        // spun: at most 200 µs a slot is spun, never the sleep's
+        let mut p = Pacer::new(1_000.0);
+        for _ in 0..20 {
+            p.pace();
+        }
+        assert!(p.spun_ns <= 20 * 200_000, "spun {} ns in 20 slots", p.spun_ns);
     }
 }
