@@ -151,17 +151,12 @@ pub struct State {
     pub v: DVec3,
 }
 
-/// One RK4 step of length `h` with `u` held.
+/// One RK4 step of length `h` with `u` held: `rk4_lanes` of one robot,
+/// so that one robot at a time and [`step_zoh_all`]'s robots side by side
+/// run the same operations.
 pub fn rk4<D: Dynamics + ?Sized>(model: &D, s: State, u: DVec3, h: f64) -> State {
-    let f = |x: DVec3, v: DVec3| (v, model.acceleration(x, v, u));
-    let (k1x, k1v) = f(s.x, s.v);
-    let (k2x, k2v) = f(s.x + 0.5 * h * k1x, s.v + 0.5 * h * k1v);
-    let (k3x, k3v) = f(s.x + 0.5 * h * k2x, s.v + 0.5 * h * k2v);
-    let (k4x, k4v) = f(s.x + h * k3x, s.v + h * k3v);
-    State {
-        x: s.x + h / 6.0 * (k1x + 2.0 * k2x + 2.0 * k3x + k4x),
-        v: s.v + h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v),
-    }
+    let [s] = rk4_lanes(model, [s], [u], h);
+    s
 }
 
 /// Advances one control period `dt` with `u` held, in `substeps` RK4 steps.
@@ -209,8 +204,9 @@ pub fn step_zoh_all<D: Dynamics + ?Sized>(
     }
 }
 
-/// [`rk4`] of `K` robots side by side, stage by stage: each robot's own
-/// operations as in [`rk4`], in the same order.
+/// One RK4 step of `K` robots side by side, stage by stage: each robot's
+/// operations those of one robot alone (`K` = 1 is [`rk4`]), in the same
+/// order.
 fn rk4_lanes<D: Dynamics + ?Sized, const K: usize>(model: &D, s: [State; K], u: [DVec3; K], h: f64) -> [State; K] {
     use std::array::from_fn;
     let acc = |x: &[DVec3; K], v: &[DVec3; K]| -> [DVec3; K] { from_fn(|j| model.acceleration(x[j], v[j], u[j])) };
