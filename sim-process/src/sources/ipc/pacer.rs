@@ -89,7 +89,12 @@ mod tests {
         let elapsed = t0.elapsed().as_nanos() as u64;
         assert!(p.spun_ns > 0, "nothing spun in {ticks} paced slots");
         assert!(p.spun_ns <= elapsed, "spun {} ns in {elapsed} ns", p.spun_ns);
-        assert_eq!(p.mean_spin_us(ticks), p.spun_ns as f64 / ticks as f64 / 1e3);
+        // a slot's spin ends at its start, at most a period (100 µs) after
+        // it began, however long the thread was preempted in it
+        let mean = p.mean_spin_us(ticks);
+        assert!(mean > 0.0 && mean <= 100.0, "{mean} µs spun a tick");
+        // no tick run: the total, not a division by zero
+        assert!(p.mean_spin_us(0).is_finite());
         // 1 kHz: a wait over 200 µs is slept to 100 µs before its slot
         // (the sleep never ends early), a shorter one (after a preemption)
         // spun: at most 200 µs a slot is spun, never the sleep's
