@@ -302,13 +302,13 @@ fn bench_robot_group(c: &mut Criterion, first: u32, count: u32) {
         signed.serve_in(Some(&view), &header, robots, 0, &mut records);
         black_box(records.header());
     });
-    g.bench_function("law", |b| {
-        b.iter(|| {
-            for (j, st) in states.iter_mut().enumerate() {
-                black_box(control(&observe(j), &params, scn.avoidance, &scn.dynamics, st));
-            }
-        })
-    });
+    // the law on every robot of the group, as `law` and the cold `law` run it
+    let law_all = |states: &mut [ControllerState]| {
+        for (j, st) in states.iter_mut().enumerate() {
+            black_box(control(&observe(j), &params, scn.avoidance, &scn.dynamics, st));
+        }
+    };
+    g.bench_function("law", |b| b.iter(|| law_all(&mut states)));
     g.finish();
     if count as usize == robots.len() {
         // both again after the caches are evicted, as a robot process
@@ -322,11 +322,7 @@ fn bench_robot_group(c: &mut Criterion, first: u32, count: u32) {
             signed.serve_in(Some(&view), &header, &robots, 0, &mut records);
             black_box(records.header());
         });
-        evict.bench(&mut g, "law", || {
-            for (j, st) in states.iter_mut().enumerate() {
-                black_box(control(&observe(j), &params, scn.avoidance, &scn.dynamics, st));
-            }
-        });
+        evict.bench(&mut g, "law", || law_all(&mut states));
         g.finish();
     }
     // the law alone gives the serve's commands (the same inputs)
