@@ -175,7 +175,7 @@ const LANES: usize = 4;
 
 /// [`step_zoh`] of every robot, `states[i]` with `u(i)` held: the same
 /// operations on each robot as [`step_zoh`] (the same bits), on
-/// [`LANES`] robots side by side. One robot's RK4 is a chain of dependent
+/// `LANES` (4) robots side by side. One robot's RK4 is a chain of dependent
 /// operations (a square root and divisions in each acceleration, each stage
 /// waiting for the last); the chains of robots side by side overlap, where
 /// one robot at a time waited on its own.
@@ -205,8 +205,8 @@ pub fn step_zoh_all<D: Dynamics + ?Sized>(
 }
 
 /// One RK4 step of `K` robots side by side, stage by stage: each robot's
-/// operations those of one robot alone (`K` = 1 is [`rk4`]), in the same
-/// order.
+/// operations are those of one robot alone (`K` = 1 is [`rk4`]), in the
+/// same order.
 fn rk4_lanes<D: Dynamics + ?Sized, const K: usize>(model: &D, s: [State; K], u: [DVec3; K], h: f64) -> [State; K] {
     use std::array::from_fn;
     let acc = |x: &[DVec3; K], v: &[DVec3; K]| -> [DVec3; K] { from_fn(|j| model.acceleration(x[j], v[j], u[j])) };

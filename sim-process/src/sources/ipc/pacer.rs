@@ -92,9 +92,16 @@ mod tests {
         // a slot's spin ends at its start, at most a period (100 µs) after
         // it began, however long the thread was preempted in it
         let mean = p.mean_spin_us(ticks);
-        assert!(mean > 0.0 && mean <= 100.0, "{mean} µs spun a tick");
+        assert!(mean <= 100.0, "{mean} µs spun a tick");
+        // the mean a tick, in µs: over the ticks it is the total
+        let total_ns = mean * ticks as f64 * 1e3;
+        assert!(
+            (total_ns - p.spun_ns as f64).abs() < 1.0,
+            "{mean} µs a tick, {} ns in all",
+            p.spun_ns
+        );
         // no tick run: the total, not a division by zero
-        assert!(p.mean_spin_us(0).is_finite());
+        assert_eq!(p.mean_spin_us(0), p.spun_ns as f64 / 1e3);
         // 1 kHz: a wait over 200 µs is slept to 100 µs before its slot
         // (the sleep never ends early), a shorter one (after a preemption)
         // spun: at most 200 µs a slot is spun, never the sleep's
