@@ -251,34 +251,23 @@ impl Collect {
     /// Call it once a tick, after the exchange that carries the tick's
     /// commands.
     pub fn record_tick(&mut self, hist: &mut Histograms) {
-        let written_for_ns = self.written_for_ns;
         // the answers of one sample (one process's robots) share their
         // delivery: each run of equal deliveries is recorded as one value
         // with its count, the same histogram as one record an answer
-        let mut deliveries = |delivery_ns: u64, n: u64| {
-            let _ = hist.state_delivery.record_n(delivery_ns.max(1), n);
-            let handoff = delivery_ns.saturating_sub(written_for_ns).max(1);
-            let _ = hist.state_handoff.record_n(handoff, n);
-        };
-        let mut run: Option<(u64, u64)> = None;
-        for (compute_ns, delivery_ns) in self.timed.drain(..) {
-            // 0: no law ran (a "no input" answer, a baseline's zero
-            // command), so there is no compute to count
-            if compute_ns > 0 {
-                let _ = hist.robot_compute.record(compute_ns);
-            }
-            match &mut run {
-                Some((d, n)) if *d == delivery_ns => *n += 1,
-                _ => {
-                    if let Some((d, n)) = run.replace((delivery_ns, 1)) {
-                        deliveries(d, n);
-                    }
+        for run in self.timed.chunk_by(|a, b| a.1 == b.1) {
+            for &(compute_ns, _) in run {
+                // 0: no law ran (a "no input" answer, a baseline's zero
+                // command), so there is no compute to count
+                if compute_ns > 0 {
+                    let _ = hist.robot_compute.record(compute_ns);
                 }
             }
+            let (delivery_ns, n) = (run[0].1, run.len() as u64);
+            let _ = hist.state_delivery.record_n(delivery_ns.max(1), n);
+            let handoff = delivery_ns.saturating_sub(self.written_for_ns).max(1);
+            let _ = hist.state_handoff.record_n(handoff, n);
         }
-        if let Some((d, n)) = run {
-            deliveries(d, n);
-        }
+        self.timed.clear();
         let _ = hist.state_write.record(self.written_for_ns.max(1));
         if let Some(first) = self.handoff_first_ns() {
             let _ = hist.state_handoff_first.record(first);
