@@ -179,16 +179,23 @@ fn bench_tick(c: &mut Criterion) {
 /// (`serve_untimed_unsigned`), `serve` on a state sample just written by
 /// a thread on the other CPU, as the sim writes it
 /// (`serve_state_written_elsewhere`), and the law alone on neighbourhoods
-/// found beforehand (`law`). Per robot. Then the same for all 1 024 robots in
+/// found beforehand (`law`). Per robot. `serve` in a process that missed
+/// the lists' epoch's first state: joined late, with wider lists
+/// (`serve_joined_late`), and checking the swarm itself on every state
+/// (`serve_own_check`). Then the same for all 1 024 robots in
 /// one process (`robot_process_1024_of_1024`): the law on every robot's
 /// own neighbourhood, as a process serving the whole swarm has it, where
 /// the 64 robots' loop repeats 64 neighbourhoods the branch predictor
 /// and the caches can hold; and for all 1 024, `serve` and `law` again
 /// with the caches evicted before each call (`robot_process_1024_of_1024_cold`):
-/// what a running process has after its sleep.
+/// what a running process has after its sleep. And for a quarter of the
+/// swarm, robots 256..512 (`robot_process_256_of_1024`): between the two,
+/// for the share above which a late process checks the swarm itself
+/// (`gyroswarm_law::grid::JOIN_LATE_SHARE`).
 fn bench_robot_process(c: &mut Criterion) {
     bench_robot_group(c, 448, 64);
     bench_robot_group(c, 0, 1024);
+    bench_robot_group(c, 256, 256);
 }
 
 /// [`bench_robot_process`] for robots `first..first + count` of swarm-1024.
@@ -291,6 +298,23 @@ fn bench_robot_group(c: &mut Criterion, first: u32, count: u32) {
         g.bench_function(name, |b| {
             b.iter(|| {
                 group.serve_in(Some(&view), &header, &robots, 0, &mut records);
+                black_box(records.header());
+            })
+        });
+    }
+    // `serve` in a process that missed the epoch's first state: lists out
+    // to reach + 2 × skin from the state it joined at
+    // (`serve_joined_late`), and without the epoch (the index sent without
+    // it), a check of the whole swarm for every state (`serve_own_check`:
+    // what a process that missed the first state did until 2026-12-24)
+    let late_view = view.with_epoch(view.epoch().map(|(e, _)| (e, false)));
+    let unchecked_view = view.with_epoch(None);
+    for (name, v) in [("serve_joined_late", &late_view), ("serve_own_check", &unchecked_view)] {
+        let mut group = RobotGroup::new(cfg(true, false), obstacles.clone(), Some(Key::random().expect("a key")));
+        let mut records = Records::new(group.stride(), count as usize);
+        g.bench_function(name, |b| {
+            b.iter(|| {
+                group.serve_in(Some(v), &header, &robots, 0, &mut records);
                 black_box(records.header());
             })
         });

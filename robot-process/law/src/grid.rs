@@ -151,6 +151,12 @@ impl Grid {
     pub fn for_each_near(&self, x: DVec3, f: impl FnMut(u32)) {
         self.view().for_each_near(x, f);
     }
+
+    /// [`Grid::for_each_near`] out to `r` instead of the reach
+    /// ([`GridView::for_each_within`]).
+    pub fn for_each_within(&self, x: DVec3, r: f64, f: impl FnMut(u32)) {
+        self.view().for_each_within(x, r, f);
+    }
 }
 
 fn cell_coords(origin: DVec3, cell: f64, x: DVec3) -> [i64; 3] {
@@ -247,15 +253,16 @@ impl<'a> GridView<'a> {
     }
 
     /// Calls `f` with the range of `items` of each run of cells that the
-    /// box [x − reach, x + reach] overlaps (at most 3 × 3 × 3 cells, since
-    /// cells are at least `reach` wide; fewer where cells are wider): one
-    /// range per (x, y) column, its cells being consecutive in the layout.
-    fn for_each_run(&self, x: DVec3, mut f: impl FnMut(&[u32])) {
+    /// box [x − r, x + r] overlaps (at most 3 × 3 × 3 cells for `r` up to
+    /// the reach, since cells are at least `reach` wide; fewer where cells
+    /// are wider): one range per (x, y) column, its cells being consecutive
+    /// in the layout.
+    fn for_each_run(&self, x: DVec3, r: f64, mut f: impl FnMut(&[u32])) {
         if self.start.len() < 2 {
             return;
         }
-        let lo = cell_coords(self.origin, self.cell, x - DVec3::splat(self.reach));
-        let hi = cell_coords(self.origin, self.cell, x + DVec3::splat(self.reach));
+        let lo = cell_coords(self.origin, self.cell, x - DVec3::splat(r));
+        let hi = cell_coords(self.origin, self.cell, x + DVec3::splat(r));
         let [dx_n, dy_n, dz_n] = self.dims;
         let z0 = lo[2].max(0);
         let z1 = hi[2].min(dz_n - 1);
@@ -279,13 +286,20 @@ impl<'a> GridView<'a> {
     /// [`Grid::query`] on this view.
     pub fn query(&self, x: DVec3, out: &mut Vec<u32>) {
         out.clear();
-        self.for_each_run(x, |run| out.extend_from_slice(run));
+        self.for_each_run(x, self.reach, |run| out.extend_from_slice(run));
         out.sort_unstable();
     }
 
     /// [`Grid::for_each_near`] on this view.
-    pub fn for_each_near(&self, x: DVec3, mut f: impl FnMut(u32)) {
-        self.for_each_run(x, |run| run.iter().for_each(|&i| f(i)));
+    pub fn for_each_near(&self, x: DVec3, f: impl FnMut(u32)) {
+        self.for_each_within(x, self.reach, f);
+    }
+
+    /// Calls `f` with the index of each point in the cells that the box
+    /// [x − r, x + r] overlaps: every point within `r` of `x`, and some
+    /// beyond, for any `r` (beyond the reach, more than 27 cells).
+    pub fn for_each_within(&self, x: DVec3, r: f64, mut f: impl FnMut(u32)) {
+        self.for_each_run(x, r, |run| run.iter().for_each(|&i| f(i)));
     }
 }
 
@@ -375,10 +389,15 @@ mod listed_tests {
             })
             .collect();
         let mut sim = Neighbourhood::new(&p);
+        // the robots each process serves: few enough to join an epoch late
+        // with wider lists
+        const SERVED: usize = 75;
+        assert!(SERVED * JOIN_LATE_SHARE <= n as usize);
         // every state, some states, switching to its own check and back
         let mut procs = [Neighbourhood::new(&p), Neighbourhood::new(&p), Neighbourhood::new(&p)];
         let (mut sim_epochs, mut missed_starts, mut own_checks) = (0, 0, 0);
         let (mut listed, mut states) = ([0usize; 3], [0usize; 3]);
+        let mut joined = [0usize; 3];
         for tick in 0..500u64 {
             for r in robots.iter_mut() {
                 for a in 0..3 {
@@ -409,9 +428,16 @@ mod listed_tests {
                     let Some((e, start)) = view.epoch() else {
                         panic!("the view carries the epoch")
                     };
-                    hood.begin_listed_given(&robots, e, start);
+                    hood.begin_listed_given(&robots, e, start, SERVED);
+                    // the epoch joined, after its first state too: no check
+                    // of the swarm here (it would have kept the anchors)
+                    assert!(
+                        hood.anchors.is_empty(),
+                        "process {k}, tick {tick}: checked the swarm itself"
+                    );
+                    joined[k] += usize::from(hood.joined && hood.epoch_start);
                 }
-                for id in (0..n).step_by(7) {
+                for id in (0..n).step_by(n as usize / SERVED) {
                     let x = DVec3::from_array(robots[id as usize].position);
                     let want = scan(&robots, x, reach);
                     let got: Vec<u32> = hood
@@ -428,12 +454,102 @@ mod listed_tests {
         }
         assert!(sim_epochs > 3 && sim_epochs < 200, "{sim_epochs} epochs");
         assert!(missed_starts > 0 && own_checks > 20, "{missed_starts} {own_checks}");
+        // epochs joined after their first state: never by the process that
+        // sees every state; by the others, after a missed start or a check
+        // of their own
+        assert_eq!(joined[0], 0);
+        assert!(joined[1] > 0 && joined[2] > 0, "{joined:?}");
         // lists serve nearly every robot of every state, after a missed
-        // epoch start too: 86 robots served per state
+        // epoch start too: SERVED robots served per state
         for k in 0..3 {
-            let share = listed[k] as f64 / (86 * states[k]) as f64;
+            let share = listed[k] as f64 / (SERVED * states[k]) as f64;
             assert!(share > 0.9, "process {k}: lists served {share:.3} of the robots");
         }
+    }
+
+    /// A process that joins a given epoch after its first state lists,
+    /// from the state it joins at, every robot that comes within reach
+    /// later in the epoch. Two robots reach + 1.9 half-skins apart at the
+    /// epoch's start move 0.99 of a half-skin each: apart (reach + 3.88
+    /// half-skins, beyond a list of reach + skin) at the state the late
+    /// process joins at, then within reach of each other; the sim's check
+    /// sees no new epoch. A late process that serves more than
+    /// 1/[`JOIN_LATE_SHARE`] of the swarm checks it itself instead.
+    #[test]
+    fn an_epoch_joined_late_lists_the_robots_that_come_within_reach() {
+        let p = crate::LawParams {
+            comm_radius: 1.0,
+            sensing_radius: 0.4,
+            ..crate::LawParams::default()
+        };
+        let reach = neighbour_reach(&p);
+        let h = reach / 8.0;
+        let d = reach + 1.9 * h;
+        let n = 200u32;
+        let robot = |id: u32, position: [f64; 3]| RobotSample {
+            position,
+            velocity: [0.0; 3],
+            fiedler: 0.0,
+            id,
+            status: 0,
+            estimator: Default::default(),
+        };
+        // robots 0 and 1 on the x axis, the others far from them and from
+        // each other
+        let state = |a: f64, b: f64| -> Vec<RobotSample> {
+            (0..n)
+                .map(|id| match id {
+                    0 => robot(0, [a, 0.0, 0.0]),
+                    1 => robot(1, [b, 0.0, 0.0]),
+                    _ => {
+                        let k = f64::from(id);
+                        let at = [(k % 6.0), (k / 6.0).floor() % 6.0, (k / 36.0).floor()];
+                        robot(id, at.map(|c| 5.0 * reach * c + 10.0 * reach))
+                    }
+                })
+                .collect()
+        };
+        let states = [
+            state(0.0, d),
+            state(-0.99 * h, d + 0.99 * h),
+            state(0.99 * h, d - 0.99 * h),
+        ];
+        let mut sim = Neighbourhood::new(&p);
+        let (mut on_time, mut late, mut late_many) =
+            (Neighbourhood::new(&p), Neighbourhood::new(&p), Neighbourhood::new(&p));
+        for (t, robots) in states.iter().enumerate() {
+            sim.rebuild(robots);
+            sim.begin_listed(robots);
+            assert_eq!(sim.epoch(), Some((1, t == 0)), "state {t}: one epoch");
+            let view = sim.grid().view().with_epoch(sim.epoch());
+            let x = DVec3::from_array(robots[0].position);
+            let want = scan(robots, x, reach);
+            assert_eq!(want, if t == 2 { vec![0, 1] } else { vec![0] }, "state {t}");
+            for (name, hood, served) in [
+                ("on time", &mut on_time, 1),
+                ("late", &mut late, n as usize / JOIN_LATE_SHARE),
+                ("late, serving more", &mut late_many, n as usize / JOIN_LATE_SHARE + 1),
+            ] {
+                if t == 0 && name != "on time" {
+                    continue;
+                }
+                hood.begin_listed_given(robots, 1, t == 0, served);
+                // only the process that serves more checks the swarm itself
+                // (and keeps the positions it checks against)
+                assert_eq!(!hood.anchors.is_empty(), served > 25, "{name}, state {t}");
+                let got: Vec<u32> = hood
+                    .gather_listed(Some(&view), 0, x, robots)
+                    .iter()
+                    .map(|r| r.id)
+                    .collect();
+                assert_eq!(got, want, "{name}, state {t}");
+                assert!(
+                    hood.listing && hood.lists[0].epoch == hood.epoch,
+                    "{name}, state {t}: served from a list"
+                );
+            }
+        }
+        assert!(late.joined && !on_time.joined && !late_many.joined);
     }
 
     /// A moving swarm, served with lists, through the sim's index and
@@ -550,13 +666,23 @@ mod listed_tests {
 /// each robot's candidates within reach + skin, built on the first state of
 /// an epoch; an epoch lasts while every robot of the swarm stays within
 /// half the skin of where it was at its start, so every robot within reach
-/// of another is in the other's list.
+/// of another is in the other's list. A process that joins an epoch the sim
+/// checked ([`Neighbourhood::begin_listed_given`]) after its first state
+/// builds its lists on the state it joins at, out to reach + 2 × skin:
+/// every robot of every state of the epoch is within half the skin of where
+/// it was at the start, so within a skin of where it was at the join, and
+/// two robots within reach of each other were within reach + 2 × skin
+/// there.
 #[derive(Debug, Clone, Default)]
 pub struct Neighbourhood {
     grid: Grid,
     reach2: f64,
     /// (reach + skin)², a hair wider.
     listed2: f64,
+    /// reach + 2 × skin, a hair wider, and its square: the lists of an
+    /// epoch joined after its first state.
+    joined_r: f64,
+    joined2: f64,
     /// (skin / 2)².
     half_skin2: f64,
     idx: Vec<u32>,
@@ -568,6 +694,9 @@ pub struct Neighbourhood {
     swarm: usize,
     /// The given epoch the current one is (None: checked here).
     given: Option<u64>,
+    /// The given epoch was joined after its first state: lists out to
+    /// `joined_r`.
+    joined: bool,
     epoch: u64,
     /// The current state is the epoch's first (lists are built from it).
     epoch_start: bool,
@@ -598,6 +727,18 @@ struct RobotList {
     len: u32,
 }
 
+/// A process that joins a given epoch after its first state lists its
+/// robots out to reach + 2 × skin when it serves at most this share of the
+/// swarm (1/8), and else checks the whole swarm itself on every state
+/// ([`Neighbourhood::begin_listed_given`]): the wider lists read ~1.7× the
+/// candidates for each robot served, the check one position for each robot
+/// of the swarm. `cargo bench --bench runtime -- 'robot_process_(64|256|1024)_of_1024/(serve|serve_joined_late|serve_own_check)$'`,
+/// five invocations, µs a state, joined late / checking itself: 64 robots
+/// 28–46 / 46–53 (the wider lists faster in 5 of 5); 256 of them (three
+/// invocations) 164–185 / 110–170 and all 1 024 457–792 / 442–665 (the
+/// check faster in 3 of 3 and 4 of 5).
+pub const JOIN_LATE_SHARE: usize = 8;
+
 /// Up to this many robots a robot scans the whole swarm (the law filters by
 /// distance itself, so the result is the same).
 pub const SMALL_SWARM: usize = 128;
@@ -620,6 +761,8 @@ impl Neighbourhood {
             // law would use
             reach2: reach * reach * (1.0 + 1e-9),
             listed2: (reach + skin) * (reach + skin) * (1.0 + 1e-9),
+            joined_r: (reach + 2.0 * skin) * (1.0 + 1e-9),
+            joined2: (reach + 2.0 * skin) * (reach + 2.0 * skin) * (1.0 + 1e-9),
             half_skin2: skin * skin / 4.0,
             ..Default::default()
         }
@@ -646,6 +789,7 @@ impl Neighbourhood {
         self.epoch_start = moved;
         self.given = None;
         if moved {
+            self.joined = false;
             self.epoch += 1;
             self.swarm = robots.len();
             self.anchors.clear();
@@ -657,16 +801,21 @@ impl Neighbourhood {
     /// [`Neighbourhood::begin_listed`] with the epoch another process
     /// checked on this very state by the same rule (the sim, once for every
     /// robot process: [`Neighbourhood::epoch`] there, published with the
-    /// neighbourhood index): `epoch` and whether the state is its first. A
-    /// given epoch whose first state this process served is a new one here
-    /// (lists are built from that state) and lasts as long as the given
-    /// one; the check over the whole swarm is not made. One whose first
-    /// state it missed cannot carry lists (they are valid only from the
-    /// epoch's first state on): until the next given epoch this process
-    /// checks for itself, as [`Neighbourhood::begin_listed`].
-    pub fn begin_listed_given(&mut self, robots: &[shared_types::RobotSample], epoch: u64, start: bool) {
+    /// neighbourhood index): `epoch` and whether the state is its first;
+    /// `served`: how many robots this process serves. A given epoch new here
+    /// is a new one here too, its lists built from this state, and lasts as
+    /// long as the given one; the check over the whole swarm is not made.
+    /// Joined at its first state, the lists reach as far as the process's
+    /// own epochs' (reach + skin). Joined after it (the first state missed,
+    /// or served without its epoch) by a process that serves at most
+    /// 1/[`JOIN_LATE_SHARE`] of the swarm, they reach out to reach + 2 × skin
+    /// (see [`Neighbourhood`]); a process that serves more checks the swarm
+    /// itself on every state until the next given epoch, as every process
+    /// did before 2026-12-24 (in swarm-1024, whose robots never leave their
+    /// first epoch, that was every tick of the run).
+    pub fn begin_listed_given(&mut self, robots: &[shared_types::RobotSample], epoch: u64, start: bool, served: usize) {
         let known = self.given == Some(epoch) && self.swarm == robots.len();
-        if !known && !start {
+        if !known && !start && served.saturating_mul(JOIN_LATE_SHARE) > robots.len() {
             self.begin_listed(robots);
             return;
         }
@@ -680,6 +829,7 @@ impl Neighbourhood {
         // checked here, is taken for this one's
         self.epoch += 1;
         self.given = Some(epoch);
+        self.joined = !start;
         self.swarm = robots.len();
         self.epoch_start = true;
         // the next check here starts an epoch of its own
@@ -735,7 +885,7 @@ impl Neighbourhood {
         // the sort sorts the few robots within reach, not the 27 cells'
         // worth around them (the sort was most of a robot process's time
         // in a dense swarm)
-        collect_within(&self.grid, index, x, robots, self.reach2, &mut self.idx);
+        collect_within(&self.grid, index, x, robots, None, self.reach2, &mut self.idx);
         emit(&self.idx, &mut self.buf, robots)
     }
 
@@ -770,7 +920,12 @@ impl Neighbourhood {
                 // first served after the epoch began: no list this epoch
                 return self.gather_in(index, x, robots);
             }
-            collect_within(&self.grid, index, x, robots, self.listed2, &mut self.idx);
+            let (r, r2) = if self.joined {
+                (Some(self.joined_r), self.joined2)
+            } else {
+                (None, self.listed2)
+            };
+            collect_within(&self.grid, index, x, robots, r, r2, &mut self.idx);
             if self.pool_epoch != self.epoch {
                 self.pool.clear();
                 self.pool_epoch = self.epoch;
@@ -791,12 +946,14 @@ impl Neighbourhood {
 }
 
 /// Into `idx` (cleared first), in id order: the robots within `r2` (a
-/// squared distance) of `x`, from the sim's `index` or else `grid`.
+/// squared distance) of `x`, from the sim's `index` or else `grid`, in the
+/// cells out to `r` (None: the grid's reach, which `r2` must not exceed).
 fn collect_within(
     grid: &Grid,
     index: Option<&GridView>,
     x: DVec3,
     robots: &[shared_types::RobotSample],
+    r: Option<f64>,
     r2: f64,
     idx: &mut Vec<u32>,
 ) {
@@ -809,9 +966,11 @@ fn collect_within(
             idx.push(i);
         }
     };
-    match index {
-        Some(v) => v.for_each_near(x, &mut keep),
-        None => grid.for_each_near(x, &mut keep),
+    match (index, r) {
+        (Some(v), None) => v.for_each_near(x, &mut keep),
+        (None, None) => grid.for_each_near(x, &mut keep),
+        (Some(v), Some(r)) => v.for_each_within(x, r, &mut keep),
+        (None, Some(r)) => grid.for_each_within(x, r, &mut keep),
     }
     idx.sort_unstable();
 }

@@ -163,7 +163,7 @@ impl LocalController {
     /// checked here.
     pub fn begin_listed(&mut self, robots: &[RobotSample], epoch: Option<(u64, bool)>) {
         match epoch {
-            Some((e, start)) => self.hood.begin_listed_given(robots, e, start),
+            Some((e, start)) => self.hood.begin_listed_given(robots, e, start, self.lists.len()),
             None => self.hood.begin_listed(robots),
         }
     }
