@@ -181,17 +181,19 @@ fn bench_tick(c: &mut Criterion) {
 /// (`serve_state_written_elsewhere`), and the law alone on neighbourhoods
 /// found beforehand (`law`). Per robot. `serve` in a process that missed
 /// the lists' epoch's first state: joined late, with wider lists
-/// (`serve_joined_late`), and checking the swarm itself on every state
-/// (`serve_own_check`). Then the same for all 1 024 robots in
+/// (`serve_joined_late`, only for a group of at most
+/// 1/`JOIN_LATE_SHARE` of the swarm, which is what joins so), and
+/// checking the swarm itself on every state (`serve_own_check`). Then the
+/// same for all 1 024 robots in
 /// one process (`robot_process_1024_of_1024`): the law on every robot's
 /// own neighbourhood, as a process serving the whole swarm has it, where
 /// the 64 robots' loop repeats 64 neighbourhoods the branch predictor
 /// and the caches can hold; and for all 1 024, `serve` and `law` again
 /// with the caches evicted before each call (`robot_process_1024_of_1024_cold`):
 /// what a running process has after its sleep. And for a quarter of the
-/// swarm, robots 256..512 (`robot_process_256_of_1024`): between the two,
-/// for the share above which a late process checks the swarm itself
-/// (`gyroswarm_law::grid::JOIN_LATE_SHARE`).
+/// swarm, robots 256..512 (`robot_process_256_of_1024`). With
+/// `gyroswarm_law::grid::JOIN_LATE_SHARE` set to 1, every group joins
+/// late with the wider lists: how the share was chosen.
 fn bench_robot_process(c: &mut Criterion) {
     bench_robot_group(c, 448, 64);
     bench_robot_group(c, 0, 1024);
@@ -304,12 +306,16 @@ fn bench_robot_group(c: &mut Criterion, first: u32, count: u32) {
     }
     // `serve` in a process that missed the epoch's first state: lists out
     // to reach + 2 × skin from the state it joined at
-    // (`serve_joined_late`), and without the epoch (the index sent without
-    // it), a check of the whole swarm for every state (`serve_own_check`:
-    // what a process that missed the first state did until 2026-12-24)
+    // (`serve_joined_late`, for a group of at most 1/JOIN_LATE_SHARE of
+    // the swarm: a larger one checks the swarm itself), and without the
+    // epoch (the index sent without it), a check of the whole swarm for
+    // every state (`serve_own_check`: what a process that missed the first
+    // state did until 2026-12-24, and a larger one still does)
     let late_view = view.with_epoch(view.epoch().map(|(e, _)| (e, false)));
     let unchecked_view = view.with_epoch(None);
-    for (name, v) in [("serve_joined_late", &late_view), ("serve_own_check", &unchecked_view)] {
+    let joins = count as usize * gyroswarm_law::grid::JOIN_LATE_SHARE <= robots.len();
+    let late_cases = [("serve_joined_late", &late_view), ("serve_own_check", &unchecked_view)];
+    for (name, v) in late_cases.into_iter().skip(usize::from(!joins)) {
         let mut group = RobotGroup::new(cfg(true, false), obstacles.clone(), Some(Key::random().expect("a key")));
         let mut records = Records::new(group.stride(), count as usize);
         g.bench_function(name, |b| {

@@ -342,6 +342,47 @@ mod tests {
             assert!(out.len() < obstacles.len() / 10, "a neighbourhood, not everything");
         }
     }
+
+    /// `for_each_within` finds every point within `r` of a point, for `r`
+    /// below, at and beyond the cells' width (more than the 27 cells
+    /// around it), and reads fewer cells for a shorter `r`.
+    #[test]
+    fn within_finds_every_point_out_to_any_radius() {
+        let mut s = 5u64;
+        let mut r = || {
+            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((s >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 20.0
+        };
+        let points: Vec<DVec3> = (0..3000).map(|_| DVec3::new(r(), r(), r())).collect();
+        let mut g = Grid::with_cell(0.8);
+        g.rebuild(points.iter().copied());
+        assert!(
+            (g.view().cell - 0.8).abs() < 1e-12,
+            "cells of the reach: {}",
+            g.view().cell
+        );
+        for q in [DVec3::ZERO, DVec3::new(3.3, -7.1, 9.9), DVec3::new(-9.99, 0.01, -0.4)] {
+            let mut seen = Vec::new();
+            for radius in [0.5, 0.8, 1.3, 2.1] {
+                let mut found = Vec::new();
+                g.for_each_within(q, radius, |i| found.push(i));
+                found.sort_unstable();
+                for (i, x) in points.iter().enumerate() {
+                    if x.distance(q) <= radius {
+                        assert!(
+                            found.binary_search(&(i as u32)).is_ok(),
+                            "r = {radius}: missed point {i}"
+                        );
+                    }
+                }
+                seen.push(found.len());
+            }
+            // beyond the reach the box takes more cells than the 27
+            let mut near = 0;
+            g.for_each_near(q, |_| near += 1);
+            assert!(seen[3] > near && seen[0] <= near, "{seen:?} against {near}");
+        }
+    }
 }
 
 #[cfg(test)]
@@ -494,17 +535,23 @@ mod listed_tests {
             status: 0,
             estimator: Default::default(),
         };
-        // robots 0 and 1 on the x axis, the others far from them and from
-        // each other
+        // the grid's cells: reach + skin (the swarm's box is small
+        // enough that they are not widened)
+        let cell = 1.25 * reach;
+        // robots 0 and 1 on the x axis; robot 2 far from them, 0.99 cell
+        // before robot 0's place at the join in x: the grid starts there,
+        // so the 27 cells around robot 0 end 1.01 cells after it, short of
+        // robot 1 (1.19 cells away); the others far from every robot
         let state = |a: f64, b: f64| -> Vec<RobotSample> {
             (0..n)
                 .map(|id| match id {
                     0 => robot(0, [a, 0.0, 0.0]),
                     1 => robot(1, [b, 0.0, 0.0]),
+                    2 => robot(2, [-0.99 * h - 0.99 * cell, 5.0 * reach, 5.0 * reach]),
                     _ => {
                         let k = f64::from(id);
                         let at = [(k % 6.0), (k / 6.0).floor() % 6.0, (k / 36.0).floor()];
-                        robot(id, at.map(|c| 5.0 * reach * c + 10.0 * reach))
+                        robot(id, at.map(|c| 3.0 * reach * c + 5.0 * reach))
                     }
                 })
                 .collect()
@@ -521,6 +568,7 @@ mod listed_tests {
             sim.rebuild(robots);
             sim.begin_listed(robots);
             assert_eq!(sim.epoch(), Some((1, t == 0)), "state {t}: one epoch");
+            assert!((sim.grid().view().cell - cell).abs() < 1e-12, "cells of reach + skin");
             let view = sim.grid().view().with_epoch(sim.epoch());
             let x = DVec3::from_array(robots[0].position);
             let want = scan(robots, x, reach);
@@ -536,7 +584,11 @@ mod listed_tests {
                 hood.begin_listed_given(robots, 1, t == 0, served);
                 // only the process that serves more checks the swarm itself
                 // (and keeps the positions it checks against)
-                assert_eq!(!hood.anchors.is_empty(), served > 25, "{name}, state {t}");
+                assert_eq!(
+                    !hood.anchors.is_empty(),
+                    served * JOIN_LATE_SHARE > n as usize,
+                    "{name}, state {t}"
+                );
                 let got: Vec<u32> = hood
                     .gather_listed(Some(&view), 0, x, robots)
                     .iter()
@@ -732,11 +784,12 @@ struct RobotList {
 /// swarm (1/8), and else checks the whole swarm itself on every state
 /// ([`Neighbourhood::begin_listed_given`]): the wider lists read ~1.7× the
 /// candidates for each robot served, the check one position for each robot
-/// of the swarm. `cargo bench --bench runtime -- 'robot_process_(64|256|1024)_of_1024/(serve|serve_joined_late|serve_own_check)$'`,
-/// five invocations, µs a state, joined late / checking itself: 64 robots
-/// 28–46 / 46–53 (the wider lists faster in 5 of 5); 256 of them (three
-/// invocations) 164–185 / 110–170 and all 1 024 457–792 / 442–665 (the
-/// check faster in 3 of 3 and 4 of 5).
+/// of the swarm. `cargo bench --bench runtime -- 'robot_process_(64|256|1024)_of_1024/(serve|serve_joined_late|serve_own_check)$'`
+/// with this share set to 1 (every group joins late with the wider lists),
+/// five invocations in a busy hour, µs a state, joined late / checking
+/// itself: 64 robots 28–46 / 46–53 (the wider lists faster in 5 of 5); 256
+/// of them (three invocations) 164–185 / 110–170 and all 1 024 457–792 /
+/// 442–665 (the check faster in 3 of 3 and 4 of 5).
 pub const JOIN_LATE_SHARE: usize = 8;
 
 /// Up to this many robots a robot scans the whole swarm (the law filters by
@@ -947,7 +1000,8 @@ impl Neighbourhood {
 
 /// Into `idx` (cleared first), in id order: the robots within `r2` (a
 /// squared distance) of `x`, from the sim's `index` or else `grid`, in the
-/// cells out to `r` (None: the grid's reach, which `r2` must not exceed).
+/// cells out to `r` (None: the grid's reach, whose square `r2` exceeds at
+/// most by the hair of rounding margin).
 fn collect_within(
     grid: &Grid,
     index: Option<&GridView>,
