@@ -395,6 +395,27 @@ mod listed_tests {
         (*s >> 11) as f64 / (1u64 << 53) as f64
     }
 
+    /// Robot `id` at `position` moving at `velocity` (m a tick).
+    fn robot(id: u32, position: [f64; 3], velocity: [f64; 3]) -> RobotSample {
+        RobotSample {
+            position,
+            velocity,
+            fiedler: 0.0,
+            id,
+            status: 0,
+            estimator: Default::default(),
+        }
+    }
+
+    /// The parameters of the tests of given epochs: a reach of 1 m.
+    fn given_params() -> crate::LawParams {
+        crate::LawParams {
+            comm_radius: 1.0,
+            sensing_radius: 0.4,
+            ..crate::LawParams::default()
+        }
+    }
+
     /// The robots within `reach` of `x`, in id order, from a scan of all.
     fn scan(robots: &[RobotSample], x: DVec3, reach: f64) -> Vec<u32> {
         robots
@@ -411,22 +432,14 @@ mod listed_tests {
     /// without its epoch) and back.
     #[test]
     fn given_epochs_give_the_robots_a_scan_gives() {
-        let p = crate::LawParams {
-            comm_radius: 1.0,
-            sensing_radius: 0.4,
-            ..crate::LawParams::default()
-        };
+        let p = given_params();
         let reach = neighbour_reach(&p);
         let n = 600u32;
         let mut seed = 11u64;
         let mut robots: Vec<RobotSample> = (0..n)
-            .map(|id| RobotSample {
-                position: [0; 3].map(|_| lcg(&mut seed) * 10.0),
-                velocity: [0; 3].map(|_| (lcg(&mut seed) - 0.5) * 0.04),
-                fiedler: 0.0,
-                id,
-                status: 0,
-                estimator: Default::default(),
+            .map(|id| {
+                let position = [0; 3].map(|_| lcg(&mut seed) * 10.0);
+                robot(id, position, [0; 3].map(|_| (lcg(&mut seed) - 0.5) * 0.04))
             })
             .collect();
         let mut sim = Neighbourhood::new(&p);
@@ -518,23 +531,12 @@ mod listed_tests {
     /// 1/[`JOIN_LATE_SHARE`] of the swarm checks it itself instead.
     #[test]
     fn an_epoch_joined_late_lists_the_robots_that_come_within_reach() {
-        let p = crate::LawParams {
-            comm_radius: 1.0,
-            sensing_radius: 0.4,
-            ..crate::LawParams::default()
-        };
+        let p = given_params();
         let reach = neighbour_reach(&p);
         let h = reach / 8.0;
         let d = reach + 1.9 * h;
         let n = 200u32;
-        let robot = |id: u32, position: [f64; 3]| RobotSample {
-            position,
-            velocity: [0.0; 3],
-            fiedler: 0.0,
-            id,
-            status: 0,
-            estimator: Default::default(),
-        };
+        let at_rest = |id: u32, position: [f64; 3]| robot(id, position, [0.0; 3]);
         // the grid's cells: reach + skin (the swarm's box is small
         // enough that they are not widened)
         let cell = 1.25 * reach;
@@ -545,13 +547,13 @@ mod listed_tests {
         let state = |a: f64, b: f64| -> Vec<RobotSample> {
             (0..n)
                 .map(|id| match id {
-                    0 => robot(0, [a, 0.0, 0.0]),
-                    1 => robot(1, [b, 0.0, 0.0]),
-                    2 => robot(2, [-0.99 * h - 0.99 * cell, 5.0 * reach, 5.0 * reach]),
+                    0 => at_rest(0, [a, 0.0, 0.0]),
+                    1 => at_rest(1, [b, 0.0, 0.0]),
+                    2 => at_rest(2, [-0.99 * h - 0.99 * cell, 5.0 * reach, 5.0 * reach]),
                     _ => {
                         let k = f64::from(id);
                         let at = [(k % 6.0), (k / 6.0).floor() % 6.0, (k / 36.0).floor()];
-                        robot(id, at.map(|c| 3.0 * reach * c + 5.0 * reach))
+                        at_rest(id, at.map(|c| 3.0 * reach * c + 5.0 * reach))
                     }
                 })
                 .collect()
@@ -620,17 +622,14 @@ mod listed_tests {
         let n = 400 + 140;
         let mut seed = 3u64;
         let mut robots: Vec<RobotSample> = (0..n)
-            .map(|id| RobotSample {
-                position: if id < 400 {
+            .map(|id| {
+                let position = if id < 400 {
                     [0; 3].map(|_| lcg(&mut seed) * 12.0)
                 } else {
                     [0; 3].map(|_| 6.0 + lcg(&mut seed) * 0.5)
-                },
-                velocity: [0; 3].map(|_| (lcg(&mut seed) - 0.5) * if id < 400 { 0.03 } else { 0.002 }),
-                fiedler: 0.0,
-                id,
-                status: 0,
-                estimator: Default::default(),
+                };
+                let speed = if id < 400 { 0.03 } else { 0.002 };
+                robot(id, position, [0; 3].map(|_| (lcg(&mut seed) - 0.5) * speed))
             })
             .collect();
         let mut sim = Neighbourhood::new(&p);
@@ -1020,11 +1019,9 @@ fn collect_within(
             idx.push(i);
         }
     };
-    match (index, r) {
-        (Some(v), None) => v.for_each_near(x, &mut keep),
-        (None, None) => grid.for_each_near(x, &mut keep),
-        (Some(v), Some(r)) => v.for_each_within(x, r, &mut keep),
-        (None, Some(r)) => grid.for_each_within(x, r, &mut keep),
+    match index {
+        Some(v) => v.for_each_within(x, r.unwrap_or(v.reach), &mut keep),
+        None => grid.for_each_within(x, r.unwrap_or(grid.reach), &mut keep),
     }
     idx.sort_unstable();
 }
