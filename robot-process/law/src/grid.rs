@@ -18,9 +18,12 @@ pub struct Grid {
     cell: f64,
     origin: DVec3,
     dims: [i64; 3],
-    /// `start[c] .. start[c + 1]` indexes `items` for cell c.
-    start: Vec<u32>,
-    items: Vec<u32>,
+    /// `start ++ items`, as the index publishes them: `start` (the first
+    /// `cells + 1` words) is such that `start[c] .. start[c + 1]` indexes
+    /// `items` (the rest, a point's index each) for cell c. One buffer, so
+    /// the index is written out in one copy.
+    words: Vec<u32>,
+    cells: usize,
     keys: Vec<u32>,
 }
 
@@ -87,31 +90,33 @@ impl Grid {
         let d = (extent / self.cell).floor() + DVec3::ONE;
         self.dims = [d.x as i64, d.y as i64, d.z as i64];
         let ncells = (self.dims[0] * self.dims[1] * self.dims[2]) as usize;
-        self.start.clear();
-        self.start.resize(ncells + 1, 0);
+        self.cells = ncells;
+        self.words.clear();
+        self.words.resize(ncells + 1 + count, 0);
         self.keys.clear();
         for x in points.clone() {
             let c = self.coords(x);
             let k = self.index(c).unwrap_or(0) as u32;
             self.keys.push(k);
-            self.start[k as usize + 1] += 1;
+            self.words[k as usize + 1] += 1;
         }
-        for c in 0..ncells {
-            self.start[c + 1] += self.start[c];
+        let (start, items) = self.words.split_at_mut(ncells + 1);
+        // the running sum in a register: `start[c + 1] += start[c]` made
+        // each cell wait for the store of the one before
+        let mut sum = 0u32;
+        for s in start.iter_mut() {
+            sum += *s;
+            *s = sum;
         }
-        self.items.clear();
-        self.items.resize(self.keys.len(), 0);
         // place in index order: items within a cell stay ascending
         for (i, &k) in self.keys.iter().enumerate() {
-            let slot = &mut self.start[k as usize];
-            self.items[*slot as usize] = i as u32;
+            let slot = &mut start[k as usize];
+            items[*slot as usize] = i as u32;
             *slot += 1;
         }
         // `start[c]` now holds the end of cell c: shift back
-        for c in (1..=ncells).rev() {
-            self.start[c] = self.start[c - 1];
-        }
-        self.start[0] = 0;
+        start.copy_within(..ncells, 1);
+        start[0] = 0;
     }
 
     fn coords(&self, x: DVec3) -> [i64; 3] {
@@ -133,8 +138,9 @@ impl Grid {
             cell: self.cell,
             origin: self.origin,
             dims: self.dims,
-            start: &self.start,
-            items: &self.items,
+            words: &self.words,
+            start: self.words.get(..self.cells + 1).unwrap_or(&[]),
+            items: self.words.get(self.cells + 1..).unwrap_or(&[]),
             epoch: None,
         }
     }
@@ -181,6 +187,8 @@ pub struct GridView<'a> {
     cell: f64,
     origin: DVec3,
     dims: [i64; 3],
+    /// `start ++ items`.
+    words: &'a [u32],
     /// `start[c] .. start[c + 1]` indexes `items` for cell c.
     start: &'a [u32],
     items: &'a [u32],
@@ -204,6 +212,7 @@ impl<'a> GridView<'a> {
             cell: h.cell,
             origin: DVec3::from_array(h.origin),
             dims: h.dims,
+            words: payload,
             start,
             items,
             epoch: (h.epoch > 0).then_some((h.epoch, h.epoch_start == 1)),
@@ -238,18 +247,9 @@ impl<'a> GridView<'a> {
         }
     }
 
-    /// `start ++ items`, element `k` (for publishing).
-    pub fn word(&self, k: usize) -> u32 {
-        if k < self.start.len() {
-            self.start[k]
-        } else {
-            self.items.get(k - self.start.len()).copied().unwrap_or(0)
-        }
-    }
-
-    /// Length of `start ++ items`.
-    pub fn words(&self) -> usize {
-        self.start.len() + self.items.len()
+    /// `start ++ items`, as the index publishes them.
+    pub fn words(&self) -> &'a [u32] {
+        self.words
     }
 
     /// Calls `f` with the range of `items` of each run of cells that the
