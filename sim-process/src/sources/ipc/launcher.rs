@@ -298,6 +298,7 @@ impl IpcSource {
             rounds_in_tick: 0,
             rounds_per_tick: scn.law_params().extra_rounds() + 1,
             in_round: false,
+            unrecorded: false,
             opts,
         };
         // over Zenoh, local processes use the remote ones' run name too

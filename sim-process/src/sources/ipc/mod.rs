@@ -120,6 +120,10 @@ pub struct IpcSource {
     /// Collecting an extra round's answers (their times go to the round's
     /// histogram).
     in_round: bool,
+    /// The last tick's answers are not yet in the histograms: they are
+    /// recorded once the next state is out (off the path from the last
+    /// answer to the next state), or at the end.
+    unrecorded: bool,
 }
 
 fn run_err(e: impl std::fmt::Display) -> RunError {
@@ -293,6 +297,13 @@ impl IpcSource {
         Ok(false)
     }
 
+    /// Records the last tick's answers in the histograms, if not yet.
+    fn record_unrecorded(&mut self) {
+        if std::mem::take(&mut self.unrecorded) {
+            self.collect.record_tick(&mut self.hist);
+        }
+    }
+
     /// Closes the tick: its round trip, its misses, the processes that
     /// rejoined during it, and (realtime) a look at the children.
     fn end_tick(&mut self, expected: usize) -> Result<(), RunError> {
@@ -303,7 +314,7 @@ impl IpcSource {
         } else {
             let _ = self.hist.round_trip.record(rt);
         }
-        self.collect.record_tick(&mut self.hist);
+        self.unrecorded = true;
         let mut missed = 0u32;
         for (a, l) in self.collect.answered().iter().zip(&self.lost) {
             missed += u32::from(!*a && !*l);
@@ -369,6 +380,9 @@ impl IpcSource {
             .count();
         let p = self.publish(input, answering)?;
         let published = p.at;
+        // the last tick's times, now that the robots have this state (and
+        // before `begin` clears them)
+        self.record_unrecorded();
         // the tick's first exchange (its first round, or its command when
         // it has none) starts the tick's deadline
         if self.rounds_in_tick == 0 {
@@ -420,6 +434,7 @@ impl CommandSource for IpcSource {
 
     fn finish(&mut self) -> Option<IpcReport> {
         self.shutdown();
+        self.record_unrecorded();
         Some(self.report())
     }
 }
