@@ -25,6 +25,18 @@ use robot_process::controller::faults::{plan, FaultRates};
 use screen::{fallback, valid_input};
 use shared_types::{EstimatorMessage, Obstacle, RobotSample, RobotStatus, SwarmGlobals};
 
+/// Where a robot's last valid command is, for the `hold` policy.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum LastValid {
+    /// It has had none.
+    None,
+    /// It was the command of that tick (the tick before the one being
+    /// screened: in `prev`).
+    Tick(u64),
+    /// Copied to `last` (the robot has missed a tick since).
+    Kept,
+}
+
 /// One run's simulation.
 pub struct Simulation {
     scn: Scenario,
@@ -46,9 +58,15 @@ pub struct Simulation {
     source: Box<dyn CommandSource>,
     error: Option<RunError>,
     commands: Vec<Command>,
+    /// The last tick's `commands` (the two buffers change places each
+    /// tick): a robot's valid command is copied to `last` only when it
+    /// misses the tick after, not every tick.
+    prev: Vec<Command>,
     got: Vec<bool>,
+    /// Each robot's last valid command, for the `hold` policy, where
+    /// `last_at` says it is kept here.
     last: Vec<Command>,
-    have_last: Vec<bool>,
+    last_at: Vec<LastValid>,
     faults: Faults,
     rates: FaultRates,
     max_input: f64,
@@ -107,9 +125,10 @@ impl Simulation {
             source,
             error: None,
             commands: vec![Command::zero(); n],
+            prev: vec![Command::zero(); n],
             got: vec![false; n],
             last: vec![Command::zero(); n],
-            have_last: vec![false; n],
+            last_at: vec![LastValid::None; n],
             faults: Faults::default(),
             rates: scn.faults,
             max_input: 0.0,
@@ -319,12 +338,18 @@ impl Simulation {
                 if self.commands[i].estimator.rounds > 0 {
                     self.messages[i] = self.commands[i].estimator;
                 }
-                self.last[i] = self.commands[i];
-                self.have_last[i] = true;
+                self.last_at[i] = LastValid::Tick(self.tick);
                 self.max_input = self.max_input.max(self.commands[i].u.length());
             } else {
                 let policy = if is_lost { MissPolicy::Brake } else { rt.miss_policy };
-                let last = self.have_last[i].then_some(&self.last[i]);
+                if let LastValid::Tick(t) = self.last_at[i] {
+                    // a command of the tick before (every tick is
+                    // screened), still in `prev`: kept from now on
+                    debug_assert_eq!(t + 1, self.tick);
+                    self.last[i] = self.prev[i];
+                    self.last_at[i] = LastValid::Kept;
+                }
+                let last = (self.last_at[i] == LastValid::Kept).then_some(&self.last[i]);
                 let mut c = fallback(policy, &self.scn.dynamics, self.params.k_d, &self.states[i], last);
                 // the actuator limit holds for the sim's own inputs too
                 let norm = c.u.length();
@@ -404,6 +429,8 @@ impl Simulation {
             // if the thread cannot start, λ₂ is solved here every tick
             self.oracle = oracle::Oracle::start(self.states.len(), self.params).ok();
         }
+        // this tick's commands go where the tick before last's were
+        std::mem::swap(&mut self.commands, &mut self.prev);
         let globals = self.globals();
         if self.tick == 0 {
             self.last_exact = globals.lambda2;
@@ -618,5 +645,72 @@ mod tests {
             assert_eq!(published.to_bits(), u.to_bits(), "tick {k}: {published} against {u}");
         }
         assert!(in_range > 50_000, "{in_range} pair-ticks within R_s");
+    }
+
+    /// Answers robot 0 on the ticks `answers` says, with a command that
+    /// names its tick in every term; the other robots always.
+    struct Scripted {
+        answers: Vec<bool>,
+    }
+
+    impl CommandSource for Scripted {
+        fn commands(&mut self, input: &ControlInput, out: &mut [Command], got: &mut [bool]) -> Result<(), RunError> {
+            for (i, (c, g)) in out.iter_mut().zip(got.iter_mut()).enumerate() {
+                if i > 0 || self.answers.get(input.tick as usize).copied().unwrap_or(false) {
+                    let k = input.tick as f64 + 1.0;
+                    *c = Command::zero();
+                    c.ud = DVec3::splat(k);
+                    c.u = DVec3::new(k, 0.0, 0.0);
+                    *g = true;
+                }
+            }
+            Ok(())
+        }
+    }
+
+    /// Robot 0's applied command each tick.
+    struct Applied(Vec<Command>);
+
+    impl Sink for Applied {
+        fn tick(&mut self, view: &TickView) {
+            self.0.push(view.commands[0]);
+        }
+    }
+
+    /// `hold` applies a robot's last valid command, whole, on every tick it
+    /// misses (one miss or several in a row), the newer one after it
+    /// answers again, and brakes before its first: what copying every
+    /// valid command every tick gave, with the copy made only at a miss.
+    #[test]
+    fn hold_applies_the_last_valid_command_through_every_miss() {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/paper.toml");
+        let mut s = crate::config::scenario::load(&path, &[]).expect("paper.toml loads");
+        s.runtime.miss_policy = MissPolicy::Hold;
+        s.controllers = crate::config::Controllers::Inproc;
+        let answers = [false, false, true, false, true, true, false, false, false, true, false];
+        s.ticks = Some(answers.len() as u64);
+        s.validate().expect("valid");
+        let mut sim = Simulation::new(&s, 3).expect("world");
+        sim.set_source(Box::new(Scripted {
+            answers: answers.to_vec(),
+        }));
+        let mut sink = Applied(Vec::new());
+        while sim.step(&mut sink) {}
+        assert_eq!(sink.0.len(), answers.len());
+        let mut last = None;
+        for (k, (c, &answered)) in sink.0.iter().zip(&answers).enumerate() {
+            if answered {
+                last = Some(k as f64 + 1.0);
+            }
+            match last {
+                Some(t) => {
+                    assert_eq!(c.ud, DVec3::splat(t), "tick {k}");
+                    assert_eq!(c.u, DVec3::new(t, 0.0, 0.0), "tick {k}");
+                }
+                // braked: no desired control, u from the damping alone
+                None => assert_eq!(c.ud, DVec3::ZERO, "tick {k}"),
+            }
+        }
+        assert_eq!(sim.faults.fallback, answers.iter().filter(|a| !**a).count() as u64);
     }
 }
