@@ -296,8 +296,7 @@ impl Ports {
                             .map_err(|e| run_err(err::<_>("loan index")(e)))?;
                         let mut s = s;
                         *s.user_header_mut() = v.header(seq);
-                        // one copy (a word at a time through a closure
-                        // took some 17 µs of the sim's tick at 1 024 robots)
+                        // the grid's own buffer, in one copy
                         let s = s.write_from_slice(v.words());
                         s.send().map_err(|e| run_err(err::<_>("send index")(e)))?;
                     }
