@@ -1,0 +1,97 @@
+#!/usr/bin/env bash
+# A tick seen from the scheduler (README, "The sim's path from the last
+# answer to the next state"):
+#
+#   benches/sim_path.sh RATE [SCENARIO [sim-process run options...]]
+#
+# runs `sim-process run SCENARIO --rate-hz RATE` with a deadline of one
+# period, records every CPU's scheduler events for 2 s from 3 s in
+# (`perf sched record -a`: root, or perf_event_paranoid <= -1), and prints,
+# from `perf sched timehist -w`, the sim's runs that end in its ring (the
+# wake-up of 8 or more robot processes): from the last answer that woke it
+# to the end of the ring, the stretch of the tick the robots wait on; the
+# robot processes' runs; and the run's missed ratio and round trip.
+# SCENARIO defaults to scenarios/swarm-1024.toml. BIN=DIR takes the
+# binaries from DIR (default target/release: `cargo build --release`
+# first). Builds to compare run one after another, interleaved.
+set -euo pipefail
+if [[ $# -lt 1 ]]; then
+    sed -n '2,16p' "$0" | sed 's/^# \{0,1\}//'
+    exit 2
+fi
+RATE=$1
+SCENARIO=${2:-scenarios/swarm-1024.toml}
+shift $(($# < 2 ? $# : 2))
+cd "$(dirname "$0")/.."
+BIN=${BIN:-target/release}
+command -v perf > /dev/null || { echo "sim_path.sh: needs perf (linux-perf)" >&2; exit 1; }
+OUT=$(mktemp -d /tmp/gyroswarm-path.XXXXXX)
+SIM=
+cleanup() {
+    if [[ -n $SIM ]] && kill -0 "$SIM" 2> /dev/null; then
+        kill -INT "$SIM" 2> /dev/null || true
+        wait "$SIM" 2> /dev/null || true
+    fi
+    rm -rf "$OUT"
+}
+trap cleanup EXIT
+DEADLINE=$(python3 -c "print(round(1e6 / $RATE))")
+# long enough for the 3 s wait and the 2 s window
+TICKS=$(python3 -c "print(int($RATE * 8))")
+"$BIN/sim-process" run "$SCENARIO" --rate-hz "$RATE" --deadline-us "$DEADLINE" --ticks "$TICKS" \
+    --out "$OUT/run" "$@" > "$OUT/run.log" 2>&1 &
+SIM=$!
+sleep 3
+if ! perf sched record -a -o "$OUT/sched.data" -- sleep 2 > "$OUT/perf.log" 2>&1; then
+    cat "$OUT/perf.log" >&2
+    echo "sim_path.sh: perf sched record failed (root, or perf_event_paranoid <= -1)" >&2
+    exit 1
+fi
+perf sched timehist -i "$OUT/sched.data" -w > "$OUT/timehist.txt" 2> /dev/null
+rm -f "$OUT/sched.data"
+wait "$SIM" || { cat "$OUT/run.log" >&2; exit 1; }
+SIM=
+python3 - "$OUT/timehist.txt" "$OUT/run/summary.json" << 'EOF'
+import json, re, sys
+
+sim, robots = [], []
+wakes = 0
+for line in open(sys.argv[1]):
+    m = re.match(r"\s*[\d.]+\s+\[\d+\]\s+(\S+)\s+(.*)$", line)
+    if not m:
+        continue
+    task, rest = m.groups()
+    if "awakened:" in rest:
+        if task.startswith("sim-process") and "robot-process" in rest:
+            wakes += 1
+        continue
+    f = rest.split()
+    try:
+        run_us = float(f[2]) * 1e3
+    except (IndexError, ValueError):
+        continue
+    if task.startswith("sim-process"):
+        if wakes >= 8:
+            sim.append(run_us)
+        wakes = 0
+    elif task.startswith("robot-process"):
+        robots.append(run_us)
+
+
+def pct(v):
+    v = sorted(v)
+    q = lambda p: v[int(p * (len(v) - 1))]
+    return f"n {len(v)}, p10 {q(0.1):.0f}, p50 {q(0.5):.0f}, p90 {q(0.9):.0f} µs"
+
+
+if not sim:
+    sys.exit("sim_path.sh: no run of the sim ended in a ring of 8 or more robot processes")
+print("the sim, last answer to end of ring:", pct(sim))
+print("a robot process's run:", pct(robots))
+s = json.load(open(sys.argv[2]))
+d = s["deadline"]
+print(
+    f"missed {d['missed_ratio']:.3g}, {d['skipped_periods']} periods skipped, "
+    f"round trip p50 {s['latency_us']['round_trip']['p50']:.0f} µs"
+)
+EOF
