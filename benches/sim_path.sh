@@ -20,10 +20,24 @@ if [[ $# -lt 1 ]]; then
     exit 2
 fi
 RATE=$1
-SCENARIO=${2:-scenarios/swarm-1024.toml}
+if ! [[ $RATE =~ ^[0-9]+([.][0-9]+)?$ ]] || [[ $RATE =~ ^0+([.]0*)?$ ]]; then
+    echo "sim_path.sh: RATE must be a positive number of ticks a second, not '$RATE'" >&2
+    exit 2
+fi
+ROOT=$(cd "$(dirname "$0")/.." && pwd)
+# paths as given, from where the script was started (or from the
+# repository's root)
+SCENARIO=${2:-$ROOT/scenarios/swarm-1024.toml}
+[[ -f $SCENARIO || ! -f $ROOT/$SCENARIO ]] || SCENARIO=$ROOT/$SCENARIO
+[[ -f $SCENARIO ]] || { echo "sim_path.sh: no scenario $SCENARIO" >&2; exit 2; }
+SCENARIO=$(cd "$(dirname "$SCENARIO")" && pwd)/$(basename "$SCENARIO")
 shift $(($# < 2 ? $# : 2))
-cd "$(dirname "$0")/.."
-BIN=${BIN:-target/release}
+BIN=$(cd "${BIN:-$ROOT/target/release}" && pwd)
+cd "$ROOT"
+[[ -x $BIN/sim-process && -x $BIN/robot-process ]] || {
+    echo "sim_path.sh: no sim-process and robot-process in $BIN (cargo build --release)" >&2
+    exit 1
+}
 command -v perf > /dev/null || { echo "sim_path.sh: needs perf (linux-perf)" >&2; exit 1; }
 OUT=$(mktemp -d /tmp/gyroswarm-path.XXXXXX)
 SIM=
@@ -47,7 +61,10 @@ if ! perf sched record -a -o "$OUT/sched.data" -- sleep 2 > "$OUT/perf.log" 2>&1
     echo "sim_path.sh: perf sched record failed (root, or perf_event_paranoid <= -1)" >&2
     exit 1
 fi
-perf sched timehist -i "$OUT/sched.data" -w > "$OUT/timehist.txt" 2> /dev/null
+if ! perf sched timehist -i "$OUT/sched.data" -w > "$OUT/timehist.txt" 2> "$OUT/timehist.log"; then
+    cat "$OUT/timehist.log" >&2
+    exit 1
+fi
 rm -f "$OUT/sched.data"
 wait "$SIM" || { cat "$OUT/run.log" >&2; exit 1; }
 SIM=
@@ -79,6 +96,8 @@ for line in open(sys.argv[1]):
 
 
 def pct(v):
+    if not v:
+        return "none"
     v = sorted(v)
     q = lambda p: v[int(p * (len(v) - 1))]
     return f"n {len(v)}, p10 {q(0.1):.0f}, p50 {q(0.5):.0f}, p90 {q(0.9):.0f} µs"
@@ -89,7 +108,9 @@ if not sim:
 print("the sim, last answer to end of ring:", pct(sim))
 print("a robot process's run:", pct(robots))
 s = json.load(open(sys.argv[2]))
-d = s["deadline"]
+d = s.get("deadline")
+if not d or not s.get("latency_us"):
+    sys.exit("sim_path.sh: the run has no deadline or latency figures (robot processes over shared memory, realtime)")
 print(
     f"missed {d['missed_ratio']:.3g}, {d['skipped_periods']} periods skipped, "
     f"round trip p50 {s['latency_us']['round_trip']['p50']:.0f} µs"

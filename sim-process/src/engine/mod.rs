@@ -647,20 +647,30 @@ mod tests {
         assert!(in_range > 50_000, "{in_range} pair-ticks within R_s");
     }
 
-    /// Answers robot 0 on the ticks `answers` says, with a command that
-    /// names its tick in every term; the other robots always.
+    /// Answers robot 0 on the ticks `answers` says, with [`scripted`];
+    /// the other robots always.
     struct Scripted {
         answers: Vec<bool>,
+    }
+
+    /// The command of tick `tick`: its tick (from 1) in every term it sets.
+    fn scripted(tick: u64) -> Command {
+        let k = tick as f64 + 1.0;
+        let mut c = Command::zero();
+        c.ud = DVec3::splat(k);
+        c.ua = DVec3::new(0.0, k, 0.0);
+        c.u = DVec3::new(k, 0.0, 0.0);
+        c.sigma = true;
+        c.delta = Some(k);
+        c.active = tick as u32 + 1;
+        c
     }
 
     impl CommandSource for Scripted {
         fn commands(&mut self, input: &ControlInput, out: &mut [Command], got: &mut [bool]) -> Result<(), RunError> {
             for (i, (c, g)) in out.iter_mut().zip(got.iter_mut()).enumerate() {
                 if i > 0 || self.answers.get(input.tick as usize).copied().unwrap_or(false) {
-                    let k = input.tick as f64 + 1.0;
-                    *c = Command::zero();
-                    c.ud = DVec3::splat(k);
-                    c.u = DVec3::new(k, 0.0, 0.0);
+                    *c = scripted(input.tick);
                     *g = true;
                 }
             }
@@ -700,15 +710,20 @@ mod tests {
         let mut last = None;
         for (k, (c, &answered)) in sink.0.iter().zip(&answers).enumerate() {
             if answered {
-                last = Some(k as f64 + 1.0);
+                last = Some(k as u64);
             }
             match last {
-                Some(t) => {
-                    assert_eq!(c.ud, DVec3::splat(t), "tick {k}");
-                    assert_eq!(c.u, DVec3::new(t, 0.0, 0.0), "tick {k}");
+                // every field of the last answer
+                Some(t) => assert_eq!(*c, scripted(t), "tick {k}"),
+                // braked: no desired control, no avoidance, no δ
+                None => {
+                    assert_eq!(
+                        (c.ud, c.ua, c.delta, c.active),
+                        (DVec3::ZERO, DVec3::ZERO, None, 0),
+                        "tick {k}"
+                    );
+                    assert!(!c.sigma, "tick {k}");
                 }
-                // braked: no desired control, u from the damping alone
-                None => assert_eq!(c.ud, DVec3::ZERO, "tick {k}"),
             }
         }
         assert_eq!(sim.faults.fallback, answers.iter().filter(|a| !**a).count() as u64);

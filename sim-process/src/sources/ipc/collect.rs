@@ -249,7 +249,7 @@ impl Collect {
     /// each answer taken with `timed` (once: they are then gone), its
     /// state's write and its first hand-off (if any answer was taken).
     /// Call it once a tick, after the exchange that carries the tick's
-    /// commands.
+    /// commands and before the next [`Collect::begin`] (which clears them).
     pub fn record_tick(&mut self, hist: &mut Histograms) {
         // the answers of one sample (one process's robots) share their
         // delivery: each run of equal deliveries is recorded as one value
