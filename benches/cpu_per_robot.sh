@@ -26,26 +26,18 @@ RATE=$2
 SCENARIO=${3:-scenarios/swarm-1024.toml}
 shift $(($# < 3 ? $# : 3))
 cd "$(dirname "$0")/.."
+. benches/support/common.sh
 BIN=${BIN:-target/release}
-OUT=$(mktemp -d /tmp/gyroswarm-cpu.XXXXXX)
-SIM=
-cleanup() {
-    if [[ -n $SIM ]] && kill -0 "$SIM" 2>/dev/null; then
-        kill -INT "$SIM" 2>/dev/null || true
-        wait "$SIM" 2>/dev/null || true
-    fi
-    rm -rf "$OUT"
-}
-trap cleanup EXIT
+WORK=$(mktemp -d /tmp/gyroswarm-cpu.XXXXXX)
 DEADLINE=$(python3 -c "print(int(1e6 / $RATE))")
 "$BIN/sim-process" run "$SCENARIO" --robots-per-process "$G" --rate-hz "$RATE" \
-    --deadline-us "$DEADLINE" --ticks $((RATE * 12)) --out "$OUT" "$@" > "$OUT/log" 2>&1 &
+    --deadline-us "$DEADLINE" --ticks $((RATE * 12)) --out "$WORK" "$@" > "$WORK/log" 2>&1 &
 SIM=$!
 sleep 4
 PIDS=$(pgrep -P "$SIM" -f robot-process || true)
 if [[ -z $PIDS ]]; then
     echo "no robot process running 4 s in; the sim said:" >&2
-    cat "$OUT/log" >&2
+    cat "$WORK/log" >&2
     exit 1
 fi
 robots_ns() {
@@ -62,7 +54,7 @@ sleep 5
 t1=$(date +%s%N); c1=$(robots_ns); s1=$(sim_ns)
 wait "$SIM"
 SIM=
-python3 - "$t0" "$t1" "$c0" "$c1" "$s0" "$s1" "$RATE" "$G" "$OUT/summary.json" <<'PY'
+python3 - "$t0" "$t1" "$c0" "$c1" "$s0" "$s1" "$RATE" "$G" "$WORK/summary.json" <<'PY'
 import json, sys
 t0, t1, c0, c1, s0, s1, rate, g = (float(x) for x in sys.argv[1:9])
 s = json.load(open(sys.argv[9]))

@@ -19,56 +19,47 @@ if [[ $# -lt 1 ]]; then
     sed -n '2,16p' "$0" | sed 's/^# \{0,1\}//'
     exit 2
 fi
+. "$(dirname "$0")/support/common.sh"
 RATE=$1
 if ! [[ $RATE =~ ^[0-9]+([.][0-9]+)?$ ]] || [[ $RATE =~ ^0+([.]0*)?$ ]]; then
-    echo "sim_path.sh: RATE must be a positive number of ticks a second, not '$RATE'" >&2
-    exit 2
+    die "RATE must be a positive number of ticks a second, not '$RATE'"
 fi
 ROOT=$(cd "$(dirname "$0")/.." && pwd)
 # paths as given, from where the script was started (or from the
 # repository's root)
 SCENARIO=${2:-$ROOT/scenarios/swarm-1024.toml}
 [[ -f $SCENARIO || ! -f $ROOT/$SCENARIO ]] || SCENARIO=$ROOT/$SCENARIO
-[[ -f $SCENARIO ]] || { echo "sim_path.sh: no scenario $SCENARIO" >&2; exit 2; }
+[[ -f $SCENARIO ]] || die "no scenario $SCENARIO"
 SCENARIO=$(cd "$(dirname "$SCENARIO")" && pwd)/$(basename "$SCENARIO")
 shift $(($# < 2 ? $# : 2))
-BIN=$(cd "${BIN:-$ROOT/target/release}" && pwd)
+BIN=${BIN:-$ROOT/target/release}
+[[ -d $BIN ]] || die "no directory $BIN"
+BIN=$(cd "$BIN" && pwd)
 cd "$ROOT"
-[[ -x $BIN/sim-process && -x $BIN/robot-process ]] || {
-    echo "sim_path.sh: no sim-process and robot-process in $BIN (cargo build --release)" >&2
-    exit 1
-}
-command -v perf > /dev/null || { echo "sim_path.sh: needs perf (linux-perf)" >&2; exit 1; }
-OUT=$(mktemp -d /tmp/gyroswarm-path.XXXXXX)
-SIM=
-cleanup() {
-    if [[ -n $SIM ]] && kill -0 "$SIM" 2> /dev/null; then
-        kill -INT "$SIM" 2> /dev/null || true
-        wait "$SIM" 2> /dev/null || true
-    fi
-    rm -rf "$OUT"
-}
-trap cleanup EXIT
+need_binaries "$BIN"
+for tool in perf python3; do
+    command -v "$tool" > /dev/null || die "$tool is not installed (apt-get install linux-perf python3)"
+done
+WORK=$(mktemp -d /tmp/gyroswarm-path.XXXXXX)
 DEADLINE=$(python3 -c "print(round(1e6 / $RATE))")
 # long enough for the 3 s wait and the 2 s window
 TICKS=$(python3 -c "print(int($RATE * 8))")
 "$BIN/sim-process" run "$SCENARIO" --rate-hz "$RATE" --deadline-us "$DEADLINE" --ticks "$TICKS" \
-    --out "$OUT/run" "$@" > "$OUT/run.log" 2>&1 &
+    --out "$WORK/run" "$@" > "$WORK/run.log" 2>&1 &
 SIM=$!
 sleep 3
-if ! perf sched record -a -o "$OUT/sched.data" -- sleep 2 > "$OUT/perf.log" 2>&1; then
-    cat "$OUT/perf.log" >&2
-    echo "sim_path.sh: perf sched record failed (root, or perf_event_paranoid <= -1)" >&2
-    exit 1
+if ! perf sched record -a -o "$WORK/sched.data" -- sleep 2 > "$WORK/perf.log" 2>&1; then
+    cat "$WORK/perf.log" >&2
+    die "perf sched record failed (root, or perf_event_paranoid <= -1)"
 fi
-if ! perf sched timehist -i "$OUT/sched.data" -w > "$OUT/timehist.txt" 2> "$OUT/timehist.log"; then
-    cat "$OUT/timehist.log" >&2
-    exit 1
+if ! perf sched timehist -i "$WORK/sched.data" -w > "$WORK/timehist.txt" 2> "$WORK/timehist.log"; then
+    cat "$WORK/timehist.log" >&2
+    die "perf sched timehist failed"
 fi
-rm -f "$OUT/sched.data"
-wait "$SIM" || { cat "$OUT/run.log" >&2; exit 1; }
+rm -f "$WORK/sched.data"
+wait "$SIM" || { tail -5 "$WORK/run.log" >&2; die "the run failed"; }
 SIM=
-python3 - "$OUT/timehist.txt" "$OUT/run/summary.json" << 'EOF'
+python3 - "$WORK/timehist.txt" "$WORK/run/summary.json" << 'EOF'
 import json, re, sys
 
 sim, robots = [], []
