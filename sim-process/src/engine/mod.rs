@@ -29,10 +29,9 @@ use shared_types::{EstimatorMessage, Obstacle, RobotSample, RobotStatus, SwarmGl
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum LastValid {
     /// It has had none.
-    None,
-    /// It was the command of that tick (the tick before the one being
-    /// screened: in `prev`).
-    Tick(u64),
+    Never,
+    /// It was the last tick's command, in `prev` (every tick is screened).
+    Prev,
     /// Copied to `last` (the robot has missed a tick since).
     Kept,
 }
@@ -128,7 +127,7 @@ impl Simulation {
             prev: vec![Command::zero(); n],
             got: vec![false; n],
             last: vec![Command::zero(); n],
-            last_at: vec![LastValid::None; n],
+            last_at: vec![LastValid::Never; n],
             faults: Faults::default(),
             rates: scn.faults,
             max_input: 0.0,
@@ -338,14 +337,12 @@ impl Simulation {
                 if self.commands[i].estimator.rounds > 0 {
                     self.messages[i] = self.commands[i].estimator;
                 }
-                self.last_at[i] = LastValid::Tick(self.tick);
+                self.last_at[i] = LastValid::Prev;
                 self.max_input = self.max_input.max(self.commands[i].u.length());
             } else {
                 let policy = if is_lost { MissPolicy::Brake } else { rt.miss_policy };
-                if let LastValid::Tick(t) = self.last_at[i] {
-                    // a command of the tick before (every tick is
-                    // screened), still in `prev`: kept from now on
-                    debug_assert_eq!(t + 1, self.tick);
+                if self.last_at[i] == LastValid::Prev {
+                    // the tick before's command: kept from now on
                     self.last[i] = self.prev[i];
                     self.last_at[i] = LastValid::Kept;
                 }
