@@ -11,14 +11,16 @@
 # difference per tick of the exchange (`IpcSource::exchange`, inclusive:
 # the state's publication, the commands' receipt, their tags' check and
 # their taking), of the tags' check (`Key::verifies`) and of the
-# histograms' records (`record_n_inner`, wherever they are made). Start-up
-# cancels out; the run's figures, whose cost grows with the ticks, are not
+# histograms' records (`record_n_inner`, wherever they are made: since
+# 2026-12-25 the last tick's are made inside the exchange, once the next
+# state is out, README "The sim's path from the last answer to the next
+# state"). Start-up cancels out; the run's figures, whose cost grows with the ticks, are not
 # in the exchange. SCENARIO defaults to scenarios/paper.toml. BIN=DIR takes
 # the binaries from DIR (default target/release). Needs valgrind.
 # Example: benches/ir_sim_tick.sh 300 scenarios/paper.toml --robots 16
 set -euo pipefail
 if [[ ${1:-} == -h || ${1:-} == --help ]]; then
-    sed -n '2,18p' "$0" | sed 's/^# \{0,1\}//'
+    sed -n '2,20p' "$0" | sed 's/^# \{0,1\}//'
     exit 0
 fi
 TICKS=${1:-300}
