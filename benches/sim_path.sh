@@ -64,6 +64,9 @@ import json, re, sys
 
 sim, robots = [], []
 wakes = 0
+# the sim's path so far: a run that the physics helper woke (the sim slept
+# on a share the helper held) continues the path, its sleep included
+path_us, helper_woke = 0.0, False
 for line in open(sys.argv[1]):
     m = re.match(r"\s*[\d.]+\s+\[\d+\]\s+(\S+)\s+(.*)$", line)
     if not m:
@@ -72,15 +75,20 @@ for line in open(sys.argv[1]):
     if "awakened:" in rest:
         if task.startswith("sim-process") and "robot-process" in rest:
             wakes += 1
+        if task.startswith("physics") and "sim-process" in rest:
+            helper_woke = True
         continue
     f = rest.split()
     try:
-        run_us = float(f[2]) * 1e3
+        wait_us, delay_us, run_us = (float(x) * 1e3 for x in f[:3])
     except (IndexError, ValueError):
         continue
     if task.startswith("sim-process"):
+        path_us = path_us + wait_us + delay_us + run_us if helper_woke else run_us
+        helper_woke = False
         if wakes >= 8:
-            sim.append(run_us)
+            sim.append(path_us)
+            path_us = 0.0
         wakes = 0
     elif task.startswith("robot-process"):
         robots.append(run_us)

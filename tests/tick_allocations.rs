@@ -91,6 +91,34 @@ fn in_process_tick_of_a_large_swarm_allocates_nothing() {
     assert!(epochs >= 5, "{epochs} epochs begun in the ticks counted");
 }
 
+/// From `PARALLEL_MIN` robots the physics step is shared with a helper
+/// thread: the control thread hands each step over (copies into kept
+/// buffers, a wake-up) and takes it back with nothing allocated. The
+/// helper's own loop allocates nothing either (it integrates in place);
+/// this counts the control thread's.
+#[test]
+fn in_process_tick_with_the_physics_helper_allocates_nothing() {
+    let _turn = one_at_a_time();
+    let mut s = load(&common::scenario_path("swarm-1024.toml"), &[]).unwrap();
+    s.robots = sim_process::engine::physics::PARALLEL_MIN;
+    s.controllers = sim_process::config::Controllers::Inproc;
+    s.ticks = Some(100_000);
+    s.validate().unwrap();
+    let mut sim = Simulation::new(&s, 3).unwrap();
+    for _ in 0..200 {
+        assert!(sim.step(&mut NoSink), "{:?}", sim.error());
+    }
+    let (helped, before) = (sim.physics_helped(), thread_allocations());
+    for _ in 0..500 {
+        assert!(sim.step(&mut NoSink), "{:?}", sim.error());
+    }
+    let allocated = thread_allocations() - before;
+    assert_eq!(allocated, 0, "{allocated} allocations in 500 ticks");
+    if std::thread::available_parallelism().map_or(1, usize::from) >= 2 {
+        assert!(sim.physics_helped() > helped, "the helper took no share in 500 ticks");
+    }
+}
+
 /// With `--lambda2 estimated` every robot's estimator round runs in the law
 /// each tick, its message relayed by the sim, with one round a tick and with
 /// two (`law.estimator_rounds`: an extra exchange of messages only): still

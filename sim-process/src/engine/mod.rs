@@ -8,7 +8,7 @@ pub mod screen;
 
 use crate::config::scenario::Scenario;
 use crate::config::MissPolicy;
-use crate::engine::physics::{step_zoh_all, State};
+use crate::engine::physics::{Physics, State};
 use crate::observe::metrics::{self, Metrics};
 use crate::observe::summary::Faults;
 use crate::observe::summary::RunSummary;
@@ -78,6 +78,8 @@ pub struct Simulation {
     /// where all pairs are summed.
     near: Option<pairs::NearPairs>,
     goals: Vec<DVec3>,
+    /// The physics step (shared with a helper thread in a large swarm).
+    physics: Physics,
 }
 
 /// Above this many robots U_r is summed over the near pairs' lists
@@ -138,6 +140,7 @@ impl Simulation {
             fail_on_collision: false,
             interrupted: false,
             near,
+            physics: Physics::new(scn.dynamics, scn.dt, scn.substeps, n),
         }
     }
 
@@ -196,6 +199,12 @@ impl Simulation {
     /// summed).
     pub fn near_pair_epochs(&self) -> u64 {
         self.near.as_ref().map_or(0, pairs::NearPairs::epochs)
+    }
+
+    /// The physics step's shares the helper thread integrated so far (0:
+    /// no helper, [`physics::PARALLEL_MIN`]).
+    pub fn physics_helped(&self) -> u64 {
+        self.physics.helped()
     }
 
     /// The metrics so far.
@@ -475,6 +484,10 @@ impl Simulation {
             return false;
         }
         self.screen_commands();
+        // the inputs are final: the helper (if any) integrates while the
+        // tick is observed
+        let commands = &self.commands;
+        self.physics.begin(&self.states, |i| commands[i].u);
         let t = self.time();
         let distances = self.metrics.observe_state(
             &self.states,
@@ -518,13 +531,7 @@ impl Simulation {
             lambda2_estimate: estimate,
         });
         let commands = &self.commands;
-        step_zoh_all(
-            &model,
-            &mut self.states,
-            |i| commands[i].u,
-            self.scn.dt,
-            self.scn.substeps,
-        );
+        self.physics.finish(&mut self.states, |i| commands[i].u);
         self.tick += 1;
         if self.fail_on_collision && (distances.new_collisions.0 + distances.new_collisions.1) > 0 {
             self.stopped_on_collision = true;

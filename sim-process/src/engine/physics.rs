@@ -1,14 +1,362 @@
 //! Integration of eq (1): the input u computed at tick k is held over
 //! [t_k, t_k + dt) (zero-order hold, as on a digital controller) and the
 //! interval is integrated with classical RK4, in `substeps` equal steps.
+//!
+//! A large swarm's step is shared with a helper thread ([`Physics`]): on
+//! the sim's path from the last answer to the next state the robot
+//! processes wait and a core is idle, so the helper integrates part of the
+//! robots there while the sim observes the tick.
 
 pub use gyroswarm_law::dynamics::{rk4, step_zoh, step_zoh_all, State};
+
+use glam::DVec3;
+use gyroswarm_law::DynamicsModel;
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+use std::sync::{Arc, Condvar, Mutex, MutexGuard, TryLockError};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+/// From this many robots the step is shared with a helper thread (where
+/// the machine has a second CPU): below, waking it costs about what it
+/// saves.
+pub const PARALLEL_MIN: usize = 512;
+
+/// Robots in one share of the work: whichever thread takes a share
+/// integrates its robots, each with the same operations as
+/// [`step_zoh_all`] (the same bits, whoever takes it).
+const SHARE: usize = 64;
+
+/// One share: its robots' states and held inputs, copied in by the sim.
+#[derive(Debug)]
+struct Share {
+    states: Vec<State>,
+    u: Vec<DVec3>,
+    /// Integrated since it was copied in.
+    done: bool,
+}
+
+#[derive(Debug, Default)]
+struct Wake {
+    /// +1 each step handed over.
+    generation: u64,
+    stop: bool,
+}
+
+#[derive(Debug)]
+struct Shared {
+    shares: Vec<Mutex<Share>>,
+    /// The next share to take (`shares.len()` or more: none left).
+    next: AtomicUsize,
+    /// Shares the helper thread integrated, in all.
+    helped: AtomicU64,
+    wake: Mutex<Wake>,
+    cv: Condvar,
+    model: DynamicsModel,
+    dt: f64,
+    substeps: u32,
+}
+
+fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
+/// How long the sim spins for a share the helper is integrating before it
+/// sleeps on the lock: a share takes the helper ~5–8 µs (64 robots, the
+/// Kristiansen model), and a sleep costs a wake-up as long.
+const SPIN: Duration = Duration::from_micros(20);
+
+/// `m`'s lock, spinning for up to [`SPIN`] while another thread holds it.
+fn lock_spinning<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    let mut since: Option<Instant> = None;
+    loop {
+        match m.try_lock() {
+            Ok(g) => return g,
+            Err(TryLockError::Poisoned(e)) => return e.into_inner(),
+            Err(TryLockError::WouldBlock) => {
+                if since.get_or_insert_with(Instant::now).elapsed() > SPIN {
+                    return lock(m);
+                }
+                std::hint::spin_loop();
+            }
+        }
+    }
+}
+
+impl Shared {
+    /// Integrates `share` unless it is done; whether it did.
+    fn integrate(&self, share: &mut Share) -> bool {
+        if share.done {
+            return false;
+        }
+        let u = &share.u;
+        step_zoh_all(&self.model, &mut share.states, |i| u[i], self.dt, self.substeps);
+        share.done = true;
+        true
+    }
+
+    /// Takes shares until none is left; how many it integrated. A share is
+    /// marked done under its lock, and a share copied in is not done:
+    /// whichever thread locks it first integrates it, once.
+    fn take_shares(&self) -> u64 {
+        let mut n = 0;
+        loop {
+            let c = self.next.fetch_add(1, Ordering::AcqRel);
+            let Some(share) = self.shares.get(c) else {
+                return n;
+            };
+            n += u64::from(self.integrate(&mut lock(share)));
+        }
+    }
+}
+
+/// The physics step of a swarm, with a helper thread from
+/// [`PARALLEL_MIN`] robots. [`Physics::begin`] hands the step over as
+/// soon as the inputs are final, [`Physics::finish`] does what the helper
+/// has not and writes the new states; nothing is allocated per step.
+#[derive(Debug)]
+pub struct Physics {
+    model: DynamicsModel,
+    dt: f64,
+    substeps: u32,
+    helper: Option<Helper>,
+}
+
+#[derive(Debug)]
+struct Helper {
+    shared: Arc<Shared>,
+    worker: Option<JoinHandle<()>>,
+    /// `begin` handed this step over.
+    begun: bool,
+}
+
+impl Physics {
+    /// The step of `n` robots: on this thread alone below
+    /// [`PARALLEL_MIN`], on one CPU, or if the thread cannot start.
+    pub fn new(model: DynamicsModel, dt: f64, substeps: u32, n: usize) -> Self {
+        let cpus = std::thread::available_parallelism().map_or(1, usize::from);
+        let helper = (n >= PARALLEL_MIN && cpus >= 2)
+            .then(|| Helper::start(model, dt, substeps, n).ok())
+            .flatten();
+        Physics {
+            model,
+            dt,
+            substeps,
+            helper,
+        }
+    }
+
+    /// Whether a helper thread shares the step.
+    pub fn shared(&self) -> bool {
+        self.helper.is_some()
+    }
+
+    /// Shares of [`SHARE`] robots the helper thread integrated so far.
+    pub fn helped(&self) -> u64 {
+        self.helper
+            .as_ref()
+            .map_or(0, |h| h.shared.helped.load(Ordering::Relaxed))
+    }
+
+    /// Hands the step of `states` with `u(i)` held to the helper (copies
+    /// them and wakes it); without one, nothing.
+    pub fn begin(&mut self, states: &[State], u: impl Fn(usize) -> DVec3) {
+        let Some(h) = &mut self.helper else {
+            return;
+        };
+        for (c, share) in h.shared.shares.iter().enumerate() {
+            let mut share = lock(share);
+            let first = c * SHARE;
+            let len = SHARE.min(states.len().saturating_sub(first));
+            share.states.clear();
+            share.states.extend_from_slice(&states[first..first + len]);
+            share.u.clear();
+            share.u.extend((first..first + len).map(&u));
+            share.done = false;
+        }
+        h.shared.next.store(0, Ordering::Release);
+        lock(&h.shared.wake).generation += 1;
+        h.shared.cv.notify_one();
+        h.begun = true;
+    }
+
+    /// Advances `states` one control period with `u(i)` held: what
+    /// [`step_zoh_all`] does, the same bits. After [`Physics::begin`] it
+    /// takes the shares the helper has not, waits for the one it is on, and
+    /// copies the new states back (`u` is not read again).
+    pub fn finish(&mut self, states: &mut [State], u: impl Fn(usize) -> DVec3) {
+        match &mut self.helper {
+            Some(h) if h.begun => {
+                h.begun = false;
+                h.shared.take_shares();
+                for (c, share) in h.shared.shares.iter().enumerate() {
+                    let mut share = lock_spinning(share);
+                    h.shared.integrate(&mut share);
+                    let first = c * SHARE;
+                    states[first..first + share.states.len()].copy_from_slice(&share.states);
+                }
+            }
+            _ => step_zoh_all(&self.model, states, u, self.dt, self.substeps),
+        }
+    }
+}
+
+impl Helper {
+    fn start(model: DynamicsModel, dt: f64, substeps: u32, n: usize) -> std::io::Result<Self> {
+        let shares = (0..n.div_ceil(SHARE))
+            .map(|_| {
+                Mutex::new(Share {
+                    states: Vec::with_capacity(SHARE),
+                    u: Vec::with_capacity(SHARE),
+                    done: true,
+                })
+            })
+            .collect();
+        let shared = Arc::new(Shared {
+            next: AtomicUsize::new(n.div_ceil(SHARE)),
+            helped: AtomicU64::new(0),
+            shares,
+            wake: Mutex::new(Wake::default()),
+            cv: Condvar::new(),
+            model,
+            dt,
+            substeps,
+        });
+        let theirs = Arc::clone(&shared);
+        let worker = std::thread::Builder::new()
+            .name("physics".into())
+            .spawn(move || help(&theirs))?;
+        Ok(Helper {
+            shared,
+            worker: Some(worker),
+            begun: false,
+        })
+    }
+}
+
+/// The helper thread: each step handed over, it takes shares until none is
+/// left.
+fn help(shared: &Shared) {
+    let mut seen = 0;
+    loop {
+        {
+            let mut w = lock(&shared.wake);
+            while w.generation == seen && !w.stop {
+                w = shared.cv.wait(w).unwrap_or_else(std::sync::PoisonError::into_inner);
+            }
+            if w.stop {
+                return;
+            }
+            seen = w.generation;
+        }
+        let n = shared.take_shares();
+        shared.helped.fetch_add(n, Ordering::Relaxed);
+    }
+}
+
+impl Drop for Helper {
+    fn drop(&mut self) {
+        lock(&self.shared.wake).stop = true;
+        self.shared.cv.notify_one();
+        if let Some(w) = self.worker.take() {
+            let _ = w.join();
+        }
+    }
+}
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use glam::DVec3;
-    use gyroswarm_law::DynamicsModel;
+
+    fn kristiansen() -> DynamicsModel {
+        DynamicsModel::Kristiansen {
+            mass: 1.0,
+            orbit_radius: 6.778e6,
+        }
+    }
+
+    /// `n` robots spread over 40 m, moving, each with its own input.
+    fn swarm(n: usize) -> (Vec<State>, Vec<DVec3>) {
+        let f = |i: usize, k: f64| ((i as f64 + 1.0) * k).sin();
+        let states = (0..n)
+            .map(|i| State {
+                x: 20.0 * DVec3::new(f(i, 0.37), f(i, 0.73), f(i, 1.31)),
+                v: DVec3::new(f(i, 2.1), f(i, 3.7), f(i, 5.3)),
+            })
+            .collect();
+        let u = (0..n)
+            .map(|i| 1e-2 * DVec3::new(f(i, 7.1), f(i, 11.3), f(i, 13.7)))
+            .collect();
+        (states, u)
+    }
+
+    /// 1 000 robots (15 shares of 64 and one of 40), five steps handed
+    /// over and finished: the bits of the step on one thread.
+    #[test]
+    fn a_shared_step_gives_the_bits_of_one_thread() {
+        let n = 1000;
+        assert!(n >= PARALLEL_MIN);
+        let (mut states, u) = swarm(n);
+        let mut alone = states.clone();
+        let mut p = Physics::new(kristiansen(), 0.004, 2, n);
+        assert!(
+            p.shared() || std::thread::available_parallelism().map_or(1, usize::from) < 2,
+            "two CPUs and no helper"
+        );
+        for _ in 0..5 {
+            p.begin(&states, |i| u[i]);
+            p.finish(&mut states, |i| u[i]);
+            step_zoh_all(&kristiansen(), &mut alone, |i| u[i], 0.004, 2);
+            assert_eq!(states, alone);
+        }
+    }
+
+    /// Handed over and left to the helper until it has done every share:
+    /// the helper integrates (the sim then only copies the states back),
+    /// and the states are those of one thread.
+    #[test]
+    fn the_helper_integrates_every_share_it_is_left() {
+        let n = PARALLEL_MIN + 7;
+        let (mut states, u) = swarm(n);
+        let mut alone = states.clone();
+        let mut p = Physics::new(kristiansen(), 0.004, 1, n);
+        if !p.shared() {
+            assert!(std::thread::available_parallelism().map_or(1, usize::from) < 2);
+            return;
+        }
+        let shares = n.div_ceil(SHARE) as u64;
+        for step in 1..=3 {
+            p.begin(&states, |i| u[i]);
+            let t0 = Instant::now();
+            while p.helped() < step * shares {
+                assert!(
+                    t0.elapsed() < Duration::from_secs(10),
+                    "the helper did {} shares",
+                    p.helped()
+                );
+                std::thread::sleep(Duration::from_millis(1));
+            }
+            p.finish(&mut states, |i| u[i]);
+            assert_eq!(p.helped(), step * shares, "a share integrated twice");
+            step_zoh_all(&kristiansen(), &mut alone, |i| u[i], 0.004, 1);
+            assert_eq!(states, alone);
+        }
+    }
+
+    /// Below [`PARALLEL_MIN`] there is no helper, and `finish` alone (no
+    /// `begin`) is the step.
+    #[test]
+    fn a_small_swarm_steps_on_its_own_thread() {
+        let n = PARALLEL_MIN - 1;
+        let (mut states, u) = swarm(n);
+        let mut alone = states.clone();
+        let mut p = Physics::new(kristiansen(), 0.004, 1, n);
+        assert!(!p.shared());
+        p.begin(&states, |i| u[i]);
+        p.finish(&mut states, |i| u[i]);
+        step_zoh_all(&kristiansen(), &mut alone, |i| u[i], 0.004, 1);
+        assert_eq!(states, alone);
+        assert_eq!(p.helped(), 0);
+    }
 
     #[test]
     fn constant_force_is_integrated_exactly() {
