@@ -131,10 +131,13 @@ struct Helper {
 
 impl Physics {
     /// The step of `n` robots: on this thread alone below
-    /// [`PARALLEL_MIN`], on one CPU, or if the thread cannot start.
+    /// [`PARALLEL_MIN`], on one CPU, in a study's runs (each run on a
+    /// worker of a pool that keeps every CPU busy: no CPU is idle to help),
+    /// or if the thread cannot start.
     pub fn new(model: DynamicsModel, dt: f64, substeps: u32, n: usize) -> Self {
         let cpus = std::thread::available_parallelism().map_or(1, usize::from);
-        let helper = (n >= PARALLEL_MIN && cpus >= 2)
+        let in_pool = rayon::current_thread_index().is_some();
+        let helper = (n >= PARALLEL_MIN && cpus >= 2 && !in_pool)
             .then(|| Helper::start(model, dt, substeps, n).ok())
             .flatten();
         Physics {
@@ -340,6 +343,19 @@ mod tests {
             step_zoh_all(&kristiansen(), &mut alone, |i| u[i], 0.004, 1);
             assert_eq!(states, alone);
         }
+    }
+
+    /// A run on a pool's worker (a study's) has no helper, however many
+    /// robots.
+    #[test]
+    fn a_run_in_a_study_has_no_helper() {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+        let p = pool.install(|| Physics::new(kristiansen(), 0.004, 1, 4 * PARALLEL_MIN));
+        assert!(!p.shared());
+        assert!(
+            Physics::new(kristiansen(), 0.004, 1, 4 * PARALLEL_MIN).shared()
+                || std::thread::available_parallelism().map_or(1, usize::from) < 2
+        );
     }
 
     /// Below [`PARALLEL_MIN`] there is no helper, and `finish` alone (no
