@@ -10,7 +10,10 @@
 # from `perf sched timehist -w`, the sim's runs that end in its ring (the
 # wake-up of 8 or more robot processes): from the last answer that woke it
 # to the end of the ring, the stretch of the tick the robots wait on; the
-# robot processes' runs; and the run's missed ratio and round trip.
+# robot processes' runs; and the run's missed ratio and round trip. Where
+# the sim slept on a share of the physics step that its helper thread
+# held (from 512 robots), the run the helper woke continues the path, the
+# sleep included.
 # SCENARIO defaults to scenarios/swarm-1024.toml. BIN=DIR takes the
 # binaries from DIR (default target/release: `cargo build --release`
 # first). Builds to compare run one after another, interleaved.
@@ -65,18 +68,20 @@ import json, re, sys
 sim, robots = [], []
 wakes = 0
 # the sim's path so far: a run that the physics helper woke (the sim slept
-# on a share the helper held) continues the path, its sleep included
-path_us, helper_woke = 0.0, False
+# on a share the helper held) continues the path, its sleep included; the
+# helper's wake-up must fall in the sleep just before that run
+path_us, helper_woke_at = 0.0, None
 for line in open(sys.argv[1]):
-    m = re.match(r"\s*[\d.]+\s+\[\d+\]\s+(\S+)\s+(.*)$", line)
+    m = re.match(r"\s*([\d.]+)\s+\[\d+\]\s+(\S+)\s+(.*)$", line)
     if not m:
         continue
-    task, rest = m.groups()
+    at, task, rest = m.groups()
+    at_us = float(at) * 1e6
     if "awakened:" in rest:
         if task.startswith("sim-process") and "robot-process" in rest:
             wakes += 1
         if task.startswith("physics") and "sim-process" in rest:
-            helper_woke = True
+            helper_woke_at = at_us
         continue
     f = rest.split()
     try:
@@ -84,8 +89,11 @@ for line in open(sys.argv[1]):
     except (IndexError, ValueError):
         continue
     if task.startswith("sim-process"):
-        path_us = path_us + wait_us + delay_us + run_us if helper_woke else run_us
-        helper_woke = False
+        start_us = at_us - run_us
+        slept_from_us = start_us - wait_us - delay_us
+        chained = helper_woke_at is not None and slept_from_us - 5 <= helper_woke_at <= start_us + 5
+        path_us = path_us + wait_us + delay_us + run_us if chained else run_us
+        helper_woke_at = None
         if wakes >= 8:
             sim.append(path_us)
             path_us = 0.0

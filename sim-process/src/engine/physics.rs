@@ -61,20 +61,23 @@ fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
 }
 
 /// How long the sim spins for a share the helper is integrating before it
-/// sleeps on the lock: a share takes the helper ~5–8 µs (64 robots, the
-/// Kristiansen model), and a sleep costs a wake-up as long.
+/// integrates those robots itself: a share takes the helper ~5–8 µs (64
+/// robots, the Kristiansen model), and a helper preempted inside a share
+/// (a busy host) could otherwise hold the sim for a time slice.
 const SPIN: Duration = Duration::from_micros(20);
 
-/// `m`'s lock, spinning for up to [`SPIN`] while another thread holds it.
-fn lock_spinning<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+/// `m`'s lock if no other thread holds it, trying for up to `spin`; None
+/// for a lock still held then, and for a poisoned one (a share whose
+/// integration panicked: its states are not to be read).
+fn try_lock_for<T>(m: &Mutex<T>, spin: Duration) -> Option<MutexGuard<'_, T>> {
     let mut since: Option<Instant> = None;
     loop {
         match m.try_lock() {
-            Ok(g) => return g,
-            Err(TryLockError::Poisoned(e)) => return e.into_inner(),
+            Ok(g) => return Some(g),
+            Err(TryLockError::Poisoned(_)) => return None,
             Err(TryLockError::WouldBlock) => {
-                if since.get_or_insert_with(Instant::now).elapsed() > SPIN {
-                    return lock(m);
+                if since.get_or_insert_with(Instant::now).elapsed() >= spin {
+                    return None;
                 }
                 std::hint::spin_loop();
             }
@@ -96,15 +99,24 @@ impl Shared {
 
     /// Takes shares until none is left; how many it integrated. A share is
     /// marked done under its lock, and a share copied in is not done:
-    /// whichever thread locks it first integrates it, once.
-    fn take_shares(&self) -> u64 {
+    /// whichever thread locks it first integrates it, once. The helper
+    /// waits for a share's lock; the sim (`wait` false) passes over a share
+    /// another thread holds (it takes it, or its robots, at the copy back).
+    fn take_shares(&self, wait: bool) -> u64 {
         let mut n = 0;
         loop {
             let c = self.next.fetch_add(1, Ordering::AcqRel);
             let Some(share) = self.shares.get(c) else {
                 return n;
             };
-            n += u64::from(self.integrate(&mut lock(share)));
+            let share = if wait {
+                Some(lock(share))
+            } else {
+                try_lock_for(share, Duration::ZERO)
+            };
+            if let Some(mut share) = share {
+                n += u64::from(self.integrate(&mut share));
+            }
         }
     }
 }
@@ -112,7 +124,8 @@ impl Shared {
 /// The physics step of a swarm, with a helper thread from
 /// [`PARALLEL_MIN`] robots. [`Physics::begin`] hands the step over as
 /// soon as the inputs are final, [`Physics::finish`] does what the helper
-/// has not and writes the new states; nothing is allocated per step.
+/// has not and writes the new states; the sim never waits on the helper
+/// for longer than `SPIN` (20 µs), and nothing is allocated per step.
 #[derive(Debug)]
 pub struct Physics {
     model: DynamicsModel,
@@ -127,6 +140,8 @@ struct Helper {
     worker: Option<JoinHandle<()>>,
     /// `begin` handed this step over.
     begun: bool,
+    /// Robots stepped (a slice of another length is stepped alone).
+    n: usize,
 }
 
 impl Physics {
@@ -153,7 +168,7 @@ impl Physics {
         self.helper.is_some()
     }
 
-    /// Shares of [`SHARE`] robots the helper thread integrated so far.
+    /// Shares of `SHARE` (64) robots the helper thread integrated so far.
     pub fn helped(&self) -> u64 {
         self.helper
             .as_ref()
@@ -161,15 +176,19 @@ impl Physics {
     }
 
     /// Hands the step of `states` with `u(i)` held to the helper (copies
-    /// them and wakes it); without one, nothing.
+    /// them and wakes it); without one, nothing. A share the helper still
+    /// holds from an earlier step (it was preempted inside it) keeps this
+    /// step on the sim's thread.
     pub fn begin(&mut self, states: &[State], u: impl Fn(usize) -> DVec3) {
-        let Some(h) = &mut self.helper else {
+        let Some(h) = self.helper.as_mut().filter(|h| h.n == states.len()) else {
             return;
         };
         for (c, share) in h.shared.shares.iter().enumerate() {
-            let mut share = lock(share);
+            let Some(mut share) = try_lock_for(share, Duration::ZERO) else {
+                return;
+            };
             let first = c * SHARE;
-            let len = SHARE.min(states.len().saturating_sub(first));
+            let len = SHARE.min(h.n - first);
             share.states.clear();
             share.states.extend_from_slice(&states[first..first + len]);
             share.u.clear();
@@ -184,18 +203,25 @@ impl Physics {
 
     /// Advances `states` one control period with `u(i)` held: what
     /// [`step_zoh_all`] does, the same bits. After [`Physics::begin`] it
-    /// takes the shares the helper has not, waits for the one it is on, and
-    /// copies the new states back (`u` is not read again).
+    /// takes the shares the helper has not, and copies the new states back;
+    /// a share the helper is still on after `SPIN` it integrates from
+    /// `states` and `u` itself (the helper's result is not read).
     pub fn finish(&mut self, states: &mut [State], u: impl Fn(usize) -> DVec3) {
-        match &mut self.helper {
-            Some(h) if h.begun => {
+        match self.helper.as_mut() {
+            Some(h) if h.begun && h.n == states.len() => {
                 h.begun = false;
-                h.shared.take_shares();
+                h.shared.take_shares(false);
                 for (c, share) in h.shared.shares.iter().enumerate() {
-                    let mut share = lock_spinning(share);
-                    h.shared.integrate(&mut share);
                     let first = c * SHARE;
-                    states[first..first + share.states.len()].copy_from_slice(&share.states);
+                    let len = SHARE.min(h.n - first);
+                    let mine = &mut states[first..first + len];
+                    match try_lock_for(share, SPIN) {
+                        Some(mut share) => {
+                            h.shared.integrate(&mut share);
+                            mine.copy_from_slice(&share.states);
+                        }
+                        None => step_zoh_all(&self.model, mine, |j| u(first + j), self.dt, self.substeps),
+                    }
                 }
             }
             _ => step_zoh_all(&self.model, states, u, self.dt, self.substeps),
@@ -232,6 +258,7 @@ impl Helper {
             shared,
             worker: Some(worker),
             begun: false,
+            n,
         })
     }
 }
@@ -251,7 +278,7 @@ fn help(shared: &Shared) {
             }
             seen = w.generation;
         }
-        let n = shared.take_shares();
+        let n = shared.take_shares(true);
         shared.helped.fetch_add(n, Ordering::Relaxed);
     }
 }
@@ -309,7 +336,7 @@ mod tests {
             p.begin(&states, |i| u[i]);
             p.finish(&mut states, |i| u[i]);
             step_zoh_all(&kristiansen(), &mut alone, |i| u[i], 0.004, 2);
-            assert_eq!(states, alone);
+            assert_eq!(bits(&states), bits(&alone));
         }
     }
 
@@ -341,8 +368,75 @@ mod tests {
             p.finish(&mut states, |i| u[i]);
             assert_eq!(p.helped(), step * shares, "a share integrated twice");
             step_zoh_all(&kristiansen(), &mut alone, |i| u[i], 0.004, 1);
-            assert_eq!(states, alone);
+            assert_eq!(bits(&states), bits(&alone));
         }
+    }
+
+    /// The states' bits.
+    fn bits(states: &[State]) -> Vec<[u64; 6]> {
+        states
+            .iter()
+            .map(|s| {
+                let [a, b, c] = s.x.to_array().map(f64::to_bits);
+                let [d, e, f] = s.v.to_array().map(f64::to_bits);
+                [a, b, c, d, e, f]
+            })
+            .collect()
+    }
+
+    /// A helper preempted inside a share (here: another thread holding the
+    /// share's lock) holds neither the hand-over nor the step: `begin`
+    /// keeps the step on the sim's thread, and a `finish` after a hand-over
+    /// integrates that share's robots itself, returning while the lock is
+    /// still held. The states are those of one thread either way.
+    #[test]
+    fn a_share_held_elsewhere_does_not_hold_the_sim() {
+        use std::sync::mpsc;
+        let n = PARALLEL_MIN + 3;
+        let (mut states, u) = swarm(n);
+        let mut alone = states.clone();
+        let mut p = Physics::new(kristiansen(), 0.004, 1, n);
+        let Some(shared) = p.helper.as_ref().map(|h| Arc::clone(&h.shared)) else {
+            assert!(std::thread::available_parallelism().map_or(1, usize::from) < 2);
+            return;
+        };
+        let hold = |shared: Arc<Shared>| {
+            let (held_tx, held_rx) = mpsc::channel();
+            let (release_tx, release_rx) = mpsc::channel::<()>();
+            let released = Arc::new(std::sync::atomic::AtomicBool::new(false));
+            let flag = Arc::clone(&released);
+            let holder = std::thread::spawn(move || {
+                let _g = lock(&shared.shares[3]);
+                held_tx.send(()).unwrap();
+                let _ = release_rx.recv_timeout(Duration::from_secs(30));
+                flag.store(true, Ordering::SeqCst);
+            });
+            held_rx.recv().unwrap();
+            (holder, release_tx, released)
+        };
+        // held before the hand-over: the step stays here
+        let (holder, release, released) = hold(Arc::clone(&shared));
+        p.begin(&states, |i| u[i]);
+        assert!(
+            p.helper.as_ref().is_some_and(|h| !h.begun),
+            "handed over with a share held"
+        );
+        p.finish(&mut states, |i| u[i]);
+        assert!(!released.load(Ordering::SeqCst), "the step waited for the share");
+        release.send(()).unwrap();
+        holder.join().unwrap();
+        step_zoh_all(&kristiansen(), &mut alone, |i| u[i], 0.004, 1);
+        assert_eq!(bits(&states), bits(&alone));
+        // held after the hand-over: the sim steps those robots itself
+        p.begin(&states, |i| u[i]);
+        assert!(p.helper.as_ref().is_some_and(|h| h.begun), "not handed over");
+        let (holder, release, released) = hold(shared);
+        p.finish(&mut states, |i| u[i]);
+        assert!(!released.load(Ordering::SeqCst), "the copy back waited for the share");
+        release.send(()).unwrap();
+        holder.join().unwrap();
+        step_zoh_all(&kristiansen(), &mut alone, |i| u[i], 0.004, 1);
+        assert_eq!(bits(&states), bits(&alone));
     }
 
     /// A run on a pool's worker (a study's) has no helper, however many
