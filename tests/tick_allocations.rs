@@ -43,14 +43,26 @@ fn scenario() -> sim_process::config::scenario::Scenario {
     s
 }
 
+/// swarm-1024.toml's world with `robots` robots, in process.
+fn swarm_in_process(robots: usize) -> sim_process::config::scenario::Scenario {
+    let mut s = load(&common::scenario_path("swarm-1024.toml"), &[]).unwrap();
+    s.robots = robots;
+    s.controllers = sim_process::config::Controllers::Inproc;
+    s.ticks = Some(100_000);
+    s
+}
+
+/// Runs `n` ticks, each one that must not end the run.
+fn steps(sim: &mut Simulation, n: usize) {
+    for _ in 0..n {
+        assert!(sim.step(&mut NoSink), "{:?}", sim.error());
+    }
+}
+
 fn steady_state_allocations(sim: &mut Simulation) -> u64 {
-    for _ in 0..1500 {
-        assert!(sim.step(&mut NoSink), "{:?}", sim.error());
-    }
+    steps(sim, 1500);
     let before = thread_allocations();
-    for _ in 0..3000 {
-        assert!(sim.step(&mut NoSink), "{:?}", sim.error());
-    }
+    steps(sim, 3000);
     thread_allocations() - before
 }
 
@@ -68,23 +80,16 @@ fn in_process_tick_allocates_nothing() {
 #[test]
 fn in_process_tick_of_a_large_swarm_allocates_nothing() {
     let _turn = one_at_a_time();
-    let mut s = load(&common::scenario_path("swarm-1024.toml"), &[]).unwrap();
-    s.robots = sim_process::engine::LARGE_SWARM + 44;
-    s.controllers = sim_process::config::Controllers::Inproc;
-    s.ticks = Some(100_000);
+    let mut s = swarm_in_process(sim_process::engine::LARGE_SWARM + 44);
     // a hundred times the rendezvous gain: the robots move far enough for
     // new epochs within the ticks counted (6 of them: ticks 1000–2000 hold
     // the 7th to the 12th; the swarm clusters, and later epochs are rare)
     s.law.k_r *= 100.0;
     s.validate().unwrap();
     let mut sim = Simulation::new(&s, 3).unwrap();
-    for _ in 0..1000 {
-        assert!(sim.step(&mut NoSink), "{:?}", sim.error());
-    }
+    steps(&mut sim, 1000);
     let (epochs, before) = (sim.near_pair_epochs(), thread_allocations());
-    for _ in 0..1000 {
-        assert!(sim.step(&mut NoSink), "{:?}", sim.error());
-    }
+    steps(&mut sim, 1000);
     let allocated = thread_allocations() - before;
     let epochs = sim.near_pair_epochs() - epochs;
     assert_eq!(allocated, 0, "{allocated} allocations in 1000 ticks");
@@ -99,22 +104,15 @@ fn in_process_tick_of_a_large_swarm_allocates_nothing() {
 #[test]
 fn in_process_tick_with_the_physics_helper_allocates_nothing() {
     let _turn = one_at_a_time();
-    let mut s = load(&common::scenario_path("swarm-1024.toml"), &[]).unwrap();
-    s.robots = sim_process::engine::physics::PARALLEL_MIN;
-    s.controllers = sim_process::config::Controllers::Inproc;
-    s.ticks = Some(100_000);
+    let s = swarm_in_process(sim_process::engine::physics::PARALLEL_MIN);
     s.validate().unwrap();
     let mut sim = Simulation::new(&s, 3).unwrap();
-    for _ in 0..200 {
-        assert!(sim.step(&mut NoSink), "{:?}", sim.error());
-    }
+    steps(&mut sim, 200);
     let (helped, before) = (sim.physics_helped(), thread_allocations());
-    for _ in 0..500 {
-        assert!(sim.step(&mut NoSink), "{:?}", sim.error());
-    }
+    steps(&mut sim, 500);
     let allocated = thread_allocations() - before;
     assert_eq!(allocated, 0, "{allocated} allocations in 500 ticks");
-    if std::thread::available_parallelism().map_or(1, usize::from) >= 2 {
+    if sim_process::engine::physics::spare_cpu() {
         assert!(sim.physics_helped() > helped, "the helper took no share in 500 ticks");
     }
 }

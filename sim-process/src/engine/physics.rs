@@ -121,6 +121,11 @@ impl Shared {
     }
 }
 
+/// Whether the machine has a CPU besides the sim's: two or more.
+pub fn spare_cpu() -> bool {
+    std::thread::available_parallelism().map_or(1, usize::from) >= 2
+}
+
 /// The physics step of a swarm, with a helper thread from
 /// [`PARALLEL_MIN`] robots. [`Physics::begin`] hands the step over as
 /// soon as the inputs are final, [`Physics::finish`] does what the helper
@@ -150,9 +155,8 @@ impl Physics {
     /// worker of a pool that keeps every CPU busy: no CPU is idle to help),
     /// or if the thread cannot start.
     pub fn new(model: DynamicsModel, dt: f64, substeps: u32, n: usize) -> Self {
-        let cpus = std::thread::available_parallelism().map_or(1, usize::from);
         let in_pool = rayon::current_thread_index().is_some();
-        let helper = (n >= PARALLEL_MIN && cpus >= 2 && !in_pool)
+        let helper = (n >= PARALLEL_MIN && spare_cpu() && !in_pool)
             .then(|| Helper::start(model, dt, substeps, n).ok())
             .flatten();
         Physics {
@@ -319,6 +323,25 @@ mod tests {
         (states, u)
     }
 
+    /// The states' bits.
+    fn bits(states: &[State]) -> Vec<[u64; 6]> {
+        states
+            .iter()
+            .map(|s| {
+                let [a, b, c] = s.x.to_array().map(f64::to_bits);
+                let [d, e, f] = s.v.to_array().map(f64::to_bits);
+                [a, b, c, d, e, f]
+            })
+            .collect()
+    }
+
+    /// Steps `alone` on this thread (`step_zoh_all`) and asserts that
+    /// `states` holds its bits.
+    fn same_as_one_thread(states: &[State], alone: &mut [State], u: &[DVec3], substeps: u32) {
+        step_zoh_all(&kristiansen(), alone, |i| u[i], 0.004, substeps);
+        assert_eq!(bits(states), bits(alone));
+    }
+
     /// 1 000 robots (15 shares of 64 and one of 40), five steps handed
     /// over and finished: the bits of the step on one thread.
     #[test]
@@ -328,15 +351,11 @@ mod tests {
         let (mut states, u) = swarm(n);
         let mut alone = states.clone();
         let mut p = Physics::new(kristiansen(), 0.004, 2, n);
-        assert!(
-            p.shared() || std::thread::available_parallelism().map_or(1, usize::from) < 2,
-            "two CPUs and no helper"
-        );
+        assert!(p.shared() || !spare_cpu(), "two CPUs and no helper");
         for _ in 0..5 {
             p.begin(&states, |i| u[i]);
             p.finish(&mut states, |i| u[i]);
-            step_zoh_all(&kristiansen(), &mut alone, |i| u[i], 0.004, 2);
-            assert_eq!(bits(&states), bits(&alone));
+            same_as_one_thread(&states, &mut alone, &u, 2);
         }
     }
 
@@ -350,7 +369,7 @@ mod tests {
         let mut alone = states.clone();
         let mut p = Physics::new(kristiansen(), 0.004, 1, n);
         if !p.shared() {
-            assert!(std::thread::available_parallelism().map_or(1, usize::from) < 2);
+            assert!(!spare_cpu());
             return;
         }
         let shares = n.div_ceil(SHARE) as u64;
@@ -367,21 +386,8 @@ mod tests {
             }
             p.finish(&mut states, |i| u[i]);
             assert_eq!(p.helped(), step * shares, "a share integrated twice");
-            step_zoh_all(&kristiansen(), &mut alone, |i| u[i], 0.004, 1);
-            assert_eq!(bits(&states), bits(&alone));
+            same_as_one_thread(&states, &mut alone, &u, 1);
         }
-    }
-
-    /// The states' bits.
-    fn bits(states: &[State]) -> Vec<[u64; 6]> {
-        states
-            .iter()
-            .map(|s| {
-                let [a, b, c] = s.x.to_array().map(f64::to_bits);
-                let [d, e, f] = s.v.to_array().map(f64::to_bits);
-                [a, b, c, d, e, f]
-            })
-            .collect()
     }
 
     /// A helper preempted inside a share (here: another thread holding the
@@ -397,7 +403,7 @@ mod tests {
         let mut alone = states.clone();
         let mut p = Physics::new(kristiansen(), 0.004, 1, n);
         let Some(shared) = p.helper.as_ref().map(|h| Arc::clone(&h.shared)) else {
-            assert!(std::thread::available_parallelism().map_or(1, usize::from) < 2);
+            assert!(!spare_cpu());
             return;
         };
         let hold = |shared: Arc<Shared>| {
@@ -425,8 +431,7 @@ mod tests {
         assert!(!released.load(Ordering::SeqCst), "the step waited for the share");
         release.send(()).unwrap();
         holder.join().unwrap();
-        step_zoh_all(&kristiansen(), &mut alone, |i| u[i], 0.004, 1);
-        assert_eq!(bits(&states), bits(&alone));
+        same_as_one_thread(&states, &mut alone, &u, 1);
         // held after the hand-over: the sim steps those robots itself
         p.begin(&states, |i| u[i]);
         assert!(p.helper.as_ref().is_some_and(|h| h.begun), "not handed over");
@@ -435,8 +440,7 @@ mod tests {
         assert!(!released.load(Ordering::SeqCst), "the copy back waited for the share");
         release.send(()).unwrap();
         holder.join().unwrap();
-        step_zoh_all(&kristiansen(), &mut alone, |i| u[i], 0.004, 1);
-        assert_eq!(bits(&states), bits(&alone));
+        same_as_one_thread(&states, &mut alone, &u, 1);
     }
 
     /// A run on a pool's worker (a study's) has no helper, however many
@@ -446,10 +450,7 @@ mod tests {
         let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
         let p = pool.install(|| Physics::new(kristiansen(), 0.004, 1, 4 * PARALLEL_MIN));
         assert!(!p.shared());
-        assert!(
-            Physics::new(kristiansen(), 0.004, 1, 4 * PARALLEL_MIN).shared()
-                || std::thread::available_parallelism().map_or(1, usize::from) < 2
-        );
+        assert!(Physics::new(kristiansen(), 0.004, 1, 4 * PARALLEL_MIN).shared() || !spare_cpu());
     }
 
     /// Below [`PARALLEL_MIN`] there is no helper, and `finish` alone (no
@@ -463,8 +464,7 @@ mod tests {
         assert!(!p.shared());
         p.begin(&states, |i| u[i]);
         p.finish(&mut states, |i| u[i]);
-        step_zoh_all(&kristiansen(), &mut alone, |i| u[i], 0.004, 1);
-        assert_eq!(states, alone);
+        same_as_one_thread(&states, &mut alone, &u, 1);
         assert_eq!(p.helped(), 0);
     }
 
