@@ -74,6 +74,7 @@ pub(super) struct Proc {
 }
 
 /// Whose a command sample is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(super) enum Verdict {
     /// Process k's, under its key.
     Owner(usize),
@@ -88,27 +89,32 @@ pub(super) enum Verdict {
 /// (anything else is rejected before its tag is hashed), and that
 /// process's tag over the records where they lie.
 pub(super) fn authenticate(procs: &[Proc], group: usize, h: &CommandHeader, records: &[u8]) -> Verdict {
+    match owner(procs, group, h, records) {
+        Some(k) => verdict(k, &procs[k].key, procs[k].old_key.as_ref(), h, records),
+        None => Verdict::Forged,
+    }
+}
+
+/// The process whose robots a sample's records name, if they are one
+/// process's robots, all of them, as records of a length a record has:
+/// the checks before the tag's.
+pub(super) fn owner(procs: &[Proc], group: usize, h: &CommandHeader, records: &[u8]) -> Option<usize> {
     let stride = h.stride as usize;
     if !RECORD_LENGTHS.contains(&stride) || records.len() as u64 != u64::from(h.count) * stride as u64 {
-        return Verdict::Forged;
+        return None;
     }
-    let Some(k) = records
-        .chunks_exact(stride)
-        .next()
-        .map(|r| record_robot(r) as usize / group)
-    else {
-        return Verdict::Forged;
-    };
-    let Some(p) = procs.get(k) else {
-        return Verdict::Forged;
-    };
+    let k = record_robot(records.chunks_exact(stride).next()?) as usize / group;
+    let p = procs.get(k)?;
     let range = p.first..p.first + p.count;
-    if h.count != p.count || !records.chunks_exact(stride).all(|r| range.contains(&record_robot(r))) {
-        return Verdict::Forged;
-    }
-    if p.key.verifies(h, records) {
+    (h.count == p.count && records.chunks_exact(stride).all(|r| range.contains(&record_robot(r)))).then_some(k)
+}
+
+/// The verdict on a sample of process k (its structure checked: `owner`)
+/// under k's key and the key `old` of the process k replaced.
+pub(super) fn verdict(k: usize, key: &Key, old: Option<&Key>, h: &CommandHeader, records: &[u8]) -> Verdict {
+    if key.verifies(h, records) {
         Verdict::Owner(k)
-    } else if p.old_key.as_ref().is_some_and(|o| o.verifies(h, records)) {
+    } else if old.is_some_and(|o| o.verifies(h, records)) {
         Verdict::Stale
     } else {
         Verdict::Forged
@@ -277,6 +283,8 @@ impl IpcSource {
             // rounds a tick K samples of one process may wait after a deadline
             collect: Collect::new(n, procs * (scn.law_params().extra_rounds() as usize + 1)),
             reader: Default::default(),
+            // a batch for every process's sample and one more
+            tags: Some(super::tags::Tags::new(n, procs + 1)),
             lost: vec![false; n],
             rejoined: Vec::with_capacity(procs),
             departed: Vec::with_capacity(procs),

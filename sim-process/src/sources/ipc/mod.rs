@@ -12,6 +12,7 @@ pub mod launcher;
 pub mod pacer;
 mod ports;
 pub mod sched;
+mod tags;
 
 use crate::config::{Clock, KillAt, Restart, StallAt, Transport};
 use crate::observe::latency::{DeadlineReport, Histograms, IpcReport};
@@ -20,15 +21,16 @@ use gyroswarm_law::Command;
 use iceoryx2::prelude::*;
 use robot_process::controller::codec::RecordReader;
 pub use robot_process::transport::{wait_until, FileDescriptorSet};
-use shared_types::{CMD_HELLO, CMD_ROUND};
+use shared_types::{CommandHeader, CMD_HELLO, CMD_ROUND};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use collect::{Collect, Offer, Published};
-use launcher::{authenticate, record_flags, records_in, Proc, Verdict};
 pub use launcher::{default_robot_exe, robot_config, unique_prefix, MAX_RESTARTS};
+use launcher::{owner, record_flags, records_in, Proc, Verdict};
 pub use pacer::Pacer;
 use ports::Ports;
+use tags::Tags;
 
 /// Options of a multi-process run.
 #[derive(Debug, Clone)]
@@ -89,6 +91,9 @@ pub struct IpcSource {
     collect: Collect,
     /// Reads the command records (one at a time, into one command).
     reader: RecordReader,
+    /// The command samples copied out and their tags checked (None only
+    /// while they are read).
+    tags: Option<Tags>,
     lost: Vec<bool>,
     rejoined: Vec<usize>,
     /// Remote processes whose liveliness token went (by first robot).
@@ -233,68 +238,104 @@ impl IpcSource {
     }
 
     /// Reads every command sample waiting; true when the flood bound says
-    /// the tick must stop reading.
+    /// the tick must stop reading. The samples are copied out in batches
+    /// and their tags checked on two threads in a large swarm (`tags`),
+    /// then read in the order they came.
     fn read_samples(&mut self, out: &mut [Command], got: &mut [bool]) -> Result<bool, RunError> {
-        let p = ports::ports(&mut self.ports)?;
-        while let Some(s) = p.next_batch()? {
-            let (h, records) = (s.header(), s.records());
-            let stride = h.stride as usize;
-            match authenticate(&self.procs, self.group, &h, records) {
-                Verdict::Owner(k) => {
-                    // one send time per sample; another host's clock is not
-                    // ours: its commands are on time when read in time
-                    let sent_ns = if self.procs[k].remote.is_some() { 0 } else { h.sent_ns };
-                    let sent_late = self.collect.sent_late(sent_ns);
-                    for r in records.chunks_exact(stride) {
-                        let c = self.reader.read(r, h.sent_ns);
-                        if c.flags & CMD_HELLO != 0 {
-                            // a restarted process rejoins from the next tick on
-                            if let Some(t) = self.procs[k].started.take() {
-                                let ms = t.elapsed().as_secs_f64() * 1e3;
-                                self.rejoin_ms_max = Some(self.rejoin_ms_max.map_or(ms, |m: f64| m.max(ms)));
-                                self.rejoined.push(k);
-                            }
-                            continue;
-                        }
-                        // the record is read from shared memory again after
-                        // its check: a robot out of range is not indexed
-                        let Some(&refuse) = self.lost.get(c.robot as usize) else {
-                            continue;
-                        };
-                        // a round answers a round, a command a tick: the
-                        // sequence numbers differ, and so do the flags
-                        let is_round = c.flags & CMD_ROUND != 0;
-                        if is_round != self.in_round {
-                            // a late command counts as one; a late round
-                            // answer is only a message that held
-                            self.late += u64::from(!is_round);
-                            continue;
-                        }
-                        match self.collect.offer(c, sent_late, refuse, out, got, !self.in_round) {
-                            Offer::Taken if !self.in_round => self.flags.count(c),
-                            Offer::Late if !self.in_round => self.late += 1,
-                            _ => {}
-                        }
+        let mut tags = self.tags.take().ok_or_else(gone)?;
+        let r = self.read_batches(&mut tags, out, got);
+        self.tags = Some(tags);
+        r
+    }
+
+    fn read_batches(&mut self, tags: &mut Tags, out: &mut [Command], got: &mut [bool]) -> Result<bool, RunError> {
+        loop {
+            let mut batch = tags.filling();
+            let (mut flooded, mut drained) = (false, false);
+            let p = ports::ports(&mut self.ports)?;
+            while !batch.full() {
+                let Some(s) = p.next_batch()? else {
+                    drained = true;
+                    break;
+                };
+                let (h, records) = (s.header(), s.records());
+                match owner(&self.procs, self.group, &h, records) {
+                    Some(k) => {
+                        let q = &self.procs[k];
+                        batch.push(h, k, &q.key, q.old_key.as_ref(), records);
                     }
-                    self.collect.end_sample();
+                    None => self.unauthenticated += records_in(&h, records),
                 }
-                // a replaced process's commands are late ones; its round
-                // answers only messages that held
-                Verdict::Stale => {
-                    self.late += records
-                        .chunks_exact(stride)
-                        .filter(|r| record_flags(r) & CMD_ROUND == 0)
-                        .count() as u64
+                // every sample read counts against the flood bound, forged
+                // and stale ones too: a flood cannot hold the tick past its
+                // deadline
+                if self.collect.flooded() {
+                    flooded = true;
+                    break;
                 }
-                Verdict::Forged => self.unauthenticated += records_in(&h, records),
             }
-            // every sample read counts against the flood bound, forged and
-            // stale ones too: a flood cannot hold the tick past its deadline
-            if self.collect.flooded() {
-                return Ok(true);
+            let mut reading = batch.hand_over();
+            while let Some((s, v)) = reading.next() {
+                self.take_sample(v, &s.h, &s.records, out, got);
+            }
+            if flooded || drained {
+                return Ok(flooded);
             }
         }
-        Ok(false)
+    }
+
+    /// Takes the commands of a sample whose tag was checked (`v`).
+    fn take_sample(&mut self, v: Verdict, h: &CommandHeader, records: &[u8], out: &mut [Command], got: &mut [bool]) {
+        let stride = h.stride as usize;
+        match v {
+            Verdict::Owner(k) => {
+                // one send time per sample; another host's clock is not
+                // ours: its commands are on time when read in time
+                let sent_ns = if self.procs[k].remote.is_some() { 0 } else { h.sent_ns };
+                let sent_late = self.collect.sent_late(sent_ns);
+                for r in records.chunks_exact(stride) {
+                    let c = self.reader.read(r, h.sent_ns);
+                    if c.flags & CMD_HELLO != 0 {
+                        // a restarted process rejoins from the next tick on
+                        if let Some(t) = self.procs[k].started.take() {
+                            let ms = t.elapsed().as_secs_f64() * 1e3;
+                            self.rejoin_ms_max = Some(self.rejoin_ms_max.map_or(ms, |m: f64| m.max(ms)));
+                            self.rejoined.push(k);
+                        }
+                        continue;
+                    }
+                    // checked with the sample, but not indexed: a robot
+                    // out of range is skipped
+                    let Some(&refuse) = self.lost.get(c.robot as usize) else {
+                        continue;
+                    };
+                    // a round answers a round, a command a tick: the
+                    // sequence numbers differ, and so do the flags
+                    let is_round = c.flags & CMD_ROUND != 0;
+                    if is_round != self.in_round {
+                        // a late command counts as one; a late round
+                        // answer is only a message that held
+                        self.late += u64::from(!is_round);
+                        continue;
+                    }
+                    match self.collect.offer(c, sent_late, refuse, out, got, !self.in_round) {
+                        Offer::Taken if !self.in_round => self.flags.count(c),
+                        Offer::Late if !self.in_round => self.late += 1,
+                        _ => {}
+                    }
+                }
+                self.collect.end_sample();
+            }
+            // a replaced process's commands are late ones; its round
+            // answers only messages that held
+            Verdict::Stale => {
+                self.late += records
+                    .chunks_exact(stride)
+                    .filter(|r| record_flags(r) & CMD_ROUND == 0)
+                    .count() as u64
+            }
+            Verdict::Forged => self.unauthenticated += records_in(h, records),
+        }
     }
 
     /// Records the last tick's answers in the histograms, if not yet.
