@@ -228,6 +228,13 @@ impl Doorbell {
         self.page().answers.0.load(SeqCst)
     }
 
+    /// The sim: whether every process it expects has answered (the count
+    /// reached the target), so that no robot process is left to run.
+    pub fn all_answered(&self) -> bool {
+        let p = self.page();
+        reached(p.answers.0.load(SeqCst), p.target.0.load(SeqCst))
+    }
+
     /// A robot process, after sending its command sample (or hello): wakes
     /// the sim if this was the last answer it expects and it sleeps.
     /// Returns whether it made the system call.
@@ -351,7 +358,9 @@ mod tests {
         sim.page().sim_waiting.0.store(1, SeqCst);
         assert!(!robot.answered());
         assert!(!robot.answered());
+        assert!(!sim.all_answered(), "two of three");
         assert!(robot.answered(), "the third of three rings");
+        assert!(sim.all_answered(), "three of three");
         assert!(!robot.answered(), "one call per sleep: the ring took the flag");
         sim.page().sim_waiting.0.store(1, SeqCst);
         assert!(
@@ -366,7 +375,9 @@ mod tests {
         sim.expect(2);
         sim.page().sim_waiting.0.store(1, SeqCst);
         assert!(!robot.answered());
+        assert!(!sim.all_answered(), "one of two, across the wrap");
         assert!(robot.answered());
+        assert!(sim.all_answered(), "two of two, across the wrap");
     }
 
     #[test]

@@ -250,9 +250,10 @@ impl IpcSource {
 
     fn read_batches(&mut self, tags: &mut Tags, out: &mut [Command], got: &mut [bool]) -> Result<bool, RunError> {
         loop {
-            let mut batch = tags.filling();
-            let (mut flooded, mut drained) = (false, false);
             let p = ports::ports(&mut self.ports)?;
+            // with every answer in, no robot process needs the other CPU
+            let mut batch = tags.filling(p.all_answered());
+            let (mut flooded, mut drained) = (false, false);
             while !batch.full() {
                 let Some(s) = p.next_batch()? else {
                     drained = true;

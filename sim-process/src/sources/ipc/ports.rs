@@ -349,6 +349,15 @@ impl Ports {
         }
     }
 
+    /// Whether every robot process expected has answered (the doorbell's
+    /// count; over Zenoh, never known).
+    pub(super) fn all_answered(&self) -> bool {
+        match self {
+            Ports::Shm(p) => p.bell.all_answered(),
+            Ports::Zenoh(_) => false,
+        }
+    }
+
     /// Sleeps until an answer may have come after count `seen`, or `until`.
     pub(super) fn wait_answers(&mut self, seen: u32, until: Instant) -> Result<(), RunError> {
         match self {

@@ -7,7 +7,9 @@
 //! the largest item on the sim's path from the last answer to the next
 //! state, and the other CPU is idle there (the robot processes are done).
 //! From [`PARALLEL_MIN`] robots a helper thread, `tags`, checks part of
-//! them. The sim copies the waiting samples out of shared memory into a
+//! them when every robot process has answered (before, a robot process
+//! still computing needs that CPU: the sim checks alone what is in at its
+//! checkpoint or deadline). The sim copies the waiting samples out of shared memory into a
 //! batch, waking the helper at the first (a sleeping thread takes tens of
 //! µs to run: it spins, up to `READY` (100 µs), until the batch is handed
 //! over). Both threads then take samples to check from the front of the
@@ -181,17 +183,17 @@ impl Tags {
         self.worker.is_some()
     }
 
-    /// An empty batch to fill: the one not filled last, unless the helper
-    /// still holds it (then the other).
-    pub(super) fn filling(&mut self) -> Filling<'_> {
+    /// An empty batch to fill, checked with the helper if `help`: the one
+    /// not filled last, unless the helper still holds it (then the other).
+    pub(super) fn filling(&mut self, help: bool) -> Filling<'_> {
         // (`&mut`: one batch filled or read at a time on this thread)
         let this: &Tags = self;
         let mut held = None;
         for turn in 1..=2 {
             let which = (this.last.get() + turn) % 2;
             match this.shared.batches[which].try_write() {
-                Ok(b) => return this.fill(which, b),
-                Err(TryLockError::Poisoned(p)) => return this.fill(which, p.into_inner()),
+                Ok(b) => return this.fill(which, b, help),
+                Err(TryLockError::Poisoned(p)) => return this.fill(which, p.into_inner(), help),
                 Err(TryLockError::WouldBlock) => held = held.or(Some(which)),
             }
         }
@@ -201,10 +203,10 @@ impl Tags {
         let b = this.shared.batches[which]
             .write()
             .unwrap_or_else(std::sync::PoisonError::into_inner);
-        this.fill(which, b)
+        this.fill(which, b, help)
     }
 
-    fn fill<'a>(&'a self, which: usize, mut batch: RwLockWriteGuard<'a, Batch>) -> Filling<'a> {
+    fn fill<'a>(&'a self, which: usize, mut batch: RwLockWriteGuard<'a, Batch>, help: bool) -> Filling<'a> {
         self.last.set(which);
         batch.len = 0;
         // a batch dropped unfilled (an error while reading) is never taken from
@@ -213,6 +215,7 @@ impl Tags {
             tags: self,
             which,
             batch,
+            help: help && self.worker.is_some(),
             called: None,
         }
     }
@@ -223,6 +226,8 @@ pub(super) struct Filling<'a> {
     tags: &'a Tags,
     which: usize,
     batch: RwLockWriteGuard<'a, Batch>,
+    /// The helper is called.
+    help: bool,
     /// The generation the helper was called for, at the first sample.
     called: Option<u64>,
 }
@@ -238,7 +243,7 @@ impl<'a> Filling<'a> {
     /// Nothing is allocated once the batch has held as long a sample in
     /// this place.
     pub(super) fn push(&mut self, h: CommandHeader, k: usize, key: &Key, old: Option<&Key>, records: &[u8]) {
-        if self.called.is_none() && self.tags.worker.is_some() {
+        if self.help && self.called.is_none() {
             let mut w = lock(&self.tags.shared.wake);
             w.generation += 1;
             w.which = self.which;
@@ -278,6 +283,7 @@ impl<'a> Filling<'a> {
             which,
             mut batch,
             called,
+            ..
         } = self;
         let len = batch.len;
         for v in &batch.verdicts[..len] {
@@ -440,7 +446,7 @@ mod tests {
         keys: &[(Key, Key)],
         batch: &[(CommandHeader, usize, Vec<u8>, Verdict)],
     ) -> Filling<'a> {
-        let mut f = tags.filling();
+        let mut f = tags.filling(true);
         for (h, k, r, _) in batch {
             f.push(*h, *k, &keys[*k].0, Some(&keys[*k].1), r);
         }
@@ -546,7 +552,7 @@ mod tests {
         );
         // the batches take turns, but the held one is passed over
         for _ in 0..2 {
-            let mut f = tags.filling();
+            let mut f = tags.filling(true);
             assert_ne!(f.which, which, "filled the batch held elsewhere");
             f.push(batch[0].0, batch[0].1, &keys[0].0, None, &batch[0].2);
             same_as_one_thread(f.hand_over(), &batch[..1]);
@@ -557,6 +563,27 @@ mod tests {
         );
         release_tx.send(()).unwrap();
         holder.join().unwrap();
+    }
+
+    /// A batch read before every process has answered is checked on this
+    /// thread alone: the helper is not called, and the verdicts are one
+    /// thread's.
+    #[test]
+    fn a_batch_read_before_every_answer_is_checked_alone() {
+        let keys = keys(8);
+        let mut tags = Tags::new(PARALLEL_MIN, 8);
+        let shared = Arc::clone(&tags.shared);
+        let batch = samples(&keys, 3);
+        let mut f = tags.filling(false);
+        for (h, k, r, _) in &batch {
+            f.push(*h, *k, &keys[*k].0, Some(&keys[*k].1), r);
+        }
+        same_as_one_thread(f.hand_over(), &batch);
+        assert_eq!(lock(&shared.wake).generation, 0, "the helper was called");
+        assert_eq!(shared.helped.load(Ordering::Relaxed), 0);
+        // and called when asked
+        same_as_one_thread(fill(&mut tags, &keys, &batch).hand_over(), &batch);
+        assert_eq!(lock(&shared.wake).generation, u64::from(tags.shared()));
     }
 
     /// Below [`PARALLEL_MIN`] robots and in a study's pool there is no
