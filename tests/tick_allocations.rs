@@ -229,6 +229,45 @@ fn multi_process_tick_allocates_nothing_of_its_own_in_the_sim() {
     );
 }
 
+/// A multi-process run of [`PARALLEL_MIN`] robots (swarm-1024.toml's
+/// world, 8 processes): the sim checks the command samples' tags with its
+/// helper thread (the samples copied into kept buffers, a wake-up) and
+/// steps the physics with the other; it allocates nothing of its own
+/// (3133357, before the tags' helper, allocated the same 1000: iceoryx2's
+/// loans).
+///
+/// [`PARALLEL_MIN`]: sim_process::engine::physics::PARALLEL_MIN
+#[test]
+fn multi_process_tick_with_the_helpers_allocates_nothing_of_its_own_in_the_sim() {
+    let _turn = one_at_a_time();
+    let mut s = load(&common::scenario_path("swarm-1024.toml"), &[]).unwrap();
+    s.robots = sim_process::engine::physics::PARALLEL_MIN;
+    s.ticks = Some(100_000);
+    s.validate().unwrap();
+    let mut sim = Simulation::new(&s, 3).unwrap();
+    let opts = IpcOptions {
+        clock: Clock::Lockstep,
+        startup_timeout: Duration::from_secs(20),
+        lockstep_timeout: Duration::from_secs(20),
+        robot_exe: common::bin("robot-process"),
+        ..ipc_options(&s)
+    };
+    let src = IpcSource::launch(&s, 3, sim.obstacles(), sim.goals(), opts).unwrap();
+    sim.set_source(Box::new(src));
+    steps(&mut sim, 200);
+    let before = thread_allocations();
+    steps(&mut sim, 500);
+    let n = thread_allocations() - before;
+    let summary = sim.finish();
+    assert_eq!(summary.processes, Some(8));
+    // a swarm this large has its neighbourhood index published with each
+    // state: two loans a tick
+    assert!(
+        n <= 1000,
+        "the sim allocated {n} times in 500 steady-state ticks (iceoryx2's loans of the state and the index: at most 1000)"
+    );
+}
+
 /// Runs `sim-process run SCENARIO ARGS` in lockstep for 3000 ticks with
 /// the robot processes counting, and checks each report.
 fn robot_allocations(scenario: &str, args: &[&str], firsts: &[u32]) {
