@@ -233,8 +233,8 @@ fn multi_process_tick_allocates_nothing_of_its_own_in_the_sim() {
 /// world, 8 processes): the sim checks the command samples' tags with its
 /// helper thread (the samples copied into kept buffers, a wake-up) and
 /// steps the physics with the other; it allocates nothing of its own
-/// (3133357, before the tags' helper, allocated the same 1000: iceoryx2's
-/// loans).
+/// (the build before the tags' helper counted the same 1000 here:
+/// iceoryx2's loans).
 ///
 /// [`PARALLEL_MIN`]: sim_process::engine::physics::PARALLEL_MIN
 #[test]

@@ -11,6 +11,7 @@ use crate::config::scenario::Scenario;
 use crate::config::{KillAt, Restart, StallAt, Transport};
 use crate::observe::latency::Histograms;
 use crate::sources::{RobotFlags, RunError};
+use robot_process::controller::codec::record_stride;
 use robot_process::process::RobotConfig;
 use robot_process::transport::auth::Key;
 use robot_process::transport::keyfile::{self, KeyFile};
@@ -283,8 +284,13 @@ impl IpcSource {
             // rounds a tick K samples of one process may wait after a deadline
             collect: Collect::new(n, procs * (scn.law_params().extra_rounds() as usize + 1)),
             reader: Default::default(),
-            // a batch for every process's sample and one more
-            tags: Some(super::tags::Tags::new(n, procs + 1)),
+            // a batch for every process's sample and one more, each of the
+            // run's records for its largest process
+            tags: Some(super::tags::Tags::new(
+                n,
+                procs + 1,
+                g.min(n) * record_stride(scn.runtime.law_terms, scn.law_params().uses_estimator()),
+            )),
             lost: vec![false; n],
             rejoined: Vec::with_capacity(procs),
             departed: Vec::with_capacity(procs),

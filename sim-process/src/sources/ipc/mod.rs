@@ -263,7 +263,7 @@ impl IpcSource {
                 match owner(&self.procs, self.group, &h, records) {
                     Some(k) => {
                         let q = &self.procs[k];
-                        batch.push(h, k, &q.key, q.old_key.as_ref(), records);
+                        batch.push(h, k, q.first..q.first + q.count, &q.key, q.old_key.as_ref(), records);
                     }
                     None => self.unauthenticated += records_in(&h, records),
                 }
@@ -305,8 +305,8 @@ impl IpcSource {
                         }
                         continue;
                     }
-                    // checked with the sample, but not indexed: a robot
-                    // out of range is skipped
+                    // the copy's robots were checked, but not indexed: a
+                    // robot out of range is skipped
                     let Some(&refuse) = self.lost.get(c.robot as usize) else {
                         continue;
                     };

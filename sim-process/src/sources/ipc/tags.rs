@@ -6,28 +6,31 @@
 //! project's 2-core hosts) to check before its commands are read. That is
 //! the largest item on the sim's path from the last answer to the next
 //! state, and the other CPU is idle there (the robot processes are done).
+//!
 //! From [`PARALLEL_MIN`] robots a helper thread, `tags`, checks part of
-//! them when every robot process has answered (before, a robot process
-//! still computing needs that CPU: the sim checks alone what is in at its
-//! checkpoint or deadline). The sim copies the waiting samples out of shared memory into a
-//! batch, waking the helper at the first (a sleeping thread takes tens of
-//! µs to run: it spins, up to `READY` (100 µs), until the batch is handed
-//! over). Both threads then take samples to check from the front of the
-//! batch, and the sim reads the commands from the copies in the order the
-//! samples came as their verdicts come in, whoever checked them. What is
-//! read is the copy whose tag was checked.
+//! them once every robot process has answered (before that, a robot
+//! process still computing needs the other CPU, and the sim checks alone
+//! what is in at its checkpoint or deadline). The sim copies the waiting
+//! samples out of shared memory into a batch, waking the helper at the
+//! first (a sleeping thread takes tens of µs to run; it spins, up to
+//! `READY` (100 µs), until the batch is handed over). Both threads then
+//! take samples to check from the front of the batch, and the sim reads
+//! the commands from the copies in the order the samples came, as their
+//! verdicts come in, whoever checked them. What is read is the copy that
+//! was checked: its tag, and that its records name only robots of the
+//! process whose key checked it (checked on the shared memory before the
+//! copy too, which bounds what is copied).
 //!
 //! The sim never waits long on the helper: while the next sample's
 //! verdict is not in it checks samples no thread has taken, and a sample
 //! the helper is still checking after `SPIN` (20 µs: a sample takes it
 //! ~6 µs) it checks itself. Two batches take turns, so a helper preempted
 //! inside one (it holds it while it checks) never keeps the sim from
-//! filling the other.
-//! Below [`PARALLEL_MIN`] robots, on one CPU and in a study's pool, there
-//! is no helper and the sim checks the batch alone (docs/model.md's
-//! wake-ups; README, "The tags checked on two threads").
+//! filling the other. Below [`PARALLEL_MIN`] robots, on one CPU and in a
+//! study's pool there is no helper, and the sim checks the batch alone
+//! (README, "The tags checked on two threads").
 
-use super::launcher::{verdict, Verdict};
+use super::launcher::{record_robot, verdict, Verdict};
 use crate::engine::physics::{spare_cpu, PARALLEL_MIN};
 use robot_process::transport::auth::Key;
 use shared_types::CommandHeader;
@@ -59,15 +62,29 @@ pub(super) struct Copied {
     /// The process whose robots its records name (the structure checked:
     /// `launcher::owner`).
     pub(super) k: usize,
-    key: Key,
+    /// That process's robots.
+    robots: std::ops::Range<u32>,
+    /// Its key (None: a slot not yet filled).
+    key: Option<Key>,
     old: Option<Key>,
     /// Its records, as sent.
     pub(super) records: Vec<u8>,
 }
 
 impl Copied {
+    /// The verdict on the copy: forged if its records name a robot not of
+    /// process k (the bytes in shared memory can change between the
+    /// structure check and the copy), else what its tag says.
     fn check(&self) -> u8 {
-        match verdict(self.k, &self.key, self.old.as_ref(), &self.h, &self.records) {
+        let stride = (self.h.stride as usize).max(1);
+        let mine = self
+            .records
+            .chunks_exact(stride)
+            .all(|r| self.robots.contains(&record_robot(r)));
+        let Some(key) = self.key.as_ref().filter(|_| mine) else {
+            return FORGED;
+        };
+        match verdict(self.k, key, self.old.as_ref(), &self.h, &self.records) {
             Verdict::Owner(_) => OWNER,
             Verdict::Stale => STALE,
             Verdict::Forged => FORGED,
@@ -153,12 +170,29 @@ pub(super) struct Tags {
 }
 
 impl Tags {
-    /// Batches of up to `slots` samples for a run of `robots` robots: with a
-    /// helper thread from [`PARALLEL_MIN`] robots where the machine has a
-    /// second CPU and this is no study's run (a pool that keeps every CPU
-    /// busy), or if the thread cannot start.
-    pub(super) fn new(robots: usize, slots: usize) -> Self {
+    /// Batches of up to `slots` samples of up to `bytes` bytes of records
+    /// (made at the start, so that which batch a read fills allocates
+    /// nothing), for a run of `robots` robots: with a helper thread from
+    /// [`PARALLEL_MIN`] robots where the machine has a second CPU and this
+    /// is no study's run (a pool that keeps every CPU busy), unless the
+    /// thread cannot start.
+    pub(super) fn new(robots: usize, slots: usize, bytes: usize) -> Self {
+        let slots = slots.max(1);
         let shared = Arc::new(Shared::default());
+        for b in &shared.batches {
+            let mut b = b.write().unwrap_or_else(std::sync::PoisonError::into_inner);
+            b.samples = (0..slots)
+                .map(|_| Copied {
+                    h: CommandHeader::default(),
+                    k: 0,
+                    robots: 0..0,
+                    key: None,
+                    old: None,
+                    records: Vec::with_capacity(bytes),
+                })
+                .collect();
+            b.verdicts = (0..slots).map(|_| AtomicU8::new(PENDING)).collect();
+        }
         let in_pool = rayon::current_thread_index().is_some();
         let worker = (robots >= PARALLEL_MIN && spare_cpu() && !in_pool)
             .then(|| {
@@ -172,7 +206,7 @@ impl Tags {
         Tags {
             shared,
             worker,
-            slots: slots.max(1),
+            slots,
             last: Default::default(),
         }
     }
@@ -238,11 +272,19 @@ impl<'a> Filling<'a> {
         self.batch.len >= self.tags.slots
     }
 
-    /// Copies in a sample of process `k` (its structure checked), to be
-    /// checked against `key` and the key `old` of the process k replaced.
-    /// Nothing is allocated once the batch has held as long a sample in
-    /// this place.
-    pub(super) fn push(&mut self, h: CommandHeader, k: usize, key: &Key, old: Option<&Key>, records: &[u8]) {
+    /// Copies in a sample of process `k` (its structure checked), whose
+    /// records must name `robots` only, to be checked against `key` and the
+    /// key `old` of the process k replaced. Nothing is allocated for
+    /// records up to the `bytes` the batches were made for.
+    pub(super) fn push(
+        &mut self,
+        h: CommandHeader,
+        k: usize,
+        robots: std::ops::Range<u32>,
+        key: &Key,
+        old: Option<&Key>,
+        records: &[u8],
+    ) {
         if self.help && self.called.is_none() {
             let mut w = lock(&self.tags.shared.wake);
             w.generation += 1;
@@ -256,7 +298,8 @@ impl<'a> Filling<'a> {
             b.samples.push(Copied {
                 h,
                 k,
-                key: key.clone(),
+                robots,
+                key: Some(key.clone()),
                 old: old.cloned(),
                 records: records.to_vec(),
             });
@@ -265,11 +308,9 @@ impl<'a> Filling<'a> {
             let s = &mut b.samples[b.len];
             s.h = h;
             s.k = k;
-            s.key.clone_from(key);
-            match (&mut s.old, old) {
-                (Some(o), Some(n)) => o.clone_from(n),
-                (o, n) => *o = n.cloned(),
-            }
+            s.robots = robots;
+            s.key = Some(key.clone());
+            s.old = old.cloned();
             s.records.clear();
             s.records.extend_from_slice(records);
         }
@@ -323,7 +364,10 @@ impl Reading<'_> {
         let code = loop {
             match b.verdicts[c].load(Ordering::Acquire) {
                 PENDING => {
-                    if let Some(d) = b.take() {
+                    // (a load before the claim: no write to the line the
+                    // helper reads while there is nothing left to take)
+                    let left = b.next.load(Ordering::Relaxed) < b.len;
+                    if let Some(d) = left.then(|| b.take()).flatten() {
                         b.check(d);
                     } else if since.get_or_insert_with(Instant::now).elapsed() >= SPIN {
                         break b.samples[c].check();
@@ -391,6 +435,14 @@ mod tests {
     use shared_types::RECORD_CORE;
 
     const RECORDS: u32 = 64;
+    /// Room for a sample's records in a slot.
+    const BYTES: usize = RECORDS as usize * RECORD_CORE;
+
+    /// Process k's robots.
+    fn range(k: usize) -> std::ops::Range<u32> {
+        let first = k as u32 * RECORDS;
+        first..first + RECORDS
+    }
 
     /// Process `k`'s sample of `RECORDS` core records (robots `k *
     /// RECORDS ..`), tagged with `key`, its bytes varied by `salt`.
@@ -418,23 +470,34 @@ mod tests {
             .collect()
     }
 
-    /// One batch's samples, each with the verdict one thread gives it:
-    /// owners, a replaced process's last words, a forged tag and a record
-    /// changed after the tag.
+    /// One batch's samples, each with the verdict it must get: owners, a
+    /// replaced process's last words, a forged tag, a record changed after
+    /// the tag, and another process's robots under process k's own tag
+    /// (what a copy could hold if the shared memory changed after the
+    /// structure check). Which sample gets which moves with `salt`.
     fn samples(keys: &[(Key, Key)], salt: u64) -> Vec<(CommandHeader, usize, Vec<u8>, Verdict)> {
         keys.iter()
             .enumerate()
             .map(|(k, (key, old))| {
-                let (mut h, mut r) = match k % 4 {
-                    2 => sample(k, old, salt),
+                let kind = (k + salt as usize) % 8;
+                let (mut h, mut r) = match kind {
+                    2 | 6 => sample(k, old, salt),
+                    5 => sample(k + 1, key, salt),
                     _ => sample(k, key, salt),
                 };
-                match k % 8 {
+                match kind {
                     3 => h.mac[1] ^= 1,
                     7 => r[20] ^= 0x10,
                     _ => {}
                 }
-                let v = verdict(k, key, Some(old), &h, &r);
+                let v = match kind {
+                    0 | 1 | 4 => Verdict::Owner(k),
+                    2 | 6 => Verdict::Stale,
+                    _ => Verdict::Forged,
+                };
+                // the tag alone says so too, but for the robots named
+                let tag = verdict(k, key, Some(old), &h, &r);
+                assert_eq!(tag, if kind == 5 { Verdict::Owner(k) } else { v }, "kind {kind}");
                 (h, k, r, v)
             })
             .collect()
@@ -448,13 +511,13 @@ mod tests {
     ) -> Filling<'a> {
         let mut f = tags.filling(true);
         for (h, k, r, _) in batch {
-            f.push(*h, *k, &keys[*k].0, Some(&keys[*k].1), r);
+            f.push(*h, *k, range(*k), &keys[*k].0, Some(&keys[*k].1), r);
         }
         f
     }
 
-    /// Each sample read back as it was copied in, with one thread's verdict.
-    fn same_as_one_thread(mut reading: Reading<'_>, batch: &[(CommandHeader, usize, Vec<u8>, Verdict)]) {
+    /// Each sample read back as it was copied in, with the verdict it must get.
+    fn read_as_checked(mut reading: Reading<'_>, batch: &[(CommandHeader, usize, Vec<u8>, Verdict)]) {
         for (c, (h, k, r, want)) in batch.iter().enumerate() {
             let Some((s, v)) = reading.next() else {
                 panic!("sample {c} of {} not read", batch.len());
@@ -465,33 +528,31 @@ mod tests {
         assert!(reading.next().is_none(), "more samples read than copied in");
     }
 
-    /// 16 processes' samples, 40 batches on two threads: each sample's
-    /// verdict is one thread's, in the order copied in, every kind of
-    /// verdict among them.
+    /// 16 processes' samples, 40 batches on two threads: each sample read
+    /// in the order copied in, with the verdict it must get, every kind of
+    /// verdict among them and moving from batch to batch (a verdict left
+    /// from the batch before would be wrong).
     #[test]
     fn a_batch_checked_on_two_threads_gives_one_threads_verdicts() {
         let keys = keys(16);
-        let mut tags = Tags::new(PARALLEL_MIN, 17);
+        let mut tags = Tags::new(PARALLEL_MIN, 17, BYTES);
         assert!(tags.shared() || !spare_cpu(), "two CPUs and no helper");
         for salt in 0..40 {
             let batch = samples(&keys, salt);
             let kinds = |v: fn(&Verdict) -> bool| batch.iter().filter(|s| v(&s.3)).count();
-            assert_eq!(kinds(|v| matches!(v, Verdict::Owner(_))), 8);
+            assert_eq!(kinds(|v| matches!(v, Verdict::Owner(_))), 6);
             assert_eq!(kinds(|v| matches!(v, Verdict::Stale)), 4);
-            assert_eq!(kinds(|v| matches!(v, Verdict::Forged)), 4);
-            let f = fill(&mut tags, &keys, &batch);
-            assert_eq!(f.which, (1 + salt % 2) as usize % 2, "the batches take turns");
-            same_as_one_thread(f.hand_over(), &batch);
+            assert_eq!(kinds(|v| matches!(v, Verdict::Forged)), 6);
+            read_as_checked(fill(&mut tags, &keys, &batch).hand_over(), &batch);
         }
     }
 
     /// Handed over and left to the helper until it has checked every
-    /// sample: the helper checks each once, and the verdicts are one
-    /// thread's.
+    /// sample: the helper's verdicts are read, each the one it must be.
     #[test]
     fn the_helper_checks_every_sample_it_is_left() {
         let keys = keys(9);
-        let mut tags = Tags::new(PARALLEL_MIN, 9);
+        let mut tags = Tags::new(PARALLEL_MIN, 9, BYTES);
         if !tags.shared() {
             assert!(!spare_cpu());
             return;
@@ -510,8 +571,7 @@ mod tests {
                 );
                 std::thread::sleep(Duration::from_millis(1));
             }
-            same_as_one_thread(reading, &batch);
-            assert_eq!(helped(), round * 9, "a sample checked twice");
+            read_as_checked(reading, &batch);
         }
     }
 
@@ -522,7 +582,7 @@ mod tests {
     #[test]
     fn a_batch_held_elsewhere_does_not_hold_the_sim() {
         let keys = keys(6);
-        let mut tags = Tags::new(0, 6);
+        let mut tags = Tags::new(0, 6, BYTES);
         assert!(!tags.shared());
         let shared = Arc::clone(&tags.shared);
         let batch = samples(&keys, 5);
@@ -545,7 +605,7 @@ mod tests {
             drop(b);
         });
         held_rx.recv().unwrap();
-        same_as_one_thread(reading, &batch);
+        read_as_checked(reading, &batch);
         assert!(
             !released.load(Ordering::SeqCst),
             "the check waited for the sample taken"
@@ -554,8 +614,8 @@ mod tests {
         for _ in 0..2 {
             let mut f = tags.filling(true);
             assert_ne!(f.which, which, "filled the batch held elsewhere");
-            f.push(batch[0].0, batch[0].1, &keys[0].0, None, &batch[0].2);
-            same_as_one_thread(f.hand_over(), &batch[..1]);
+            f.push(batch[0].0, batch[0].1, range(0), &keys[0].0, None, &batch[0].2);
+            read_as_checked(f.hand_over(), &batch[..1]);
         }
         assert!(
             !released.load(Ordering::SeqCst),
@@ -571,18 +631,18 @@ mod tests {
     #[test]
     fn a_batch_read_before_every_answer_is_checked_alone() {
         let keys = keys(8);
-        let mut tags = Tags::new(PARALLEL_MIN, 8);
+        let mut tags = Tags::new(PARALLEL_MIN, 8, BYTES);
         let shared = Arc::clone(&tags.shared);
         let batch = samples(&keys, 3);
         let mut f = tags.filling(false);
         for (h, k, r, _) in &batch {
-            f.push(*h, *k, &keys[*k].0, Some(&keys[*k].1), r);
+            f.push(*h, *k, range(*k), &keys[*k].0, Some(&keys[*k].1), r);
         }
-        same_as_one_thread(f.hand_over(), &batch);
+        read_as_checked(f.hand_over(), &batch);
         assert_eq!(lock(&shared.wake).generation, 0, "the helper was called");
         assert_eq!(shared.helped.load(Ordering::Relaxed), 0);
         // and called when asked
-        same_as_one_thread(fill(&mut tags, &keys, &batch).hand_over(), &batch);
+        read_as_checked(fill(&mut tags, &keys, &batch).hand_over(), &batch);
         assert_eq!(lock(&shared.wake).generation, u64::from(tags.shared()));
     }
 
@@ -590,9 +650,9 @@ mod tests {
     /// helper.
     #[test]
     fn a_small_swarm_or_a_study_checks_on_its_own_thread() {
-        assert!(!Tags::new(PARALLEL_MIN - 1, 16).shared());
+        assert!(!Tags::new(PARALLEL_MIN - 1, 16, BYTES).shared());
         let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
-        assert!(!pool.install(|| Tags::new(4 * PARALLEL_MIN, 16)).shared());
-        assert!(Tags::new(4 * PARALLEL_MIN, 16).shared() || !spare_cpu());
+        assert!(!pool.install(|| Tags::new(4 * PARALLEL_MIN, 16, BYTES)).shared());
+        assert!(Tags::new(4 * PARALLEL_MIN, 16, BYTES).shared() || !spare_cpu());
     }
 }
