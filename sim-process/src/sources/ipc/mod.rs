@@ -251,8 +251,11 @@ impl IpcSource {
     fn read_batches(&mut self, tags: &mut Tags, out: &mut [Command], got: &mut [bool]) -> Result<bool, RunError> {
         loop {
             let p = ports::ports(&mut self.ports)?;
-            // with every answer in, no robot process needs the other CPU
-            let mut batch = tags.filling(p.all_answered());
+            // with every answer in, no robot process needs the other CPU;
+            // but after a tick with a miss the count can reach the target
+            // early (a late answer to that tick), with a process still
+            // computing this one
+            let mut batch = tags.filling(self.last_tick.missed == 0 && p.all_answered());
             let (mut flooded, mut drained) = (false, false);
             while !batch.full() {
                 let Some(s) = p.next_batch()? else {
