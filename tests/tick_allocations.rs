@@ -203,23 +203,28 @@ fn recorded_tick_allocates_nothing_on_the_control_thread() {
     }
 }
 
-#[test]
-fn multi_process_tick_allocates_nothing_of_its_own_in_the_sim() {
-    let _turn = one_at_a_time();
-    let s = scenario();
-    let mut sim = Simulation::new(&s, 3).unwrap();
+/// `s` in lockstep (no pacing, no deadline), its robots in robot
+/// processes of `group` robots, started within 20 s and each tick answered
+/// within 20 s.
+fn in_robot_processes(s: &sim_process::config::scenario::Scenario, group: usize) -> Simulation {
+    let mut sim = Simulation::new(s, 3).unwrap();
     let opts = IpcOptions {
         clock: Clock::Lockstep,
-        rate_hz: 1000.0,
-        deadline: Duration::from_millis(1),
-        robots_per_process: 2,
+        robots_per_process: group,
         startup_timeout: Duration::from_secs(20),
         lockstep_timeout: Duration::from_secs(20),
         robot_exe: common::bin("robot-process"),
-        ..ipc_options(&s)
+        ..ipc_options(s)
     };
-    let src = IpcSource::launch(&s, 3, sim.obstacles(), sim.goals(), opts).unwrap();
+    let src = IpcSource::launch(s, 3, sim.obstacles(), sim.goals(), opts).unwrap();
     sim.set_source(Box::new(src));
+    sim
+}
+
+#[test]
+fn multi_process_tick_allocates_nothing_of_its_own_in_the_sim() {
+    let _turn = one_at_a_time();
+    let mut sim = in_robot_processes(&scenario(), 2);
     let n = steady_state_allocations(&mut sim);
     let summary = sim.finish();
     assert_eq!(summary.processes, Some(3));
@@ -244,16 +249,7 @@ fn multi_process_tick_with_the_helpers_allocates_nothing_of_its_own_in_the_sim()
     s.robots = sim_process::engine::physics::PARALLEL_MIN;
     s.ticks = Some(100_000);
     s.validate().unwrap();
-    let mut sim = Simulation::new(&s, 3).unwrap();
-    let opts = IpcOptions {
-        clock: Clock::Lockstep,
-        startup_timeout: Duration::from_secs(20),
-        lockstep_timeout: Duration::from_secs(20),
-        robot_exe: common::bin("robot-process"),
-        ..ipc_options(&s)
-    };
-    let src = IpcSource::launch(&s, 3, sim.obstacles(), sim.goals(), opts).unwrap();
-    sim.set_source(Box::new(src));
+    let mut sim = in_robot_processes(&s, s.runtime.robots_per_process);
     steps(&mut sim, 200);
     let before = thread_allocations();
     steps(&mut sim, 500);

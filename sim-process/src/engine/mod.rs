@@ -1,6 +1,7 @@
 //! The in-process simulation loop: globals (λ₂, Fiedler vector, U^d), the
 //! law for every robot, metrics, then the physics over one held period.
 
+pub mod helper;
 pub mod oracle;
 pub mod pairs;
 pub mod physics;

@@ -9,11 +9,12 @@
 
 pub use gyroswarm_law::dynamics::{rk4, step_zoh, step_zoh_all, State};
 
+pub use super::helper::spare_cpu;
+use super::helper::{lock, Helper};
 use glam::DVec3;
 use gyroswarm_law::DynamicsModel;
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
-use std::sync::{Arc, Condvar, Mutex, MutexGuard, TryLockError};
-use std::thread::JoinHandle;
+use std::sync::{Arc, Mutex, MutexGuard, TryLockError};
 use std::time::{Duration, Instant};
 
 /// From this many robots the step is shared with a helper thread (where
@@ -35,13 +36,6 @@ struct Share {
     done: bool,
 }
 
-#[derive(Debug, Default)]
-struct Wake {
-    /// +1 each step handed over.
-    generation: u64,
-    stop: bool,
-}
-
 #[derive(Debug)]
 struct Shared {
     shares: Vec<Mutex<Share>>,
@@ -49,15 +43,9 @@ struct Shared {
     next: AtomicUsize,
     /// Shares the helper thread integrated, in all.
     helped: AtomicU64,
-    wake: Mutex<Wake>,
-    cv: Condvar,
     model: DynamicsModel,
     dt: f64,
     substeps: u32,
-}
-
-fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
-    m.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
 }
 
 /// How long the sim spins for a share the helper is integrating before it
@@ -121,11 +109,6 @@ impl Shared {
     }
 }
 
-/// Whether the machine has a CPU besides the sim's: two or more.
-pub fn spare_cpu() -> bool {
-    std::thread::available_parallelism().map_or(1, usize::from) >= 2
-}
-
 /// The physics step of a swarm, with a helper thread from
 /// [`PARALLEL_MIN`] robots. [`Physics::begin`] hands the step over as
 /// soon as the inputs are final, [`Physics::finish`] does what the helper
@@ -136,13 +119,14 @@ pub struct Physics {
     model: DynamicsModel,
     dt: f64,
     substeps: u32,
-    helper: Option<Helper>,
+    helper: Option<Sharing>,
 }
 
+/// The step shared with the helper thread.
 #[derive(Debug)]
-struct Helper {
+struct Sharing {
     shared: Arc<Shared>,
-    worker: Option<JoinHandle<()>>,
+    thread: Helper<()>,
     /// `begin` handed this step over.
     begun: bool,
     /// Robots stepped (a slice of another length is stepped alone).
@@ -157,7 +141,7 @@ impl Physics {
     pub fn new(model: DynamicsModel, dt: f64, substeps: u32, n: usize) -> Self {
         let in_pool = rayon::current_thread_index().is_some();
         let helper = (n >= PARALLEL_MIN && spare_cpu() && !in_pool)
-            .then(|| Helper::start(model, dt, substeps, n).ok())
+            .then(|| Sharing::start(model, dt, substeps, n).ok())
             .flatten();
         Physics {
             model,
@@ -200,8 +184,7 @@ impl Physics {
             share.done = false;
         }
         h.shared.next.store(0, Ordering::Release);
-        lock(&h.shared.wake).generation += 1;
-        h.shared.cv.notify_one();
+        h.thread.call(());
         h.begun = true;
     }
 
@@ -233,7 +216,7 @@ impl Physics {
     }
 }
 
-impl Helper {
+impl Sharing {
     fn start(model: DynamicsModel, dt: f64, substeps: u32, n: usize) -> std::io::Result<Self> {
         let shares = (0..n.div_ceil(SHARE))
             .map(|_| {
@@ -248,52 +231,22 @@ impl Helper {
             next: AtomicUsize::new(n.div_ceil(SHARE)),
             helped: AtomicU64::new(0),
             shares,
-            wake: Mutex::new(Wake::default()),
-            cv: Condvar::new(),
             model,
             dt,
             substeps,
         });
+        // each step handed over, the helper takes shares until none is left
         let theirs = Arc::clone(&shared);
-        let worker = std::thread::Builder::new()
-            .name("physics".into())
-            .spawn(move || help(&theirs))?;
-        Ok(Helper {
+        let thread = Helper::start("physics", move |_, ()| {
+            let n = theirs.take_shares(true);
+            theirs.helped.fetch_add(n, Ordering::Relaxed);
+        })?;
+        Ok(Sharing {
             shared,
-            worker: Some(worker),
+            thread,
             begun: false,
             n,
         })
-    }
-}
-
-/// The helper thread: each step handed over, it takes shares until none is
-/// left.
-fn help(shared: &Shared) {
-    let mut seen = 0;
-    loop {
-        {
-            let mut w = lock(&shared.wake);
-            while w.generation == seen && !w.stop {
-                w = shared.cv.wait(w).unwrap_or_else(std::sync::PoisonError::into_inner);
-            }
-            if w.stop {
-                return;
-            }
-            seen = w.generation;
-        }
-        let n = shared.take_shares(true);
-        shared.helped.fetch_add(n, Ordering::Relaxed);
-    }
-}
-
-impl Drop for Helper {
-    fn drop(&mut self) {
-        lock(&self.shared.wake).stop = true;
-        self.shared.cv.notify_one();
-        if let Some(w) = self.worker.take() {
-            let _ = w.join();
-        }
     }
 }
 

@@ -31,12 +31,12 @@
 //! (README, "The tags checked on two threads").
 
 use super::launcher::{record_robot, verdict, Verdict};
-use crate::engine::physics::{spare_cpu, PARALLEL_MIN};
+use crate::engine::helper::{spare_cpu, Helper};
+use crate::engine::physics::PARALLEL_MIN;
 use robot_process::transport::auth::Key;
 use shared_types::CommandHeader;
 use std::sync::atomic::{AtomicU64, AtomicU8, AtomicUsize, Ordering};
-use std::sync::{Arc, Condvar, Mutex, MutexGuard, RwLock, RwLockReadGuard, RwLockWriteGuard, TryLockError};
-use std::thread::JoinHandle;
+use std::sync::{Arc, RwLock, RwLockReadGuard, RwLockWriteGuard, TryLockError};
 use std::time::{Duration, Instant};
 
 /// How long the sim spins for a sample the helper is checking before it
@@ -131,27 +131,12 @@ impl Batch {
 }
 
 #[derive(Debug, Default)]
-struct Wake {
-    /// +1 each batch the helper is called for (at its first sample).
-    generation: u64,
-    /// The batch it was called for last.
-    which: usize,
-    stop: bool,
-}
-
-#[derive(Debug, Default)]
 struct Shared {
     batches: [RwLock<Batch>; 2],
     /// The generation whose batch was handed over last.
     handed: AtomicU64,
     /// Samples the helper checked, in all.
     helped: AtomicU64,
-    wake: Mutex<Wake>,
-    cv: Condvar,
-}
-
-fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
-    m.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
 }
 
 fn read(b: &RwLock<Batch>) -> RwLockReadGuard<'_, Batch> {
@@ -162,7 +147,8 @@ fn read(b: &RwLock<Batch>) -> RwLockReadGuard<'_, Batch> {
 #[derive(Debug)]
 pub(super) struct Tags {
     shared: Arc<Shared>,
-    worker: Option<JoinHandle<()>>,
+    /// Called with the batch to check, at its first sample.
+    worker: Option<Helper<usize>>,
     /// Samples a batch holds at most.
     slots: usize,
     /// The batch filled last.
@@ -197,10 +183,7 @@ impl Tags {
         let worker = (robots >= PARALLEL_MIN && spare_cpu() && !in_pool)
             .then(|| {
                 let theirs = Arc::clone(&shared);
-                std::thread::Builder::new()
-                    .name("tags".into())
-                    .spawn(move || help(&theirs))
-                    .ok()
+                Helper::start("tags", move |generation, which| help(&theirs, generation, which)).ok()
             })
             .flatten();
         Tags {
@@ -285,13 +268,8 @@ impl<'a> Filling<'a> {
         old: Option<&Key>,
         records: &[u8],
     ) {
-        if self.help && self.called.is_none() {
-            let mut w = lock(&self.tags.shared.wake);
-            w.generation += 1;
-            w.which = self.which;
-            self.called = Some(w.generation);
-            drop(w);
-            self.tags.shared.cv.notify_one();
+        if let Some(w) = self.tags.worker.as_ref().filter(|_| self.help && self.called.is_none()) {
+            self.called = Some(w.call(self.which));
         }
         let b = &mut *self.batch;
         if b.len == b.samples.len() {
@@ -388,45 +366,21 @@ impl Reading<'_> {
     }
 }
 
-/// The helper thread: called at a batch's first sample, it spins until
-/// the batch is handed over (up to `READY`), then takes samples until none
-/// is left.
-fn help(shared: &Shared) {
-    let mut seen = 0;
-    loop {
-        let which = {
-            let mut w = lock(&shared.wake);
-            while w.generation == seen && !w.stop {
-                w = shared.cv.wait(w).unwrap_or_else(std::sync::PoisonError::into_inner);
-            }
-            if w.stop {
-                return;
-            }
-            seen = w.generation;
-            w.which
-        };
-        let t0 = Instant::now();
-        while shared.handed.load(Ordering::Acquire) < seen {
-            if t0.elapsed() >= READY {
-                break;
-            }
-            std::hint::spin_loop();
+/// The helper thread's work, called (call `generation`) at the first
+/// sample of batch `which`: it spins until the batch is handed over (up to
+/// `READY`), then takes samples until none is left.
+fn help(shared: &Shared, generation: u64, which: usize) {
+    let t0 = Instant::now();
+    while shared.handed.load(Ordering::Acquire) < generation {
+        if t0.elapsed() >= READY {
+            break;
         }
-        // (a batch not handed over yet cannot be taken from; one filled
-        // again since is a fresh one, its samples as good to take)
-        let n = read(&shared.batches[which]).check_left();
-        shared.helped.fetch_add(n, Ordering::Relaxed);
+        std::hint::spin_loop();
     }
-}
-
-impl Drop for Tags {
-    fn drop(&mut self) {
-        lock(&self.shared.wake).stop = true;
-        self.shared.cv.notify_one();
-        if let Some(w) = self.worker.take() {
-            let _ = w.join();
-        }
-    }
+    // (a batch not handed over yet cannot be taken from; one filled
+    // again since is a fresh one, its samples as good to take)
+    let n = read(&shared.batches[which]).check_left();
+    shared.helped.fetch_add(n, Ordering::Relaxed);
 }
 
 #[cfg(test)]
@@ -639,11 +593,12 @@ mod tests {
             f.push(*h, *k, range(*k), &keys[*k].0, Some(&keys[*k].1), r);
         }
         read_as_checked(f.hand_over(), &batch);
-        assert_eq!(lock(&shared.wake).generation, 0, "the helper was called");
+        let calls = |t: &Tags| t.worker.as_ref().map_or(0, Helper::calls);
+        assert_eq!(calls(&tags), 0, "the helper was called");
         assert_eq!(shared.helped.load(Ordering::Relaxed), 0);
         // and called when asked
         read_as_checked(fill(&mut tags, &keys, &batch).hand_over(), &batch);
-        assert_eq!(lock(&shared.wake).generation, u64::from(tags.shared()));
+        assert_eq!(calls(&tags), u64::from(tags.shared()));
     }
 
     /// Below [`PARALLEL_MIN`] robots and in a study's pool there is no
