@@ -239,7 +239,9 @@ fn multi_process_tick_allocates_nothing_of_its_own_in_the_sim() {
 /// helper thread (the samples copied into kept buffers, a wake-up) and
 /// steps the physics with the other; it allocates nothing of its own
 /// (the build before the tags' helper counted the same 1000 here:
-/// iceoryx2's loans).
+/// iceoryx2's loans). Where the machine has a second CPU, the summary
+/// shows that both helpers took work (a run without them would pass the
+/// count alone).
 ///
 /// [`PARALLEL_MIN`]: sim_process::engine::physics::PARALLEL_MIN
 #[test]
@@ -256,6 +258,17 @@ fn multi_process_tick_with_the_helpers_allocates_nothing_of_its_own_in_the_sim()
     let n = thread_allocations() - before;
     let summary = sim.finish();
     assert_eq!(summary.processes, Some(8));
+    if sim_process::engine::physics::spare_cpu() {
+        let h = summary.helpers.expect("512 robots on two CPUs have the helper threads");
+        assert!(
+            h.tag_samples.is_some_and(|n| n > 0),
+            "the tags' helper checked nothing: {h:?}"
+        );
+        assert!(
+            h.physics_shares.is_some_and(|n| n > 0),
+            "the physics' helper took nothing: {h:?}"
+        );
+    }
     // a swarm this large has its neighbourhood index published with each
     // state: two loans a tick
     assert!(

@@ -336,6 +336,7 @@ impl CommandSource for UdsSource {
             robots_restarted: 0,
             unauthenticated: 0,
             rejoin_ms_max: None,
+            tag_samples_helped: None,
         })
     }
 }

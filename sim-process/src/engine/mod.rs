@@ -12,7 +12,7 @@ use crate::config::MissPolicy;
 use crate::engine::physics::{Physics, State};
 use crate::observe::metrics::{self, Metrics};
 use crate::observe::summary::Faults;
-use crate::observe::summary::RunSummary;
+use crate::observe::summary::{Helpers, RunSummary};
 use crate::observe::{Sink, TickView};
 use crate::sources::InProc;
 use crate::sources::{CommandSource, ControlInput, RunError};
@@ -585,6 +585,12 @@ impl Simulation {
         let robot_ticks = (self.tick * self.states.len() as u64).max(1);
         summary.faults.fallback_ratio = self.faults.fallback as f64 / robot_ticks as f64;
         summary.error = self.error.as_ref().map(|e| e.0.clone());
+        let physics_shares = self.physics.shared().then(|| self.physics.helped());
+        let tag_samples = report.as_ref().and_then(|r| r.tag_samples_helped);
+        summary.helpers = (physics_shares.is_some() || tag_samples.is_some()).then_some(Helpers {
+            physics_shares,
+            tag_samples,
+        });
         if let Some(r) = report {
             summary.faults.robots_lost = r.robots_lost;
             summary.faults.robots_restarted = r.robots_restarted;

@@ -160,6 +160,9 @@ pub struct IpcReport {
     pub unauthenticated: u64,
     /// Longest start-to-hello of a restarted process, ms.
     pub rejoin_ms_max: Option<f64>,
+    /// Command samples whose tags the sim's `tags` helper thread checked
+    /// (`None`: the run had no such thread).
+    pub tag_samples_helped: Option<u64>,
 }
 
 impl IpcReport {
@@ -285,6 +288,7 @@ mod tests {
             robots_restarted: 0,
             unauthenticated: 0,
             rejoin_ms_max: None,
+            tag_samples_helped: None,
         };
         let dir = tempfile::tempdir().unwrap();
         report.write_hlogs(dir.path()).unwrap();

@@ -204,6 +204,9 @@ pub struct RunSummary {
     /// What `--record`/`--live` did (docs/recording.md).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub recording: Option<crate::observe::record::RecordReport>,
+    /// The work the sim's helper threads took (runs that had one).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub helpers: Option<Helpers>,
     /// Deadline figures (ipc runs).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub deadline: Option<crate::observe::latency::DeadlineReport>,
@@ -213,6 +216,20 @@ pub struct RunSummary {
     /// The histograms themselves (for `.hlog` files and plots).
     #[serde(skip)]
     pub ipc: Option<crate::observe::latency::IpcReport>,
+}
+
+/// The work the sim's helper threads took over a run (README, "The
+/// physics step shared with a helper thread" and "The tags checked on two
+/// threads"): a run has them from 512 robots on a machine with a second
+/// CPU, outside a study. A count is `None` where the run had no such
+/// thread, and 0 where it had one that never took anything (the sim did
+/// all of it first).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub struct Helpers {
+    /// Shares of 64 robots the `physics` thread integrated.
+    pub physics_shares: Option<u64>,
+    /// Command samples whose tags the `tags` thread checked.
+    pub tag_samples: Option<u64>,
 }
 
 fn lambda2_report(scn: &Scenario, m: &Metrics) -> Option<Lambda2Report> {
@@ -303,6 +320,7 @@ impl RunSummary {
             processes: None,
             scheduling: None,
             recording: None,
+            helpers: None,
             deadline: None,
             latency_us: None,
             ipc: None,

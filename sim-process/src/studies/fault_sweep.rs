@@ -260,6 +260,7 @@ mod tests {
                 robots_restarted: 0,
                 unauthenticated: 0,
                 rejoin_ms_max: None,
+                tag_samples_helped: None,
             })
         }
     }

@@ -156,6 +156,7 @@ impl IpcSource {
             robots_restarted: self.restarted,
             unauthenticated: self.unauthenticated,
             rejoin_ms_max: self.rejoin_ms_max,
+            tag_samples_helped: self.tags.as_ref().and_then(Tags::helped),
         }
     }
 }

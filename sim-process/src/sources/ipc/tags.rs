@@ -200,6 +200,12 @@ impl Tags {
         self.worker.is_some()
     }
 
+    /// Samples the helper thread checked so far (`None`: the run has no
+    /// helper).
+    pub(super) fn helped(&self) -> Option<u64> {
+        self.worker.as_ref().map(|_| self.shared.helped.load(Ordering::Relaxed))
+    }
+
     /// An empty batch to fill, checked with the helper if `help`: the one
     /// not filled last, unless the helper still holds it (then the other).
     pub(super) fn filling(&mut self, help: bool) -> Filling<'_> {
