@@ -268,6 +268,8 @@ fn multi_process_tick_with_the_helpers_allocates_nothing_of_its_own_in_the_sim()
             h.physics_shares.is_some_and(|n| n > 0),
             "the physics' helper took nothing: {h:?}"
         );
+    } else {
+        assert_eq!(summary.helpers, None, "one CPU, yet a helper thread ran");
     }
     // a swarm this large has its neighbourhood index published with each
     // state: two loans a tick

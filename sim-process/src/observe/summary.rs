@@ -221,12 +221,14 @@ pub struct RunSummary {
 /// The work the sim's helper threads took over a run (README, "The
 /// physics step shared with a helper thread" and "The tags checked on two
 /// threads"): a run has them from 512 robots on a machine with a second
-/// CPU, outside a study. A count is `None` where the run had no such
-/// thread, and 0 where it had one that never took anything (the sim did
-/// all of it first).
+/// CPU, except a study's runs on its worker pool. A count is `None` where
+/// the run had no such thread (`tags`: none over Zenoh), and 0 where it had
+/// one that never took anything (the sim did all of it first); it is read
+/// when the run ends, the helper idle but not joined.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 pub struct Helpers {
-    /// Shares of 64 robots the `physics` thread integrated.
+    /// Shares of up to 64 robots the `physics` thread integrated (one the
+    /// sim integrated again after its 20 µs wait counts too).
     pub physics_shares: Option<u64>,
     /// Command samples whose tags the `tags` thread checked.
     pub tag_samples: Option<u64>,

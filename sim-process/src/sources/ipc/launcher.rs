@@ -285,9 +285,10 @@ impl IpcSource {
             collect: Collect::new(n, procs * (scn.law_params().extra_rounds() as usize + 1)),
             reader: Default::default(),
             // a batch for every process's sample and one more, each of the
-            // run's records for its largest process
+            // run's records for its largest process; over Zenoh no tick
+            // is known to be all in at once, so no helper thread
             tags: Some(super::tags::Tags::new(
-                n,
+                if opts.transport == Transport::Zenoh { 0 } else { n },
                 procs + 1,
                 g.min(n) * record_stride(scn.runtime.law_terms, scn.law_params().uses_estimator()),
             )),
