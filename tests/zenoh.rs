@@ -2,7 +2,8 @@
 //! and real TCP on loopback: lockstep over Zenoh replays the in-process
 //! trace bit for bit; a realtime run counts its deadline as over shared
 //! memory; a robot process killed mid-run has its robots marked lost; the
-//! robot processes exit when the sim is killed; nothing is left behind.
+//! robot processes exit when the sim is killed; a large swarm has the
+//! physics' helper thread and no `tags` helper; nothing is left behind.
 
 mod common;
 use common::*;
@@ -142,4 +143,34 @@ fn a_bad_zenoh_endpoint_is_a_clear_error() {
         err.contains("runtime.zenoh_listen") && err.contains("tcp/ADDR:PORT"),
         "{err}"
     );
+}
+
+/// Over Zenoh no tick is known to be all in at once, so the sim has no
+/// `tags` helper there (summary.json's `helpers.tag_samples` is null, not
+/// a count of 0: until e71aa77 the thread was started and never called);
+/// the physics' helper is the same as over shared memory.
+#[test]
+fn a_large_swarm_over_zenoh_has_the_physics_helper_and_no_tags_helper() {
+    let d = tempfile::tempdir().unwrap();
+    let p = scenario_path("swarm-1024.toml").display().to_string();
+    let robots = sim_process::engine::physics::PARALLEL_MIN.to_string();
+    let out_dir = d.path().display().to_string();
+    let mut args = vec!["run", p.as_str(), "--robots", &robots, "--ticks", "100"];
+    args.extend_from_slice(&lockstep_ipc("64"));
+    args.extend_from_slice(&["--transport", "zenoh", "--out", &out_dir]);
+    let out = sim_process(&args, T);
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    let s = summary(d.path());
+    assert_eq!(s["processes"], 8);
+    if sim_process::engine::physics::spare_cpu() {
+        let h = &s["helpers"];
+        assert!(h["physics_shares"].is_u64(), "no physics helper: {h}");
+        assert!(h["tag_samples"].is_null(), "a tags helper over Zenoh: {h}");
+    } else {
+        assert!(
+            s["helpers"].is_null(),
+            "one CPU, yet a helper thread ran: {}",
+            s["helpers"]
+        );
+    }
 }
