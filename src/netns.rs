@@ -4,7 +4,7 @@
 //!
 //! The link is a veth pair shaped by `tc netem` where the kernel has netem;
 //! where it has not (many VM kernels), it is a pair of TUN devices, one in
-//! each namespace, joined by [`Wire`]: this process copies every IP packet
+//! each namespace, joined by `Wire`: this process copies every IP packet
 //! from one to the other after the same delay netem would give it (uniform
 //! in delay ± jitter, packets kept in order) and drops each with the loss
 //! probability, independently. Either way the processes in the two
@@ -34,7 +34,7 @@ pub struct Shape {
 pub enum Kind {
     /// veth pair with `tc netem` on both ends.
     Netem,
-    /// TUN devices joined by this process ([`Wire`]).
+    /// TUN devices joined by this process (`Wire`).
     TunWire,
 }
 

@@ -57,7 +57,7 @@ pub enum DynamicsModel {
     },
     /// Nonlinear relative orbital motion (Kristiansen et al. 2007, eqs 72–74)
     /// about a circular orbit: C = 2 m n S,
-    /// g = m[[−n²,0,0],[0,−n²,0],[0,0,0]] x + m μ [(r_l+x)/r_f³ − 1/r_l², y/r_f³, z/r_f³].
+    /// g = m \[\[−n²,0,0\],\[0,−n²,0\],\[0,0,0\]\] x + m μ [(r_l+x)/r_f³ − 1/r_l², y/r_f³, z/r_f³].
     Kristiansen {
         /// m, kg.
         mass: f64,

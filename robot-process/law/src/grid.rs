@@ -36,7 +36,7 @@ fn max_cells(points: usize) -> f64 {
 }
 
 /// The [`GridView::words`] the neighbourhood index is sized for, `points`
-/// points: the starts of [`max_cells`] cells and one more, and the points.
+/// points: the starts of `max_cells` cells and one more, and the points.
 /// Rounding the dimensions up can give a grid a little larger; the sim does
 /// not publish that one, and the robot processes bucket the swarm
 /// themselves.

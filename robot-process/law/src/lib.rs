@@ -7,7 +7,7 @@
 //!
 //! | module | equations |
 //! |---|---|
-//! | [`control`] | the whole input (9), (14) and the distortion index (79) |
+//! | [`control`](mod@control) | the whole input (9), (14) and the distortion index (79) |
 //! | [`active`] | active obstacles and σ_i (5)–(7); n⁰_ij, Ū_i (44)–(45) |
 //! | [`braking`] | braking force (17)–(21), γ_ij (48) |
 //! | [`gyroscopic`] | gyroscopic force (24)–(33) |

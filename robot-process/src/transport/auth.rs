@@ -80,16 +80,16 @@ impl Key {
     /// tags). Longer than a chunk, the records are read where they lie
     /// when they need no padding or are longer than 16 chunks; a sample of
     /// 2 to 16 chunks is hashed from a padded copy, and one of a chunk or
-    /// less from a copy with its trailer ([`Key::hash_copy`]: the copy
+    /// less from a copy with its trailer (`Key::hash_copy`: the copy
     /// costs less than it saves).
     ///
     /// Up to one chunk (records and the 16-byte trailer: up to 9 records of
     /// the core), the tag is the keyed hash of the records followed by the
     /// trailer (send time, stride, count; little endian). Longer, it is the
-    /// keyed hash of the records with zeros up to [`padded_len`] (a whole
+    /// keyed hash of the records with zeros up to `padded_len` (a whole
     /// pass of BLAKE3's widest SIMD), hashed again with the trailer. The
     /// keyed hash is a PRF on inputs of any length; the second hash's input
-    /// is [`OUTER`] bytes, shorter than any short sample's that
+    /// is `OUTER` bytes, shorter than any short sample's that
     /// [`Key::verifies`] accepts (one record of a record's length and the
     /// trailer), so the two kinds of tag never hash the same input. The
     /// count and the stride are in the trailer, so the padding cannot stand

@@ -5,7 +5,7 @@
 //! [`gyroswarm_law::connectivity::DENSE_MAX`] robots cannot afford that (a
 //! Lanczos solve at N = 1024 takes ~20 ms, five periods at 250 Hz), so a
 //! SCHED_IDLE thread solves the newest snapshot whenever it is free (and
-//! has rested: [`REST_PER_SOLVE`]) and the metrics take the λ₂ of those
+//! has rested: `REST_PER_SOLVE`) and the metrics take the λ₂ of those
 //! ticks (`lambda2.sampled_ticks`). The law's
 //! trajectory does not depend on which ticks they are.
 
