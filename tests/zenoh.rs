@@ -11,6 +11,14 @@ use std::time::Duration;
 
 const T: Duration = Duration::from_secs(180);
 
+/// The realtime run counts its misses: the large swarm's 9 processes take
+/// turns with it, not the machine's CPUs at the same time.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 fn paper_path() -> String {
     scenario_path("paper.toml").display().to_string()
 }
@@ -38,6 +46,7 @@ fn lockstep_over_zenoh_equals_inprocess_bit_for_bit() {
 
 #[test]
 fn a_realtime_run_over_zenoh_counts_its_deadline_and_loses_a_killed_process() {
+    let _turn = one_at_a_time();
     let d = tempfile::tempdir().unwrap();
     let p = paper_path();
     let out_dir = d.path().display().to_string();
@@ -151,6 +160,7 @@ fn a_bad_zenoh_endpoint_is_a_clear_error() {
 /// the physics' helper is the same as over shared memory.
 #[test]
 fn a_large_swarm_over_zenoh_has_the_physics_helper_and_no_tags_helper() {
+    let _turn = one_at_a_time();
     let d = tempfile::tempdir().unwrap();
     let p = scenario_path("swarm-1024.toml").display().to_string();
     let robots = sim_process::engine::physics::PARALLEL_MIN.to_string();

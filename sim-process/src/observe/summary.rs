@@ -222,9 +222,10 @@ pub struct RunSummary {
 /// physics step shared with a helper thread" and "The tags checked on two
 /// threads"): a run has them from 512 robots on a machine with a second
 /// CPU, except a study's runs on its worker pool. A count is `None` where
-/// the run had no such thread (`tags`: none over Zenoh), and 0 where it had
-/// one that never took anything (the sim did all of it first); it is read
-/// when the run ends, the helper idle but not joined.
+/// the run had no such thread (`tags`: shared-memory `ipc` runs only), and
+/// 0 where it had one that never took anything (the sim did all of it
+/// first); it is read when the run ends, without waiting for the helper
+/// (a share it was still on may be missing).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 pub struct Helpers {
     /// Shares of up to 64 robots the `physics` thread integrated (one the

@@ -26,9 +26,10 @@
 //! the helper is still checking after `SPIN` (20 µs: a sample takes it
 //! ~6 µs) it checks itself. Two batches take turns, so a helper preempted
 //! inside one (it holds it while it checks) never keeps the sim from
-//! filling the other. Below [`PARALLEL_MIN`] robots, on one CPU and in a
-//! study's pool there is no helper, and the sim checks the batch alone
-//! (README, "The tags checked on two threads").
+//! filling the other. Below [`PARALLEL_MIN`] robots, on one CPU, in a
+//! study's pool and over Zenoh (where no tick is known to be all in at
+//! once, so the helper would never be called) there is no helper, and the
+//! sim checks the batch alone (README, "The tags checked on two threads").
 
 use super::launcher::{record_robot, verdict, Verdict};
 use crate::engine::helper::{spare_cpu, Helper};
@@ -161,7 +162,8 @@ impl Tags {
     /// nothing), for a run of `robots` robots: with a helper thread from
     /// [`PARALLEL_MIN`] robots where the machine has a second CPU and this
     /// is no study's run (a pool that keeps every CPU busy), unless the
-    /// thread cannot start.
+    /// thread cannot start. A run that would never call the helper (over
+    /// Zenoh) passes 0 robots.
     pub(super) fn new(robots: usize, slots: usize, bytes: usize) -> Self {
         let slots = slots.max(1);
         let shared = Arc::new(Shared::default());
