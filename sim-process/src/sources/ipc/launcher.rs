@@ -270,6 +270,9 @@ impl IpcSource {
                 )?
             }
         };
+        // the tags' helper is called only once a tick is known to be all
+        // in: where the answers are not counted (Zenoh), it never would be
+        let helped_robots = if ports.counts_answers() { n } else { 0 };
         let mut me = IpcSource {
             flags: RobotFlags::default(),
             prefix,
@@ -285,10 +288,9 @@ impl IpcSource {
             collect: Collect::new(n, procs * (scn.law_params().extra_rounds() as usize + 1)),
             reader: Default::default(),
             // a batch for every process's sample and one more, each of the
-            // run's records for its largest process; over Zenoh no tick
-            // is known to be all in at once, so no helper thread
+            // run's records for its largest process
             tags: Some(super::tags::Tags::new(
-                if opts.transport == Transport::Zenoh { 0 } else { n },
+                helped_robots,
                 procs + 1,
                 g.min(n) * record_stride(scn.runtime.law_terms, scn.law_params().uses_estimator()),
             )),

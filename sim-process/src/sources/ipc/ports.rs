@@ -349,6 +349,12 @@ impl Ports {
         }
     }
 
+    /// Whether [`Ports::all_answered`] can ever be true: the doorbell
+    /// counts the answers; Zenoh has no count.
+    pub(super) fn counts_answers(&self) -> bool {
+        matches!(self, Ports::Shm(_))
+    }
+
     /// Whether every robot process expected has answered (the doorbell's
     /// count; over Zenoh, never known).
     pub(super) fn all_answered(&self) -> bool {

@@ -162,8 +162,8 @@ impl Tags {
     /// nothing), for a run of `robots` robots: with a helper thread from
     /// [`PARALLEL_MIN`] robots where the machine has a second CPU and this
     /// is no study's run (a pool that keeps every CPU busy), unless the
-    /// thread cannot start. A run that would never call the helper (over
-    /// Zenoh) passes 0 robots.
+    /// thread cannot start. A run that would never call the helper (its
+    /// answers not counted: `Ports::counts_answers`) passes 0 robots.
     pub(super) fn new(robots: usize, slots: usize, bytes: usize) -> Self {
         let slots = slots.max(1);
         let shared = Arc::new(Shared::default());
