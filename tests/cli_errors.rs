@@ -126,6 +126,14 @@ fn bad_fault_options_name_the_key() {
     );
     assert_bad_input(&["run", &p, "--restart", "always"], &["--restart", "always"]);
     assert_bad_input(&["run", &p, "--rt-priority", "120"], &["runtime.rt_priority", "1..=99"]);
+    assert_bad_input(
+        &["run", &p, "--idle-latency-us", "2000000001"],
+        &["runtime.idle_latency_us", "at most 2000000000"],
+    );
+    assert_bad_input(
+        &["run", &p, "--idle-latency-us", "soon"],
+        &["--idle-latency-us", "soon"],
+    );
     assert_bad_input(&["faults", &p, "--runs", "0"], &["--runs"]);
     let bad_toml = tempfile::tempdir().unwrap();
     let f = bad_file(&bad_toml, "max_state_age = 50", "max_state_age = 5000");

@@ -4,7 +4,9 @@
 //! more commands than the robot processes sent; at a generous deadline almost
 //! none is missed; Ctrl-C and a killed sim leave no process and no iceoryx2
 //! file; two runs at once do not interfere; `--rt-priority` runs under
-//! SCHED_FIFO, or, where that is refused, says that it skipped it.
+//! SCHED_FIFO, or, where that is refused, says that it skipped it;
+//! `--idle-latency-us` holds its request on the CPUs' idle states for the
+//! run only, or, where it cannot, says so.
 
 mod common;
 use common::*;
@@ -427,5 +429,85 @@ fn rt_priority_puts_the_sim_and_its_robot_processes_under_sched_fifo() {
     let s: serde_json::Value = summary(&d.path().join("run"));
     assert_eq!(s["scheduling"], "SCHED_FIFO 7");
     assert_eq!(s["ticks"], 4000);
+    assert!(run_files_of(pid).is_empty(), "no iceoryx2 file left");
+}
+
+/// Whether process `pid` has `path` open.
+fn holds_open(pid: u32, path: &str) -> bool {
+    std::fs::read_dir(format!("/proc/{pid}/fd"))
+        .map(|fds| {
+            fds.flatten()
+                .any(|fd| std::fs::read_link(fd.path()).is_ok_and(|l| l == std::path::Path::new(path)))
+        })
+        .unwrap_or(false)
+}
+
+/// `--idle-latency-us 0` holds a PM QoS request for the run: while it
+/// runs the sim has /dev/cpu_dma_latency open and the machine's limit is
+/// 0 µs; summary.json says so; once the sim has exited the request is gone.
+/// Where the file cannot be opened: a clear error before any robot process
+/// starts (said where it shows, as for SCHED_FIFO).
+#[test]
+fn idle_latency_holds_the_cpus_wake_up_limit_for_the_run_only() {
+    use sim_process::sources::ipc::sched::{idle_latency_now_us, CPU_LATENCY_QOS};
+    let _sims = starting_sims();
+    let before = idle_latency_now_us();
+    let d = tempfile::tempdir().unwrap();
+    let p = scenario_path("paper.toml");
+    let out_dir = d.path().join("run").display().to_string();
+    let mut sim = spawn_sim(
+        &[
+            "run",
+            p.to_str().unwrap(),
+            "--controllers",
+            "ipc",
+            "--robots",
+            "3",
+            "--ticks",
+            "4000",
+            "--rate-hz",
+            "1000",
+            "--deadline-us",
+            "1000",
+            "--idle-latency-us",
+            "0",
+            "--out",
+            &out_dir,
+        ],
+        d.path(),
+    );
+    let pid = sim.id();
+    let started = wait_until(Duration::from_secs(30), || {
+        children_of(pid).len() == 3 || sim.try_wait().ok().flatten().is_some()
+    });
+    assert!(started, "robot processes started, or the sim ended");
+    let kids = children_of(pid);
+    let (held, during) = (holds_open(pid, CPU_LATENCY_QOS), idle_latency_now_us());
+    let status = wait_with_timeout(&mut sim, Duration::from_secs(60));
+    let after = idle_latency_now_us();
+    let stderr = std::fs::read_to_string(d.path().join("stderr.txt")).unwrap();
+    if status.code() == Some(1) && stderr.contains(&format!("cannot open {CPU_LATENCY_QOS}")) {
+        assert!(kids.is_empty(), "no robot process started: {kids:?}");
+        assert!(stderr.contains("--idle-latency-us 0"), "{stderr}");
+        assert!(stderr.contains("needs root or write access"), "{stderr}");
+        let _ = writeln!(
+            std::io::stderr(),
+            "idle_latency_holds_the_cpus_wake_up_limit_for_the_run_only: SKIPPED the request: \
+             {CPU_LATENCY_QOS} cannot be opened here; tested only the refusal"
+        );
+        return;
+    }
+    assert!(status.success(), "{stderr}");
+    assert_eq!(kids.len(), 3);
+    assert!(held, "the sim holds {CPU_LATENCY_QOS} open while it runs");
+    // it could be opened for writing, so it can be read
+    assert_eq!(during, Some(0), "the machine's limit while the run holds its request");
+    let s: serde_json::Value = summary(&d.path().join("run"));
+    assert_eq!(s["idle_latency_us"], 0);
+    assert_eq!(s["ticks"], 4000);
+    if before != Some(0) {
+        // nothing else on the machine asked for 0: the request went with the sim
+        assert_ne!(after, Some(0), "the limit after the run (before it: {before:?})");
+    }
     assert!(run_files_of(pid).is_empty(), "no iceoryx2 file left");
 }

@@ -4,6 +4,7 @@
 //! the ratios to gyroswarm, and the percentile plots; nothing is left in
 //! /dev/shm or /tmp/iceoryx2.
 
+use std::io::Write;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
@@ -400,4 +401,51 @@ fn bare_uds_and_bare_futex_run_beside_the_other_transports() {
     }
     let left = robot_process::transport::run_files(&format!("gyroswarm_{pid}_"));
     assert!(left.is_empty(), "iceoryx2 files or doorbells left: {left:?}");
+}
+
+/// `--idle-latency-us 0`: machine.json and latency.md say the invocation
+/// held its CPUs' idle states to 0 µs; where /dev/cpu_dma_latency cannot
+/// be opened, exit 1 with the reason, before anything runs.
+#[test]
+fn idle_latency_is_held_for_the_invocation_and_said_in_its_files() {
+    let d = tempfile::tempdir().unwrap();
+    let (status, stderr, _) = bench(
+        &[
+            "--robots",
+            "4",
+            "--robots-per-process",
+            "4",
+            "--transports",
+            "bare",
+            "--ticks",
+            "200",
+            "--rounds",
+            "1",
+            "--probe-s",
+            "0",
+            "--pingpong-s",
+            "0",
+            "--idle-latency-us",
+            "0",
+        ],
+        d.path(),
+        Duration::from_secs(120),
+    );
+    if status.code() == Some(1) && stderr.contains("cannot open /dev/cpu_dma_latency") {
+        assert!(stderr.contains("needs root or write access"), "{stderr}");
+        assert!(!d.path().join("latency.json").exists(), "nothing ran");
+        let _ = writeln!(
+            std::io::stderr(),
+            "idle_latency_is_held_for_the_invocation_and_said_in_its_files: SKIPPED the request: \
+             /dev/cpu_dma_latency cannot be opened here; tested only the refusal"
+        );
+        return;
+    }
+    assert!(status.success(), "{stderr}");
+    let machine: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.path().join("machine.json")).unwrap()).unwrap();
+    assert_eq!(machine["idle_latency_us"], 0);
+    assert_eq!(machine["wake_up"], serde_json::Value::Null, "no ping-pong ran");
+    let md = std::fs::read_to_string(d.path().join("latency.md")).unwrap();
+    assert!(md.contains("wake within 0 µs for the whole invocation"), "{md}");
 }

@@ -103,6 +103,13 @@ struct Args {
     /// `wake_up_futex`, latency.md); 0: none.
     #[arg(long, default_value_t = 1.0)]
     pingpong_s: f64,
+    /// Keep the CPUs' idle states, for the whole invocation, to those that
+    /// wake within US µs (0: idle CPUs poll): the PM QoS request
+    /// `sim-process run --idle-latency-us` makes (needs root or write
+    /// access to /dev/cpu_dma_latency). `machine.json`'s
+    /// `idle_latency_us`; latency.md says it.
+    #[arg(long, value_name = "US")]
+    idle_latency_us: Option<u32>,
     /// Run nothing: draw the scaling plots again from `OUT/latency.json`.
     #[arg(long)]
     replot: bool,
@@ -785,6 +792,12 @@ fn bench(a: Args, base: Scenario) -> Result<()> {
         .iter()
         .map(|_| a.transports.iter().map(|_| Measured::new()).collect())
         .collect();
+    // held to the end of the invocation (the ping-pongs and probes too)
+    let idle_latency = a
+        .idle_latency_us
+        .map(sim_process::sources::ipc::sched::IdleLatency::hold)
+        .transpose()
+        .map_err(|e| anyhow!("{e}"))?;
     let started = Instant::now();
     let steps = a.rounds as usize * configs.len() * a.transports.len();
     let mut step = 0;
@@ -849,13 +862,20 @@ fn bench(a: Args, base: Scenario) -> Result<()> {
     }
     std::fs::write(a.out.join("latency.json"), serde_json::to_string_pretty(&rows)? + "\n")?;
     let mut md = markdown(&rows, a.rounds);
-    if !machine.is_empty() || wake_up.is_some() {
+    if let Some(l) = &idle_latency {
+        md.push_str(&format!(
+            "\nThe CPUs' idle states were kept to those that wake within {} µs for the whole invocation (`--idle-latency-us`: a PM QoS request on /dev/cpu_dma_latency).\n",
+            l.us()
+        ));
+    }
+    if !machine.is_empty() || wake_up.is_some() || idle_latency.is_some() {
         std::fs::write(
             a.out.join("machine.json"),
             serde_json::to_string_pretty(&serde_json::json!({
                 "cpu_gaps": machine,
                 "wake_up": wake_up.as_ref().map(|w| &w.0),
                 "wake_up_futex": wake_up.as_ref().map(|w| &w.1),
+                "idle_latency_us": idle_latency.as_ref().map(|l| l.us()),
             }))? + "\n",
         )?;
     }

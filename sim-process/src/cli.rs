@@ -157,6 +157,12 @@ struct RunArgs {
     /// priority (1–99; needs root, CAP_SYS_NICE or `ulimit -r`).
     #[arg(long, value_name = "P")]
     rt_priority: Option<u8>,
+    /// Keep the CPUs' idle states, for the run, to those that wake within
+    /// US µs (0: idle CPUs poll), so that a robot process woken on an idle
+    /// CPU starts at once (a PM QoS request on /dev/cpu_dma_latency, as
+    /// `cyclictest` makes; needs root or write access to it).
+    #[arg(long, value_name = "US")]
+    idle_latency_us: Option<u32>,
     /// Output folder (default runs/<timestamp>).
     #[arg(long)]
     out: Option<PathBuf>,
@@ -694,6 +700,13 @@ fn run(r: RunArgs) -> Result<ExitCode, Failure> {
         // before the robot processes start: they inherit it
         crate::sources::ipc::sched::set_fifo(scn.runtime.rt_priority).map_err(|e| Failure::Failed(anyhow!("{e}")))?;
     }
+    // held to the end of the run; the kernel drops it if the sim dies
+    let idle_latency = scn
+        .runtime
+        .idle_latency_us
+        .map(crate::sources::ipc::sched::IdleLatency::hold)
+        .transpose()
+        .map_err(|e| Failure::Failed(anyhow!("{e}")))?;
     let dir = out_dir(r.out.clone())?;
     // the world first: a run that fails or is killed still leaves it
     write_world(&dir.join("world.json"), &scn, seed, &world)?;
@@ -739,6 +752,7 @@ fn run(r: RunArgs) -> Result<ExitCode, Failure> {
         }
     }
     summary.scheduling = Some(crate::sources::ipc::sched::current());
+    summary.idle_latency_us = idle_latency.as_ref().map(|l| l.us());
     write_run(&dir, &scn, &summary, &series, &obstacles)?;
     print_summary(&summary, &dir);
     if let Some(e) = record_error {
@@ -792,6 +806,9 @@ impl RunArgs {
         }
         if let Some(v) = self.rt_priority {
             rt.rt_priority = v;
+        }
+        if let Some(v) = self.idle_latency_us {
+            rt.idle_latency_us = Some(v);
         }
         if let Some(t) = self.transport {
             rt.transport = t;
@@ -929,8 +946,11 @@ fn print_summary(s: &RunSummary, dir: &Path) {
         );
     }
     if let Some(ipc) = &s.ipc {
+        let idle = s
+            .idle_latency_us
+            .map_or(String::new(), |us| format!(", idle CPUs wake within {us} µs"));
         println!(
-            "  {} clock, {} robot processes, {}",
+            "  {} clock, {} robot processes, {}{idle}",
             ipc.clock,
             ipc.processes,
             s.scheduling.as_deref().unwrap_or("default scheduling")

@@ -84,6 +84,12 @@ pub struct Runtime {
     /// `faults` run in-process on all cores). See [`crate::sources::ipc::sched`].
     #[serde(default, skip_serializing_if = "is_zero")]
     pub rt_priority: u8,
+    /// The CPUs' idle states limited, for the run, to those that wake
+    /// within this many µs (0: idle CPUs poll); none: as the machine has
+    /// them. Applies to `run` only. See
+    /// [`crate::sources::ipc::sched::IdleLatency`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub idle_latency_us: Option<u32>,
     /// What carries the samples between the sim and its robot processes.
     #[serde(default, skip_serializing_if = "is_iceoryx2")]
     pub transport: crate::config::Transport,
@@ -331,6 +337,18 @@ impl Runtime {
             return Err(bad(
                 "runtime.rt_priority",
                 format!("must be 0 (default scheduling) or 1..=99 (got {})", self.rt_priority),
+            ));
+        }
+        if let Some(us) = self
+            .idle_latency_us
+            .filter(|&us| us > crate::sources::ipc::sched::IDLE_LATENCY_MAX_US)
+        {
+            return Err(bad(
+                "runtime.idle_latency_us",
+                format!(
+                    "must be at most {} µs (got {us})",
+                    crate::sources::ipc::sched::IDLE_LATENCY_MAX_US
+                ),
             ));
         }
         if let Some(l) = &self.zenoh_listen {

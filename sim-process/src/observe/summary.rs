@@ -201,6 +201,10 @@ pub struct RunSummary {
     /// robot processes started by it have the same.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub scheduling: Option<String>,
+    /// The CPUs' idle-state latency the run held them to, µs
+    /// (`--idle-latency-us`; absent: as the machine had them).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub idle_latency_us: Option<u32>,
     /// What `--record`/`--live` did (docs/recording.md).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub recording: Option<crate::observe::record::RecordReport>,
@@ -322,6 +326,7 @@ impl RunSummary {
             clock: None,
             processes: None,
             scheduling: None,
+            idle_latency_us: None,
             recording: None,
             helpers: None,
             deadline: None,

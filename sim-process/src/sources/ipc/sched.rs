@@ -3,6 +3,12 @@
 //! afterwards (a child inherits its parent thread's policy across fork and
 //! exec). Needs root, CAP_SYS_NICE or an rtprio limit (`ulimit -r`) of at
 //! least P.
+//!
+//! And the CPUs' idle states (`--idle-latency-us US`, [`IdleLatency`]): a
+//! request, held for the run, that an idle CPU wake within US µs, so that
+//! a robot process woken on an idle CPU does not first wait for the CPU to
+//! leave a deep idle state (on a virtual machine, for the host to run the
+//! halted virtual CPU again). What `cyclictest` asks with `--latency`.
 
 use thread_priority::{
     set_thread_priority_and_policy, thread_native_id, thread_schedule_policy_param, RealtimeThreadSchedulePolicy,
@@ -82,9 +88,111 @@ pub fn current() -> String {
     }
 }
 
+/// Where Linux takes requests for the CPUs' wake-up latency (PM QoS): a
+/// request holds while the file stays open, and the kernel drops it when
+/// it is closed, the holder's exit or crash included.
+pub const CPU_LATENCY_QOS: &str = "/dev/cpu_dma_latency";
+
+/// The most µs a request may name: the kernel's own "no limit"
+/// (`PM_QOS_DEFAULT_VALUE`, 2 000 s).
+pub const IDLE_LATENCY_MAX_US: u32 = 2_000_000_000;
+
+/// A request that every CPU's idle state wake within `us` µs, held until
+/// this is dropped ([`IdleLatency::hold`]). 0 keeps idle CPUs polling: a
+/// wake-up then finds its CPU running, at the cost of that CPU's power
+/// (and, on a virtual machine, of the host CPU it spins on).
+#[derive(Debug)]
+pub struct IdleLatency {
+    _file: std::fs::File,
+    us: u32,
+}
+
+impl IdleLatency {
+    /// Asks the kernel ([`CPU_LATENCY_QOS`]) to keep the CPUs' idle states
+    /// to those that wake within `us` µs (at most [`IDLE_LATENCY_MAX_US`]).
+    /// Needs write access to it (root, by default).
+    pub fn hold(us: u32) -> Result<Self, String> {
+        Self::hold_at(std::path::Path::new(CPU_LATENCY_QOS), us)
+    }
+
+    /// [`IdleLatency::hold`] through the file at `path`: the request is
+    /// the 4 bytes of `us` as a native-endian i32, which the kernel takes
+    /// as a binary value.
+    pub fn hold_at(path: &std::path::Path, us: u32) -> Result<Self, String> {
+        use std::io::Write;
+        let what = || format!("--idle-latency-us {us}");
+        let value = i32::try_from(us)
+            .ok()
+            .filter(|_| us <= IDLE_LATENCY_MAX_US)
+            .ok_or_else(|| format!("{}: at most {IDLE_LATENCY_MAX_US}", what()))?;
+        let mut file = std::fs::OpenOptions::new().write(true).open(path).map_err(|e| {
+            format!(
+                "{}: cannot open {} ({e}); asking for the CPUs' idle states needs root or write access to it",
+                what(),
+                path.display()
+            )
+        })?;
+        file.write_all(&value.to_ne_bytes())
+            .map_err(|e| format!("{}: {} refused the request ({e})", what(), path.display()))?;
+        Ok(IdleLatency { _file: file, us })
+    }
+
+    /// The latency asked for, µs.
+    pub fn us(&self) -> u32 {
+        self.us
+    }
+}
+
+/// The CPUs' wake-up latency limit now in force, µs: the least of every
+/// request held on the machine (the kernel's "no limit" when none is), or
+/// None where [`CPU_LATENCY_QOS`] cannot be read (unprivileged, not
+/// Linux). Reading opens it, which adds a request of "no limit" for the
+/// moment it is open: it lowers nothing.
+pub fn idle_latency_now_us() -> Option<i32> {
+    use std::io::Read;
+    let mut b = [0u8; 4];
+    std::fs::File::open(CPU_LATENCY_QOS).ok()?.read_exact(&mut b).ok()?;
+    Some(i32::from_ne_bytes(b))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The request is the value's 4 bytes, written once, and the file
+    /// stays open while it is held.
+    #[test]
+    fn an_idle_latency_request_writes_its_value_and_holds_the_file() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("qos");
+        std::fs::write(&p, b"").unwrap();
+        let held = IdleLatency::hold_at(&p, 7).unwrap();
+        assert_eq!(held.us(), 7);
+        assert_eq!(std::fs::read(&p).unwrap(), 7i32.to_ne_bytes());
+        let mut zero = IdleLatency::hold_at(&p, 0).unwrap();
+        // the second request wrote its 4 bytes from its own start
+        assert_eq!(std::fs::read(&p).unwrap(), 0i32.to_ne_bytes());
+        assert_eq!(zero.us(), 0);
+        zero = IdleLatency::hold_at(&p, IDLE_LATENCY_MAX_US).unwrap();
+        assert_eq!(std::fs::read(&p).unwrap(), 2_000_000_000i32.to_ne_bytes());
+        drop((held, zero));
+    }
+
+    /// A file that cannot be opened, and a value past the kernel's range,
+    /// are refused with the option and the reason in the message.
+    #[test]
+    fn an_idle_latency_request_that_cannot_be_made_says_why() {
+        let d = tempfile::tempdir().unwrap();
+        let missing = d.path().join("no").join("qos");
+        let e = IdleLatency::hold_at(&missing, 0).unwrap_err();
+        assert!(e.starts_with("--idle-latency-us 0: cannot open "), "{e}");
+        assert!(e.contains("needs root or write access"), "{e}");
+        let p = d.path().join("qos");
+        std::fs::write(&p, b"").unwrap();
+        let e = IdleLatency::hold_at(&p, IDLE_LATENCY_MAX_US + 1).unwrap_err();
+        assert_eq!(e, "--idle-latency-us 2000000001: at most 2000000000");
+        assert_eq!(std::fs::read(&p).unwrap(), b"", "nothing written");
+    }
 
     /// The thread really runs under SCHED_IDLE afterwards (no privilege
     /// needed to lower one's own policy).
