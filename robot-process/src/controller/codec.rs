@@ -149,31 +149,117 @@ impl RecordReader {
 /// without [`CMD_TERMS`], its terms are 0 whatever the sample holds, and
 /// without [`CMD_ESTIMATOR`] its estimator message.
 pub fn from_sample(s: &CommandSample) -> Command {
+    let mut c = Command::zero();
+    from_sample_into(s, &mut c);
+    c
+}
+
+/// [`from_sample`] written into `out` where it lies, each field in place,
+/// whatever `out` held before. The sim's collection writes a tick's
+/// commands into its table this way: a command built by `from_sample`
+/// and then assigned was a `memcpy` of the whole 216-byte [`Command`]
+/// after its build, 4.8 % of the sim's main thread at swarm-1024, 1 kHz
+/// (`perf record`, 2026-12-25).
+#[inline]
+pub fn from_sample_into(s: &CommandSample, out: &mut Command) {
+    // every field named: a field added to Command cannot be left unwritten
+    let Command {
+        ud,
+        ua,
+        b,
+        uo,
+        gravity,
+        u,
+        sigma,
+        delta,
+        active,
+        gyro_case,
+        fallback,
+        estimator,
+    } = out;
     let terms = s.flags & CMD_TERMS != 0;
     let term = |v: [f64; 3]| if terms { DVec3::from_array(v) } else { DVec3::ZERO };
-    Command {
-        ud: term(s.ud),
-        ua: term(s.ua),
-        b: term(s.b),
-        uo: DVec3::from_array(s.uo),
-        gravity: term(s.gravity),
-        u: DVec3::from_array(s.u),
-        sigma: s.flags & CMD_SIGMA != 0,
-        delta: (s.flags & CMD_HAS_DELTA != 0).then_some(s.delta),
-        active: if terms { s.active } else { 0 },
-        gyro_case: match if terms { s.gyro_case } else { 0 } {
-            1 => Some(GyroCase::NoDesire),
-            2 => Some(GyroCase::Velocity),
-            3 => Some(GyroCase::AtRest),
-            4 => Some(GyroCase::Perturbed),
-            5 => Some(GyroCase::Unconstrained),
-            _ => None,
-        },
-        fallback: s.flags & CMD_FALLBACK != 0,
-        estimator: if s.flags & CMD_ESTIMATOR != 0 {
-            s.estimator
-        } else {
-            EstimatorMessage::default()
-        },
+    *ud = term(s.ud);
+    *ua = term(s.ua);
+    *b = term(s.b);
+    *uo = DVec3::from_array(s.uo);
+    *gravity = term(s.gravity);
+    *u = DVec3::from_array(s.u);
+    *sigma = s.flags & CMD_SIGMA != 0;
+    *delta = (s.flags & CMD_HAS_DELTA != 0).then_some(s.delta);
+    *active = if terms { s.active } else { 0 };
+    *gyro_case = match if terms { s.gyro_case } else { 0 } {
+        1 => Some(GyroCase::NoDesire),
+        2 => Some(GyroCase::Velocity),
+        3 => Some(GyroCase::AtRest),
+        4 => Some(GyroCase::Perturbed),
+        5 => Some(GyroCase::Unconstrained),
+        _ => None,
+    };
+    *fallback = s.flags & CMD_FALLBACK != 0;
+    *estimator = if s.flags & CMD_ESTIMATOR != 0 {
+        s.estimator
+    } else {
+        EstimatorMessage::default()
+    };
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use gyroswarm_law::control::Command;
+
+    /// A command with every field away from its zero, so that a field
+    /// [`from_sample_into`] left alone shows.
+    fn full(k: f64) -> Command {
+        Command {
+            ud: DVec3::new(k, 2.0 * k, 3.0 * k),
+            ua: DVec3::splat(-k),
+            b: DVec3::new(0.5, k, -0.25),
+            uo: DVec3::splat(7.0 * k),
+            gravity: DVec3::new(0.0, 0.0, -9.81 * k),
+            u: DVec3::new(-k, 0.125, k),
+            sigma: true,
+            delta: Some(1.5 * k),
+            active: 3,
+            gyro_case: Some(GyroCase::Perturbed),
+            fallback: true,
+            estimator: EstimatorMessage {
+                x: k,
+                y1: -k,
+                w1: 0.5,
+                y2: 2.0,
+                w2: -0.75,
+                degree: 4,
+                rounds: 2,
+            },
+        }
+    }
+
+    /// Into a command that held another one, every kind of sample (with
+    /// and without its terms, its estimator message, its δ) reads back as
+    /// [`from_sample`] reads it, bit for bit.
+    #[test]
+    fn from_sample_into_a_used_command_is_from_sample() {
+        let mut samples = Vec::new();
+        for c in [full(1.0), Command::zero()] {
+            let s = to_sample(5, 9, &c, 11, 12, 13);
+            samples.push(s);
+            let mut bare = s;
+            without_terms(&mut bare);
+            samples.push(bare);
+            let mut no_message = bare;
+            no_message.flags &= !(CMD_ESTIMATOR | CMD_HAS_DELTA | CMD_SIGMA | CMD_FALLBACK);
+            samples.push(no_message);
+        }
+        for s in &samples {
+            let mut out = full(-3.0);
+            from_sample_into(s, &mut out);
+            let want = from_sample(s);
+            assert_eq!(format!("{out:?}"), format!("{want:?}"), "flags {:#x}", s.flags);
+        }
+        // and the terms really travel when flagged, and not otherwise
+        assert_eq!(from_sample(&samples[0]).ud, full(1.0).ud);
+        assert_eq!(from_sample(&samples[1]).ud, DVec3::ZERO);
     }
 }

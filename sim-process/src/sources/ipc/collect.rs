@@ -13,7 +13,7 @@
 
 use crate::observe::latency::Histograms;
 use gyroswarm_law::Command;
-use robot_process::controller::codec::from_sample;
+use robot_process::controller::codec::from_sample_into;
 use robot_process::transport::monotonic_ns;
 use shared_types::{CommandSample, CMD_NO_INPUT};
 use std::time::{Duration, Instant};
@@ -192,7 +192,7 @@ impl Collect {
         self.answers += 1;
         self.taken_in_sample = true;
         if c.flags & CMD_NO_INPUT == 0 {
-            out[i] = from_sample(c);
+            from_sample_into(c, &mut out[i]);
             got[i] = true;
         }
         if timed {
