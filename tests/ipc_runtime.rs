@@ -405,7 +405,9 @@ fn rt_priority_puts_the_sim_and_its_robot_processes_under_sched_fifo() {
     let stderr = std::fs::read_to_string(d.path().join("stderr.txt")).unwrap();
     if status.code() == Some(1) && stderr.contains("SCHED_FIFO was refused") {
         // an unprivileged machine: a clear error, before any robot process
+        // (the folder is made after the refusal: nothing was written)
         assert!(kids.is_empty(), "no robot process started: {kids:?}");
+        assert!(!d.path().join("run").exists(), "refused before anything was written");
         assert!(stderr.contains("CAP_SYS_NICE"), "{stderr}");
         // Said where it shows: libtest keeps a passing test's eprintln! to itself, not
         // what is written to stderr directly.
@@ -483,11 +485,14 @@ fn idle_latency_holds_the_cpus_wake_up_limit_for_the_run_only() {
     assert!(started, "robot processes started, or the sim ended");
     let kids = children_of(pid);
     let (held, during) = (holds_open(pid, CPU_LATENCY_QOS), idle_latency_now_us());
+    let kids_held: Vec<bool> = kids.iter().map(|&k| holds_open(k, CPU_LATENCY_QOS)).collect();
     let status = wait_with_timeout(&mut sim, Duration::from_secs(60));
     let after = idle_latency_now_us();
     let stderr = std::fs::read_to_string(d.path().join("stderr.txt")).unwrap();
     if status.code() == Some(1) && stderr.contains(&format!("cannot open {CPU_LATENCY_QOS}")) {
-        assert!(kids.is_empty(), "no robot process started: {kids:?}");
+        // the output folder is made after the request: nothing was written
+        assert!(!d.path().join("run").exists(), "refused before anything was written");
+        assert!(run_files_of(pid).is_empty(), "no iceoryx2 file left");
         assert!(stderr.contains("--idle-latency-us 0"), "{stderr}");
         assert!(stderr.contains("needs root or write access"), "{stderr}");
         let _ = writeln!(
@@ -500,13 +505,19 @@ fn idle_latency_holds_the_cpus_wake_up_limit_for_the_run_only() {
     assert!(status.success(), "{stderr}");
     assert_eq!(kids.len(), 3);
     assert!(held, "the sim holds {CPU_LATENCY_QOS} open while it runs");
+    assert!(
+        kids_held.iter().all(|h| !h),
+        "the robot processes do not inherit the request: {kids_held:?}"
+    );
     // it could be opened for writing, so it can be read
     assert_eq!(during, Some(0), "the machine's limit while the run holds its request");
     let s: serde_json::Value = summary(&d.path().join("run"));
     assert_eq!(s["idle_latency_us"], 0);
     assert_eq!(s["ticks"], 4000);
     if before != Some(0) {
-        // nothing else on the machine asked for 0: the request went with the sim
+        // nothing else on the machine asked for 0 (no other test in this
+        // binary makes the request; `cargo test` runs the binaries one
+        // after another): the request went with the sim
         assert_ne!(after, Some(0), "the limit after the run (before it: {before:?})");
     }
     assert!(run_files_of(pid).is_empty(), "no iceoryx2 file left");

@@ -405,10 +405,17 @@ fn bare_uds_and_bare_futex_run_beside_the_other_transports() {
 
 /// `--idle-latency-us 0`: machine.json and latency.md say the invocation
 /// held its CPUs' idle states to 0 µs; where /dev/cpu_dma_latency cannot
-/// be opened, exit 1 with the reason, before anything runs.
+/// be opened, exit 1 with the reason, before anything runs; a value past
+/// the kernel's range is bad input (exit 2).
 #[test]
 fn idle_latency_is_held_for_the_invocation_and_said_in_its_files() {
     let d = tempfile::tempdir().unwrap();
+    // past the kernel's range: bad input, before anything runs
+    let out = d.path().join("too-long");
+    let (status, stderr, _) = bench(&["--idle-latency-us", "2000000001"], &out, Duration::from_secs(60));
+    assert_eq!(status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("--idle-latency-us: at most 2000000000"), "{stderr}");
+    assert!(!out.exists(), "nothing made");
     let (status, stderr, _) = bench(
         &[
             "--robots",
@@ -434,6 +441,7 @@ fn idle_latency_is_held_for_the_invocation_and_said_in_its_files() {
     if status.code() == Some(1) && stderr.contains("cannot open /dev/cpu_dma_latency") {
         assert!(stderr.contains("needs root or write access"), "{stderr}");
         assert!(!d.path().join("latency.json").exists(), "nothing ran");
+        assert!(!stderr.contains("round 1/1"), "no round ran: {stderr}");
         let _ = writeln!(
             std::io::stderr(),
             "idle_latency_is_held_for_the_invocation_and_said_in_its_files: SKIPPED the request: \

@@ -687,6 +687,15 @@ fn check(a: &Args) -> Result<Scenario> {
     if !(a.pingpong_s.is_finite() && (0.0..=600.0).contains(&a.pingpong_s)) {
         return Err(anyhow!("--pingpong-s: must be in [0, 600] (got {})", a.pingpong_s));
     }
+    if let Some(us) = a
+        .idle_latency_us
+        .filter(|&us| us > sim_process::sources::ipc::sched::IDLE_LATENCY_MAX_US)
+    {
+        return Err(anyhow!(
+            "--idle-latency-us: at most {} (got {us})",
+            sim_process::sources::ipc::sched::IDLE_LATENCY_MAX_US
+        ));
+    }
     if !(a.probe_s.is_finite() && (0.0..=600.0).contains(&a.probe_s)) {
         return Err(anyhow!("--probe-s: must be in [0, 600] (got {})", a.probe_s));
     }

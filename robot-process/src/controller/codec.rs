@@ -156,10 +156,12 @@ pub fn from_sample(s: &CommandSample) -> Command {
 
 /// [`from_sample`] written into `out` where it lies, each field in place,
 /// whatever `out` held before. The sim's collection writes a tick's
-/// commands into its table this way: a command built by `from_sample`
-/// and then assigned was a `memcpy` of the whole 216-byte [`Command`]
-/// after its build, 4.8 % of the sim's main thread at swarm-1024, 1 kHz
-/// (`perf record`, 2026-12-25).
+/// commands into its table this way: built by `from_sample` and then
+/// assigned, each command was also copied whole (216 bytes, a `memcpy`
+/// call). Written in place: 46 instructions a command fewer
+/// (`benches/ir_sim_tick.sh`), and `memmove`, `from_sample` and
+/// `Collect::offer` 11.6 → 10.0 % of the sim's main thread at swarm-1024,
+/// 1 kHz (`perf record`, 2026-12-25).
 #[inline]
 pub fn from_sample_into(s: &CommandSample, out: &mut Command) {
     // every field named: a field added to Command cannot be left unwritten
@@ -236,15 +238,52 @@ mod tests {
         }
     }
 
+    /// `from_sample` as it was before [`from_sample_into`] (2026-12-25):
+    /// the command built whole.
+    fn built_whole(s: &CommandSample) -> Command {
+        let terms = s.flags & CMD_TERMS != 0;
+        let term = |v: [f64; 3]| if terms { DVec3::from_array(v) } else { DVec3::ZERO };
+        Command {
+            ud: term(s.ud),
+            ua: term(s.ua),
+            b: term(s.b),
+            uo: DVec3::from_array(s.uo),
+            gravity: term(s.gravity),
+            u: DVec3::from_array(s.u),
+            sigma: s.flags & CMD_SIGMA != 0,
+            delta: (s.flags & CMD_HAS_DELTA != 0).then_some(s.delta),
+            active: if terms { s.active } else { 0 },
+            gyro_case: match if terms { s.gyro_case } else { 0 } {
+                1 => Some(GyroCase::NoDesire),
+                2 => Some(GyroCase::Velocity),
+                3 => Some(GyroCase::AtRest),
+                4 => Some(GyroCase::Perturbed),
+                5 => Some(GyroCase::Unconstrained),
+                _ => None,
+            },
+            fallback: s.flags & CMD_FALLBACK != 0,
+            estimator: if s.flags & CMD_ESTIMATOR != 0 {
+                s.estimator
+            } else {
+                EstimatorMessage::default()
+            },
+        }
+    }
+
     /// Into a command that held another one, every kind of sample (with
-    /// and without its terms, its estimator message, its δ) reads back as
-    /// [`from_sample`] reads it, bit for bit.
+    /// and without its terms, its estimator message, its δ, σ and
+    /// fallback flags) reads back as the command built whole, bit for bit,
+    /// and so does `from_sample`.
     #[test]
-    fn from_sample_into_a_used_command_is_from_sample() {
+    fn from_sample_into_a_used_command_is_the_command_built_whole() {
         let mut samples = Vec::new();
         for c in [full(1.0), Command::zero()] {
             let s = to_sample(5, 9, &c, 11, 12, 13);
             samples.push(s);
+            // the terms' bytes still there, their flag cleared
+            let mut unflagged = s;
+            unflagged.flags &= !CMD_TERMS;
+            samples.push(unflagged);
             let mut bare = s;
             without_terms(&mut bare);
             samples.push(bare);
@@ -253,13 +292,24 @@ mod tests {
             samples.push(no_message);
         }
         for s in &samples {
+            let want = format!("{:?}", built_whole(s));
             let mut out = full(-3.0);
             from_sample_into(s, &mut out);
-            let want = from_sample(s);
-            assert_eq!(format!("{out:?}"), format!("{want:?}"), "flags {:#x}", s.flags);
+            assert_eq!(format!("{out:?}"), want, "flags {:#x}", s.flags);
+            assert_eq!(format!("{:?}", from_sample(s)), want, "flags {:#x}", s.flags);
         }
-        // and the terms really travel when flagged, and not otherwise
-        assert_eq!(from_sample(&samples[0]).ud, full(1.0).ud);
-        assert_eq!(from_sample(&samples[1]).ud, DVec3::ZERO);
+        // the terms travel when flagged, and not otherwise, whatever the
+        // bytes hold
+        let (flagged, unflagged) = (from_sample(&samples[0]), from_sample(&samples[1]));
+        assert_eq!(
+            (flagged.ud, flagged.active, flagged.gyro_case),
+            (full(1.0).ud, 3, Some(GyroCase::Perturbed))
+        );
+        assert_eq!(
+            (unflagged.ud, unflagged.ua, unflagged.b, unflagged.gravity),
+            (DVec3::ZERO, DVec3::ZERO, DVec3::ZERO, DVec3::ZERO)
+        );
+        assert_eq!((unflagged.active, unflagged.gyro_case), (0, None));
+        assert_eq!(unflagged.u, full(1.0).u);
     }
 }

@@ -94,7 +94,7 @@ pub fn current() -> String {
 pub const CPU_LATENCY_QOS: &str = "/dev/cpu_dma_latency";
 
 /// The most µs a request may name: the kernel's own "no limit"
-/// (`PM_QOS_DEFAULT_VALUE`, 2 000 s).
+/// (`PM_QOS_CPU_LATENCY_DEFAULT_VALUE`, 2 000 s).
 pub const IDLE_LATENCY_MAX_US: u32 = 2_000_000_000;
 
 /// A request that every CPU's idle state wake within `us` µs, held until
@@ -143,8 +143,10 @@ impl IdleLatency {
     }
 }
 
-/// The CPUs' wake-up latency limit now in force, µs: the least of every
-/// request held on the machine (the kernel's "no limit" when none is), or
+/// The machine-wide wake-up latency limit now in force, µs (per-CPU
+/// resume-latency limits, which cpuidle also obeys, aside): the least of
+/// every request held on [`CPU_LATENCY_QOS`] (the kernel's "no limit"
+/// when none is), or
 /// None where [`CPU_LATENCY_QOS`] cannot be read (unprivileged, not
 /// Linux). Reading opens it, which adds a request of "no limit" for the
 /// moment it is open: it lowers nothing.
@@ -159,10 +161,10 @@ pub fn idle_latency_now_us() -> Option<i32> {
 mod tests {
     use super::*;
 
-    /// The request is the value's 4 bytes, written once, and the file
-    /// stays open while it is held.
+    /// The request is the value's 4 bytes, written once from the file's
+    /// start.
     #[test]
-    fn an_idle_latency_request_writes_its_value_and_holds_the_file() {
+    fn an_idle_latency_request_writes_its_value_as_4_bytes() {
         let d = tempfile::tempdir().unwrap();
         let p = d.path().join("qos");
         std::fs::write(&p, b"").unwrap();
