@@ -367,38 +367,43 @@ fn sched_of(pid: u32) -> Option<(u32, u32)> {
     Some((f.get(38)?.parse().ok()?, f.get(37)?.parse().ok()?))
 }
 
-#[test]
-fn rt_priority_puts_the_sim_and_its_robot_processes_under_sched_fifo() {
-    let _sims = starting_sims();
-    let d = tempfile::tempdir().unwrap();
-    let p = scenario_path("paper.toml");
-    let out_dir = d.path().join("run").display().to_string();
-    let mut sim = spawn_sim(
-        &[
-            "run",
-            p.to_str().unwrap(),
-            "--controllers",
-            "ipc",
-            "--robots",
-            "3",
-            "--ticks",
-            "4000",
-            "--rate-hz",
-            "1000",
-            "--deadline-us",
-            "1000",
-            "--rt-priority",
-            "7",
-            "--out",
-            &out_dir,
-        ],
-        d.path(),
-    );
+/// Starts `run paper.toml` of 3 robots in 3 robot processes at 1 kHz for
+/// 4 000 ticks with `extra` options, its output in `dir`/run, and waits
+/// (30 s at most) until its robot processes are up or it has ended: the
+/// sim and its pid.
+fn start_three_robots_realtime(dir: &std::path::Path, extra: &[&str]) -> (std::process::Child, u32) {
+    let p = paper_path();
+    let out_dir = dir.join("run").display().to_string();
+    let mut args = vec![
+        "run",
+        p.as_str(),
+        "--controllers",
+        "ipc",
+        "--robots",
+        "3",
+        "--ticks",
+        "4000",
+        "--rate-hz",
+        "1000",
+        "--deadline-us",
+        "1000",
+    ];
+    args.extend_from_slice(extra);
+    args.extend_from_slice(&["--out", &out_dir]);
+    let mut sim = spawn_sim(&args, dir);
     let pid = sim.id();
     let started = wait_until(Duration::from_secs(30), || {
         children_of(pid).len() == 3 || sim.try_wait().ok().flatten().is_some()
     });
     assert!(started, "robot processes started, or the sim ended");
+    (sim, pid)
+}
+
+#[test]
+fn rt_priority_puts_the_sim_and_its_robot_processes_under_sched_fifo() {
+    let _sims = starting_sims();
+    let d = tempfile::tempdir().unwrap();
+    let (mut sim, pid) = start_three_robots_realtime(d.path(), &["--rt-priority", "7"]);
     let kids = children_of(pid);
     let policies: Vec<Option<(u32, u32)>> = std::iter::once(pid).chain(kids.iter().copied()).map(sched_of).collect();
     let status = wait_with_timeout(&mut sim, Duration::from_secs(60));
@@ -455,34 +460,7 @@ fn idle_latency_holds_the_cpus_wake_up_limit_for_the_run_only() {
     let _sims = starting_sims();
     let before = idle_latency_now_us();
     let d = tempfile::tempdir().unwrap();
-    let p = scenario_path("paper.toml");
-    let out_dir = d.path().join("run").display().to_string();
-    let mut sim = spawn_sim(
-        &[
-            "run",
-            p.to_str().unwrap(),
-            "--controllers",
-            "ipc",
-            "--robots",
-            "3",
-            "--ticks",
-            "4000",
-            "--rate-hz",
-            "1000",
-            "--deadline-us",
-            "1000",
-            "--idle-latency-us",
-            "0",
-            "--out",
-            &out_dir,
-        ],
-        d.path(),
-    );
-    let pid = sim.id();
-    let started = wait_until(Duration::from_secs(30), || {
-        children_of(pid).len() == 3 || sim.try_wait().ok().flatten().is_some()
-    });
-    assert!(started, "robot processes started, or the sim ended");
+    let (mut sim, pid) = start_three_robots_realtime(d.path(), &["--idle-latency-us", "0"]);
     let kids = children_of(pid);
     let (held, during) = (holds_open(pid, CPU_LATENCY_QOS), idle_latency_now_us());
     let kids_held: Vec<bool> = kids.iter().map(|&k| holds_open(k, CPU_LATENCY_QOS)).collect();
