@@ -804,7 +804,7 @@ fn bench(a: Args, base: Scenario) -> Result<()> {
     // held to the end of the invocation (the ping-pongs and probes too)
     let idle_latency = a
         .idle_latency_us
-        .map(sim_process::sources::ipc::sched::IdleLatency::hold)
+        .map(|us| sim_process::sources::ipc::sched::IdleLatency::hold(us, &format!("--idle-latency-us {us}")))
         .transpose()
         .map_err(|e| anyhow!("{e}"))?;
     let started = Instant::now();

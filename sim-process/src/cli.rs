@@ -696,15 +696,25 @@ fn run(r: RunArgs) -> Result<ExitCode, Failure> {
     // a replay runs, and says it runs, under the world's seed
     scn.seed = seed;
     install_ctrlc()?;
+    use crate::sources::ipc::sched::{named, set_fifo, IdleLatency};
+    let file = &r.common.scenario;
     if scn.runtime.rt_priority > 0 {
         // before the robot processes start: they inherit it
-        crate::sources::ipc::sched::set_fifo(scn.runtime.rt_priority).map_err(|e| Failure::Failed(anyhow!("{e}")))?;
+        let p = scn.runtime.rt_priority;
+        let what = named(r.rt_priority.is_some(), "--rt-priority", "runtime.rt_priority", p, file);
+        set_fifo(p, &what).map_err(|e| Failure::Failed(anyhow!("{e}")))?;
     }
     // held to the end of the run; the kernel drops it if the sim dies
     let idle_latency = scn
         .runtime
         .idle_latency_us
-        .map(crate::sources::ipc::sched::IdleLatency::hold)
+        .map(|us| {
+            let given = r.idle_latency_us.is_some();
+            IdleLatency::hold(
+                us,
+                &named(given, "--idle-latency-us", "runtime.idle_latency_us", us, file),
+            )
+        })
         .transpose()
         .map_err(|e| Failure::Failed(anyhow!("{e}")))?;
     let dir = out_dir(r.out.clone())?;

@@ -15,9 +15,11 @@ use thread_priority::{
     ThreadPriority, ThreadPriorityValue, ThreadSchedulePolicy,
 };
 
-/// Puts the calling thread under SCHED_FIFO at `priority` (1–99).
-pub fn set_fifo(priority: u8) -> Result<(), String> {
-    let value = ThreadPriorityValue::try_from(priority).map_err(|e| format!("--rt-priority {priority}: {e}"))?;
+/// Puts the calling thread under SCHED_FIFO at `priority` (1–99). A
+/// refusal's message starts with `what`: where the value came from, as
+/// [`named`] says it (`--rt-priority 50`).
+pub fn set_fifo(priority: u8, what: &str) -> Result<(), String> {
+    let value = ThreadPriorityValue::try_from(priority).map_err(|e| format!("{what}: {e}"))?;
     set_thread_priority_and_policy(
         thread_native_id(),
         ThreadPriority::Crossplatform(value),
@@ -25,10 +27,20 @@ pub fn set_fifo(priority: u8) -> Result<(), String> {
     )
     .map_err(|e| {
         format!(
-            "--rt-priority {priority}: SCHED_FIFO was refused ({}); it needs root, CAP_SYS_NICE or `ulimit -r` of at least {priority}",
+            "{what}: SCHED_FIFO was refused ({}); it needs root, CAP_SYS_NICE or `ulimit -r` of at least {priority}",
             reason(e)
         )
     })
+}
+
+/// How a refusal names a value: the command line's `--flag value` where
+/// it was given there (`given`), else the scenario's `key = value in FILE`,
+/// so that a user knows which to change.
+pub fn named(given: bool, flag: &str, key: &str, value: impl std::fmt::Display, scenario: &std::path::Path) -> String {
+    match given {
+        true => format!("{flag} {value}"),
+        false => format!("{key} = {value} in {}", scenario.display()),
+    }
 }
 
 /// The OS's reason for a refusal, or the crate's.
@@ -110,30 +122,29 @@ pub struct IdleLatency {
 impl IdleLatency {
     /// Asks the kernel ([`CPU_LATENCY_QOS`]) to keep the CPUs' idle states
     /// to those that wake within `us` µs (at most [`IDLE_LATENCY_MAX_US`]).
-    /// Needs write access to it (root, by default).
-    pub fn hold(us: u32) -> Result<Self, String> {
-        Self::hold_at(std::path::Path::new(CPU_LATENCY_QOS), us)
+    /// Needs write access to it (root, by default). A refusal's message
+    /// starts with `what`, as [`named`] says it (`--idle-latency-us 0`).
+    pub fn hold(us: u32, what: &str) -> Result<Self, String> {
+        Self::hold_at(std::path::Path::new(CPU_LATENCY_QOS), us, what)
     }
 
     /// [`IdleLatency::hold`] through the file at `path`: the request is
     /// the 4 bytes of `us` as a native-endian i32, which the kernel takes
     /// as a binary value.
-    pub fn hold_at(path: &std::path::Path, us: u32) -> Result<Self, String> {
+    pub fn hold_at(path: &std::path::Path, us: u32, what: &str) -> Result<Self, String> {
         use std::io::Write;
-        let what = || format!("--idle-latency-us {us}");
         let value = i32::try_from(us)
             .ok()
             .filter(|_| us <= IDLE_LATENCY_MAX_US)
-            .ok_or_else(|| format!("{}: at most {IDLE_LATENCY_MAX_US}", what()))?;
+            .ok_or_else(|| format!("{what}: at most {IDLE_LATENCY_MAX_US}"))?;
         let mut file = std::fs::OpenOptions::new().write(true).open(path).map_err(|e| {
             format!(
-                "{}: cannot open {} ({e}); asking for the CPUs' idle states needs root or write access to it",
-                what(),
+                "{what}: cannot open {} ({e}); asking for the CPUs' idle states needs root or write access to it",
                 path.display()
             )
         })?;
         file.write_all(&value.to_ne_bytes())
-            .map_err(|e| format!("{}: {} refused the request ({e})", what(), path.display()))?;
+            .map_err(|e| format!("{what}: {} refused the request ({e})", path.display()))?;
         Ok(IdleLatency { _file: file, us })
     }
 
@@ -168,32 +179,61 @@ mod tests {
         let d = tempfile::tempdir().unwrap();
         let p = d.path().join("qos");
         std::fs::write(&p, b"").unwrap();
-        let held = IdleLatency::hold_at(&p, 7).unwrap();
+        let held = IdleLatency::hold_at(&p, 7, "--idle-latency-us 7").unwrap();
         assert_eq!(held.us(), 7);
         assert_eq!(std::fs::read(&p).unwrap(), 7i32.to_ne_bytes());
-        let mut zero = IdleLatency::hold_at(&p, 0).unwrap();
+        let mut zero = IdleLatency::hold_at(&p, 0, "--idle-latency-us 0").unwrap();
         // the second request wrote its 4 bytes from its own start
         assert_eq!(std::fs::read(&p).unwrap(), 0i32.to_ne_bytes());
         assert_eq!(zero.us(), 0);
-        zero = IdleLatency::hold_at(&p, IDLE_LATENCY_MAX_US).unwrap();
+        zero = IdleLatency::hold_at(&p, IDLE_LATENCY_MAX_US, "x").unwrap();
         assert_eq!(std::fs::read(&p).unwrap(), 2_000_000_000i32.to_ne_bytes());
         drop((held, zero));
     }
 
     /// A file that cannot be opened, and a value past the kernel's range,
-    /// are refused with the option and the reason in the message.
+    /// are refused with where the value came from and the reason in the
+    /// message.
     #[test]
     fn an_idle_latency_request_that_cannot_be_made_says_why() {
         let d = tempfile::tempdir().unwrap();
         let missing = d.path().join("no").join("qos");
-        let e = IdleLatency::hold_at(&missing, 0).unwrap_err();
+        let scenario = std::path::Path::new("scenarios/x.toml");
+        let cli = named(true, "--idle-latency-us", "runtime.idle_latency_us", 0, scenario);
+        let e = IdleLatency::hold_at(&missing, 0, &cli).unwrap_err();
         assert!(e.starts_with("--idle-latency-us 0: cannot open "), "{e}");
         assert!(e.contains("needs root or write access"), "{e}");
+        let from_file = named(false, "--idle-latency-us", "runtime.idle_latency_us", 0, scenario);
+        let e = IdleLatency::hold_at(&missing, 0, &from_file).unwrap_err();
+        assert!(
+            e.starts_with("runtime.idle_latency_us = 0 in scenarios/x.toml: cannot open "),
+            "{e}"
+        );
         let p = d.path().join("qos");
         std::fs::write(&p, b"").unwrap();
-        let e = IdleLatency::hold_at(&p, IDLE_LATENCY_MAX_US + 1).unwrap_err();
+        let e = IdleLatency::hold_at(&p, IDLE_LATENCY_MAX_US + 1, "--idle-latency-us 2000000001").unwrap_err();
         assert_eq!(e, "--idle-latency-us 2000000001: at most 2000000000");
         assert_eq!(std::fs::read(&p).unwrap(), b"", "nothing written");
+    }
+
+    /// A priority out of SCHED_FIFO's range is refused before the call,
+    /// named as [`named`] says it: the scenario's key where it came from
+    /// there.
+    #[test]
+    fn a_fifo_refusal_names_where_the_priority_came_from() {
+        let scenario = std::path::Path::new("scenarios/x.toml");
+        let what = named(false, "--rt-priority", "runtime.rt_priority", 120, scenario);
+        let e = std::thread::spawn(move || set_fifo(120, &what))
+            .join()
+            .unwrap()
+            .unwrap_err();
+        assert!(e.starts_with("runtime.rt_priority = 120 in scenarios/x.toml: "), "{e}");
+        let what = named(true, "--rt-priority", "runtime.rt_priority", 120, scenario);
+        let e = std::thread::spawn(move || set_fifo(120, &what))
+            .join()
+            .unwrap()
+            .unwrap_err();
+        assert!(e.starts_with("--rt-priority 120: "), "{e}");
     }
 
     /// The thread really runs under SCHED_IDLE afterwards (no privilege
