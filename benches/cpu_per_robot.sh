@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The robot processes' CPU per robot-tick, and the sim's main thread per
-# tick, in a real run (README, "Against the law's own time"):
+# tick, in a real run (docs/performance.md, "Against the law's own time"):
 #
 #   benches/cpu_per_robot.sh G RATE [SCENARIO [sim-process run options...]]
 #

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Instructions a robot process executes per robot-tick, counted by
-# callgrind (README, "Instructions per robot-tick"): a count the machine's
+# callgrind (docs/performance.md, "Instructions per robot-tick"): a count the machine's
 # noise does not move, for comparing builds.
 #
 #   benches/ir_per_robot.sh G [TICKS [SCENARIO]]

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Instructions the sim's exchange with its robot processes executes per
-# tick, counted by callgrind (README, "One hash for a short sample"): a
+# tick, counted by callgrind (docs/performance.md, "One hash for a short sample"): a
 # count the machine's noise does not move, for comparing builds.
 #
 #   benches/ir_sim_tick.sh [TICKS [SCENARIO [sim-process run options...]]]
@@ -13,7 +13,7 @@
 # their taking), of the tags' check (`Key::verifies`) and of the
 # histograms' records (`record_n_inner`, wherever they are made: since
 # 2026-12-25 the last tick's are made inside the exchange, once the next
-# state is out, README "The sim's path from the last answer to the next
+# state is out, docs/performance.md, "The sim's path from the last answer to the next
 # state"). Start-up cancels out; the run's figures, whose cost grows with the ticks, are not
 # in the exchange. SCENARIO defaults to scenarios/paper.toml. BIN=DIR takes
 # the binaries from DIR (default target/release). Needs valgrind.

@@ -9,7 +9,7 @@
 //! - a robot process's tick without the transport (the sim's index with
 //!   its lists' epoch, the lookups, the law, the command samples, the tag)
 //!   beside the law alone on the same neighbourhoods: what the work around
-//!   the law costs (README, "Where a robot process's time goes"); for the
+//!   the law costs (docs/performance.md, "Where a robot process's time goes"); for the
 //!   whole swarm in one process, the same with the caches evicted before
 //!   each call (what a process finds after its sleep).
 

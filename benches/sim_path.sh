@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# A tick seen from the scheduler (README, "The sim's path from the last
+# A tick seen from the scheduler (docs/performance.md, "The sim's path from the last
 # answer to the next state"):
 #
 #   benches/sim_path.sh RATE [SCENARIO [sim-process run options...]]

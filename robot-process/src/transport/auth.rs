@@ -149,7 +149,7 @@ impl Key {
     /// seam to narrower passes (two and one chunk at a time where the seam
     /// is inside a chunk): a 64-record sample of the core (6 144 bytes, 8
     /// chunks padded) took 8.2 µs as two updates and 5.7 µs with the copy;
-    /// 16 records 3.2 and 2.2 µs (AMD EPYC, Zen 1, AVX2; README, "One
+    /// 16 records 3.2 and 2.2 µs (AMD EPYC, Zen 1, AVX2; docs/performance.md, "One
     /// update for a padded tag").
     fn hash_copy<const N: usize>(&self, records: &[u8], trailer: &[u8], hashed: usize) -> blake3::Hash {
         let len = records.len();

@@ -222,7 +222,7 @@ pub struct RunSummary {
     pub ipc: Option<crate::observe::latency::IpcReport>,
 }
 
-/// The work the sim's helper threads took over a run (README, "The
+/// The work the sim's helper threads took over a run (docs/performance.md, "The
 /// physics step shared with a helper thread" and "The tags checked on two
 /// threads"): a run has them from 512 robots on a machine with a second
 /// CPU, except a study's runs on its worker pool. A count is `None` where

@@ -170,7 +170,7 @@ impl Collect {
     /// not the tick's), its compute and delivery times go into the
     /// histograms at [`Collect::record_tick`]: after the tick's last
     /// answer, so that the round trip does not hold three histogram
-    /// records a command (until 2026-12-22 it did; README, "One hash
+    /// records a command (until 2026-12-22 it did; docs/performance.md, "One hash
     /// for a short sample, and the histograms after the round trip").
     pub fn offer(
         &mut self,

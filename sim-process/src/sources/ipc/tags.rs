@@ -29,7 +29,7 @@
 //! filling the other. Below [`PARALLEL_MIN`] robots, on one CPU, in a
 //! study's pool and over Zenoh (where no tick is known to be all in at
 //! once, so the helper would never be called) there is no helper, and the
-//! sim checks the batch alone (README, "The tags checked on two threads").
+//! sim checks the batch alone (docs/performance.md, "The tags checked on two threads").
 
 use super::launcher::{record_robot, verdict, Verdict};
 use crate::engine::helper::{spare_cpu, Helper};
