@@ -227,6 +227,23 @@ fn ctrl_c_leaves_no_process_and_no_file() {
         !run_files_of(pid).is_empty(),
         "the run has shared-memory files while it runs"
     );
+    // each robot process leads a session, and so a process group, of its
+    // own (robot_process::process::own_session), once it has started
+    assert!(
+        wait_until(Duration::from_secs(10), || kids
+            .iter()
+            .all(|k| group_and_session(*k) == Some((*k, *k)))),
+        "robot processes in sessions of their own: {:?} (the sim's: {:?})",
+        kids.iter().map(|k| group_and_session(*k)).collect::<Vec<_>>(),
+        group_and_session(pid)
+    );
+    // and where the kernel groups a session's processes for scheduling,
+    // each is scheduled in a group of its own, none in the sim's
+    if let Some(sims) = autogroup_of(pid) {
+        let theirs: std::collections::HashSet<String> = kids.iter().filter_map(|k| autogroup_of(*k)).collect();
+        assert_eq!(theirs.len(), kids.len(), "an autogroup each: {theirs:?}");
+        assert!(!theirs.contains(&sims), "none in the sim's {sims}");
+    }
     // what a terminal does: SIGINT to the foreground process group
     signal_group(pid, "INT");
     let status = wait_with_timeout(&mut sim, Duration::from_secs(30));
@@ -357,14 +374,32 @@ fn a_large_swarm_reads_the_sims_neighbourhood_index_and_keeps_the_bits() {
     assert!(ipc == inproc, "lockstep with the sim's index = in-process, bit for bit");
 }
 
-/// (policy, rt_priority) of a process, from /proc/PID/stat (fields 41, 40).
-fn sched_of(pid: u32) -> Option<(u32, u32)> {
+/// Field `k` (1-based, as proc(5) counts) of /proc/PID/stat, from field 3
+/// (the state) on.
+fn stat_field(pid: u32, k: usize) -> Option<u32> {
     let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
     // fields after the command name, which may hold spaces: ") S ppid ..."
     let rest = &stat[stat.rfind(')')? + 2..];
-    let f: Vec<&str> = rest.split_whitespace().collect();
-    // rest[0] is field 3 (state): field k is rest[k - 3]
-    Some((f.get(38)?.parse().ok()?, f.get(37)?.parse().ok()?))
+    // the first field after it is field 3 (state): field k is the (k - 3)th
+    rest.split_whitespace().nth(k.checked_sub(3)?)?.parse().ok()
+}
+
+/// (policy, rt_priority) of a process, from /proc/PID/stat (fields 41, 40).
+fn sched_of(pid: u32) -> Option<(u32, u32)> {
+    Some((stat_field(pid, 41)?, stat_field(pid, 40)?))
+}
+
+/// (process group, session) of a process, from /proc/PID/stat (fields 5,
+/// 6).
+fn group_and_session(pid: u32) -> Option<(u32, u32)> {
+    Some((stat_field(pid, 5)?, stat_field(pid, 6)?))
+}
+
+/// The autogroup a process is scheduled in (`/autogroup-N`), where the
+/// kernel has autogroups.
+fn autogroup_of(pid: u32) -> Option<String> {
+    let s = std::fs::read_to_string(format!("/proc/{pid}/autogroup")).ok()?;
+    s.split_whitespace().next().map(str::to_string)
 }
 
 /// Starts `run paper.toml` of 3 robots in 3 robot processes at 1 kHz for

@@ -644,6 +644,13 @@ fn markdown(rows: &[Row], rounds: u64) -> String {
 
 fn main() -> ExitCode {
     let argv: Vec<String> = std::env::args().collect();
+    let child = ["--bare-child", "--uds-child", "--uds-bare-child", "--pingpong-child"];
+    if argv.get(1).is_some_and(|a| child.contains(&a.as_str())) {
+        // every transport's children are scheduled as gyroswarm's robot
+        // processes are, each in a session of its own (`own_session`): the
+        // comparison stays transport against transport
+        let _ = robot_process::process::own_session();
+    }
     match argv.get(1).map(String::as_str) {
         // the robot side of `gyroswarm`: exactly the robot-process binary's body
         Some("--config") => return robot_process::process::process_main("latency-bench", &argv, &mut |_| {}).0,

@@ -240,6 +240,37 @@ fn run_shm(
     }
 }
 
+/// Moves this process, started by a launcher in a process group of its
+/// own, into a session of its own (and a new process group, which it
+/// leads). Linux's autogroup (`kernel.sched_autogroup_enabled`, on by
+/// default where built in) schedules each session's processes as one
+/// group: in the sim's session the whole swarm would share one group's
+/// CPU share with every other runnable task, so that a kernel thread
+/// running on a CPU (DAMON's `kdamond.0` on the 2-vCPU hosts, README,
+/// "Where the loop stands") holds half of it against all the robot
+/// processes queued there. In sessions of their own each robot process is
+/// weighed on its own. A session has no controlling terminal: a
+/// terminal's Ctrl-C still reaches the sim only.
+///
+/// `setsid` refuses a process group's leader, which the launcher made this
+/// process: it first joins its parent's group, then leaves it with its
+/// session, for a moment of a few µs in which a terminal's signal to that
+/// group would reach it too. Where a step is refused (the parent already
+/// gone) it stays in a group of its own, as it was started.
+pub fn own_session() -> rustix::io::Result<()> {
+    use rustix::process::{getpgid, getppid, getsid, setpgid, setsid};
+    if getsid(None)? == rustix::process::getpid() {
+        return Ok(());
+    }
+    let parent = getppid().ok_or(rustix::io::Errno::SRCH)?;
+    setpgid(None, Some(getpgid(Some(parent))?))?;
+    setsid().map(drop).or_else(|e| {
+        // back to a group of its own
+        setpgid(None, None)?;
+        Err(e)
+    })
+}
+
 /// The whole robot process behind `NAME --config JSON` with the key on
 /// stdin: parses, protects the process, installs the signal handler, runs,
 /// and maps the end to an exit code (0 stopped or interrupted, 1 the sim is
@@ -259,6 +290,8 @@ pub fn process_main(
     {
         return crate::remote::remote_main(name, args, after_tick);
     }
+    // a refusal leaves it as the launcher started it: nothing to report
+    let _ = own_session();
     let json = match args {
         [_, flag, json] if flag == "--config" => json,
         _ => {

@@ -149,7 +149,9 @@ pub(super) fn record_flags(r: &[u8]) -> u32 {
 }
 
 /// Starts `robot-process --config JSON` in its own process group and hands
-/// it `key` over its stdin.
+/// it `key` over its stdin. The robot process then moves to a session of
+/// its own (`robot_process::process::own_session`), so that it is
+/// scheduled on its own where the kernel groups a session's processes.
 fn spawn(exe: &std::path::Path, json: &str, netns: Option<&str>) -> Result<Child, RunError> {
     // Its own process group: a terminal's Ctrl-C reaches the sim only, and
     // the sim stops the robot processes in order. Its key goes down stdin
