@@ -244,12 +244,11 @@ fn run_shm(
 /// own, into a session of its own (and a new process group, which it
 /// leads). Linux's autogroup (`kernel.sched_autogroup_enabled`, on by
 /// default where built in) schedules each session's processes as one
-/// group: in the sim's session the whole swarm would share one group's
-/// CPU share with every other runnable task, so that a kernel thread
-/// running on a CPU (DAMON's `kdamond.0` on the 2-vCPU hosts, README,
-/// "Where the loop stands") holds half of it against all the robot
-/// processes queued there. In sessions of their own each robot process is
-/// weighed on its own. A session has no controlling terminal: a
+/// group: in the sim's session the sim and every robot process would be
+/// one entity beside each other runnable task (kernel threads among
+/// them); in sessions of their own each robot process is one. On the
+/// 2-vCPU hosts that cut the missed deadlines (docs/performance.md,
+/// "Sessions of their own"). A session has no controlling terminal: a
 /// terminal's Ctrl-C still reaches the sim only.
 ///
 /// `setsid` refuses a process group's leader, which the launcher made this
