@@ -206,3 +206,65 @@ fn type_errors_name_the_exact_path() {
     let f = bad_file(&dir, "miss_policy = \"hold\"", "miss_policy = \"sometimes\"");
     assert_bad_input(&["check", &f], &["bad.toml", "runtime.miss_policy", "sometimes"]);
 }
+
+/// A setting from the scenario that the machine refuses (the CPUs' idle
+/// states, SCHED_FIFO) stops the run with exit 1 before anything is
+/// written, and the message names the scenario's key and file, not an
+/// option the user did not give. Both need a privilege: as root the run is
+/// made as user nobody (`setpriv`); where the machine grants it anyway,
+/// there is no refusal to check and the test says so.
+#[test]
+fn a_refused_setting_from_the_scenario_names_its_key_and_file() {
+    use std::os::unix::fs::PermissionsExt;
+    let root = rustix::process::geteuid().is_root();
+    if root && std::process::Command::new("setpriv").arg("--version").output().is_err() {
+        eprintln!("skipped: running as root without setpriv to run as another user");
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    // user nobody reads the scenario and looks for the output folder here
+    std::fs::set_permissions(dir.path(), std::fs::Permissions::from_mode(0o755)).unwrap();
+    let text = std::fs::read_to_string(scenario_path("paper.toml")).unwrap();
+    for (key, value, refusal) in [
+        ("idle_latency_us", "0", "cannot open /dev/cpu_dma_latency"),
+        ("rt_priority", "40", "SCHED_FIFO was refused"),
+    ] {
+        let path = dir.path().join(format!("{key}.toml"));
+        std::fs::write(
+            &path,
+            text.replacen("[runtime]", &format!("[runtime]\n{key} = {value}"), 1),
+        )
+        .unwrap();
+        std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o644)).unwrap();
+        let file = path.display().to_string();
+        let out_dir = dir.path().join(format!("{key}-run"));
+        let sim = common::bin("sim-process");
+        let mut cmd = match root {
+            true => {
+                let mut c = std::process::Command::new("setpriv");
+                c.args(["--reuid=65534", "--regid=65534", "--clear-groups"]).arg(&sim);
+                c
+            }
+            false => std::process::Command::new(&sim),
+        };
+        cmd.args(["run", &file, "--robots", "2", "--ticks", "10", "--out"])
+            .arg(&out_dir)
+            .current_dir(dir.path());
+        let out = common::output_with_timeout(cmd, T);
+        let err = String::from_utf8_lossy(&out.stderr);
+        if out.status.code() == Some(0) {
+            eprintln!("skipped {key}: the machine granted it to this user ({err})");
+            continue;
+        }
+        assert_eq!(out.status.code(), Some(1), "{key}: {err}");
+        assert!(
+            err.contains(&format!("runtime.{key} = {value} in {file}: {refusal}")),
+            "{key}: {err}"
+        );
+        assert!(
+            !err.contains(&format!("--{}", key.replace('_', "-"))),
+            "{key}: names an option: {err}"
+        );
+        assert!(!out_dir.exists(), "{key}: nothing written");
+    }
+}

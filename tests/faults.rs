@@ -201,6 +201,70 @@ fn a_stalled_robot_misses_its_deadlines_then_recovers() {
     assert!(robot_processes_of(pid).is_empty());
 }
 
+/// A robot process stopped by `--stall-robot` when its sim is SIGKILLed is
+/// continued and exits like the others (it asks for SIGCONT at its
+/// parent's death: in a session of its own the kernel's rule for orphaned
+/// process groups does not reach it); and the next run removes what the
+/// dead one left.
+#[test]
+fn a_stalled_robot_exits_when_its_sim_is_killed() {
+    let _one = REALTIME.lock().unwrap_or_else(|e| e.into_inner());
+    let d = tempfile::tempdir().unwrap();
+    let p = paper_path();
+    let out = d.path().join("run").display().to_string();
+    let mut sim = spawn_sim(
+        &[
+            "run",
+            &p,
+            "--robots",
+            "2",
+            "--ticks",
+            "100000",
+            "--rate-hz",
+            "500",
+            "--stall-robot",
+            "0@100:600000",
+            "--out",
+            &out,
+        ],
+        d.path(),
+    );
+    let pid = sim.id();
+    let stopped = || {
+        robot_processes_of(pid)
+            .into_iter()
+            .find(|k| stat_field(*k, 3).as_deref() == Some("T"))
+    };
+    assert!(
+        wait_until(Duration::from_secs(30), || stopped().is_some()),
+        "a robot process stopped: {}",
+        stderr_of(d.path())
+    );
+    let kids = robot_processes_of(pid);
+    signal(pid, "KILL");
+    let _ = wait_with_timeout(&mut sim, Duration::from_secs(10));
+    let gone = wait_until(Duration::from_secs(10), || kids.iter().all(|k| !alive(*k)));
+    let left: Vec<(u32, Option<String>)> = kids.iter().map(|k| (*k, stat_field(*k, 3))).collect();
+    for k in kids.iter().filter(|k| alive(**k)) {
+        signal(*k, "KILL");
+    }
+    // the next run removes what the dead one left (before any verdict, so
+    // that a failure leaves nothing behind either)
+    let next = d.path().join("next").display().to_string();
+    let o = sim_process(
+        &[
+            "run", &p, "--robots", "2", "--ticks", "20", "--clock", "lockstep", "--out", &next,
+        ],
+        T,
+    );
+    assert!(
+        gone,
+        "robot processes (pid, state) still there 10 s after the sim died: {left:?}"
+    );
+    assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(run_files_of(pid).is_empty(), "the dead run's files removed");
+}
+
 fn fault_trace(dir: &std::path::Path, extra: &[&str]) -> Vec<u8> {
     let p = paper_path();
     let mut args = vec![

@@ -237,8 +237,9 @@ fn ctrl_c_leaves_no_process_and_no_file() {
         kids.iter().map(|k| group_and_session(*k)).collect::<Vec<_>>(),
         group_and_session(pid)
     );
-    // and where the kernel groups a session's processes for scheduling,
-    // each is scheduled in a group of its own, none in the sim's
+    // and, where the kernel has autogroups, each has one of its own (the
+    // kernel makes one a session; whether the scheduler uses it depends on
+    // kernel.sched_autogroup_enabled and the cpu cgroup), none the sim's
     if let Some(sims) = autogroup_of(pid) {
         let theirs: std::collections::HashSet<String> = kids.iter().filter_map(|k| autogroup_of(*k)).collect();
         assert_eq!(theirs.len(), kids.len(), "an autogroup each: {theirs:?}");
@@ -374,25 +375,20 @@ fn a_large_swarm_reads_the_sims_neighbourhood_index_and_keeps_the_bits() {
     assert!(ipc == inproc, "lockstep with the sim's index = in-process, bit for bit");
 }
 
-/// Field `k` (1-based, as proc(5) counts) of /proc/PID/stat, from field 3
-/// (the state) on.
-fn stat_field(pid: u32, k: usize) -> Option<u32> {
-    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
-    // fields after the command name, which may hold spaces: ") S ppid ..."
-    let rest = &stat[stat.rfind(')')? + 2..];
-    // the first field after it is field 3 (state): field k is the (k - 3)th
-    rest.split_whitespace().nth(k.checked_sub(3)?)?.parse().ok()
+/// Field `k` of /proc/PID/stat as a number.
+fn stat_number(pid: u32, k: usize) -> Option<u32> {
+    stat_field(pid, k)?.parse().ok()
 }
 
 /// (policy, rt_priority) of a process, from /proc/PID/stat (fields 41, 40).
 fn sched_of(pid: u32) -> Option<(u32, u32)> {
-    Some((stat_field(pid, 41)?, stat_field(pid, 40)?))
+    Some((stat_number(pid, 41)?, stat_number(pid, 40)?))
 }
 
 /// (process group, session) of a process, from /proc/PID/stat (fields 5,
 /// 6).
 fn group_and_session(pid: u32) -> Option<(u32, u32)> {
-    Some((stat_field(pid, 5)?, stat_field(pid, 6)?))
+    Some((stat_number(pid, 5)?, stat_number(pid, 6)?))
 }
 
 /// The autogroup a process is scheduled in (`/autogroup-N`), where the

@@ -253,11 +253,20 @@ fn run_shm(
 ///
 /// `setsid` refuses a process group's leader, which the launcher made this
 /// process: it first joins its parent's group, then leaves it with its
-/// session, for a moment of a few µs in which a terminal's signal to that
-/// group would reach it too. Where a step is refused (the parent already
-/// gone) it stays in a group of its own, as it was started.
+/// session. For the two system calls between, a terminal's signal to that
+/// group (the sim's, in the foreground) would reach it too, before its
+/// handlers are installed, and end it. Where a step is refused (the parent
+/// already gone) it stays in a group of its own, as it was started.
+///
+/// In the sim's session, a robot process stopped by `--stall-robot` was
+/// continued by the kernel when the sim died (an orphaned process group
+/// gets SIGHUP and SIGCONT); in a session of its own it is not, so it also
+/// asks for SIGCONT when its parent dies (`PR_SET_PDEATHSIG`), and then
+/// finds the sim gone as any robot process does. To a running process
+/// SIGCONT does nothing.
 pub fn own_session() -> rustix::io::Result<()> {
-    use rustix::process::{getpgid, getppid, getsid, setpgid, setsid};
+    use rustix::process::{getpgid, getppid, getsid, set_parent_process_death_signal, setpgid, setsid, Signal};
+    set_parent_process_death_signal(Some(Signal::CONT))?;
     if getsid(None)? == rustix::process::getpid() {
         return Ok(());
     }
@@ -289,8 +298,6 @@ pub fn process_main(
     {
         return crate::remote::remote_main(name, args, after_tick);
     }
-    // a refusal leaves it as the launcher started it: nothing to report
-    let _ = own_session();
     let json = match args {
         [_, flag, json] if flag == "--config" => json,
         _ => {
@@ -308,6 +315,12 @@ pub fn process_main(
             return (ExitCode::from(2), None);
         }
     };
+    // started by the launcher (its stdin a pipe, not a terminal a user
+    // typed the command in); a refusal leaves it as the launcher started
+    // it: nothing to report
+    if !std::io::IsTerminal::is_terminal(&std::io::stdin()) {
+        let _ = own_session();
+    }
     if let Err(e) = crate::transport::auth::protect_process() {
         eprintln!("{name}: error: cannot make the process non-dumpable: {e}");
         return (ExitCode::from(1), None);

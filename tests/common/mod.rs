@@ -90,14 +90,20 @@ pub fn sim_process(args: &[&str], timeout: Duration) -> Output {
 
 /// [`sim_process`] with `env` added to its environment (and its robot processes').
 pub fn sim_process_env(args: &[&str], env: &[(&str, &Path)], timeout: Duration) -> Output {
-    let mut child = Command::new(bin("sim-process"))
-        .args(args)
-        .envs(env.iter().copied())
+    let mut cmd = Command::new(bin("sim-process"));
+    cmd.args(args).envs(env.iter().copied());
+    output_with_timeout(cmd, timeout)
+}
+
+/// Runs `cmd` (stdin null, stdout and stderr captured) to its end, killed
+/// and failed past `timeout`.
+pub fn output_with_timeout(mut cmd: Command, timeout: Duration) -> Output {
+    let mut child = cmd
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
-        .expect("spawn sim-process");
+        .unwrap_or_else(|e| panic!("spawn {cmd:?}: {e}"));
     let start = Instant::now();
     loop {
         match child.try_wait().expect("wait") {
@@ -106,7 +112,7 @@ pub fn sim_process_env(args: &[&str], env: &[(&str, &Path)], timeout: Duration) 
                 let _ = child.kill();
                 let out = child.wait_with_output().expect("output");
                 panic!(
-                    "sim-process {args:?} ran past its {timeout:?} timeout; stderr: {}",
+                    "{cmd:?} ran past its {timeout:?} timeout; stderr: {}",
                     String::from_utf8_lossy(&out.stderr)
                 );
             }
@@ -170,6 +176,16 @@ pub fn wait_with_timeout(child: &mut std::process::Child, timeout: Duration) -> 
     }
 }
 
+/// Field `k` of /proc/PID/stat (1-based, as proc(5) counts: 3 the state,
+/// 4 the parent, 5 the process group, 6 the session), for k ≥ 3; None for
+/// a process that is gone.
+pub fn stat_field(pid: u32, k: usize) -> Option<String> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // pid (comm) state ppid ...; comm may contain spaces: split after ')'
+    let rest = stat.rsplit_once(')')?.1;
+    rest.split_whitespace().nth(k.checked_sub(3)?).map(str::to_string)
+}
+
 /// Process ids whose parent is `pid` (from /proc).
 pub fn children_of(pid: u32) -> Vec<u32> {
     let mut out = Vec::new();
@@ -180,15 +196,8 @@ pub fn children_of(pid: u32) -> Vec<u32> {
         let Ok(p) = e.file_name().to_string_lossy().parse::<u32>() else {
             continue;
         };
-        let Ok(stat) = std::fs::read_to_string(format!("/proc/{p}/stat")) else {
-            continue;
-        };
-        // pid (comm) state ppid ...; comm may contain spaces: split after ')'
-        if let Some(rest) = stat.rsplit_once(')').map(|r| r.1) {
-            let ppid = rest.split_whitespace().nth(1).and_then(|s| s.parse::<u32>().ok());
-            if ppid == Some(pid) {
-                out.push(p);
-            }
+        if stat_field(p, 4).and_then(|s| s.parse::<u32>().ok()) == Some(pid) {
+            out.push(p);
         }
     }
     out
@@ -196,13 +205,7 @@ pub fn children_of(pid: u32) -> Vec<u32> {
 
 /// Whether process `pid` exists (a zombie counts as gone).
 pub fn alive(pid: u32) -> bool {
-    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
-        Ok(stat) => stat
-            .rsplit_once(')')
-            .map(|r| !r.1.trim_start().starts_with('Z'))
-            .unwrap_or(false),
-        Err(_) => false,
-    }
+    stat_field(pid, 3).is_some_and(|s| s != "Z")
 }
 
 /// Sends `signal` (e.g. "INT", "KILL") to `pid` with kill(1).
