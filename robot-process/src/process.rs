@@ -246,10 +246,12 @@ fn run_shm(
 /// default where built in) schedules each session's processes as one
 /// group: in the sim's session the sim and every robot process would be
 /// one entity beside each other runnable task (kernel threads among
-/// them); in sessions of their own each robot process is one. On the
-/// 2-vCPU hosts that cut the missed deadlines (docs/performance.md,
-/// "Sessions of their own"). A session has no controlling terminal: a
-/// terminal's Ctrl-C still reaches the sim only.
+/// them); in sessions of their own each robot process is one (in the root
+/// cpu cgroup: autogroup does not apply in another). On the 2-vCPU hosts
+/// the missed ratio was lower so in most interleaved pairs; why, the
+/// traces do not settle (docs/performance.md, "Sessions of their own").
+/// A session has no controlling terminal: a terminal's Ctrl-C still
+/// reaches the sim only.
 ///
 /// `setsid` refuses a process group's leader, which the launcher made this
 /// process: it first joins its parent's group, then leaves it with its
