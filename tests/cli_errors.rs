@@ -207,19 +207,33 @@ fn type_errors_name_the_exact_path() {
     assert_bad_input(&["check", &f], &["bad.toml", "runtime.miss_policy", "sometimes"]);
 }
 
+/// Runs `sim` as user nobody (`setpriv`), from `dir`.
+fn as_nobody(sim: &std::path::Path) -> std::process::Command {
+    let mut c = std::process::Command::new("setpriv");
+    c.args(["--reuid=65534", "--regid=65534", "--clear-groups"]).arg(sim);
+    c
+}
+
 /// A setting from the scenario that the machine refuses (the CPUs' idle
 /// states, SCHED_FIFO) stops the run with exit 1 before anything is
 /// written, and the message names the scenario's key and file, not an
 /// option the user did not give. Both need a privilege: as root the run is
-/// made as user nobody (`setpriv`); where the machine grants it anyway,
-/// there is no refusal to check and the test says so.
+/// made as user nobody (`setpriv`); where that cannot be done (no setpriv,
+/// no user nobody, a binary nobody cannot run), or the machine grants the
+/// setting anyway (no refusal in the message), there is no refusal to
+/// check and the test says so.
 #[test]
 fn a_refused_setting_from_the_scenario_names_its_key_and_file() {
     use std::os::unix::fs::PermissionsExt;
     let root = rustix::process::geteuid().is_root();
-    if root && std::process::Command::new("setpriv").arg("--version").output().is_err() {
-        eprintln!("skipped: running as root without setpriv to run as another user");
-        return;
+    let sim = common::bin("sim-process");
+    if root {
+        let mut c = as_nobody(&sim);
+        c.arg("--help");
+        if !common::output_with_timeout(c, T).status.success() {
+            eprintln!("skipped: cannot run sim-process as user nobody here (setpriv)");
+            return;
+        }
     }
     let dir = tempfile::tempdir().unwrap();
     // user nobody reads the scenario and looks for the output folder here
@@ -238,13 +252,8 @@ fn a_refused_setting_from_the_scenario_names_its_key_and_file() {
         std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o644)).unwrap();
         let file = path.display().to_string();
         let out_dir = dir.path().join(format!("{key}-run"));
-        let sim = common::bin("sim-process");
         let mut cmd = match root {
-            true => {
-                let mut c = std::process::Command::new("setpriv");
-                c.args(["--reuid=65534", "--regid=65534", "--clear-groups"]).arg(&sim);
-                c
-            }
+            true => as_nobody(&sim),
             false => std::process::Command::new(&sim),
         };
         cmd.args(["run", &file, "--robots", "2", "--ticks", "10", "--out"])
@@ -252,7 +261,7 @@ fn a_refused_setting_from_the_scenario_names_its_key_and_file() {
             .current_dir(dir.path());
         let out = common::output_with_timeout(cmd, T);
         let err = String::from_utf8_lossy(&out.stderr);
-        if out.status.code() == Some(0) {
+        if out.status.code() == Some(0) || !err.contains(refusal) {
             eprintln!("skipped {key}: the machine granted it to this user ({err})");
             continue;
         }

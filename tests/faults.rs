@@ -235,18 +235,18 @@ fn a_stalled_robot_exits_when_its_sim_is_killed() {
             .into_iter()
             .find(|k| stat_field(*k, 3).as_deref() == Some("T"))
     };
-    assert!(
-        wait_until(Duration::from_secs(30), || stopped().is_some()),
-        "a robot process stopped: {}",
-        stderr_of(d.path())
-    );
+    let was_stopped = wait_until(Duration::from_secs(30), || stopped().is_some());
     let kids = robot_processes_of(pid);
-    signal(pid, "KILL");
+    // the sim dies whatever was seen, so that no verdict leaves it running
+    let _ = sim.kill();
     let _ = wait_with_timeout(&mut sim, Duration::from_secs(10));
     let gone = wait_until(Duration::from_secs(10), || kids.iter().all(|k| !alive(*k)));
     let left: Vec<(u32, Option<String>)> = kids.iter().map(|k| (*k, stat_field(*k, 3))).collect();
     for k in kids.iter().filter(|k| alive(**k)) {
-        signal(*k, "KILL");
+        // one that exits meanwhile is no error
+        if let Some(k) = rustix::process::Pid::from_raw(*k as i32) {
+            let _ = rustix::process::kill_process(k, rustix::process::Signal::KILL);
+        }
     }
     // the next run removes what the dead one left (before any verdict, so
     // that a failure leaves nothing behind either)
@@ -257,6 +257,7 @@ fn a_stalled_robot_exits_when_its_sim_is_killed() {
         ],
         T,
     );
+    assert!(was_stopped, "a robot process stopped: {}", stderr_of(d.path()));
     assert!(
         gone,
         "robot processes (pid, state) still there 10 s after the sim died: {left:?}"

@@ -255,8 +255,8 @@ fn run_shm(
 ///
 /// `setsid` refuses a process group's leader, which the launcher made this
 /// process: it first joins its parent's group, then leaves it with its
-/// session. For the two system calls between, a terminal's signal to that
-/// group (the sim's, in the foreground) would reach it too, before its
+/// session. Between its `setpgid` and its `setsid`, a terminal's signal to
+/// that group (the sim's, in the foreground) would reach it too, before its
 /// handlers are installed, and end it. Where a step is refused (the parent
 /// already gone) it stays in a group of its own, as it was started.
 ///
