@@ -207,7 +207,7 @@ fn type_errors_name_the_exact_path() {
     assert_bad_input(&["check", &f], &["bad.toml", "runtime.miss_policy", "sometimes"]);
 }
 
-/// Runs `sim` as user nobody (`setpriv`), from `dir`.
+/// `sim` to be run as user nobody (`setpriv`).
 fn as_nobody(sim: &std::path::Path) -> std::process::Command {
     let mut c = std::process::Command::new("setpriv");
     c.args(["--reuid=65534", "--regid=65534", "--clear-groups"]).arg(sim);
@@ -228,9 +228,11 @@ fn a_refused_setting_from_the_scenario_names_its_key_and_file() {
     let root = rustix::process::geteuid().is_root();
     let sim = common::bin("sim-process");
     if root {
+        // setpriv's --version returns at once where it exists at all
+        let found = std::process::Command::new("setpriv").arg("--version").output().is_ok();
         let mut c = as_nobody(&sim);
         c.arg("--help");
-        if !common::output_with_timeout(c, T).status.success() {
+        if !found || !common::output_with_timeout(c, T).status.success() {
             eprintln!("skipped: cannot run sim-process as user nobody here (setpriv)");
             return;
         }
