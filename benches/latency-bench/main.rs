@@ -644,20 +644,20 @@ fn markdown(rows: &[Row], rounds: u64) -> String {
 
 fn main() -> ExitCode {
     let argv: Vec<String> = std::env::args().collect();
-    let child = ["--bare-child", "--uds-child", "--uds-bare-child", "--pingpong-child"];
-    if argv.get(1).is_some_and(|a| child.contains(&a.as_str())) {
-        // every transport's children are scheduled as gyroswarm's robot
-        // processes are, each in a session of its own (`own_session`): the
-        // comparison stays transport against transport
+    // every transport's children are scheduled as gyroswarm's robot
+    // processes are, each in a session of its own (`own_session`): the
+    // comparison stays transport against transport
+    let child = |body: &dyn Fn() -> ExitCode| {
         let _ = robot_process::process::own_session();
-    }
+        body()
+    };
     match argv.get(1).map(String::as_str) {
         // the robot side of `gyroswarm`: exactly the robot-process binary's body
         Some("--config") => return robot_process::process::process_main("latency-bench", &argv, &mut |_| {}).0,
-        Some("--bare-child") if argv.len() == 3 => return bare::child(&argv[2]),
-        Some("--uds-child") if argv.len() == 4 => return uds::child(&argv[2], &argv[3], false),
-        Some("--uds-bare-child") if argv.len() == 4 => return uds::child(&argv[2], &argv[3], true),
-        Some("--pingpong-child") if argv.len() == 4 => return pingpong::child(&argv[2], &argv[3]),
+        Some("--bare-child") if argv.len() == 3 => return child(&|| bare::child(&argv[2])),
+        Some("--uds-child") if argv.len() == 4 => return child(&|| uds::child(&argv[2], &argv[3], false)),
+        Some("--uds-bare-child") if argv.len() == 4 => return child(&|| uds::child(&argv[2], &argv[3], true)),
+        Some("--pingpong-child") if argv.len() == 4 => return child(&|| pingpong::child(&argv[2], &argv[3])),
         _ => {}
     }
     let args = Args::parse();

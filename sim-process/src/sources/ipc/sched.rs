@@ -216,24 +216,20 @@ mod tests {
         assert_eq!(std::fs::read(&p).unwrap(), b"", "nothing written");
     }
 
-    /// A priority out of SCHED_FIFO's range is refused before the call,
-    /// named as [`named`] says it: the scenario's key where it came from
-    /// there.
+    /// A priority out of SCHED_FIFO's range is refused before any system
+    /// call, named as [`named`] says it: the scenario's key where it came
+    /// from there, the option where it was given.
     #[test]
     fn a_fifo_refusal_names_where_the_priority_came_from() {
         let scenario = std::path::Path::new("scenarios/x.toml");
-        let what = named(false, "--rt-priority", "runtime.rt_priority", 120, scenario);
-        let e = std::thread::spawn(move || set_fifo(120, &what))
-            .join()
-            .unwrap()
-            .unwrap_err();
-        assert!(e.starts_with("runtime.rt_priority = 120 in scenarios/x.toml: "), "{e}");
-        let what = named(true, "--rt-priority", "runtime.rt_priority", 120, scenario);
-        let e = std::thread::spawn(move || set_fifo(120, &what))
-            .join()
-            .unwrap()
-            .unwrap_err();
-        assert!(e.starts_with("--rt-priority 120: "), "{e}");
+        for (given, starts) in [
+            (false, "runtime.rt_priority = 120 in scenarios/x.toml: "),
+            (true, "--rt-priority 120: "),
+        ] {
+            let what = named(given, "--rt-priority", "runtime.rt_priority", 120, scenario);
+            let e = set_fifo(120, &what).unwrap_err();
+            assert!(e.starts_with(starts), "{e}");
+        }
     }
 
     /// The thread really runs under SCHED_IDLE afterwards (no privilege
